@@ -1,0 +1,117 @@
+//! conv2d throughput on the adapter `GpuContext::new` picks (lavapipe on a machine without a
+//! GPU), at the three shapes the issue names. Prints GFLOP/s per shape after criterion's own
+//! report. Run: `cargo bench --bench conv2d`.
+
+use std::time::{Duration, Instant};
+
+use bayesdepth::kernels::conv2d::{Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights};
+use bayesdepth::kernels::PassInfo;
+use bayesdepth::GpuContext;
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+
+struct Shape {
+    name: &'static str,
+    spec: Conv2dSpec,
+}
+
+fn shapes() -> Vec<Shape> {
+    vec![
+        Shape {
+            name: "3x3 64->64 96x128",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(3, 1, 1, 64, 64, 96, 128)
+            },
+        },
+        Shape {
+            name: "3x3 256->256 12x16",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(3, 1, 1, 256, 256, 12, 16)
+            },
+        },
+        Shape {
+            name: "7x7 s2 3->64 192x256",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(7, 2, 3, 3, 64, 192, 256)
+            },
+        },
+    ]
+}
+
+fn bench(c: &mut Criterion) {
+    let ctx =
+        GpuContext::new().expect("a gpu adapter (lavapipe: apt-get install mesa-vulkan-drivers)");
+    println!("adapter: {}", ctx.adapter_info().name);
+    let mut group = c.benchmark_group("conv2d");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
+    let mut summary = Vec::new();
+    for shape in shapes() {
+        let s = shape.spec;
+        let n_in = (s.c_in() * s.h_in * s.w_in) as usize;
+        let n_w = (s.c_out * s.c_in() * s.k * s.k) as usize;
+        let a = ctx.storage_from("a", &vec![0.5f32; n_in]).unwrap();
+        let dst = ctx.storage_zeroed("dst", s.out_len()).unwrap();
+        let w = Conv2dWeights::new(
+            &ctx,
+            "w",
+            &vec![0.01f32; n_w],
+            &vec![0.0; s.c_out as usize],
+            s.c_out,
+            s.c_in(),
+            s.k,
+        )
+        .unwrap();
+        let pass_info = ctx.uniform("pass", &PassInfo::default()).unwrap();
+        let conv = Conv2d::new(
+            &ctx,
+            "conv",
+            s,
+            &w,
+            Conv2dIo {
+                a: &a,
+                b: None,
+                residual: None,
+                dst: &dst,
+                pass_info: &pass_info,
+            },
+        )
+        .unwrap();
+        let run_once = || {
+            ctx.run("bench", |enc| {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                conv.encode(&mut pass);
+            })
+            .unwrap()
+        };
+        run_once();
+        group.throughput(Throughput::Elements(s.flops()));
+        group.bench_function(shape.name, |b| b.iter(run_once));
+        // A direct median for the printed GFLOP/s line.
+        let mut times: Vec<f64> = (0..7)
+            .map(|_| {
+                let t = Instant::now();
+                run_once();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        summary.push((shape.name, s.flops(), times[3]));
+    }
+    group.finish();
+    println!("\nconv2d on {}:", ctx.adapter_info().name);
+    for (name, flops, t) in summary {
+        println!(
+            "  {name:<24} {:8.2} ms  {:6.2} GFLOP/s",
+            t * 1e3,
+            flops as f64 / t / 1e9
+        );
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# The whole test suite: system packages, the Python environment of weights_tools, its pytest
+# suite, the generated full-width fixtures, then every Rust test (cargo nextest).
+# GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
+# GPU test fails when no adapter is found instead of announcing that it skipped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/system_deps.sh
+python="$(bash weights_tools/setup_venv.sh | tail -n 1)"
+export BAYESDEPTH_PYTHON="$python"
+if [ -d weights_tools/tests ]; then
+  "$python" -m pytest -q weights_tools/tests
+fi
+if [ -f weights_tools/make_fixtures.py ]; then
+  "$python" weights_tools/make_fixtures.py --full --out tests/fixtures/full
+fi
+cargo nextest run --no-fail-fast

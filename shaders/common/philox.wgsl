@@ -1,0 +1,35 @@
+// Philox4x32-10 (Salmon et al. 2011, Random123), shared by every kernel that draws dropout
+// masks. WGSL has no 32x32->64 multiply: mulhi is built from 16-bit halves, whose partial
+// products fit in 32 bits. The Rust twin is src/kernels/philox.rs; DESIGN section 4 fixes the
+// counter (element, site, pass, 0) and key (seed lo, seed hi).
+
+fn philox_mulhi(a: u32, b: u32) -> u32 {
+    let a0 = a & 0xffffu;
+    let a1 = a >> 16u;
+    let b0 = b & 0xffffu;
+    let b1 = b >> 16u;
+    let t = a0 * b0;
+    let u = a1 * b0 + (t >> 16u);
+    let w1 = (u & 0xffffu) + a0 * b1;
+    return a1 * b1 + (u >> 16u) + (w1 >> 16u);
+}
+
+fn philox4x32_10(counter: vec4<u32>, key: vec2<u32>) -> vec4<u32> {
+    var c = counter;
+    var k = key;
+    for (var r = 0u; r < 10u; r = r + 1u) {
+        let hi0 = philox_mulhi(0xD2511F53u, c.x);
+        let lo0 = 0xD2511F53u * c.x;
+        let hi1 = philox_mulhi(0xCD9E8D57u, c.z);
+        let lo1 = 0xCD9E8D57u * c.z;
+        c = vec4<u32>(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
+        k = k + vec2<u32>(0x9E3779B9u, 0xBB67AE85u);
+    }
+    return c;
+}
+
+// True where the element is kept: dropped iff word 0 < floor(p * 2^32) (`threshold`).
+fn philox_keep(element: u32, site: u32, pass_index: u32, key: vec2<u32>, threshold: u32) -> bool {
+    let r = philox4x32_10(vec4<u32>(element, site, pass_index, 0u), key);
+    return r.x >= threshold;
+}

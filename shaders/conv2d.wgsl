@@ -1,0 +1,182 @@
+// conv2d: one convolution layer of the network with everything that follows it fused in.
+//
+//   out[co, oy, ox] = drop(act(bias[co] + sum_{ci,ky,kx} w[co, ci, ky, kx] * in[ci, iy, ix]
+//                              (+ residual[co, oy, ox])))
+//   iy = oy * STRIDE + ky - PAD, ix = ox * STRIDE + kx - PAD, padded with zeros or by
+//   reflection. `in` is never stored: channels 0..c_a come from `src_a`, read through a
+//   nearest 2x upsample when UPSAMPLE = 1, channels c_a..c_in from `src_b` (the skip of a
+//   concatenation) at the conv's input size. All tensors are NCHW f32, batch 1.
+//
+// Work split (lavapipe runs a workgroup's x dimension across 8 SIMD lanes): a workgroup
+// computes TILE consecutive pixels of one output row (workgroup_id x: tile, y: row) for WG
+// groups of 4 output channels (workgroup_id z: block of channel groups; lane: channel group).
+// The pixel tile depends only on the workgroup id, so every activation load has the same
+// address in all lanes and is done once and broadcast; neighbouring lanes read weights that
+// lie side by side (one vec4 each). Per input channel and kernel row, ROW = (TILE - 1) *
+// STRIDE + K activations are loaded once and reused by every kx.
+//
+// Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed, rewritten before
+// every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][co4] vec4, zero-padded past
+// c_out), 5 bias ([co4] vec4), 6 residual, 7 dst. Unused inputs get a dummy buffer.
+// Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(co4_count / WG)). Lanes past
+// co4_count compute a clamped channel group and store nothing (no early return, so the
+// loads stay uniform).
+// Dropout (DROPOUT 1 element, 2 channel) follows DESIGN section 4: element index = flat NCHW
+// index of the output (channel mode: co), counter (element, site, pass, 0).
+
+{{ philox }}
+
+const K: u32 = {{ k }};
+const STRIDE: u32 = {{ stride }};
+const PAD: u32 = {{ pad }};
+const TILE: u32 = {{ tile }};
+const ROW: u32 = {{ row }};
+const UPSAMPLE: u32 = {{ upsample }};
+const REFLECT: u32 = {{ reflect }};
+const ACT: u32 = {{ act }};
+const RESIDUAL: u32 = {{ residual }};
+const DROPOUT: u32 = {{ dropout }};
+const WG: u32 = {{ workgroup }};
+
+struct Params {
+    c_a: u32,
+    c_in: u32,
+    h_in: u32,
+    w_in: u32,
+    h_a: u32,
+    w_a: u32,
+    c_out: u32,
+    co4_count: u32,
+    h_out: u32,
+    w_out: u32,
+    tiles_x: u32,
+    _pad0: u32,
+    _pad1: u32,
+    site: u32,
+    threshold: u32,
+    scale: f32,
+}
+
+struct PassInfo {
+    index: u32,
+    count: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<uniform> pass_info: PassInfo;
+@group(0) @binding(2) var<storage, read> src_a: array<f32>;
+@group(0) @binding(3) var<storage, read> src_b: array<f32>;
+@group(0) @binding(4) var<storage, read> weights: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> residual: array<f32>;
+@group(0) @binding(7) var<storage, read_write> dst: array<f32>;
+
+// Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).
+fn fold(i: i32, n: i32) -> i32 {
+    if (REFLECT == 1u) {
+        var r = abs(i);
+        if (r >= n) {
+            r = 2 * (n - 1) - r;
+        }
+        return r;
+    }
+    return i;
+}
+
+@compute @workgroup_size(WG, 1, 1)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let lane_co4 = wid.z * WG + lid.x;
+    let co4 = min(lane_co4, params.co4_count - 1u);
+    let oy = wid.y;
+    let ox0 = wid.x * TILE;
+
+    // Input columns of this tile: clamped index and a 0/1 mask for zero padding.
+    let w_in = i32(params.w_in);
+    var xi: array<u32, ROW>;
+    var xm: array<f32, ROW>;
+    //@unroll j < row
+    {
+        let ix = fold(i32(ox0 * STRIDE + j) - i32(PAD), w_in);
+        xi[j] = u32(clamp(ix, 0, w_in - 1));
+        xm[j] = select(0.0, 1.0, ix >= 0 && ix < w_in);
+    }
+    //@end
+
+    var acc: array<vec4<f32>, TILE>;
+    let b = bias[co4];
+    //@unroll p < tile
+    acc[p] = b;
+    //@end
+
+    let plane_a = params.h_a * params.w_a;
+    let plane_b = params.h_in * params.w_in;
+    let h_in = i32(params.h_in);
+    for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
+        for (var ky = 0u; ky < K; ky = ky + 1u) {
+            let iy_signed = fold(i32(oy * STRIDE + ky) - i32(PAD), h_in);
+            if (iy_signed < 0 || iy_signed >= h_in) {
+                continue;
+            }
+            let iy = u32(iy_signed);
+            var row: array<f32, ROW>;
+            if (ci < params.c_a) {
+                let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
+                //@unroll j < row
+                row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * xm[j];
+                //@end
+            } else {
+                let base = (ci - params.c_a) * plane_b + iy * params.w_in;
+                //@unroll j < row
+                row[j] = src_b[base + xi[j]] * xm[j];
+                //@end
+            }
+            let w_base = (ci * K + ky) * K * params.co4_count + co4;
+            //@unroll kx < k
+            {
+                let wv = weights[w_base + kx * params.co4_count];
+                //@unroll p < tile
+                acc[p] = fma(vec4<f32>(row[p * STRIDE + kx]), wv, acc[p]);
+                //@end
+            }
+            //@end
+        }
+    }
+
+    if (lane_co4 >= params.co4_count) {
+        return;
+    }
+    //@unroll p < tile
+    //@unroll i < 4
+    store(co4 * 4u + i, oy, ox0 + p, acc[p][i]);
+    //@end
+    //@end
+}
+
+// The fused epilogue of one output element: residual, activation, dropout, store.
+fn store(co: u32, oy: u32, ox: u32, acc: f32) {
+    if (ox >= params.w_out || co >= params.c_out) {
+        return;
+    }
+    let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
+    var v = acc;
+    if (RESIDUAL == 1u) {
+        v = v + residual[e];
+    }
+    if (ACT == 1u) {
+        v = max(v, 0.0);
+    } else if (ACT == 2u) {
+        v = select(exp(v) - 1.0, v, v > 0.0);
+    }
+    if (DROPOUT != 0u) {
+        let element = select(e, co, DROPOUT == 2u);
+        let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
+        if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {
+            v = v * params.scale;
+        } else {
+            v = 0.0;
+        }
+    }
+    dst[e] = v;
+}

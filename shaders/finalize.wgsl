@@ -1,0 +1,48 @@
+// finalize: accumulators at the model's size -> the predictive distribution at the image's
+// size. Per source pixel: depth = mean, epistemic = m2 / M (population variance), aleatoric =
+// mean of c * b^2, total = epistemic + aleatoric; each plane resized bilinearly (half-pixel
+// centres; the identity when the sizes are equal).
+// Bindings: 0 params, 1 acc (3 planes of h_src * w_src), 2 dst (4 planes of h_out * w_out:
+// depth, epistemic, aleatoric, total). Workgroup 64; one output pixel per invocation.
+
+{{ bilinear }}
+
+struct Params {
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+    passes: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> acc: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+
+fn sample_plane(p: u32, ty: Taps, tx: Taps) -> f32 {
+    let base = p * params.h_src * params.w_src;
+    let r0 = base + ty.i0 * params.w_src;
+    let r1 = base + ty.i1 * params.w_src;
+    return bilinear_mix(acc[r0 + tx.i0], acc[r0 + tx.i1], acc[r1 + tx.i0], acc[r1 + tx.i1], ty, tx);
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let n = params.h_out * params.w_out;
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= n) {
+        return;
+    }
+    let ty = bilinear_taps(i / params.w_out, params.h_src, params.h_out);
+    let tx = bilinear_taps(i % params.w_out, params.w_src, params.w_out);
+    let depth = sample_plane(0u, ty, tx);
+    let epistemic = sample_plane(1u, ty, tx) / params.passes;
+    let aleatoric = sample_plane(2u, ty, tx);
+    dst[i] = depth;
+    dst[n + i] = epistemic;
+    dst[2u * n + i] = aleatoric;
+    dst[3u * n + i] = epistemic + aleatoric;
+}

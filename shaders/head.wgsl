@@ -1,0 +1,90 @@
+// head: the full-resolution output conv (3x3, reflection padding, c_in -> 2 channels, no
+// activation), the depth and scale activations, and the Welford update of DESIGN section 5,
+// fused: per pixel d = depth_act(o0), b = scale_act(o1), v = c * b^2, folded into `acc` in
+// place. Nothing else is written.
+// depth_act: 0 identity, 1 softplus, 2 exp, 3 sigmoid_range(lo, hi) = lo + (hi - lo) * sigmoid.
+// scale_act: 0 exp, 1 softplus. softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
+// Bindings: 0 params, 1 pass_info (count k = 1-based pass), 2 src (c_in planes of h * w),
+// 3 weights ([ci][ky][kx] vec2: out channel 0, 1), 4 acc (3 planes of h * w).
+// Workgroup 64; one pixel per invocation (lanes over neighbouring pixels, weights broadcast).
+
+{{ welford }}
+
+struct Params {
+    c_in: u32,
+    h: u32,
+    w: u32,
+    depth_act: u32,
+    scale_act: u32,
+    bias0: f32,
+    bias1: f32,
+    range_lo: f32,
+    range_hi: f32,
+    aleatoric_c: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+struct PassInfo {
+    index: u32,
+    count: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<uniform> pass_info: PassInfo;
+@group(0) @binding(2) var<storage, read> src: array<f32>;
+@group(0) @binding(3) var<storage, read> weights: array<vec2<f32>>;
+@group(0) @binding(4) var<storage, read_write> acc: array<f32>;
+
+fn reflect_index(i: i32, n: i32) -> u32 {
+    var r = abs(i);
+    if (r >= n) {
+        r = 2 * (n - 1) - r;
+    }
+    return u32(r);
+}
+
+fn softplus(x: f32) -> f32 {
+    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let plane = params.h * params.w;
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= plane) {
+        return;
+    }
+    let x = i % params.w;
+    let y = i / params.w;
+    var cols: array<u32, 3>;
+    var rows: array<u32, 3>;
+    for (var k = 0u; k < 3u; k = k + 1u) {
+        cols[k] = reflect_index(i32(x + k) - 1, i32(params.w));
+        rows[k] = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
+    }
+    var o = vec2<f32>(params.bias0, params.bias1);
+    for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
+        let base = ci * plane;
+        for (var ky = 0u; ky < 3u; ky = ky + 1u) {
+            for (var kx = 0u; kx < 3u; kx = kx + 1u) {
+                o = fma(vec2<f32>(src[base + rows[ky] + cols[kx]]), weights[(ci * 3u + ky) * 3u + kx], o);
+            }
+        }
+    }
+    var d = o.x;
+    if (params.depth_act == 1u) {
+        d = softplus(o.x);
+    } else if (params.depth_act == 2u) {
+        d = exp(o.x);
+    } else if (params.depth_act == 3u) {
+        d = params.range_lo + (params.range_hi - params.range_lo) / (1.0 + exp(-o.x));
+    }
+    var b = exp(o.y);
+    if (params.scale_act == 1u) {
+        b = softplus(o.y);
+    }
+    welford_update(i, plane, pass_info.count, d, params.aleatoric_c * b * b);
+}

@@ -1,0 +1,47 @@
+// preprocess: an 8-bit RGB image of any size (interleaved, packed 4 bytes per u32) to the
+// network's normalized NCHW f32 input: bilinear resize (half-pixel centres, no antialiasing)
+// of the 0..255 values, then x = (v / 255 - mean[c]) / std[c].
+// Bindings: 0 params (uniform), 1 rgb (u32 words), 2 dst (3 planes of h_out * w_out).
+// Workgroup 64; one output pixel (all three channels) per invocation.
+
+{{ bilinear }}
+
+struct Params {
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+    mean: vec4<f32>,
+    stdev: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> rgb: array<u32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+
+fn byte_at(i: u32) -> f32 {
+    return f32((rgb[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu);
+}
+
+fn texel(y: u32, x: u32, c: u32) -> f32 {
+    return byte_at((y * params.w_src + x) * 3u + c);
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let n = params.h_out * params.w_out;
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= n) {
+        return;
+    }
+    let ox = i % params.w_out;
+    let oy = i / params.w_out;
+    let ty = bilinear_taps(oy, params.h_src, params.h_out);
+    let tx = bilinear_taps(ox, params.w_src, params.w_out);
+    for (var c = 0u; c < 3u; c = c + 1u) {
+        let v = bilinear_mix(
+            texel(ty.i0, tx.i0, c), texel(ty.i0, tx.i1, c),
+            texel(ty.i1, tx.i0, c), texel(ty.i1, tx.i1, c), ty, tx);
+        dst[c * n + i] = (v / 255.0 - params.mean[c]) / params.stdev[c];
+    }
+}

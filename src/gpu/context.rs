@@ -1,0 +1,414 @@
+//! [`GpuContext`]: a wgpu device and queue, created by bayesdepth or borrowed from a host.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use wgpu::util::DeviceExt;
+
+use crate::{Error, Result};
+
+/// A wgpu device and queue plus what bayesdepth keeps per device (the pipeline cache).
+///
+/// Create one with [`GpuContext::new`] (bayesdepth picks and owns the adapter) or
+/// [`GpuContext::from_device`] (a host application shares its own device). bayesdepth needs
+/// no optional feature and works within [`wgpu::Limits::default`]; it uses
+/// [`wgpu::Features::TIMESTAMP_QUERY`] for `bench --profile` only where the device has it.
+/// Every resource bayesdepth creates is created inside an error scope, so validation errors
+/// come back as [`Error::Gpu`] on the calling thread.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
+    dummy: OnceLock<StorageBuffer>,
+}
+
+/// A storage buffer with the number of f32 elements it was created for.
+#[derive(Clone, Debug)]
+pub struct StorageBuffer {
+    pub buffer: wgpu::Buffer,
+    pub len: usize,
+}
+
+impl GpuContext {
+    /// Creates a device of bayesdepth's own.
+    ///
+    /// The adapter: if `WGPU_ADAPTER_NAME` is set, the first adapter whose name contains it
+    /// (case-insensitive), else an error; otherwise the best of those wgpu enumerates (for the
+    /// backends in `WGPU_BACKEND`, default all), a discrete GPU before an integrated one before
+    /// a virtual one before a CPU rasterizer such as lavapipe ("llvmpipe").
+    pub fn new() -> Result<Self> {
+        pollster::block_on(Self::new_async())
+    }
+
+    async fn new_async() -> Result<Self> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        // The validation layers are slow and print to stderr; keep only wgpu's own validation.
+        desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
+        desc.flags.remove(wgpu::InstanceFlags::DEBUG);
+        let instance = wgpu::Instance::new(desc);
+        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        if adapters.is_empty() {
+            return Err(Error::NoAdapter(
+                "wgpu enumerated no adapter (on a machine without a gpu install Mesa's lavapipe: \
+                 `apt-get install mesa-vulkan-drivers`)"
+                    .into(),
+            ));
+        }
+        let adapter = pick_adapter(adapters)?;
+        let info = adapter.get_info();
+        let mut features = wgpu::Features::empty();
+        if adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+            features |= wgpu::Features::TIMESTAMP_QUERY;
+        }
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("bayesdepth"),
+                required_features: features,
+                required_limits: wgpu::Limits::default(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| Error::DeviceRequest {
+                adapter: info.name.clone(),
+                reason: e.to_string(),
+            })?;
+        // Our own device: anything that escapes an error scope is reported, never a panic.
+        device.on_uncaptured_error(Arc::new(|e| {
+            eprintln!("bayesdepth: uncaptured wgpu error: {e}");
+        }));
+        Ok(Self::wrap(device, queue, info))
+    }
+
+    /// Borrows a host application's device and queue (wgpu handles are reference counted:
+    /// cloning them shares the device). The host keeps its own uncaptured-error handler:
+    /// bayesdepth captures the errors of its own calls with error scopes.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        Self::wrap(device, queue, info)
+    }
+
+    fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        let limits = device.limits();
+        Self {
+            device,
+            queue,
+            info,
+            limits,
+            pipelines: Mutex::new(HashMap::new()),
+            dummy: OnceLock::new(),
+        }
+    }
+
+    /// The adapter this device runs on.
+    pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+
+    /// The device's limits (for an own device: [`wgpu::Limits::default`]).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
+    /// Whether GPU timestamps can be taken (`bench --profile`).
+    pub fn has_timestamps(&self) -> bool {
+        self.device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Runs `f` inside validation and out-of-memory error scopes and turns whatever they caught
+    /// into [`Error::Gpu`] naming `during`.
+    pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let validation = pollster::block_on(validation.pop());
+        let oom = pollster::block_on(oom.pop());
+        if let Some(e) = validation.or(oom) {
+            return Err(Error::Gpu {
+                during: during.to_string(),
+                message: error_text(&e),
+            });
+        }
+        out
+    }
+
+    /// Checks that a storage binding of `len_bytes` fits the device's limits.
+    pub fn check_binding_size(&self, what: &str, len_bytes: u64) -> Result<()> {
+        let checks = [
+            (
+                "max_storage_buffer_binding_size",
+                self.limits.max_storage_buffer_binding_size,
+            ),
+            ("max_buffer_size", self.limits.max_buffer_size),
+        ];
+        for (limit_name, limit_bytes) in checks {
+            if len_bytes > limit_bytes {
+                return Err(Error::TooLarge {
+                    what: what.to_string(),
+                    len_bytes,
+                    limit_name,
+                    limit_bytes,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// A zero-filled f32 storage buffer of `len` elements (at least one, as WGSL requires).
+    pub fn storage_zeroed(&self, label: &str, len: usize) -> Result<StorageBuffer> {
+        let len_bytes = (len.max(1) as u64) * 4;
+        self.check_binding_size(label, len_bytes)?;
+        let buffer = self.scoped(&format!("creating `{label}`"), || {
+            Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: len_bytes,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
+        Ok(StorageBuffer { buffer, len })
+    }
+
+    /// A storage buffer holding `data` (f32 or any plain 4-byte type).
+    pub fn storage_from<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<StorageBuffer> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        self.check_binding_size(label, bytes.len() as u64)?;
+        let len = bytes.len() / 4;
+        let padded;
+        let contents = if bytes.is_empty() {
+            padded = vec![0u8; 4];
+            &padded[..]
+        } else if !bytes.len().is_multiple_of(4) {
+            let mut v = bytes.to_vec();
+            v.resize(bytes.len().div_ceil(4) * 4, 0);
+            padded = v;
+            &padded[..]
+        } else {
+            bytes
+        };
+        let buffer = self.scoped(&format!("creating `{label}`"), || {
+            Ok(self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents,
+                    usage: wgpu::BufferUsages::STORAGE
+                        | wgpu::BufferUsages::COPY_SRC
+                        | wgpu::BufferUsages::COPY_DST,
+                }))
+        })?;
+        Ok(StorageBuffer { buffer, len })
+    }
+
+    /// A small buffer bound where a kernel's optional input is absent (never read).
+    pub fn dummy(&self) -> Result<&StorageBuffer> {
+        if let Some(d) = self.dummy.get() {
+            return Ok(d);
+        }
+        let d = self.storage_zeroed("unused input", 4)?;
+        Ok(self.dummy.get_or_init(|| d))
+    }
+
+    /// A uniform buffer holding `value`, writable later with `queue.write_buffer`.
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> Result<wgpu::Buffer> {
+        self.scoped(&format!("creating `{label}`"), || {
+            Ok(self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: bytemuck::bytes_of(value),
+                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                }))
+        })
+    }
+
+    /// Copies `len_bytes` of `buffer` from `offset` to the CPU, waiting for all work before it.
+    pub fn read_bytes(
+        &self,
+        buffer: &wgpu::Buffer,
+        offset: u64,
+        len_bytes: u64,
+    ) -> Result<Vec<u8>> {
+        let label = "readback staging";
+        let fail = |reason: String| Error::Readback {
+            buffer: format!("{:?}", buffer),
+            reason,
+        };
+        if len_bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.scoped("readback", || {
+            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: len_bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+            encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, len_bytes);
+            self.queue.submit([encoder.finish()]);
+            Ok(staging)
+        })?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| fail(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| fail(e.to_string()))?
+            .map_err(|e| fail(e.to_string()))?;
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| fail(e.to_string()))?;
+        let out = view.to_vec();
+        drop(view);
+        staging.unmap();
+        Ok(out)
+    }
+
+    /// Reads a whole f32 storage buffer back.
+    pub fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
+        let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// Reads a whole u32 storage buffer back.
+    pub fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
+        let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// Creates (or fetches from the cache) the compute pipeline for a composed shader source.
+    /// Pipelines are keyed by their source, so layers with the same specialization share one.
+    pub fn pipeline(&self, label: &str, source: &str) -> Result<Arc<wgpu::ComputePipeline>> {
+        let mut cache = self
+            .pipelines
+            .lock()
+            .map_err(|_| Error::invalid("pipeline cache", "a thread panicked while holding it"))?;
+        if let Some(p) = cache.get(source) {
+            return Ok(p.clone());
+        }
+        let pipeline = self.scoped(&format!("creating pipeline `{label}`"), || {
+            let module = self
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(label),
+                    source: wgpu::ShaderSource::Wgsl(source.into()),
+                });
+            Ok(self
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(label),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("main"),
+                    compilation_options: Default::default(),
+                    cache: None,
+                }))
+        })?;
+        let pipeline = Arc::new(pipeline);
+        cache.insert(source.to_string(), pipeline.clone());
+        Ok(pipeline)
+    }
+
+    /// Creates a bind group for binding group 0 of `pipeline` with `entries` (binding i gets
+    /// `entries[i]`), inside an error scope.
+    pub fn bind_group(
+        &self,
+        label: &str,
+        pipeline: &wgpu::ComputePipeline,
+        entries: &[wgpu::BindingResource<'_>],
+    ) -> Result<wgpu::BindGroup> {
+        self.scoped(&format!("binding `{label}`"), || {
+            let layout = pipeline.get_bind_group_layout(0);
+            let entries: Vec<wgpu::BindGroupEntry<'_>> = entries
+                .iter()
+                .enumerate()
+                .map(|(i, r)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: r.clone(),
+                })
+                .collect();
+            Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(label),
+                layout: &layout,
+                entries: &entries,
+            }))
+        })
+    }
+
+    /// Records `f` into a fresh encoder, submits it and waits for the device, inside error
+    /// scopes.
+    pub fn run(&self, label: &str, f: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<()> {
+        self.scoped(label, || {
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+            f(&mut encoder);
+            self.queue.submit([encoder.finish()]);
+            Ok(())
+        })?;
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu {
+                during: label.to_string(),
+                message: e.to_string(),
+            })?;
+        Ok(())
+    }
+}
+
+fn pick_adapter(adapters: Vec<wgpu::Adapter>) -> Result<wgpu::Adapter> {
+    let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+    if let Ok(wanted) = std::env::var("WGPU_ADAPTER_NAME") {
+        let wanted_lc = wanted.to_lowercase();
+        return adapters
+            .into_iter()
+            .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
+            .ok_or_else(|| {
+                Error::NoAdapter(format!(
+                    "`WGPU_ADAPTER_NAME` is `{wanted}` but the adapters are {names:?}"
+                ))
+            });
+    }
+    let rank = |t: wgpu::DeviceType| match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    };
+    adapters
+        .into_iter()
+        .min_by_key(|a| rank(a.get_info().device_type))
+        .ok_or_else(|| Error::NoAdapter("no adapter".into()))
+}
+
+fn error_text(e: &wgpu::Error) -> String {
+    // wgpu's Display gives the top line; the source chain holds the specifics.
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}

@@ -1,0 +1,8 @@
+//! The only module that talks to wgpu directly: the device context (own or borrowed), buffer
+//! helpers with size checks, readback, error scopes and the pipeline cache. Everything above it
+//! (kernels, graph, bayes) goes through these helpers, so that every wgpu error becomes an
+//! [`Error`](crate::Error) and no default handler can panic in a user's process.
+
+mod context;
+
+pub use context::{GpuContext, StorageBuffer};

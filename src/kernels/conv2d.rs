@@ -1,0 +1,522 @@
+//! `conv2d`: a convolution with bias, residual add, activation and dropout fused, reading its
+//! input through an optional nearest 2x upsample and an optional channel concatenation (see
+//! `shaders/conv2d.wgsl` for the work split).
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::kernels::philox::{drop_threshold, keep, keep_scale};
+use crate::kernels::template::{fill, u, PHILOX_WGSL};
+use crate::kernels::{check_len, PassInfo};
+use crate::{Error, Result};
+
+/// The activation applied after the bias (and residual).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Activation {
+    None,
+    Relu,
+    Elu,
+}
+
+/// How the input is padded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Padding {
+    Zero,
+    Reflect,
+}
+
+/// Which elements share a dropout decision: each element (`F.dropout`) or each channel
+/// (`F.dropout2d`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DropoutMode {
+    Element,
+    Channel,
+}
+
+/// Dropout on a conv's output: site id (DESIGN section 3), probability and mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dropout {
+    pub site: u32,
+    pub p: f32,
+    pub mode: DropoutMode,
+}
+
+/// Everything that fixes one conv layer's shapes and fused operations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Conv2dSpec {
+    /// Kernel size (1, 3 or 7).
+    pub k: u32,
+    /// Stride (1 or 2).
+    pub stride: u32,
+    /// Padding on every side.
+    pub pad: u32,
+    pub padding: Padding,
+    pub act: Activation,
+    /// Add a residual tensor of the output's shape before the activation.
+    pub residual: bool,
+    pub dropout: Option<Dropout>,
+    /// Read `src_a` through a nearest 2x upsample.
+    pub upsample: bool,
+    /// Channels taken from `src_a`.
+    pub c_a: u32,
+    /// Channels taken from `src_b` (concatenated after those of `src_a`); 0 for none.
+    pub c_b: u32,
+    pub c_out: u32,
+    /// Height and width of the conv's input (after the upsample).
+    pub h_in: u32,
+    pub w_in: u32,
+}
+
+impl Conv2dSpec {
+    /// A plain conv: no upsample, no concat, no residual, no dropout.
+    pub fn plain(
+        k: u32,
+        stride: u32,
+        pad: u32,
+        c_in: u32,
+        c_out: u32,
+        h_in: u32,
+        w_in: u32,
+    ) -> Self {
+        Self {
+            k,
+            stride,
+            pad,
+            padding: Padding::Zero,
+            act: Activation::None,
+            residual: false,
+            dropout: None,
+            upsample: false,
+            c_a: c_in,
+            c_b: 0,
+            c_out,
+            h_in,
+            w_in,
+        }
+    }
+
+    pub fn c_in(&self) -> u32 {
+        self.c_a + self.c_b
+    }
+
+    /// Stored height and width of `src_a`.
+    pub fn a_size(&self) -> (u32, u32) {
+        if self.upsample {
+            (self.h_in / 2, self.w_in / 2)
+        } else {
+            (self.h_in, self.w_in)
+        }
+    }
+
+    pub fn out_size(&self) -> (u32, u32) {
+        let o = |n: u32| (n + 2 * self.pad - self.k) / self.stride + 1;
+        (o(self.h_in), o(self.w_in))
+    }
+
+    pub fn out_len(&self) -> usize {
+        let (h, w) = self.out_size();
+        self.c_out as usize * h as usize * w as usize
+    }
+
+    /// Multiply-adds of one application, times two.
+    pub fn flops(&self) -> u64 {
+        2 * self.out_len() as u64 * u64::from(self.c_in()) * u64::from(self.k * self.k)
+    }
+
+    /// Refuses shapes the kernel cannot compute.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |reason: String| Err(Error::invalid("conv2d spec", reason));
+        if ![1, 3, 7].contains(&self.k) {
+            return bad(format!("kernel size must be 1, 3 or 7, got {}", self.k));
+        }
+        if ![1, 2].contains(&self.stride) {
+            return bad(format!("stride must be 1 or 2, got {}", self.stride));
+        }
+        if self.c_a == 0 || self.c_out == 0 || self.h_in == 0 || self.w_in == 0 {
+            return bad(format!("empty tensor: {self:?}"));
+        }
+        if self.h_in + 2 * self.pad < self.k || self.w_in + 2 * self.pad < self.k {
+            return bad(format!(
+                "input {}x{} is smaller than the kernel {}",
+                self.h_in, self.w_in, self.k
+            ));
+        }
+        if self.padding == Padding::Reflect && (self.pad >= self.h_in || self.pad >= self.w_in) {
+            return bad(format!(
+                "reflection padding {} needs an input larger than {}x{}",
+                self.pad, self.h_in, self.w_in
+            ));
+        }
+        if self.upsample && (!self.h_in.is_multiple_of(2) || !self.w_in.is_multiple_of(2)) {
+            return bad(format!(
+                "upsampled size {}x{} must be even",
+                self.h_in, self.w_in
+            ));
+        }
+        if let Some(d) = self.dropout {
+            drop_threshold(d.p)?;
+        }
+        Ok(())
+    }
+
+    /// Output pixels per invocation: the widest tile that the output row fills.
+    fn tile(&self) -> u32 {
+        let (_, w_out) = self.out_size();
+        match w_out {
+            w if w >= 16 => 16,
+            w if w >= 8 => 8,
+            _ => 4,
+        }
+    }
+
+    /// Lanes per workgroup, one per group of 4 output channels: the channel groups rounded up
+    /// to a multiple of lavapipe's 8 SIMD lanes, at most 64.
+    fn workgroup(&self) -> u32 {
+        (self.c_out.div_ceil(4).div_ceil(8) * 8).min(64)
+    }
+
+    /// The WGSL of this specialization (what the pipeline compiles, and what the naga test
+    /// validates).
+    pub fn source(&self) -> Result<String> {
+        let tile = self.tile();
+        let flag = |b: bool| u(b as u32);
+        fill(
+            "conv2d.wgsl",
+            include_str!("../../shaders/conv2d.wgsl"),
+            &[
+                ("philox", PHILOX_WGSL.to_string()),
+                ("k", u(self.k)),
+                ("stride", u(self.stride)),
+                ("pad", u(self.pad)),
+                ("tile", u(tile)),
+                ("row", u((tile - 1) * self.stride + self.k)),
+                ("upsample", flag(self.upsample)),
+                ("reflect", flag(self.padding == Padding::Reflect)),
+                (
+                    "act",
+                    u(match self.act {
+                        Activation::None => 0,
+                        Activation::Relu => 1,
+                        Activation::Elu => 2,
+                    }),
+                ),
+                ("residual", flag(self.residual)),
+                (
+                    "dropout",
+                    u(match self.dropout.map(|d| d.mode) {
+                        None => 0,
+                        Some(DropoutMode::Element) => 1,
+                        Some(DropoutMode::Channel) => 2,
+                    }),
+                ),
+                ("workgroup", u(self.workgroup())),
+            ],
+        )
+    }
+}
+
+/// A conv's weights on the GPU, repacked for the kernel.
+pub struct Conv2dWeights {
+    pub weights: StorageBuffer,
+    pub bias: StorageBuffer,
+    pub c_out: u32,
+    pub c_in: u32,
+    pub k: u32,
+}
+
+/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][co4][4]`, zero-padding the
+/// output channels to a multiple of 4.
+pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32) -> Vec<f32> {
+    let (c_out, c_in, k) = (c_out as usize, c_in as usize, k as usize);
+    let co4 = c_out.div_ceil(4);
+    let mut out = vec![0.0; c_in * k * k * co4 * 4];
+    for co in 0..c_out {
+        for ci in 0..c_in {
+            for t in 0..k * k {
+                out[(ci * k * k + t) * co4 * 4 + co] = oihw[(co * c_in + ci) * k * k + t];
+            }
+        }
+    }
+    out
+}
+
+impl Conv2dWeights {
+    /// Uploads OIHW weights and a bias (`c_out` values).
+    pub fn new(
+        ctx: &GpuContext,
+        label: &str,
+        oihw: &[f32],
+        bias: &[f32],
+        c_out: u32,
+        c_in: u32,
+        k: u32,
+    ) -> Result<Self> {
+        check_len(
+            &format!("`{label}` weights"),
+            oihw.len(),
+            (c_out * c_in * k * k) as usize,
+        )?;
+        check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
+        let mut bias4 = bias.to_vec();
+        bias4.resize(c_out.div_ceil(4) as usize * 4, 0.0);
+        Ok(Self {
+            weights: ctx.storage_from(&format!("{label}.weight"), &repack(oihw, c_out, c_in, k))?,
+            bias: ctx.storage_from(&format!("{label}.bias"), &bias4)?,
+            c_out,
+            c_in,
+            k,
+        })
+    }
+
+    pub fn len_bytes(&self) -> u64 {
+        (self.weights.len + self.bias.len) as u64 * 4
+    }
+}
+
+/// The buffers one conv reads and writes.
+pub struct Conv2dIo<'a> {
+    pub a: &'a StorageBuffer,
+    pub b: Option<&'a StorageBuffer>,
+    pub residual: Option<&'a StorageBuffer>,
+    pub dst: &'a StorageBuffer,
+    /// The uniform [`PassInfo`] buffer.
+    pub pass_info: &'a wgpu::Buffer,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    c_a: u32,
+    c_in: u32,
+    h_in: u32,
+    w_in: u32,
+    h_a: u32,
+    w_a: u32,
+    c_out: u32,
+    co4_count: u32,
+    h_out: u32,
+    w_out: u32,
+    tiles_x: u32,
+    _pad: [u32; 2],
+    site: u32,
+    threshold: u32,
+    scale: f32,
+}
+
+/// One conv layer, bound to its buffers, ready to encode.
+pub struct Conv2d {
+    pub spec: Conv2dSpec,
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    dispatch: [u32; 3],
+}
+
+impl Conv2d {
+    pub fn new(
+        ctx: &GpuContext,
+        label: &str,
+        spec: Conv2dSpec,
+        weights: &Conv2dWeights,
+        io: Conv2dIo<'_>,
+    ) -> Result<Self> {
+        spec.validate()?;
+        if (weights.c_out, weights.c_in, weights.k) != (spec.c_out, spec.c_in(), spec.k) {
+            return Err(Error::shape(
+                format!("`{label}` weights"),
+                format!("{}x{}x{k}x{k}", spec.c_out, spec.c_in(), k = spec.k),
+                format!("{}x{}x{k}x{k}", weights.c_out, weights.c_in, k = weights.k),
+            ));
+        }
+        let (h_a, w_a) = spec.a_size();
+        let (h_out, w_out) = spec.out_size();
+        check_len(
+            &format!("`{label}` input a"),
+            io.a.len,
+            (spec.c_a * h_a * w_a) as usize,
+        )?;
+        match (io.b, spec.c_b) {
+            (None, 0) => {}
+            (Some(b), c_b) if c_b > 0 => check_len(
+                &format!("`{label}` input b"),
+                b.len,
+                (c_b * spec.h_in * spec.w_in) as usize,
+            )?,
+            (b, c_b) => {
+                return Err(Error::shape(
+                    format!("`{label}` input b"),
+                    format!("{c_b} channels"),
+                    if b.is_some() { "a buffer" } else { "none" },
+                ))
+            }
+        }
+        match (io.residual, spec.residual) {
+            (Some(r), true) => check_len(&format!("`{label}` residual"), r.len, spec.out_len())?,
+            (None, false) => {}
+            (r, _) => {
+                return Err(Error::shape(
+                    format!("`{label}` residual"),
+                    if spec.residual { "a buffer" } else { "none" },
+                    if r.is_some() { "a buffer" } else { "none" },
+                ))
+            }
+        }
+        check_len(&format!("`{label}` output"), io.dst.len, spec.out_len())?;
+
+        let tile = spec.tile();
+        let co4_count = spec.c_out.div_ceil(4);
+        let tiles_x = w_out.div_ceil(tile);
+        let dispatch = [tiles_x, h_out, co4_count.div_ceil(spec.workgroup())];
+        let max = ctx.limits().max_compute_workgroups_per_dimension;
+        if dispatch.iter().any(|&d| d > max) {
+            return Err(Error::invalid(
+                format!("`{label}`"),
+                format!(
+                    "dispatch {dispatch:?} exceeds the device's {max} workgroups per dimension"
+                ),
+            ));
+        }
+        let (site, threshold, scale) = match spec.dropout {
+            Some(d) => (d.site, drop_threshold(d.p)?, keep_scale(d.p)),
+            None => (0, 0, 1.0),
+        };
+        let params = Params {
+            c_a: spec.c_a,
+            c_in: spec.c_in(),
+            h_in: spec.h_in,
+            w_in: spec.w_in,
+            h_a,
+            w_a,
+            c_out: spec.c_out,
+            co4_count,
+            h_out,
+            w_out,
+            tiles_x,
+            _pad: [0; 2],
+            site,
+            threshold,
+            scale,
+        };
+        let pipeline = ctx.pipeline("conv2d", &spec.source()?)?;
+        let params = ctx.uniform(&format!("{label} params"), &params)?;
+        let dummy = ctx.dummy()?;
+        let bind_group = ctx.bind_group(
+            label,
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                io.pass_info.as_entire_binding(),
+                io.a.buffer.as_entire_binding(),
+                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                weights.weights.buffer.as_entire_binding(),
+                weights.bias.buffer.as_entire_binding(),
+                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                io.dst.buffer.as_entire_binding(),
+            ],
+        )?;
+        Ok(Self {
+            spec,
+            pipeline,
+            bind_group,
+            dispatch,
+        })
+    }
+
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.dispatch[2]);
+    }
+}
+
+/// The CPU definition of the kernel (f32 inputs, f64 accumulation per output).
+pub fn reference(
+    spec: &Conv2dSpec,
+    a: &[f32],
+    b: &[f32],
+    oihw: &[f32],
+    bias: &[f32],
+    residual: &[f32],
+    pass: PassInfo,
+) -> Result<Vec<f32>> {
+    spec.validate()?;
+    let threshold = spec.dropout.map(|d| drop_threshold(d.p)).transpose()?;
+    let (h_a, w_a) = spec.a_size();
+    let (h_out, w_out) = spec.out_size();
+    let (k, s, pad) = (spec.k as i64, spec.stride as i64, spec.pad as i64);
+    let (h_in, w_in) = (spec.h_in as i64, spec.w_in as i64);
+    let fold = |i: i64, n: i64| -> Option<i64> {
+        match spec.padding {
+            Padding::Zero => (0..n).contains(&i).then_some(i),
+            Padding::Reflect => {
+                let r = i.abs();
+                Some(if r >= n { 2 * (n - 1) - r } else { r })
+            }
+        }
+    };
+    let input = |ci: u32, iy: i64, ix: i64| -> f32 {
+        if ci < spec.c_a {
+            let (y, x) = if spec.upsample {
+                (iy / 2, ix / 2)
+            } else {
+                (iy, ix)
+            };
+            a[(ci as usize * h_a as usize + y as usize) * w_a as usize + x as usize]
+        } else {
+            let c = (ci - spec.c_a) as usize;
+            b[(c * h_in as usize + iy as usize) * w_in as usize + ix as usize]
+        }
+    };
+    let seed = u64::from(pass.seed_lo) | (u64::from(pass.seed_hi) << 32);
+    let c_in = spec.c_in();
+    let mut out = vec![0.0f32; spec.out_len()];
+    for co in 0..spec.c_out {
+        for oy in 0..h_out as i64 {
+            for ox in 0..w_out as i64 {
+                let mut sum = f64::from(bias[co as usize]);
+                for ci in 0..c_in {
+                    for ky in 0..k {
+                        let Some(iy) = fold(oy * s + ky - pad, h_in) else {
+                            continue;
+                        };
+                        for kx in 0..k {
+                            let Some(ix) = fold(ox * s + kx - pad, w_in) else {
+                                continue;
+                            };
+                            let w = oihw[((co * c_in + ci) as usize * k as usize + ky as usize)
+                                * k as usize
+                                + kx as usize];
+                            sum += f64::from(w) * f64::from(input(ci, iy, ix));
+                        }
+                    }
+                }
+                let e = (co as usize * h_out as usize + oy as usize) * w_out as usize + ox as usize;
+                let mut v = sum as f32;
+                if spec.residual {
+                    v += residual[e];
+                }
+                v = match spec.act {
+                    Activation::None => v,
+                    Activation::Relu => v.max(0.0),
+                    Activation::Elu => {
+                        if v > 0.0 {
+                            v
+                        } else {
+                            v.exp() - 1.0
+                        }
+                    }
+                };
+                if let Some(d) = spec.dropout {
+                    let element = match d.mode {
+                        DropoutMode::Element => e as u32,
+                        DropoutMode::Channel => co,
+                    };
+                    v = if keep(seed, d.site, pass.index, element, threshold.unwrap_or(0)) {
+                        v * keep_scale(d.p)
+                    } else {
+                        0.0
+                    };
+                }
+                out[e] = v;
+            }
+        }
+    }
+    Ok(out)
+}

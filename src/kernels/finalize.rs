@@ -1,0 +1,117 @@
+//! `finalize`: accumulators at the model's size -> depth, epistemic, aleatoric and total
+//! variance at the image's size (bilinear).
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::kernels::preprocess::{resize_plane, BILINEAR_WGSL};
+use crate::kernels::template::fill;
+use crate::kernels::welford_update::Accumulators;
+use crate::kernels::{check_len, Dispatch};
+use crate::Result;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+    passes: f32,
+    _pad: [u32; 3],
+}
+
+/// The composed WGSL.
+pub fn source() -> Result<String> {
+    fill(
+        "finalize.wgsl",
+        include_str!("../../shaders/finalize.wgsl"),
+        &[("bilinear", BILINEAR_WGSL.to_string())],
+    )
+}
+
+/// Finalization bound to the accumulators and an output buffer of 4 planes.
+pub struct Finalize {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    params: wgpu::Buffer,
+    dispatch: Dispatch,
+    sizes: [u32; 4],
+}
+
+impl Finalize {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ctx: &GpuContext,
+        acc: &StorageBuffer,
+        h_src: u32,
+        w_src: u32,
+        dst: &StorageBuffer,
+        h_out: u32,
+        w_out: u32,
+        passes: u32,
+    ) -> Result<Self> {
+        check_len(
+            "finalize accumulators",
+            acc.len,
+            (3 * h_src * w_src) as usize,
+        )?;
+        check_len("finalize output", dst.len, (4 * h_out * w_out) as usize)?;
+        let pipeline = ctx.pipeline("finalize", &source()?)?;
+        let sizes = [h_src, w_src, h_out, w_out];
+        let params = ctx.uniform("finalize params", &Self::params(sizes, passes))?;
+        let bind_group = ctx.bind_group(
+            "finalize",
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                acc.buffer.as_entire_binding(),
+                dst.buffer.as_entire_binding(),
+            ],
+        )?;
+        Ok(Self {
+            pipeline,
+            bind_group,
+            params,
+            dispatch: Dispatch::new(h_out * w_out, 64),
+            sizes,
+        })
+    }
+
+    fn params(s: [u32; 4], passes: u32) -> Params {
+        Params {
+            h_src: s[0],
+            w_src: s[1],
+            h_out: s[2],
+            w_out: s[3],
+            passes: passes as f32,
+            _pad: [0; 3],
+        }
+    }
+
+    /// Sets the number of passes M the epistemic variance is divided by.
+    pub fn set_passes(&self, ctx: &GpuContext, passes: u32) {
+        ctx.queue.write_buffer(
+            &self.params,
+            0,
+            bytemuck::bytes_of(&Self::params(self.sizes, passes)),
+        );
+    }
+
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        self.dispatch.encode(pass);
+    }
+}
+
+/// The CPU definition: 4 planes (depth, epistemic, aleatoric, total) at h_out x w_out.
+pub fn reference(acc: &Accumulators, h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> Vec<f32> {
+    let m = acc.count as f32;
+    let depth = resize_plane(&acc.mean, h_src, w_src, h_out, w_out);
+    let epi: Vec<f32> = resize_plane(&acc.m2, h_src, w_src, h_out, w_out)
+        .into_iter()
+        .map(|v| v / m)
+        .collect();
+    let alea = resize_plane(&acc.alea_mean, h_src, w_src, h_out, w_out);
+    let total: Vec<f32> = epi.iter().zip(&alea).map(|(e, a)| e + a).collect();
+    [depth, epi, alea, total].concat()
+}

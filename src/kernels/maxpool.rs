@@ -1,0 +1,108 @@
+//! `maxpool`: 3x3 max pooling, stride 2, padding 1 (the ResNet stem).
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::kernels::{check_len, Dispatch};
+use crate::{Error, Result};
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    h_in: u32,
+    w_in: u32,
+    h_out: u32,
+    w_out: u32,
+    work: u32,
+    row_stride: u32,
+    _pad: [u32; 2],
+}
+
+/// Output size of the pooling for an input of `n`.
+pub fn out_size(n: u32) -> u32 {
+    (n + 2 - 3) / 2 + 1
+}
+
+/// One pooling, bound to its buffers.
+pub struct MaxPool {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    dispatch: Dispatch,
+}
+
+impl MaxPool {
+    /// Pools `src` (c x h x w) into `dst` (c x out_size(h) x out_size(w)).
+    pub fn new(
+        ctx: &GpuContext,
+        src: &StorageBuffer,
+        dst: &StorageBuffer,
+        c: u32,
+        h: u32,
+        w: u32,
+    ) -> Result<Self> {
+        if h < 2 || w < 2 {
+            return Err(Error::invalid(
+                "maxpool",
+                format!("input {h}x{w} is too small"),
+            ));
+        }
+        let (h_out, w_out) = (out_size(h), out_size(w));
+        check_len("maxpool input", src.len, (c * h * w) as usize)?;
+        check_len("maxpool output", dst.len, (c * h_out * w_out) as usize)?;
+        let work = c * h_out * w_out;
+        let dispatch = Dispatch::new(work, 64);
+        let pipeline = ctx.pipeline("maxpool", include_str!("../../shaders/maxpool.wgsl"))?;
+        let params = ctx.uniform(
+            "maxpool params",
+            &Params {
+                h_in: h,
+                w_in: w,
+                h_out,
+                w_out,
+                work,
+                row_stride: dispatch.row_stride,
+                _pad: [0; 2],
+            },
+        )?;
+        let bind_group = ctx.bind_group(
+            "maxpool",
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                src.buffer.as_entire_binding(),
+                dst.buffer.as_entire_binding(),
+            ],
+        )?;
+        Ok(Self {
+            pipeline,
+            bind_group,
+            dispatch,
+        })
+    }
+
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        self.dispatch.encode(pass);
+    }
+}
+
+/// The CPU definition.
+pub fn reference(src: &[f32], c: u32, h: u32, w: u32) -> Vec<f32> {
+    let (h_out, w_out) = (out_size(h), out_size(w));
+    let mut out = Vec::with_capacity((c * h_out * w_out) as usize);
+    for ch in 0..c as i64 {
+        for oy in 0..h_out as i64 {
+            for ox in 0..w_out as i64 {
+                let mut m = f32::MIN;
+                for iy in (2 * oy - 1)..=(2 * oy + 1) {
+                    for ix in (2 * ox - 1)..=(2 * ox + 1) {
+                        if (0..h as i64).contains(&iy) && (0..w as i64).contains(&ix) {
+                            m = m.max(src[((ch * h as i64 + iy) * w as i64 + ix) as usize]);
+                        }
+                    }
+                }
+                out.push(m);
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,201 @@
+//! `preprocess`: 8-bit RGB of any size -> the network's normalized NCHW f32 input.
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::kernels::template::fill;
+use crate::kernels::{check_len, Dispatch};
+use crate::Result;
+
+pub(crate) const BILINEAR_WGSL: &str = include_str!("../../shaders/common/bilinear.wgsl");
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+    mean: [f32; 4],
+    stdev: [f32; 4],
+}
+
+/// Per-channel normalization: x = (v / 255 - mean) / std.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Normalization {
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+}
+
+/// The composed WGSL.
+pub fn source() -> Result<String> {
+    fill(
+        "preprocess.wgsl",
+        include_str!("../../shaders/preprocess.wgsl"),
+        &[("bilinear", BILINEAR_WGSL.to_string())],
+    )
+}
+
+/// Packs interleaved RGB bytes into the kernel's u32 words (little-endian, zero-padded).
+pub fn pack_rgb(rgb: &[u8]) -> Vec<u32> {
+    rgb.chunks(4)
+        .map(|c| {
+            let mut w = [0u8; 4];
+            w[..c.len()].copy_from_slice(c);
+            u32::from_le_bytes(w)
+        })
+        .collect()
+}
+
+/// One preprocessing step, bound to an image buffer and the network's input buffer.
+pub struct Preprocess {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    params: wgpu::Buffer,
+    dispatch: Dispatch,
+    h_out: u32,
+    w_out: u32,
+    norm: Normalization,
+}
+
+impl Preprocess {
+    /// `rgb` holds packed words of an `h_src` x `w_src` image (see [`pack_rgb`]); `dst` gets
+    /// 3 x `h_out` x `w_out` floats.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ctx: &GpuContext,
+        rgb: &StorageBuffer,
+        h_src: u32,
+        w_src: u32,
+        dst: &StorageBuffer,
+        h_out: u32,
+        w_out: u32,
+        norm: Normalization,
+    ) -> Result<Self> {
+        check_len("preprocess output", dst.len, (3 * h_out * w_out) as usize)?;
+        check_source(rgb, h_src, w_src)?;
+        let pipeline = ctx.pipeline("preprocess", &source()?)?;
+        let params = ctx.uniform(
+            "preprocess params",
+            &Self::params(h_src, w_src, h_out, w_out, norm),
+        )?;
+        let bind_group = ctx.bind_group(
+            "preprocess",
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                rgb.buffer.as_entire_binding(),
+                dst.buffer.as_entire_binding(),
+            ],
+        )?;
+        Ok(Self {
+            pipeline,
+            bind_group,
+            params,
+            dispatch: Dispatch::new(h_out * w_out, 64),
+            h_out,
+            w_out,
+            norm,
+        })
+    }
+
+    fn params(h_src: u32, w_src: u32, h_out: u32, w_out: u32, n: Normalization) -> Params {
+        Params {
+            h_src,
+            w_src,
+            h_out,
+            w_out,
+            mean: [n.mean[0], n.mean[1], n.mean[2], 0.0],
+            stdev: [n.std[0], n.std[1], n.std[2], 1.0],
+        }
+    }
+
+    /// Points the step at a new image size in the same buffer (the buffer must hold it).
+    pub fn set_source_size(
+        &self,
+        ctx: &GpuContext,
+        rgb: &StorageBuffer,
+        h_src: u32,
+        w_src: u32,
+    ) -> Result<()> {
+        check_source(rgb, h_src, w_src)?;
+        let p = Self::params(h_src, w_src, self.h_out, self.w_out, self.norm);
+        ctx.queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        Ok(())
+    }
+
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        self.dispatch.encode(pass);
+    }
+}
+
+fn check_source(rgb: &StorageBuffer, h_src: u32, w_src: u32) -> Result<()> {
+    if h_src == 0 || w_src == 0 {
+        return Err(crate::Error::invalid(
+            "image",
+            format!("empty image {w_src}x{h_src}"),
+        ));
+    }
+    let words = (h_src as usize * w_src as usize * 3).div_ceil(4);
+    if rgb.len < words {
+        return Err(crate::Error::shape(
+            "preprocess image buffer",
+            format!("at least {words} words"),
+            rgb.len,
+        ));
+    }
+    Ok(())
+}
+
+/// Source taps and the weight of the second tap, as PyTorch's bilinear (align_corners=False).
+pub fn bilinear_taps(dst: u32, n_src: u32, n_dst: u32) -> (usize, usize, f32) {
+    let scale = n_src as f32 / n_dst as f32;
+    let s = ((dst as f32 + 0.5) * scale - 0.5).max(0.0);
+    let i0 = (s as u32).min(n_src - 1);
+    let i1 = (i0 + 1).min(n_src - 1);
+    (i0 as usize, i1 as usize, s - i0 as f32)
+}
+
+/// Bilinear resize of one plane (CPU), the definition shared by preprocess and finalize.
+pub fn resize_plane(src: &[f32], h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> Vec<f32> {
+    let mut out = Vec::with_capacity((h_out * w_out) as usize);
+    for y in 0..h_out {
+        let (y0, y1, ly) = bilinear_taps(y, h_src, h_out);
+        for x in 0..w_out {
+            let (x0, x1, lx) = bilinear_taps(x, w_src, w_out);
+            let v = |yy: usize, xx: usize| src[yy * w_src as usize + xx];
+            out.push(
+                (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
+                    + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1)),
+            );
+        }
+    }
+    out
+}
+
+/// The CPU definition: interleaved RGB bytes -> 3 normalized planes.
+pub fn reference(
+    rgb: &[u8],
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+    norm: Normalization,
+) -> Vec<f32> {
+    let mut out = Vec::with_capacity((3 * h_out * w_out) as usize);
+    for c in 0..3 {
+        let plane: Vec<f32> = rgb
+            .iter()
+            .skip(c)
+            .step_by(3)
+            .map(|&v| f32::from(v))
+            .collect();
+        out.extend(
+            resize_plane(&plane, h_src, w_src, h_out, w_out)
+                .into_iter()
+                .map(|v| (v / 255.0 - norm.mean[c]) / norm.std[c]),
+        );
+    }
+    out
+}

@@ -1,0 +1,9 @@
+//! bayesdepth: Bayesian single-view depth (MC dropout and deep ensembles) on the GPU through
+//! wgpu compute shaders. See README.md for use and ARCHITECTURE.md for the data flow.
+
+pub mod error;
+pub mod gpu;
+pub mod kernels;
+
+pub use error::{Error, Result};
+pub use gpu::GpuContext;

@@ -1,0 +1,14 @@
+//! The `bayesdepth` binary: parses the command line, runs the command, prints errors with
+//! their cause chain and exits non-zero on failure.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    match cli::run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

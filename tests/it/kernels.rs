@@ -1,0 +1,471 @@
+//! Every kernel against its CPU reference, on several shapes including sizes that are not
+//! multiples of the workgroup or the tile and odd channel counts.
+
+use bayesdepth::gpu::{GpuContext, StorageBuffer};
+use bayesdepth::kernels::conv2d::{
+    self, Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, Dropout, DropoutMode, Padding,
+};
+use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActivation};
+use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
+use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
+use bayesdepth::kernels::{finalize, maxpool, PassInfo};
+use bayesdepth::Error;
+
+use crate::common::{assert_close, gpu, Rng};
+
+/// f32 accumulation over up to c_in * k * k = 392 products of values in [-1, 1] against an
+/// f64 reference: the rounding error stays well below 1e-5 of the output scale.
+const CONV_TOL: f32 = 1e-5;
+/// exp/log in the activations are a few ulp off the CPU's: 1e-5 relative is ample.
+const HEAD_TOL: f32 = 1e-5;
+/// Bilinear weights computed in f32 on both sides in the same order: only FMA contraction
+/// can differ.
+const RESIZE_TOL: f32 = 1e-5;
+
+fn pass_info(ctx: &GpuContext, info: PassInfo) -> wgpu::Buffer {
+    
+    ctx.uniform("pass info", &info).unwrap()
+}
+
+fn run<F: FnOnce(&mut wgpu::ComputePass<'_>)>(ctx: &GpuContext, f: F) {
+    ctx.run("test", |enc| {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        f(&mut pass);
+    })
+    .unwrap();
+}
+
+struct ConvCase {
+    spec: Conv2dSpec,
+    seed: u64,
+}
+
+fn run_conv(ctx: &GpuContext, case: &ConvCase) {
+    let spec = case.spec;
+    let mut rng = Rng(case.seed);
+    let (h_a, w_a) = spec.a_size();
+    let a = rng.vec((spec.c_a * h_a * w_a) as usize, -1.0, 1.0);
+    let b = rng.vec((spec.c_b * spec.h_in * spec.w_in) as usize, -1.0, 1.0);
+    let w = rng.vec(
+        (spec.c_out * spec.c_in() * spec.k * spec.k) as usize,
+        -1.0,
+        1.0,
+    );
+    let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
+    let residual = rng.vec(spec.out_len(), -1.0, 1.0);
+    let info = PassInfo::new(3, 0xfeed_beef_0000_0042);
+
+    let a_buf = ctx.storage_from("a", &a).unwrap();
+    let b_buf = ctx.storage_from("b", &b).unwrap();
+    let r_buf = ctx.storage_from("residual", &residual).unwrap();
+    let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
+    let weights = Conv2dWeights::new(ctx, "w", &w, &bias, spec.c_out, spec.c_in(), spec.k).unwrap();
+    let pass_buf = pass_info(ctx, info);
+    let conv = Conv2d::new(
+        ctx,
+        "conv",
+        spec,
+        &weights,
+        Conv2dIo {
+            a: &a_buf,
+            b: (spec.c_b > 0).then_some(&b_buf),
+            residual: spec.residual.then_some(&r_buf),
+            dst: &dst,
+            pass_info: &pass_buf,
+        },
+    )
+    .unwrap();
+    run(ctx, |p| conv.encode(p));
+    let got = ctx.read_f32(&dst).unwrap();
+    let want = conv2d::reference(&spec, &a, &b, &w, &bias, &residual, info).unwrap();
+    assert_close(&format!("conv2d {spec:?}"), &got, &want, CONV_TOL);
+    if spec.dropout.is_some() {
+        // The same elements are dropped: exact zeros coincide wherever the value was not ~0.
+        for (i, (g, r)) in got.iter().zip(&want).enumerate() {
+            assert_eq!(
+                *g == 0.0,
+                *r == 0.0,
+                "dropout decision differs at element {i}: {g} vs {r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn conv2d_matches_reference() {
+    let Some(ctx) = gpu() else { return };
+    let element = |site| {
+        Some(Dropout {
+            site,
+            p: 0.3,
+            mode: DropoutMode::Element,
+        })
+    };
+    let cases = [
+        // The stem: 7x7 stride 2, zero padding, relu, dropout (site 0).
+        Conv2dSpec {
+            act: Activation::Relu,
+            dropout: element(0),
+            ..Conv2dSpec::plain(7, 2, 3, 3, 8, 34, 46)
+        },
+        // A BasicBlock conv2: residual add then relu, odd channel counts, width 13.
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            ..Conv2dSpec::plain(3, 1, 1, 5, 7, 9, 13)
+        },
+        // A downsampling conv and its 1x1 shortcut.
+        Conv2dSpec::plain(3, 2, 1, 6, 9, 17, 23),
+        Conv2dSpec::plain(1, 2, 0, 6, 9, 17, 23),
+        // A decoder upconv: reflection, elu, channel dropout.
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            dropout: Some(Dropout {
+                site: 17,
+                p: 0.5,
+                mode: DropoutMode::Channel,
+            }),
+            ..Conv2dSpec::plain(3, 1, 1, 11, 6, 6, 10)
+        },
+        // A decoder iconv: upsampled input concatenated with a skip, element dropout.
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            upsample: true,
+            c_b: 5,
+            dropout: element(18),
+            ..Conv2dSpec::plain(3, 1, 1, 3, 13, 12, 34)
+        },
+        // A tile wider than the row (w_out = 3).
+        Conv2dSpec::plain(3, 1, 1, 4, 4, 5, 3),
+    ];
+    for (i, spec) in cases.into_iter().enumerate() {
+        run_conv(
+            &ctx,
+            &ConvCase {
+                spec,
+                seed: 100 + i as u64,
+            },
+        );
+    }
+}
+
+#[test]
+fn maxpool_matches_reference() {
+    let Some(ctx) = gpu() else { return };
+    for (c, h, w) in [(3, 8, 8), (5, 17, 11), (1, 2, 3)] {
+        let src = Rng(c as u64).vec((c * h * w) as usize, -5.0, 5.0);
+        let src_buf = ctx.storage_from("src", &src).unwrap();
+        let n_out = (c * maxpool::out_size(h) * maxpool::out_size(w)) as usize;
+        let dst = ctx.storage_zeroed("dst", n_out).unwrap();
+        let pool = maxpool::MaxPool::new(&ctx, &src_buf, &dst, c, h, w).unwrap();
+        run(&ctx, |p| pool.encode(p));
+        // Max selects one of its inputs: exact.
+        assert_eq!(
+            ctx.read_f32(&dst).unwrap(),
+            maxpool::reference(&src, c, h, w),
+            "{c}x{h}x{w}"
+        );
+    }
+}
+
+#[test]
+fn preprocess_matches_reference() {
+    let Some(ctx) = gpu() else { return };
+    let norm = Normalization {
+        mean: [0.45, 0.4, 0.5],
+        std: [0.225, 0.25, 0.2],
+    };
+    // Down, up, identity and odd sizes whose byte count is not a multiple of 4.
+    for (hs, ws, ho, wo) in [
+        (37, 53, 32, 64),
+        (10, 7, 64, 32),
+        (32, 32, 32, 32),
+        (5, 3, 7, 9),
+    ] {
+        let mut rng = Rng(u64::from(hs * ws));
+        let rgb: Vec<u8> = (0..hs * ws * 3)
+            .map(|_| (rng.next_u64() & 0xff) as u8)
+            .collect();
+        let rgb_buf = ctx
+            .storage_from("rgb", &preprocess::pack_rgb(&rgb))
+            .unwrap();
+        let dst = ctx.storage_zeroed("dst", (3 * ho * wo) as usize).unwrap();
+        let step = Preprocess::new(&ctx, &rgb_buf, hs, ws, &dst, ho, wo, norm).unwrap();
+        run(&ctx, |p| step.encode(p));
+        let want = preprocess::reference(&rgb, hs, ws, ho, wo, norm);
+        assert_close(
+            &format!("preprocess {hs}x{ws}->{ho}x{wo}"),
+            &ctx.read_f32(&dst).unwrap(),
+            &want,
+            RESIZE_TOL,
+        );
+    }
+}
+
+#[test]
+fn head_matches_reference_over_passes() {
+    let Some(ctx) = gpu() else { return };
+    let cases = [
+        (
+            4,
+            8,
+            8,
+            DepthActivation::Softplus,
+            ScaleActivation::Exp,
+            2.0,
+        ),
+        (
+            5,
+            7,
+            13,
+            DepthActivation::SigmoidRange { lo: 0.1, hi: 10.0 },
+            ScaleActivation::Softplus,
+            1.0,
+        ),
+        (3, 3, 67, DepthActivation::Exp, ScaleActivation::Exp, 2.0),
+        (
+            2,
+            4,
+            4,
+            DepthActivation::Identity,
+            ScaleActivation::Exp,
+            2.0,
+        ),
+    ];
+    for (i, (c_in, h, w, depth, scale, aleatoric_c)) in cases.into_iter().enumerate() {
+        let spec = HeadSpec {
+            c_in,
+            h,
+            w,
+            depth,
+            scale,
+            aleatoric_c,
+        };
+        let mut rng = Rng(7 + i as u64);
+        let oihw = rng.vec((2 * c_in * 9) as usize, -0.3, 0.3);
+        let bias = [0.2, -0.4];
+        let plane = (h * w) as usize;
+        let src_buf = ctx.storage_zeroed("src", c_in as usize * plane).unwrap();
+        let w_buf = ctx.storage_from("w", &head::repack(&oihw, c_in)).unwrap();
+        let acc_buf = ctx.storage_zeroed("acc", 3 * plane).unwrap();
+        let pass_buf = pass_info(&ctx, PassInfo::new(0, 1));
+        let head_k = Head::new(&ctx, spec, &src_buf, &w_buf, bias, &acc_buf, &pass_buf).unwrap();
+        let mut acc = Accumulators::new(plane);
+        for m in 0..5 {
+            let src = rng.vec(c_in as usize * plane, -1.0, 1.0);
+            ctx.queue
+                .write_buffer(&src_buf.buffer, 0, bytemuck::cast_slice(&src));
+            ctx.queue
+                .write_buffer(&pass_buf, 0, bytemuck::bytes_of(&PassInfo::new(m, 1)));
+            run(&ctx, |p| head_k.encode(p));
+            head::reference(&spec, &src, &oihw, bias, &mut acc);
+        }
+        let got = ctx.read_f32(&acc_buf).unwrap();
+        let what = format!("head {spec:?}");
+        assert_close(&format!("{what} mean"), &got[..plane], &acc.mean, HEAD_TOL);
+        assert_close(
+            &format!("{what} m2"),
+            &got[plane..2 * plane],
+            &acc.m2,
+            HEAD_TOL,
+        );
+        assert_close(
+            &format!("{what} aleatoric"),
+            &got[2 * plane..],
+            &acc.alea_mean,
+            HEAD_TOL,
+        );
+    }
+}
+
+/// 64 passes of data with mean 10 and standard deviation 0.01: the catastrophic case for a
+/// naive sum of squares in f32. Welford's variance matches an f64 two-pass one to 1e-3.
+#[test]
+fn welford_matches_f64_two_pass_on_ill_conditioned_data() {
+    let Some(ctx) = gpu() else { return };
+    let (n, passes) = (1000usize, 64u32);
+    let mut rng = Rng(2024);
+    let samples: Vec<Vec<f32>> = (0..passes)
+        .map(|_| {
+            (0..n)
+                .map(|_| (10.0 + 0.01 * rng.normal()) as f32)
+                .collect()
+        })
+        .collect();
+    let samples_buf = ctx.storage_zeroed("samples", 2 * n).unwrap();
+    let acc_buf = ctx.storage_zeroed("acc", 3 * n).unwrap();
+    let pass_buf = pass_info(&ctx, PassInfo::new(0, 0));
+    let update = WelfordUpdate::new(&ctx, &samples_buf, &acc_buf, &pass_buf, n as u32).unwrap();
+    for (m, d) in samples.iter().enumerate() {
+        let v: Vec<f32> = d.iter().map(|x| 0.5 * x).collect();
+        ctx.queue.write_buffer(
+            &samples_buf.buffer,
+            0,
+            bytemuck::cast_slice(&[d.as_slice(), v.as_slice()].concat()),
+        );
+        ctx.queue.write_buffer(
+            &pass_buf,
+            0,
+            bytemuck::bytes_of(&PassInfo::new(m as u32, 0)),
+        );
+        run(&ctx, |p| update.encode(p));
+    }
+    let acc = ctx.read_f32(&acc_buf).unwrap();
+    let mut worst = 0.0f64;
+    for i in 0..n {
+        let xs: Vec<f64> = samples.iter().map(|s| f64::from(s[i])).collect();
+        let mean = xs.iter().sum::<f64>() / f64::from(passes);
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / f64::from(passes);
+        let got_var = f64::from(acc[n + i]) / f64::from(passes);
+        worst = worst.max((got_var - var).abs() / var);
+        assert!(
+            (f64::from(acc[i]) - mean).abs() < 1e-5 * mean,
+            "mean at {i}"
+        );
+        assert!(
+            (f64::from(acc[2 * n + i]) - 0.5 * mean).abs() < 1e-5 * mean,
+            "aleatoric mean at {i}"
+        );
+    }
+    assert!(worst < 1e-3, "worst relative variance error {worst}");
+}
+
+#[test]
+fn finalize_matches_reference() {
+    let Some(ctx) = gpu() else { return };
+    for (hs, ws, ho, wo) in [(8, 12, 8, 12), (8, 12, 30, 41), (16, 16, 5, 7)] {
+        let plane = (hs * ws) as usize;
+        let mut rng = Rng(u64::from(ho * wo));
+        let mut acc = Accumulators::new(plane);
+        for _ in 0..6 {
+            let d = rng.vec(plane, 1.0, 5.0);
+            let v = rng.vec(plane, 0.0, 0.1);
+            acc.update(&d, &v);
+        }
+        let acc_buf = ctx
+            .storage_from(
+                "acc",
+                &[acc.mean.as_slice(), &acc.m2, &acc.alea_mean].concat(),
+            )
+            .unwrap();
+        let dst = ctx.storage_zeroed("dst", (4 * ho * wo) as usize).unwrap();
+        let fin = finalize::Finalize::new(&ctx, &acc_buf, hs, ws, &dst, ho, wo, acc.count).unwrap();
+        run(&ctx, |p| fin.encode(p));
+        let want = finalize::reference(&acc, hs, ws, ho, wo);
+        assert_close(
+            &format!("finalize {hs}x{ws}->{ho}x{wo}"),
+            &ctx.read_f32(&dst).unwrap(),
+            &want,
+            RESIZE_TOL,
+        );
+    }
+}
+
+#[test]
+fn mismatched_shapes_are_errors() {
+    let Some(ctx) = gpu() else { return };
+    let spec = Conv2dSpec::plain(3, 1, 1, 4, 8, 8, 8);
+    let weights = Conv2dWeights::new(&ctx, "w", &vec![0.0; 8 * 4 * 9], &[0.0; 8], 8, 4, 3).unwrap();
+    let wrong_input = ctx.storage_zeroed("a", 4 * 8 * 7).unwrap();
+    let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
+    let pass_buf = pass_info(&ctx, PassInfo::default());
+    let io = |a| Conv2dIo {
+        a,
+        b: None,
+        residual: None,
+        dst: &dst,
+        pass_info: &pass_buf,
+    };
+    let err = Conv2d::new(&ctx, "conv", spec, &weights, io(&wrong_input))
+        .err()
+        .expect("must fail");
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+    assert!(
+        err.to_string().contains("expected 256 elements, got 224"),
+        "{err}"
+    );
+
+    let right_input = ctx.storage_zeroed("a", 4 * 8 * 8).unwrap();
+    let other = Conv2dSpec { c_out: 9, ..spec };
+    let err = Conv2d::new(&ctx, "conv", other, &weights, io(&right_input))
+        .err()
+        .expect("must fail");
+    assert!(
+        err.to_string().contains("expected 9x4x3x3, got 8x4x3x3"),
+        "{err}"
+    );
+
+    let err = Conv2dWeights::new(&ctx, "w", &[0.0; 10], &[0.0; 8], 8, 4, 3)
+        .err()
+        .expect("must fail");
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+
+    let bad_p = Conv2dSpec {
+        dropout: Some(Dropout {
+            site: 0,
+            p: 1.0,
+            mode: DropoutMode::Element,
+        }),
+        ..spec
+    };
+    assert!(bad_p.validate().is_err());
+    let bad_k = Conv2dSpec { k: 5, ..spec };
+    assert!(bad_k
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("kernel size"));
+}
+
+#[test]
+fn tensors_beyond_the_binding_limit_are_errors() {
+    let Some(ctx) = gpu() else { return };
+    let limit = ctx.limits().max_storage_buffer_binding_size;
+    let too_many = (limit / 4 + 1) as usize;
+    let err = ctx
+        .storage_zeroed("huge activation", too_many)
+        .expect_err("must fail");
+    match err {
+        Error::TooLarge {
+            len_bytes,
+            limit_bytes,
+            ..
+        } => {
+            assert!(len_bytes > limit_bytes);
+        }
+        other => panic!("expected TooLarge, got {other}"),
+    }
+}
+
+#[test]
+fn wgpu_validation_errors_become_errors() {
+    let Some(ctx) = gpu() else { return };
+    // A uniform-only buffer bound where the kernel wants storage: wgpu rejects the bind group.
+    let pipeline = ctx
+        .pipeline("maxpool", include_str!("../../shaders/maxpool.wgsl"))
+        .unwrap();
+    let uniform = ctx.uniform("u", &[0u32; 8]).unwrap();
+    let storage: StorageBuffer = ctx.storage_zeroed("s", 16).unwrap();
+    let err = ctx
+        .bind_group(
+            "bad",
+            &pipeline,
+            &[
+                uniform.as_entire_binding(),
+                uniform.as_entire_binding(),
+                storage.buffer.as_entire_binding(),
+            ],
+        )
+        .expect_err("must fail");
+    assert!(matches!(err, Error::Gpu { .. }), "{err}");
+    // A broken shader is an error too.
+    let err = ctx
+        .pipeline(
+            "broken",
+            "@compute @workgroup_size(1) fn main() { let x: u32 = 1.5; }",
+        )
+        .expect_err("must fail");
+    assert!(matches!(err, Error::Gpu { .. }), "{err}");
+}

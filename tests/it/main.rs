@@ -1,0 +1,8 @@
+//! Integration tests, one binary with a module per area. GPU tests run on whatever adapter
+//! `GpuContext::new` finds (lavapipe in CI). Without one they say so loudly and return; with
+//! `BAYESDEPTH_REQUIRE_GPU=1` (set by .ci/run) they fail instead.
+
+mod common;
+mod kernels;
+mod philox;
+mod shaders;

@@ -1,0 +1,132 @@
+//! The GPU Philox generator and the dropout masks drawn from it (DESIGN section 4).
+
+use bayesdepth::kernels::philox::{self, dropout_mask_gpu, philox_fill_gpu, MaskDispatch};
+
+use crate::common::gpu;
+
+const KAT: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
+    (
+        [0; 4],
+        [0; 2],
+        [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8],
+    ),
+    (
+        [0xffffffff; 4],
+        [0xffffffff; 2],
+        [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd],
+    ),
+    (
+        [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
+        [0xa4093822, 0x299f31d0],
+        [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1],
+    ),
+];
+
+#[test]
+fn gpu_philox_reproduces_random123_known_answers() {
+    let Some(ctx) = gpu() else { return };
+    for (ctr, key, want) in KAT {
+        let got = philox_fill_gpu(&ctx, &[ctr], key).unwrap();
+        assert_eq!(got[0], want, "ctr {ctr:08x?} key {key:08x?}");
+    }
+}
+
+#[test]
+fn gpu_philox_matches_cpu_on_many_counters() {
+    let Some(ctx) = gpu() else { return };
+    let key = [0x1234_5678, 0x9abc_def0];
+    let counters: Vec<[u32; 4]> = (0..5000u32)
+        .map(|i| [i.wrapping_mul(2_654_435_761), i, i ^ 0xdead_beef, i >> 3])
+        .collect();
+    let got = philox_fill_gpu(&ctx, &counters, key).unwrap();
+    for (c, g) in counters.iter().zip(&got) {
+        assert_eq!(*g, philox::philox4x32_10(*c, key), "counter {c:08x?}");
+    }
+}
+
+const N: usize = 1_000_000;
+const SEED: u64 = 0x0123_4567_89ab_cdef;
+const DEFAULT_SHAPE: MaskDispatch = MaskDispatch {
+    workgroup: 64,
+    per_invocation: 1,
+};
+
+#[test]
+fn keep_rates_lie_within_five_sigma() {
+    let Some(ctx) = gpu() else { return };
+    for p in [0.3f32, 0.5] {
+        let keep = dropout_mask_gpu(&ctx, N, SEED, 4, 2, p, DEFAULT_SHAPE).unwrap();
+        let kept: u64 = keep.iter().map(|&k| u64::from(k)).sum();
+        let q = 1.0 - f64::from(p);
+        let mean = N as f64 * q;
+        let sigma = (N as f64 * q * (1.0 - q)).sqrt();
+        assert!(
+            (kept as f64 - mean).abs() < 5.0 * sigma,
+            "p = {p}: kept {kept} of {N}, expected {mean} +- 5 x {sigma}"
+        );
+    }
+}
+
+fn correlation(a: &[u32], b: &[u32]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (
+        a.iter().map(|&v| f64::from(v)).sum::<f64>() / n,
+        b.iter().map(|&v| f64::from(v)).sum::<f64>() / n,
+    );
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.iter().zip(b) {
+        let (dx, dy) = (f64::from(x) - ma, f64::from(y) - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+#[test]
+fn masks_of_different_passes_and_sites_are_uncorrelated() {
+    let Some(ctx) = gpu() else { return };
+    let base = dropout_mask_gpu(&ctx, N, SEED, 5, 0, 0.5, DEFAULT_SHAPE).unwrap();
+    let next_pass = dropout_mask_gpu(&ctx, N, SEED, 5, 1, 0.5, DEFAULT_SHAPE).unwrap();
+    let next_site = dropout_mask_gpu(&ctx, N, SEED, 6, 0, 0.5, DEFAULT_SHAPE).unwrap();
+    let other_seed = dropout_mask_gpu(&ctx, N, SEED + 1, 5, 0, 0.5, DEFAULT_SHAPE).unwrap();
+    for (name, other) in [
+        ("pass", &next_pass),
+        ("site", &next_site),
+        ("seed", &other_seed),
+    ] {
+        let r = correlation(&base, other);
+        assert!(r.abs() < 0.01, "masks differing in {name}: r = {r}");
+    }
+    // And neighbouring elements within one mask (lag-1 autocorrelation).
+    let r = correlation(&base[..N - 1], &base[1..]);
+    assert!(r.abs() < 0.01, "lag-1 autocorrelation r = {r}");
+}
+
+#[test]
+fn same_seed_gives_identical_masks_whatever_the_dispatch_shape() {
+    let Some(ctx) = gpu() else { return };
+    let n = 100_003; // not a multiple of any workgroup size used
+    let reference: Vec<u32> = (0..n as u32)
+        .map(|e| {
+            u32::from(philox::keep(
+                SEED,
+                9,
+                7,
+                e,
+                philox::drop_threshold(0.3).unwrap(),
+            ))
+        })
+        .collect();
+    for (workgroup, per_invocation) in [(64, 1), (8, 7), (256, 3)] {
+        let shape = MaskDispatch {
+            workgroup,
+            per_invocation,
+        };
+        let got = dropout_mask_gpu(&ctx, n, SEED, 9, 7, 0.3, shape).unwrap();
+        assert!(
+            got == reference,
+            "mask differs from the CPU one with {shape:?}"
+        );
+    }
+}
