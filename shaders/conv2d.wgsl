@@ -21,7 +21,9 @@
 // Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(co4_count / WG)). Lanes past
 // co4_count compute a clamped channel group and store nothing (no early return, so the
 // loads stay uniform).
-// Dropout (DROPOUT 1 element, 2 channel) follows DESIGN section 4: element index = flat NCHW
+// Residual, activation and dropout are runtime parameters (uniform branches in the epilogue),
+// so layers that differ only in them share a pipeline. Dropout (1 element, 2 channel) follows
+// DESIGN section 4: element index = flat NCHW
 // index of the output (channel mode: co), counter (element, site, pass, 0).
 
 {{ philox }}
@@ -33,9 +35,6 @@ const TILE: u32 = {{ tile }};
 const ROW: u32 = {{ row }};
 const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
-const ACT: u32 = {{ act }};
-const RESIDUAL: u32 = {{ residual }};
-const DROPOUT: u32 = {{ dropout }};
 const WG: u32 = {{ workgroup }};
 
 struct Params {
@@ -50,11 +49,17 @@ struct Params {
     h_out: u32,
     w_out: u32,
     tiles_x: u32,
-    _pad0: u32,
-    _pad1: u32,
+    // 0 none, 1 relu, 2 elu
+    act: u32,
+    // 0 none, 1 element, 2 channel
+    dropout: u32,
+    residual: u32,
     site: u32,
     threshold: u32,
     scale: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 struct PassInfo {
@@ -147,30 +152,47 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     if (lane_co4 >= params.co4_count) {
         return;
     }
+    // Plain stores, unrolled (the accumulators must stay in registers) ...
     //@unroll p < tile
     //@unroll i < 4
     store(co4 * 4u + i, oy, ox0 + p, acc[p][i]);
     //@end
     //@end
+    // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code
+    // instead of 4 x TILE keeps the pipeline quick to compile.
+    if (params.residual == 0u && params.act == 0u && params.dropout == 0u) {
+        return;
+    }
+    for (var p = 0u; p < TILE; p = p + 1u) {
+        for (var i = 0u; i < 4u; i = i + 1u) {
+            epilogue(co4 * 4u + i, oy, ox0 + p);
+        }
+    }
 }
 
-// The fused epilogue of one output element: residual, activation, dropout, store.
-fn store(co: u32, oy: u32, ox: u32, acc: f32) {
+fn store(co: u32, oy: u32, ox: u32, v: f32) {
+    if (ox < params.w_out && co < params.c_out) {
+        dst[co * params.h_out * params.w_out + oy * params.w_out + ox] = v;
+    }
+}
+
+// Residual, activation and dropout of one output element, in place.
+fn epilogue(co: u32, oy: u32, ox: u32) {
     if (ox >= params.w_out || co >= params.c_out) {
         return;
     }
     let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
-    var v = acc;
-    if (RESIDUAL == 1u) {
+    var v = dst[e];
+    if (params.residual == 1u) {
         v = v + residual[e];
     }
-    if (ACT == 1u) {
+    if (params.act == 1u) {
         v = max(v, 0.0);
-    } else if (ACT == 2u) {
+    } else if (params.act == 2u) {
         v = select(exp(v) - 1.0, v, v > 0.0);
     }
-    if (DROPOUT != 0u) {
-        let element = select(e, co, DROPOUT == 2u);
+    if (params.dropout != 0u) {
+        let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
         if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {
             v = v * params.scale;

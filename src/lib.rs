@@ -7,3 +7,11 @@ pub mod kernels;
 
 pub use error::{Error, Result};
 pub use gpu::GpuContext;
+pub mod bayes;
+pub mod graph;
+pub mod io;
+pub mod model;
+
+pub use bayes::{Prediction, Predictor, PredictorConfig, RunOptions};
+pub use io::RgbImage;
+pub use model::Model;

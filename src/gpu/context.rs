@@ -1,6 +1,7 @@
 //! [`GpuContext`]: a wgpu device and queue, created by bayesdepth or borrowed from a host.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use wgpu::util::DeviceExt;
@@ -22,6 +23,7 @@ pub struct GpuContext {
     limits: wgpu::Limits,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
+    uniform_bytes: AtomicU64,
 }
 
 /// A storage buffer with the number of f32 elements it was created for.
@@ -99,6 +101,7 @@ impl GpuContext {
             limits,
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
+            uniform_bytes: AtomicU64::new(0),
         }
     }
 
@@ -215,8 +218,16 @@ impl GpuContext {
         Ok(self.dummy.get_or_init(|| d))
     }
 
+    /// Bytes of all uniform buffers created through [`GpuContext::uniform`] so far (memory
+    /// accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes.load(Ordering::Relaxed)
+    }
+
     /// A uniform buffer holding `value`, writable later with `queue.write_buffer`.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> Result<wgpu::Buffer> {
+        self.uniform_bytes
+            .fetch_add(std::mem::size_of::<T>() as u64, Ordering::Relaxed);
         self.scoped(&format!("creating `{label}`"), || {
             Ok(self
                 .device
@@ -286,6 +297,11 @@ impl GpuContext {
     pub fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// Number of distinct pipelines created so far.
+    pub fn pipeline_count(&self) -> usize {
+        self.pipelines.lock().map_or(0, |c| c.len())
     }
 
     /// Creates (or fetches from the cache) the compute pipeline for a composed shader source.

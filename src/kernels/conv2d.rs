@@ -190,23 +190,6 @@ impl Conv2dSpec {
                 ("row", u((tile - 1) * self.stride + self.k)),
                 ("upsample", flag(self.upsample)),
                 ("reflect", flag(self.padding == Padding::Reflect)),
-                (
-                    "act",
-                    u(match self.act {
-                        Activation::None => 0,
-                        Activation::Relu => 1,
-                        Activation::Elu => 2,
-                    }),
-                ),
-                ("residual", flag(self.residual)),
-                (
-                    "dropout",
-                    u(match self.dropout.map(|d| d.mode) {
-                        None => 0,
-                        Some(DropoutMode::Element) => 1,
-                        Some(DropoutMode::Channel) => 2,
-                    }),
-                ),
                 ("workgroup", u(self.workgroup())),
             ],
         )
@@ -295,10 +278,13 @@ struct Params {
     h_out: u32,
     w_out: u32,
     tiles_x: u32,
-    _pad: [u32; 2],
+    act: u32,
+    dropout: u32,
+    residual: u32,
     site: u32,
     threshold: u32,
     scale: f32,
+    _pad: [u32; 3],
 }
 
 /// One conv layer, bound to its buffers, ready to encode.
@@ -389,10 +375,21 @@ impl Conv2d {
             h_out,
             w_out,
             tiles_x,
-            _pad: [0; 2],
+            act: match spec.act {
+                Activation::None => 0,
+                Activation::Relu => 1,
+                Activation::Elu => 2,
+            },
+            dropout: match spec.dropout.map(|d| d.mode) {
+                None => 0,
+                Some(DropoutMode::Element) => 1,
+                Some(DropoutMode::Channel) => 2,
+            },
+            residual: u32::from(spec.residual),
             site,
             threshold,
             scale,
+            _pad: [0; 3],
         };
         let pipeline = ctx.pipeline("conv2d", &spec.source()?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;

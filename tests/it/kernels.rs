@@ -23,7 +23,6 @@ const HEAD_TOL: f32 = 1e-5;
 const RESIZE_TOL: f32 = 1e-5;
 
 fn pass_info(ctx: &GpuContext, info: PassInfo) -> wgpu::Buffer {
-    
     ctx.uniform("pass info", &info).unwrap()
 }
 

@@ -4,5 +4,6 @@
 
 mod common;
 mod kernels;
+mod network;
 mod philox;
 mod shaders;

@@ -1,0 +1,8 @@
+//! MC dropout and deep-ensemble sampling on the GPU: the [`Predictor`] records all M passes
+//! into one submission (the deterministic prefix once, the stochastic suffix M times; every
+//! member in full for an ensemble), folds each pass into per-pixel Welford accumulators in
+//! place, and finalizes the predictive distribution at the image's size.
+
+mod predictor;
+
+pub use predictor::{MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions};

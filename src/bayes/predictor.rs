@@ -1,0 +1,452 @@
+//! [`Predictor`]: one model (MC dropout) or several (a deep ensemble) bound to a device.
+
+use std::sync::Arc;
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::graph::{MemberNet, Plan, Workspace};
+use crate::io::RgbImage;
+use crate::kernels::finalize::Finalize;
+use crate::kernels::head::HeadSpec;
+use crate::kernels::preprocess::{pack_rgb, Normalization, Preprocess};
+use crate::kernels::{PassInfo, PASS_INFO_BYTES};
+use crate::model::{DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
+use crate::{Error, Result};
+
+/// Passes whose [`PassInfo`] one submission carries; a prediction of more passes is split into
+/// several submissions. Fixed, so that memory does not grow with M.
+pub const PASSES_PER_SUBMISSION: u32 = 256;
+
+/// Settings fixed when a predictor is built (they decide which kernels exist).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PredictorConfig {
+    /// v = c b^2 is the aleatoric variance of one pass: 2 (default) is the Laplace variance,
+    /// 1 reproduces the paper's formula literally.
+    pub aleatoric_c: f32,
+    /// Replaces the file's dropout probability.
+    pub dropout_p: Option<f32>,
+    /// Replaces the file's dropout sites (empty: dropout off, every pass is the same).
+    pub dropout_sites: Option<Vec<u32>>,
+}
+
+impl Default for PredictorConfig {
+    fn default() -> Self {
+        Self {
+            aleatoric_c: 2.0,
+            dropout_p: None,
+            dropout_sites: None,
+        }
+    }
+}
+
+/// Settings of one prediction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RunOptions {
+    /// MC dropout: the number of passes M. Ensemble: passes per member (usually 1).
+    pub passes: u32,
+    /// Seed of the dropout masks.
+    pub seed: u64,
+    /// Pass index of the first pass (the RNG counter); passes use first_pass..first_pass + M.
+    pub first_pass: u32,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            passes: 8,
+            seed: 0,
+            first_pass: 0,
+        }
+    }
+}
+
+/// The predictive distribution at the image's size, read back to the CPU. Row-major planes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prediction {
+    pub width: u32,
+    pub height: u32,
+    /// Number of samples folded in (M, or members x passes).
+    pub samples: u32,
+    /// Predictive mean depth, metres.
+    pub depth: Vec<f32>,
+    /// Epistemic variance (population variance of the per-pass depths), m^2.
+    pub epistemic: Vec<f32>,
+    /// Aleatoric variance (mean of c b^2), m^2.
+    pub aleatoric: Vec<f32>,
+    /// epistemic + aleatoric, m^2.
+    pub total: Vec<f32>,
+}
+
+/// GPU memory held by a predictor, in bytes, by class.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct MemoryReport {
+    /// Weights of every member, as repacked for the kernels.
+    pub weights: u64,
+    /// Activation slots after reuse.
+    pub activations: u64,
+    /// The per-pixel accumulators (3 floats per pixel at the model's size).
+    pub accumulators: u64,
+    /// Image upload, output planes, readback staging and the pass table.
+    pub staging: u64,
+    /// Kernel parameter uniforms and the per-pass uniform.
+    pub uniforms: u64,
+}
+
+impl MemoryReport {
+    pub fn total(&self) -> u64 {
+        self.weights + self.activations + self.accumulators + self.staging + self.uniforms
+    }
+}
+
+struct ImageIo {
+    width: u32,
+    height: u32,
+    rgb: StorageBuffer,
+    out: StorageBuffer,
+    readback: wgpu::Buffer,
+    preprocess: Preprocess,
+    finalize: Finalize,
+    bytes: u64,
+    uniform_bytes: u64,
+}
+
+/// MC dropout over one model, or a deep ensemble over several, on one device.
+pub struct Predictor {
+    ctx: Arc<GpuContext>,
+    ws: Workspace,
+    members: Vec<MemberNet>,
+    meta: ModelMeta,
+    widths: Widths,
+    dropout: DropoutSettings,
+    table: wgpu::Buffer,
+    io: Option<ImageIo>,
+    uniform_bytes: u64,
+}
+
+impl Predictor {
+    /// Builds a predictor: one model is MC dropout (a file with several members, or several
+    /// models, is a deep ensemble). Uploads the weights and creates every pipeline and bind
+    /// group.
+    pub fn new(ctx: Arc<GpuContext>, models: &[Model], config: PredictorConfig) -> Result<Self> {
+        let first = models
+            .first()
+            .ok_or_else(|| Error::invalid("ensemble", "expected at least one model, got none"))?;
+        for m in &models[1..] {
+            if m.widths != first.widths
+                || (m.meta.height, m.meta.width) != (first.meta.height, first.meta.width)
+            {
+                return Err(Error::invalid(
+                    "ensemble",
+                    format!(
+                        "members must share an architecture: `{}` has widths {:?} at {}x{}, `{}` has {:?} at {}x{}",
+                        first.path.display(), first.widths, first.meta.height, first.meta.width,
+                        m.path.display(), m.widths, m.meta.height, m.meta.width
+                    ),
+                ));
+            }
+        }
+        let mut dropout = first.meta.dropout.clone();
+        if let Some(p) = config.dropout_p {
+            if !(0.0..1.0).contains(&p) {
+                return Err(Error::invalid(
+                    "dropout probability",
+                    format!("expected 0 <= p < 1, got {p}"),
+                ));
+            }
+            dropout.p = p;
+        }
+        if let Some(sites) = &config.dropout_sites {
+            if let Some(bad) = sites.iter().find(|&&s| s >= SITE_COUNT) {
+                return Err(Error::invalid(
+                    "dropout sites",
+                    format!("expected ids in 0..{SITE_COUNT}, got {bad}"),
+                ));
+            }
+            dropout.sites = sites.iter().copied().collect();
+            dropout.variant = "custom".into();
+        }
+        if !(config.aleatoric_c.is_finite() && config.aleatoric_c > 0.0) {
+            return Err(Error::invalid(
+                "aleatoric factor c",
+                format!("expected a positive number, got {}", config.aleatoric_c),
+            ));
+        }
+        let weights: Vec<_> = models.iter().flat_map(|m| m.members.iter()).collect();
+        let ensemble = weights.len() > 1;
+        let meta = first.meta.clone();
+        let plan = Plan::new(&first.widths, meta.height, meta.width, &dropout, ensemble)?;
+        let uniforms_before = ctx.uniform_bytes();
+        let ws = Workspace::new(&ctx, plan)?;
+        let head = HeadSpec {
+            c_in: first.widths.dec[0],
+            h: meta.height,
+            w: meta.width,
+            depth: meta.depth,
+            scale: meta.scale,
+            aleatoric_c: config.aleatoric_c,
+        };
+        let members = weights
+            .iter()
+            .map(|w| MemberNet::new(&ctx, &ws, w, head))
+            .collect::<Result<Vec<_>>>()?;
+        let table = ctx.scoped("creating `pass table`", || {
+            Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("pass table"),
+                size: u64::from(PASSES_PER_SUBMISSION) * PASS_INFO_BYTES,
+                usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
+        let uniform_bytes = ctx.uniform_bytes() - uniforms_before + PASS_INFO_BYTES;
+        Ok(Self {
+            ctx,
+            ws,
+            members,
+            meta,
+            widths: first.widths,
+            dropout,
+            table,
+            io: None,
+            uniform_bytes,
+        })
+    }
+
+    /// The device this predictor runs on.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// The plan of one pass (ops, tensors, buffer reuse).
+    pub fn plan(&self) -> &Plan {
+        &self.ws.plan
+    }
+
+    /// The metadata of the (first) model.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    pub fn widths(&self) -> Widths {
+        self.widths
+    }
+
+    /// The dropout in effect (the file's, with the config's overrides).
+    pub fn dropout(&self) -> &DropoutSettings {
+        &self.dropout
+    }
+
+    /// Number of ensemble members (1 for MC dropout).
+    pub fn member_count(&self) -> usize {
+        self.members.len()
+    }
+
+    /// GPU memory held now, by class.
+    pub fn memory(&self) -> MemoryReport {
+        let (io_bytes, io_uniforms) = self
+            .io
+            .as_ref()
+            .map_or((0, 0), |io| (io.bytes, io.uniform_bytes));
+        MemoryReport {
+            weights: self.members.iter().map(|m| m.weight_bytes).sum(),
+            activations: self.ws.activation_bytes(),
+            accumulators: self.ws.accumulator_bytes(),
+            staging: io_bytes + u64::from(PASSES_PER_SUBMISSION) * PASS_INFO_BYTES,
+            uniforms: self.uniform_bytes + io_uniforms,
+        }
+    }
+
+    fn prepare_io(&mut self, image: &RgbImage) -> Result<()> {
+        let (w, h) = (image.width, image.height);
+        if let Some(io) = &self.io {
+            if (io.width, io.height) == (w, h) {
+                return Ok(());
+            }
+        }
+        self.io = None;
+        let ctx = &self.ctx;
+        let n_out = 4 * w as usize * h as usize;
+        let out_bytes = n_out as u64 * 4;
+        ctx.check_binding_size(&format!("output planes of a {w}x{h} image"), out_bytes)?;
+        let words = (w as usize * h as usize * 3).div_ceil(4);
+        let uniforms_before = ctx.uniform_bytes();
+        let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
+        let out = ctx.storage_zeroed("prediction planes", n_out)?;
+        let readback = ctx.scoped("creating `prediction readback`", || {
+            Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("prediction readback"),
+                size: out_bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
+        let norm = Normalization {
+            mean: self.meta.mean,
+            std: self.meta.std,
+        };
+        let (mh, mw) = (self.meta.height, self.meta.width);
+        let preprocess = Preprocess::new(ctx, &rgb, h, w, &self.ws.input(), mh, mw, norm)?;
+        let finalize = Finalize::new(ctx, &self.ws.acc, mh, mw, &out, h, w, 1)?;
+        let bytes = rgb.len as u64 * 4 + 2 * out_bytes;
+        let uniform_bytes = ctx.uniform_bytes() - uniforms_before;
+        self.io = Some(ImageIo {
+            width: w,
+            height: h,
+            rgb,
+            out,
+            readback,
+            preprocess,
+            finalize,
+            bytes,
+            uniform_bytes,
+        });
+        Ok(())
+    }
+
+    /// Runs a prediction and leaves it on the GPU: the returned buffer holds 4 planes of
+    /// `height x width` f32 (depth, epistemic, aleatoric, total), valid for work submitted
+    /// after this call on the same queue, until the next call.
+    pub fn run(&mut self, image: &RgbImage, opts: RunOptions) -> Result<&StorageBuffer> {
+        self.submit(image, opts, false)?;
+        self.io
+            .as_ref()
+            .map(|io| &io.out)
+            .ok_or_else(|| Error::invalid("predictor", "no output"))
+    }
+
+    /// Runs a prediction and reads it back.
+    pub fn predict(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+        let samples = self.submit(image, opts, true)?;
+        let io = self
+            .io
+            .as_ref()
+            .ok_or_else(|| Error::invalid("predictor", "no output"))?;
+        let fail = |reason: String| Error::Readback {
+            buffer: "prediction readback".into(),
+            reason,
+        };
+        let (tx, rx) = std::sync::mpsc::channel();
+        io.readback.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.ctx
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| fail(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| fail(e.to_string()))?
+            .map_err(|e| fail(e.to_string()))?;
+        let planes: Vec<f32> = {
+            let view = io
+                .readback
+                .get_mapped_range(..)
+                .map_err(|e| fail(e.to_string()))?;
+            bytemuck::pod_collect_to_vec(&view)
+        };
+        io.readback.unmap();
+        let n = io.width as usize * io.height as usize;
+        Ok(Prediction {
+            width: io.width,
+            height: io.height,
+            samples,
+            depth: planes[..n].to_vec(),
+            epistemic: planes[n..2 * n].to_vec(),
+            aleatoric: planes[2 * n..3 * n].to_vec(),
+            total: planes[3 * n..].to_vec(),
+        })
+    }
+
+    /// Records and submits every pass; returns the number of samples.
+    fn submit(&mut self, image: &RgbImage, opts: RunOptions, readback: bool) -> Result<u32> {
+        if opts.passes == 0 {
+            return Err(Error::invalid("passes", "expected at least 1, got 0"));
+        }
+        let members = self.members.len() as u32;
+        let samples = opts
+            .passes
+            .checked_mul(members)
+            .filter(|s| opts.first_pass.checked_add(opts.passes).is_some() && *s < u32::MAX)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "passes",
+                    format!("{} passes x {members} members is too many", opts.passes),
+                )
+            })?;
+        self.prepare_io(image)?;
+        let ctx = self.ctx.clone();
+        let io = self
+            .io
+            .as_ref()
+            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+        io.preprocess
+            .set_source_size(&ctx, &io.rgb, image.height, image.width)?;
+        ctx.queue.write_buffer(
+            &io.rgb.buffer,
+            0,
+            bytemuck::cast_slice(&pack_rgb(&image.data)),
+        );
+        io.finalize.set_passes(&ctx, samples);
+
+        let n_ops = self.ws.plan.ops.len();
+        let repeat_from = self.ws.plan.repeat_from;
+        let mut q = 0u32;
+        while q < samples {
+            let chunk_end = (q + PASSES_PER_SUBMISSION).min(samples);
+            let table: Vec<PassInfo> = (q..chunk_end)
+                .map(|s| PassInfo {
+                    index: opts.first_pass + s % opts.passes,
+                    count: s + 1,
+                    ..PassInfo::new(0, opts.seed)
+                })
+                .collect();
+            ctx.scoped("recording a prediction", || {
+                ctx.queue
+                    .write_buffer(&self.table, 0, bytemuck::cast_slice(&table));
+                let mut enc = ctx
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("prediction"),
+                    });
+                for s in q..chunk_end {
+                    let member = (s / opts.passes) as usize;
+                    let entry = u64::from(s - q) * PASS_INFO_BYTES;
+                    enc.copy_buffer_to_buffer(
+                        &self.table,
+                        entry,
+                        &self.ws.pass_info,
+                        0,
+                        PASS_INFO_BYTES,
+                    );
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("pass"),
+                        timestamp_writes: None,
+                    });
+                    if s == 0 {
+                        io.preprocess.encode(&mut pass);
+                        self.members[0].encode(&mut pass, 0..repeat_from);
+                    }
+                    self.members[member].encode(&mut pass, repeat_from..n_ops);
+                }
+                if chunk_end == samples {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("finalize"),
+                        timestamp_writes: None,
+                    });
+                    io.finalize.encode(&mut pass);
+                    drop(pass);
+                    if readback {
+                        enc.copy_buffer_to_buffer(
+                            &io.out.buffer,
+                            0,
+                            &io.readback,
+                            0,
+                            io.out.len as u64 * 4,
+                        );
+                    }
+                }
+                ctx.queue.submit([enc.finish()]);
+                Ok(())
+            })?;
+            q = chunk_end;
+        }
+        Ok(samples)
+    }
+}

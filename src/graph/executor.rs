@@ -1,0 +1,178 @@
+//! Binds a [`Plan`] to GPU buffers and records it. [`Workspace`] holds what all ensemble
+//! members share (activation slots, accumulators, the per-pass uniform); [`MemberNet`] holds
+//! one member's weights and its kernels, every pipeline and bind group created once, at load.
+
+use std::ops::Range;
+
+use crate::gpu::{GpuContext, StorageBuffer};
+use crate::graph::plan::{OpKind, Plan, TensorId};
+use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights};
+use crate::kernels::head::{self, Head, HeadSpec};
+use crate::kernels::maxpool::MaxPool;
+use crate::kernels::PASS_INFO_BYTES;
+use crate::model::NetWeights;
+use crate::{Error, Result};
+
+/// Buffers shared by every member: activation slots, accumulators, the per-pass uniform.
+pub struct Workspace {
+    pub plan: Plan,
+    slots: Vec<StorageBuffer>,
+    /// Accumulators: 3 planes (mean, m2, aleatoric mean) at the model's size.
+    pub acc: StorageBuffer,
+    /// The [`crate::kernels::PassInfo`] uniform every stochastic kernel binds.
+    pub pass_info: wgpu::Buffer,
+}
+
+impl Workspace {
+    pub fn new(ctx: &GpuContext, plan: Plan) -> Result<Self> {
+        let slots = plan
+            .slot_len
+            .iter()
+            .enumerate()
+            .map(|(i, &len)| ctx.storage_zeroed(&format!("activation slot {i}"), len))
+            .collect::<Result<Vec<_>>>()?;
+        let acc = ctx.storage_zeroed("accumulators", 3 * (plan.height * plan.width) as usize)?;
+        let pass_info = ctx.scoped("creating `pass info`", || {
+            Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("pass info"),
+                size: PASS_INFO_BYTES,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
+        Ok(Self {
+            plan,
+            slots,
+            acc,
+            pass_info,
+        })
+    }
+
+    /// The buffer holding tensor `t`, with the tensor's own length.
+    pub fn tensor(&self, t: TensorId) -> StorageBuffer {
+        StorageBuffer {
+            buffer: self.slots[self.plan.slot_of[t]].buffer.clone(),
+            len: self.plan.tensors[t].len,
+        }
+    }
+
+    /// The network input tensor (written by preprocess).
+    pub fn input(&self) -> StorageBuffer {
+        self.tensor(0)
+    }
+
+    /// Bytes of the activation slots.
+    pub fn activation_bytes(&self) -> u64 {
+        self.slots.iter().map(|s| s.len.max(1) as u64 * 4).sum()
+    }
+
+    /// Bytes of the accumulators.
+    pub fn accumulator_bytes(&self) -> u64 {
+        self.acc.len as u64 * 4
+    }
+}
+
+enum Step {
+    Conv(Conv2d),
+    Pool(MaxPool),
+    Head(Head),
+}
+
+/// One member's weights on the GPU and its kernels, bound to a [`Workspace`].
+pub struct MemberNet {
+    steps: Vec<Step>,
+    /// Bytes of this member's weight buffers.
+    pub weight_bytes: u64,
+}
+
+impl MemberNet {
+    pub fn new(
+        ctx: &GpuContext,
+        ws: &Workspace,
+        weights: &NetWeights,
+        head_spec: HeadSpec,
+    ) -> Result<Self> {
+        let mut steps = Vec::with_capacity(ws.plan.ops.len());
+        let mut weight_bytes = 0;
+        let missing = |name: &str| Error::invalid("network", format!("no weights for `{name}`"));
+        for op in &ws.plan.ops {
+            let step = match &op.kind {
+                OpKind::Conv {
+                    weights: name,
+                    spec,
+                    a,
+                    b,
+                    residual,
+                } => {
+                    let t = weights.conv(name).ok_or_else(|| missing(name))?;
+                    let w =
+                        Conv2dWeights::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k)?;
+                    weight_bytes += w.len_bytes();
+                    let (a, b, residual) = (
+                        ws.tensor(*a),
+                        b.map(|b| ws.tensor(b)),
+                        residual.map(|r| ws.tensor(r)),
+                    );
+                    let dst = ws.tensor(op.out.ok_or_else(|| missing("conv output"))?);
+                    let io = Conv2dIo {
+                        a: &a,
+                        b: b.as_ref(),
+                        residual: residual.as_ref(),
+                        dst: &dst,
+                        pass_info: &ws.pass_info,
+                    };
+                    Step::Conv(Conv2d::new(ctx, name, *spec, &w, io)?)
+                }
+                OpKind::MaxPool { src, c, h, w } => {
+                    let dst = ws.tensor(op.out.ok_or_else(|| missing("maxpool output"))?);
+                    Step::Pool(MaxPool::new(ctx, &ws.tensor(*src), &dst, *c, *h, *w)?)
+                }
+                OpKind::Head { src, c_in } => {
+                    let t = weights
+                        .conv("dec.head0")
+                        .ok_or_else(|| missing("dec.head0"))?;
+                    let spec = HeadSpec {
+                        c_in: *c_in,
+                        ..head_spec
+                    };
+                    let w =
+                        ctx.storage_from("dec.head0.weight", &head::repack(&t.weight, *c_in))?;
+                    weight_bytes += w.len as u64 * 4;
+                    Step::Head(Head::new(
+                        ctx,
+                        spec,
+                        &ws.tensor(*src),
+                        &w,
+                        [t.bias[0], t.bias[1]],
+                        &ws.acc,
+                        &ws.pass_info,
+                    )?)
+                }
+            };
+            steps.push(step);
+        }
+        Ok(Self {
+            steps,
+            weight_bytes,
+        })
+    }
+
+    /// Records ops `range` of the plan into `pass`.
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>, range: Range<usize>) {
+        for step in &self.steps[range] {
+            match step {
+                Step::Conv(c) => c.encode(pass),
+                Step::Pool(p) => p.encode(pass),
+                Step::Head(h) => h.encode(pass),
+            }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.steps.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+}

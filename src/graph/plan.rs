@@ -1,0 +1,480 @@
+//! The ops of DESIGN section 2 for one input size, tensor lifetimes, and the assignment of
+//! tensors to reusable activation buffers ("slots").
+
+use crate::kernels::conv2d::{Activation, Conv2dSpec, Dropout, Padding};
+use crate::kernels::maxpool;
+use crate::model::{has_downsample, DropoutSettings, Widths};
+use crate::{Error, Result};
+
+/// Index of a tensor in [`Plan::tensors`]. Tensor 0 is the network input.
+pub type TensorId = usize;
+
+/// A tensor: its name and size in f32 elements.
+#[derive(Clone, Debug)]
+pub struct Tensor {
+    pub name: String,
+    pub len: usize,
+}
+
+/// What an op computes.
+#[derive(Clone, Debug)]
+pub enum OpKind {
+    /// A conv with weights `weights` (a name in [`crate::model::NetWeights`]).
+    Conv {
+        weights: String,
+        spec: Conv2dSpec,
+        a: TensorId,
+        b: Option<TensorId>,
+        residual: Option<TensorId>,
+    },
+    MaxPool {
+        src: TensorId,
+        c: u32,
+        h: u32,
+        w: u32,
+    },
+    /// The full-resolution head: reads `src`, writes the accumulators.
+    Head { src: TensorId, c_in: u32 },
+}
+
+/// One kernel launch.
+#[derive(Clone, Debug)]
+pub struct Op {
+    pub kind: OpKind,
+    /// The tensor it writes (none for the head).
+    pub out: Option<TensorId>,
+}
+
+impl Op {
+    fn inputs(&self) -> Vec<TensorId> {
+        match &self.kind {
+            OpKind::Conv { a, b, residual, .. } => {
+                [Some(*a), *b, *residual].into_iter().flatten().collect()
+            }
+            OpKind::MaxPool { src, .. } | OpKind::Head { src, .. } => vec![*src],
+        }
+    }
+
+    pub fn is_stochastic(&self) -> bool {
+        matches!(&self.kind, OpKind::Conv { spec, .. } if spec.dropout.is_some())
+    }
+
+    pub fn flops(&self) -> u64 {
+        match &self.kind {
+            OpKind::Conv { spec, .. } => spec.flops(),
+            OpKind::MaxPool { c, h, w, .. } => {
+                u64::from(*c * maxpool::out_size(*h) * maxpool::out_size(*w) * 9)
+            }
+            OpKind::Head { .. } => 0,
+        }
+    }
+}
+
+/// The ops of one pass at one input size, and where each tensor lives.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub height: u32,
+    pub width: u32,
+    pub tensors: Vec<Tensor>,
+    pub ops: Vec<Op>,
+    /// Index of the first op that applies dropout (`ops.len()` when none does).
+    pub first_stochastic: usize,
+    /// Ops before this index are the deterministic prefix, computed once per image and reused
+    /// by every pass; the rest (at least the head) is repeated. 0 for ensembles, whose members
+    /// each run in full.
+    pub repeat_from: usize,
+    /// The slot each tensor lives in.
+    pub slot_of: Vec<usize>,
+    /// Size of each slot in f32 elements (the largest tensor it holds).
+    pub slot_len: Vec<usize>,
+}
+
+impl Plan {
+    /// Plans the resnet18-unet with widths `w` at `height` x `width`, dropout as `dropout`;
+    /// `ensemble` repeats the whole network (one run per member) instead of the suffix.
+    pub fn new(
+        w: &Widths,
+        height: u32,
+        width: u32,
+        dropout: &DropoutSettings,
+        ensemble: bool,
+    ) -> Result<Self> {
+        if height < 64 || width < 64 || !height.is_multiple_of(32) || !width.is_multiple_of(32) {
+            return Err(Error::invalid(
+                "input size",
+                format!("expected multiples of 32, at least 64, got {height}x{width}"),
+            ));
+        }
+        let mut b = Builder {
+            tensors: vec![],
+            ops: vec![],
+            dropout,
+        };
+        let input = b.tensor("input", 3, height, width);
+        let (e, d) = (w.enc, w.dec);
+
+        // Encoder.
+        let (h2, w2) = (height / 2, width / 2);
+        let f0 = b.conv(
+            "enc.conv1",
+            0,
+            Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(7, 2, 3, 3, e[0], height, width)
+            },
+            input,
+            None,
+            None,
+        );
+        let mut x = b.tensor("enc.maxpool", e[0], h2 / 2, w2 / 2);
+        b.ops.push(Op {
+            kind: OpKind::MaxPool {
+                src: f0,
+                c: e[0],
+                h: h2,
+                w: w2,
+            },
+            out: Some(x),
+        });
+        let mut feats = vec![f0];
+        let (mut hc, mut wc) = (h2 / 2, w2 / 2);
+        let mut site = 1;
+        for l in 1..=4usize {
+            for blk in 0..2 {
+                let stride = if l > 1 && blk == 0 { 2 } else { 1 };
+                let c_in = if blk == 0 { e[l - 1] } else { e[l] };
+                let p = format!("enc.layer{l}.{blk}");
+                let y = b.conv(
+                    &format!("{p}.conv1"),
+                    site,
+                    Conv2dSpec {
+                        act: Activation::Relu,
+                        ..Conv2dSpec::plain(3, stride, 1, c_in, e[l], hc, wc)
+                    },
+                    x,
+                    None,
+                    None,
+                );
+                let short = if blk == 0 && has_downsample(w, l) {
+                    b.conv(
+                        &format!("{p}.downsample"),
+                        u32::MAX,
+                        Conv2dSpec::plain(1, stride, 0, c_in, e[l], hc, wc),
+                        x,
+                        None,
+                        None,
+                    )
+                } else {
+                    x
+                };
+                hc /= stride;
+                wc /= stride;
+                x = b.conv(
+                    &format!("{p}.conv2"),
+                    site + 1,
+                    Conv2dSpec {
+                        act: Activation::Relu,
+                        residual: true,
+                        ..Conv2dSpec::plain(3, 1, 1, e[l], e[l], hc, wc)
+                    },
+                    y,
+                    None,
+                    Some(short),
+                );
+                site += 2;
+            }
+            feats.push(x);
+        }
+
+        // Decoder.
+        let reflect = |k, c_in, c_out, h, w| Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            ..Conv2dSpec::plain(k, 1, 1, c_in, c_out, h, w)
+        };
+        let mut x = feats[4];
+        let (mut hc, mut wc) = (height / 32, width / 32);
+        let mut site = 17;
+        for i in (0..5usize).rev() {
+            let c_up = if i == 4 { e[4] } else { d[i + 1] };
+            let u = b.conv(
+                &format!("dec.upconv{i}"),
+                site,
+                reflect(3, c_up, d[i], hc, wc),
+                x,
+                None,
+                None,
+            );
+            hc *= 2;
+            wc *= 2;
+            let skip = (i > 0).then(|| feats[i - 1]);
+            let c_b = if i > 0 { e[i - 1] } else { 0 };
+            let spec = Conv2dSpec {
+                upsample: true,
+                c_b,
+                ..reflect(3, d[i], d[i], hc, wc)
+            };
+            x = b.conv(&format!("dec.iconv{i}"), site + 1, spec, u, skip, None);
+            site += 2;
+        }
+        b.ops.push(Op {
+            kind: OpKind::Head { src: x, c_in: d[0] },
+            out: None,
+        });
+
+        let first_stochastic = b
+            .ops
+            .iter()
+            .position(Op::is_stochastic)
+            .unwrap_or(b.ops.len());
+        let head = b.ops.len() - 1;
+        let repeat_from = if ensemble {
+            0
+        } else {
+            first_stochastic.min(head)
+        };
+        let (slot_of, slot_len) = assign_slots(&b.tensors, &b.ops, repeat_from);
+        Ok(Self {
+            height,
+            width,
+            tensors: b.tensors,
+            ops: b.ops,
+            first_stochastic,
+            repeat_from,
+            slot_of,
+            slot_len,
+        })
+    }
+
+    /// Sum of all activation tensors, in bytes: what a plan without reuse would allocate.
+    pub fn tensor_bytes(&self) -> u64 {
+        self.tensors.iter().map(|t| t.len as u64 * 4).sum()
+    }
+
+    /// Bytes of the activation slots after reuse.
+    pub fn slot_bytes(&self) -> u64 {
+        self.slot_len.iter().map(|&l| l as u64 * 4).sum()
+    }
+
+    /// FLOPs of one pass (multiply-adds counted twice), and of the prefix alone.
+    pub fn flops(&self) -> (u64, u64) {
+        let total = self.ops.iter().map(Op::flops).sum();
+        let prefix = self.ops[..self.repeat_from].iter().map(Op::flops).sum();
+        (total, prefix)
+    }
+}
+
+struct Builder<'a> {
+    tensors: Vec<Tensor>,
+    ops: Vec<Op>,
+    dropout: &'a DropoutSettings,
+}
+
+impl Builder<'_> {
+    fn tensor(&mut self, name: &str, c: u32, h: u32, w: u32) -> TensorId {
+        self.tensors.push(Tensor {
+            name: name.to_string(),
+            len: c as usize * h as usize * w as usize,
+        });
+        self.tensors.len() - 1
+    }
+
+    /// Adds a conv whose output is dropout site `site` (u32::MAX: not a site).
+    fn conv(
+        &mut self,
+        name: &str,
+        site: u32,
+        spec: Conv2dSpec,
+        a: TensorId,
+        b: Option<TensorId>,
+        residual: Option<TensorId>,
+    ) -> TensorId {
+        let dropout = self.dropout.drops(site).then_some(Dropout {
+            site,
+            p: self.dropout.p,
+            mode: self.dropout.mode,
+        });
+        let spec = Conv2dSpec { dropout, ..spec };
+        let (h, w) = spec.out_size();
+        let out = self.tensor(name, spec.c_out, h, w);
+        self.ops.push(Op {
+            kind: OpKind::Conv {
+                weights: name.to_string(),
+                spec,
+                a,
+                b,
+                residual,
+            },
+            out: Some(out),
+        });
+        out
+    }
+}
+
+/// Slot assignment over lifetimes. A tensor lives from the op that writes it (the input: from
+/// op 0) to its last reader, both inclusive, so an op's output never shares a buffer with its
+/// inputs; one written by the prefix and read by the repeated suffix lives to the end, since
+/// every pass reads it again. Tensors are placed largest first, each into the first slot none
+/// of whose tensors' lifetimes overlap its own (a new slot if none), so a slot is as large as
+/// its first tensor: greedy-by-size, near optimal for these chains.
+fn assign_slots(tensors: &[Tensor], ops: &[Op], repeat_from: usize) -> (Vec<usize>, Vec<usize>) {
+    let n = tensors.len();
+    let mut def = vec![0usize; n];
+    let mut last = vec![0usize; n];
+    for (i, op) in ops.iter().enumerate() {
+        if let Some(o) = op.out {
+            def[o] = i;
+            last[o] = last[o].max(i);
+        }
+        for t in op.inputs() {
+            last[t] = last[t].max(i);
+        }
+    }
+    for t in 0..n {
+        let defined_in_prefix = t == 0 || def[t] < repeat_from;
+        if defined_in_prefix && last[t] >= repeat_from {
+            last[t] = usize::MAX;
+        }
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&t| (std::cmp::Reverse(tensors[t].len), t));
+    let mut slot_of = vec![usize::MAX; n];
+    let mut members: Vec<Vec<usize>> = vec![];
+    for t in order {
+        let fits = |slot: &Vec<usize>| slot.iter().all(|&u| last[u] < def[t] || last[t] < def[u]);
+        match members.iter().position(fits) {
+            Some(s) => {
+                members[s].push(t);
+                slot_of[t] = s;
+            }
+            None => {
+                members.push(vec![t]);
+                slot_of[t] = members.len() - 1;
+            }
+        }
+    }
+    let slot_len = members
+        .iter()
+        .map(|m| m.iter().map(|&t| tensors[t].len).max().unwrap_or(0))
+        .collect();
+    (slot_of, slot_len)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::conv2d::DropoutMode;
+    use std::collections::BTreeSet;
+
+    fn settings(sites: &[u32]) -> DropoutSettings {
+        DropoutSettings {
+            variant: "test".into(),
+            sites: sites.iter().copied().collect::<BTreeSet<_>>(),
+            p: 0.3,
+            mode: DropoutMode::Element,
+        }
+    }
+
+    const PAPER: Widths = Widths {
+        enc: [64, 64, 128, 256, 512],
+        dec: [16, 32, 64, 128, 256],
+    };
+
+    /// No two tensors that are alive at the same op share a slot.
+    fn check_no_overlap(plan: &Plan) {
+        let n = plan.tensors.len();
+        let mut def = vec![0usize; n];
+        let mut last = vec![0usize; n];
+        for (i, op) in plan.ops.iter().enumerate() {
+            if let Some(o) = op.out {
+                def[o] = i;
+            }
+            for t in op.inputs() {
+                last[t] = last[t].max(i);
+            }
+        }
+        for t in 0..n {
+            if (t == 0 || def[t] < plan.repeat_from) && last[t] >= plan.repeat_from {
+                last[t] = plan.ops.len();
+            }
+            assert!(plan.slot_len[plan.slot_of[t]] >= plan.tensors[t].len);
+        }
+        for a in 0..n {
+            for b in a + 1..n {
+                let overlap = def[a] <= last[b] && def[b] <= last[a];
+                if overlap {
+                    assert_ne!(
+                        plan.slot_of[a], plan.slot_of[b],
+                        "`{}` and `{}` share a slot while both live",
+                        plan.tensors[a].name, plan.tensors[b].name
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn plans_reuse_buffers_without_overlap() {
+        for sites in [&[][..], &[0], &[16], &[17, 18], &[26]] {
+            for ensemble in [false, true] {
+                let plan = Plan::new(&PAPER, 192, 256, &settings(sites), ensemble).unwrap();
+                check_no_overlap(&plan);
+            }
+        }
+    }
+
+    #[test]
+    fn prefix_ends_at_the_first_stochastic_site() {
+        let none = Plan::new(&PAPER, 192, 256, &settings(&[]), false).unwrap();
+        assert_eq!(none.first_stochastic, none.ops.len());
+        assert_eq!(
+            none.repeat_from,
+            none.ops.len() - 1,
+            "the head is always repeated"
+        );
+        let cenc = Plan::new(
+            &PAPER,
+            192,
+            256,
+            &settings(&(0..17).collect::<Vec<_>>()),
+            false,
+        )
+        .unwrap();
+        assert_eq!(cenc.first_stochastic, 0);
+        assert_eq!(cenc.repeat_from, 0);
+        let cdec = Plan::new(
+            &PAPER,
+            192,
+            256,
+            &settings(&(17..27).collect::<Vec<_>>()),
+            false,
+        )
+        .unwrap();
+        let OpKind::Conv { weights, .. } = &cdec.ops[cdec.first_stochastic].kind else {
+            panic!()
+        };
+        assert_eq!(weights, "dec.upconv4");
+    }
+
+    #[test]
+    fn full_width_flops_match_the_issue() {
+        // Issue 9: one pass at 192x256 is 6.41 GFLOP (encoder 3.55, decoder 2.86), counting
+        // the convs only.
+        let plan = Plan::new(&PAPER, 192, 256, &settings(&[]), false).unwrap();
+        let conv_flops: u64 = plan
+            .ops
+            .iter()
+            .filter(|o| matches!(o.kind, OpKind::Conv { .. }))
+            .map(Op::flops)
+            .sum();
+        let head = 2 * 192 * 256 * 16 * 9 * 2;
+        let gflop = (conv_flops + head) as f64 / 1e9;
+        assert!((gflop - 6.41).abs() < 0.02, "{gflop} GFLOP");
+    }
+
+    #[test]
+    fn bad_sizes_are_refused() {
+        assert!(Plan::new(&PAPER, 100, 256, &settings(&[]), false).is_err());
+        assert!(Plan::new(&PAPER, 32, 256, &settings(&[]), false).is_err());
+    }
+}

@@ -1,0 +1,106 @@
+//! Weight files (DESIGN section 6, docs/weights_format.md): loading, validation against the
+//! architecture, and the network description the graph is planned from. Pure CPU code: it
+//! never touches the GPU.
+
+mod load;
+mod meta;
+
+pub use load::{conv_layout, has_downsample, Model, NetWeights};
+pub use meta::{DropoutSettings, ModelMeta};
+
+use crate::kernels::conv2d::DropoutMode;
+
+/// Number of dropout sites (DESIGN section 3).
+pub const SITE_COUNT: u32 = 27;
+
+/// Channel widths, read from the weight shapes: encoder E0..E4, decoder D0..D4.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Widths {
+    pub enc: [u32; 5],
+    pub dec: [u32; 5],
+}
+
+/// One conv's weights: OIHW weight and bias, f32.
+#[derive(Clone, Debug)]
+pub struct ConvTensor {
+    pub c_out: u32,
+    pub c_in: u32,
+    pub k: u32,
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+}
+
+impl ConvTensor {
+    pub fn param_count(&self) -> usize {
+        self.weight.len() + self.bias.len()
+    }
+}
+
+/// The name of site `id` (DESIGN section 3), e.g. 1 -> `enc.layer1.0.conv1`.
+pub fn site_name(id: u32) -> Option<String> {
+    match id {
+        0 => Some("enc.conv1".into()),
+        1..=16 => {
+            let j = id - 1;
+            Some(format!(
+                "enc.layer{}.{}.conv{}",
+                j / 4 + 1,
+                (j / 2) % 2,
+                j % 2 + 1
+            ))
+        }
+        17..=26 => {
+            let j = id - 17;
+            let kind = if j.is_multiple_of(2) {
+                "upconv"
+            } else {
+                "iconv"
+            };
+            Some(format!("dec.{kind}{}", 4 - j / 2))
+        }
+        _ => None,
+    }
+}
+
+/// The sites of a named variant (DESIGN section 3), or None for an unknown name.
+pub fn variant_sites(variant: &str) -> Option<Vec<u32>> {
+    Some(match variant {
+        "none" => vec![],
+        "CEnc" => (0..=16).collect(),
+        "FEnc" => vec![0],
+        "LEnc" => vec![16],
+        "CDec" => (17..=26).collect(),
+        "FDec" => vec![17, 18],
+        "LDec" => vec![26],
+        "CEncCDec" => (0..=26).collect(),
+        _ => return None,
+    })
+}
+
+/// Parses a dropout mode name.
+pub fn parse_mode(s: &str) -> Option<DropoutMode> {
+    match s {
+        "element" => Some(DropoutMode::Element),
+        "channel" => Some(DropoutMode::Channel),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn site_names_follow_design_numbering() {
+        assert_eq!(site_name(0).unwrap(), "enc.conv1");
+        assert_eq!(site_name(1).unwrap(), "enc.layer1.0.conv1");
+        assert_eq!(site_name(2).unwrap(), "enc.layer1.0.conv2");
+        assert_eq!(site_name(3).unwrap(), "enc.layer1.1.conv1");
+        assert_eq!(site_name(16).unwrap(), "enc.layer4.1.conv2");
+        assert_eq!(site_name(17).unwrap(), "dec.upconv4");
+        assert_eq!(site_name(18).unwrap(), "dec.iconv4");
+        assert_eq!(site_name(26).unwrap(), "dec.iconv0");
+        assert!(site_name(27).is_none());
+        assert_eq!(variant_sites("FDec").unwrap(), vec![17, 18]);
+    }
+}

@@ -1,0 +1,229 @@
+//! The whole network on the GPU against the PyTorch fixtures of weights_tools (issue 4), and
+//! the memory it holds.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use bayesdepth::io::{npy, RgbImage};
+use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
+
+use crate::common::gpu;
+
+/// Acceptance bound of the issue: max abs error < 1e-4 of the output's range.
+const FIXTURE_TOL: f32 = 1e-4;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+struct Case {
+    sites: Vec<u32>,
+    p: f32,
+    seed: u64,
+    pass: u32,
+}
+
+fn case(meta: &serde_json::Value, name: &str) -> Case {
+    let c = &meta["cases"][name];
+    Case {
+        sites: c["sites"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as u32)
+            .collect(),
+        p: c["p"].as_f64().unwrap() as f32,
+        seed: c["seed"].as_u64().unwrap_or(0),
+        pass: c["pass"].as_u64().unwrap_or(0) as u32,
+    }
+}
+
+fn input_image(dir: &Path, prefix: &str) -> RgbImage {
+    let rgb = npy::read_u8(dir.join(format!("{prefix}_input_rgb.npy"))).unwrap();
+    RgbImage::new(rgb.shape[1] as u32, rgb.shape[0] as u32, rgb.data).unwrap()
+}
+
+fn range(v: &[f32]) -> f32 {
+    let (lo, hi) = v
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    hi - lo
+}
+
+fn check_plane(what: &str, got: &[f32], want: &[f32]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let span = range(want);
+    let (i, err) = got
+        .iter()
+        .zip(want)
+        .map(|(g, w)| (g - w).abs())
+        .enumerate()
+        .fold(
+            (0, 0.0f32),
+            |acc, (i, e)| if e > acc.1 { (i, e) } else { acc },
+        );
+    assert!(
+        err < FIXTURE_TOL * span,
+        "{what}: max abs error {err} at {i} (got {}, want {}) exceeds {FIXTURE_TOL} x range {span}",
+        got[i],
+        want[i]
+    );
+}
+
+/// Runs every single-pass case of a fixture folder against its expected (d, b).
+fn check_fixture_cases(dir: &Path, prefix: &str) {
+    let Some(ctx) = gpu() else { return };
+    let ctx = Arc::new(ctx);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{prefix}.json"))).unwrap())
+            .unwrap();
+    let model = Model::load(dir.join(format!("{prefix}.safetensors"))).unwrap();
+    let image = input_image(dir, prefix);
+    for name in ["off", "cenc", "cdec"] {
+        let c = case(&meta, name);
+        let config = PredictorConfig {
+            dropout_sites: Some(c.sites.clone()),
+            dropout_p: Some(c.p),
+            ..Default::default()
+        };
+        let mut predictor =
+            Predictor::new(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
+        let pred = predictor
+            .predict(
+                &image,
+                RunOptions {
+                    passes: 1,
+                    seed: c.seed,
+                    first_pass: c.pass,
+                },
+            )
+            .unwrap();
+        let want_d = npy::read_f32(dir.join(format!("{prefix}_{name}_d.npy")))
+            .unwrap()
+            .data;
+        let want_b = npy::read_f32(dir.join(format!("{prefix}_{name}_b.npy")))
+            .unwrap()
+            .data;
+        // One pass: mean = d, aleatoric = c b^2 with c = 2, epistemic = 0.
+        let got_b: Vec<f32> = pred.aleatoric.iter().map(|v| (v / 2.0).sqrt()).collect();
+        check_plane(&format!("{prefix} {name} depth"), &pred.depth, &want_d);
+        check_plane(&format!("{prefix} {name} scale"), &got_b, &want_b);
+        assert!(
+            pred.epistemic.iter().all(|&e| e == 0.0),
+            "one pass has no epistemic variance"
+        );
+    }
+}
+
+#[test]
+fn tiny_model_matches_pytorch_fixtures() {
+    check_fixture_cases(&fixtures(), "tiny");
+}
+
+/// The paper's widths at 192x256. `scripts/test.sh` writes the fixture before the tests and
+/// sets BAYESDEPTH_REQUIRE_FULL_FIXTURE=1, so in CI a missing fixture fails.
+#[test]
+fn full_width_model_matches_pytorch_fixtures() {
+    let dir = fixtures().join("full");
+    if !dir.join("full.safetensors").exists() {
+        if std::env::var("BAYESDEPTH_REQUIRE_FULL_FIXTURE").as_deref() == Ok("1") {
+            panic!(
+                "BAYESDEPTH_REQUIRE_FULL_FIXTURE=1 but {} is missing",
+                dir.display()
+            );
+        }
+        eprintln!("!!! FULL-WIDTH FIXTURE TEST SKIPPED: run `weights_tools/.venv/bin/python weights_tools/make_fixtures.py --full --out tests/fixtures/full`");
+        return;
+    }
+    check_fixture_cases(&dir, "full");
+}
+
+#[test]
+fn full_width_activation_memory_is_at_most_half_the_tensors() {
+    use bayesdepth::graph::Plan;
+    use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+    let widths = Widths {
+        enc: [64, 64, 128, 256, 512],
+        dec: [16, 32, 64, 128, 256],
+    };
+    for variant in ["none", "CEnc", "CDec", "LEnc", "LDec"] {
+        let dropout = DropoutSettings {
+            variant: variant.into(),
+            sites: variant_sites(variant).unwrap().into_iter().collect(),
+            p: 0.3,
+            mode: bayesdepth::kernels::conv2d::DropoutMode::Element,
+        };
+        let plan = Plan::new(&widths, 192, 256, &dropout, false).unwrap();
+        let (slots, all) = (plan.slot_bytes(), plan.tensor_bytes());
+        eprintln!(
+            "{variant}: activations after reuse {slots} B of {all} B ({:.1}%), {} slots",
+            100.0 * slots as f64 / all as f64,
+            plan.slot_len.len()
+        );
+        assert!(
+            2 * slots <= all,
+            "{variant}: {slots} B after reuse is more than half of {all} B"
+        );
+    }
+}
+
+#[test]
+fn memory_report_matches_the_allocator() {
+    let Some(ctx) = gpu() else { return };
+    let ctx = Arc::new(ctx);
+    let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
+    let image = input_image(&fixtures(), "tiny");
+    let before = ctx.device.generate_allocator_report();
+    let mut predictor = Predictor::new(ctx.clone(), &[model], PredictorConfig::default()).unwrap();
+    predictor
+        .predict(
+            &image,
+            RunOptions {
+                passes: 2,
+                seed: 1,
+                first_pass: 0,
+            },
+        )
+        .unwrap();
+    let report = predictor.memory();
+    let expected_weights: u64 = {
+        // Repacked weights: output channels padded to a multiple of 4; the head keeps 2.
+        let m = Model::load(fixtures().join("tiny.safetensors")).unwrap();
+        m.members[0]
+            .convs
+            .iter()
+            .map(|(name, t)| {
+                if name == "dec.head0" {
+                    (t.weight.len()) as u64 * 4
+                } else {
+                    let c4 = t.c_out.div_ceil(4) as u64 * 4;
+                    (c4 * u64::from(t.c_in * t.k * t.k) + c4) * 4
+                }
+            })
+            .sum()
+    };
+    assert_eq!(report.weights, expected_weights);
+    assert_eq!(report.accumulators, 3 * 64 * 96 * 4);
+    assert_eq!(report.activations, predictor.plan().slot_bytes());
+    if let (Some(before), Some(after)) = (before, ctx.device.generate_allocator_report()) {
+        let grown = after.total_allocated_bytes - before.total_allocated_bytes;
+        // Every buffer we count was allocated; the allocator adds alignment and a few small
+        // buffers of wgpu's own (at most 1 KiB per buffer, and well under 25% here).
+        assert!(
+            grown >= report.total(),
+            "allocator grew by {grown} B, report says {} B",
+            report.total()
+        );
+        assert!(
+            grown <= report.total() + report.total() / 4,
+            "allocator grew by {grown} B, report says {} B: something is not counted",
+            report.total()
+        );
+        eprintln!(
+            "memory report {report:?}, total {} B; allocator grew by {grown} B",
+            report.total()
+        );
+    } else {
+        eprintln!("this backend gives no allocator report");
+    }
+}
