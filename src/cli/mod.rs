@@ -5,6 +5,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 mod info;
+mod inspect;
 
 #[derive(Parser)]
 #[command(
@@ -21,11 +22,14 @@ struct Cli {
 enum Command {
     /// The adapter in use, its limits and features.
     Info(info::Args),
+    /// Architecture, widths, dropout sites and p, parameter count and metadata of a weight file.
+    Inspect(inspect::Args),
 }
 
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(args) => info::run(args),
+        Command::Inspect(args) => inspect::run(args),
     }
 }

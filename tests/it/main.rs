@@ -2,8 +2,10 @@
 //! `GpuContext::new` finds (lavapipe in CI). Without one they say so loudly and return; with
 //! `BAYESDEPTH_REQUIRE_GPU=1` (set by .ci/run) they fail instead.
 
+mod cli;
 mod common;
 mod kernels;
 mod network;
 mod philox;
 mod shaders;
+mod weights;
