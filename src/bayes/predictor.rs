@@ -26,6 +26,10 @@ pub struct PredictorConfig {
     pub dropout_p: Option<f32>,
     /// Replaces the file's dropout sites (empty: dropout off, every pass is the same).
     pub dropout_sites: Option<Vec<u32>>,
+    /// Compute the deterministic prefix (everything before the first dropout site) once per
+    /// image and reuse it in every pass (default). Off recomputes the whole network each
+    /// pass: the same result, slower; it exists to measure and test the reuse.
+    pub reuse_prefix: bool,
 }
 
 impl Default for PredictorConfig {
@@ -34,6 +38,7 @@ impl Default for PredictorConfig {
             aleatoric_c: 2.0,
             dropout_p: None,
             dropout_sites: None,
+            reuse_prefix: true,
         }
     }
 }
@@ -173,7 +178,13 @@ impl Predictor {
         let weights: Vec<_> = models.iter().flat_map(|m| m.members.iter()).collect();
         let ensemble = weights.len() > 1;
         let meta = first.meta.clone();
-        let plan = Plan::new(&first.widths, meta.height, meta.width, &dropout, ensemble)?;
+        let plan = Plan::new(
+            &first.widths,
+            meta.height,
+            meta.width,
+            &dropout,
+            ensemble || !config.reuse_prefix,
+        )?;
         let uniforms_before = ctx.uniform_bytes();
         let ws = Workspace::new(&ctx, plan)?;
         let head = HeadSpec {

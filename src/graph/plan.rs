@@ -416,8 +416,8 @@ mod tests {
     #[test]
     fn plans_reuse_buffers_without_overlap() {
         for sites in [&[][..], &[0], &[16], &[17, 18], &[26]] {
-            for ensemble in [false, true] {
-                let plan = Plan::new(&PAPER, 192, 256, &settings(sites), ensemble).unwrap();
+            for repeat_all in [false, true] {
+                let plan = Plan::new(&PAPER, 192, 256, &settings(sites), repeat_all).unwrap();
                 check_no_overlap(&plan);
             }
         }

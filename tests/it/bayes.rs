@@ -1,0 +1,368 @@
+//! MC dropout and deep ensembles through the Predictor (issue 5).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use bayesdepth::io::{npy, RgbImage};
+use bayesdepth::kernels::welford_update::Accumulators;
+use bayesdepth::{GpuContext, Model, Prediction, Predictor, PredictorConfig, RunOptions};
+
+use crate::common::{assert_close, gpu};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+fn tiny() -> Model {
+    Model::load(fixtures().join("tiny.safetensors")).unwrap()
+}
+
+fn image() -> RgbImage {
+    let rgb = npy::read_u8(fixtures().join("tiny_input_rgb.npy")).unwrap();
+    RgbImage::new(rgb.shape[1] as u32, rgb.shape[0] as u32, rgb.data).unwrap()
+}
+
+fn ctx() -> Option<Arc<GpuContext>> {
+    gpu().map(Arc::new)
+}
+
+fn predictor(ctx: &Arc<GpuContext>, models: &[Model], config: PredictorConfig) -> Predictor {
+    Predictor::new(ctx.clone(), models, config).unwrap()
+}
+
+fn cdec() -> PredictorConfig {
+    PredictorConfig {
+        dropout_sites: Some((17..27).collect()),
+        dropout_p: Some(0.5),
+        ..Default::default()
+    }
+}
+
+fn planes(p: &Prediction) -> Vec<f32> {
+    [p.depth.as_slice(), &p.epistemic, &p.aleatoric, &p.total].concat()
+}
+
+/// The M = 8 moments of the fixture (CEnc, p = 0.3, passes 0..7, f64 in PyTorch) within the
+/// issue's bound of 1e-4 of each plane's range. Measured on lavapipe: every plane within
+/// 2.3e-6 of its range (f32 Welford against f64 two-pass).
+#[test]
+fn tiny_moments_over_8_passes_match_pytorch() {
+    let Some(ctx) = ctx() else { return };
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures().join("tiny.json")).unwrap())
+            .unwrap();
+    let seed = meta["moments"]["seed"].as_u64().unwrap();
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let got = p
+        .predict(
+            &image(),
+            RunOptions {
+                passes: 8,
+                seed,
+                first_pass: 0,
+            },
+        )
+        .unwrap();
+    let want = npy::read_f32(fixtures().join("tiny_moments.npy")).unwrap();
+    let n = (got.width * got.height) as usize;
+    let names = ["depth", "epistemic", "aleatoric", "total"];
+    for (k, (name, plane)) in names
+        .iter()
+        .zip([&got.depth, &got.epistemic, &got.aleatoric, &got.total])
+        .enumerate()
+    {
+        let w = &want.data[k * n..(k + 1) * n];
+        let span =
+            w.iter().cloned().fold(f32::MIN, f32::max) - w.iter().cloned().fold(f32::MAX, f32::min);
+        let err = plane
+            .iter()
+            .zip(w)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        eprintln!("{name}: max abs error {err:e}, range {span}");
+        assert!(
+            err < 1e-4 * span,
+            "{name}: max abs error {err} vs range {span}"
+        );
+    }
+}
+
+#[test]
+fn prefix_reuse_gives_the_same_bits_as_recomputing() {
+    let Some(ctx) = ctx() else { return };
+    let opts = RunOptions {
+        passes: 6,
+        seed: 42,
+        first_pass: 0,
+    };
+    for sites in [(17..27).collect::<Vec<u32>>(), vec![16], vec![26]] {
+        let config = PredictorConfig {
+            dropout_sites: Some(sites.clone()),
+            dropout_p: Some(0.4),
+            ..Default::default()
+        };
+        let mut reuse = predictor(&ctx, &[tiny()], config.clone());
+        let mut full = predictor(
+            &ctx,
+            &[tiny()],
+            PredictorConfig {
+                reuse_prefix: false,
+                ..config
+            },
+        );
+        assert!(reuse.plan().repeat_from > 0 && full.plan().repeat_from == 0);
+        let a = reuse.predict(&image(), opts).unwrap();
+        let b = full.predict(&image(), opts).unwrap();
+        assert!(a == b, "sites {sites:?}: prefix reuse changed the result");
+        assert!(
+            a.epistemic.iter().any(|&e| e > 0.0),
+            "dropout must make passes differ"
+        );
+    }
+}
+
+#[test]
+fn same_seed_same_bits_other_seed_other_result() {
+    let Some(ctx) = ctx() else { return };
+    let opts = RunOptions {
+        passes: 4,
+        seed: 7,
+        first_pass: 0,
+    };
+    let mut one = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let a = one.predict(&image(), opts).unwrap();
+    let again = one.predict(&image(), opts).unwrap();
+    let mut two = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let fresh = two.predict(&image(), opts).unwrap();
+    assert!(
+        a == again && a == fresh,
+        "the same seed must give the same bits"
+    );
+    let other = one
+        .predict(&image(), RunOptions { seed: 8, ..opts })
+        .unwrap();
+    let differing = a
+        .depth
+        .iter()
+        .zip(&other.depth)
+        .filter(|(x, y)| x != y)
+        .count();
+    assert!(
+        differing > a.depth.len() / 2,
+        "only {differing} pixels differ between seeds 7 and 8"
+    );
+}
+
+/// M = 260 crosses a submission boundary (256 passes each): the result equals Welford over the
+/// 260 single passes, folded on the CPU.
+#[test]
+fn many_passes_equal_welford_over_single_passes() {
+    let Some(ctx) = ctx() else { return };
+    let (passes, seed) = (260u32, 99u64);
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let all = p
+        .predict(
+            &image(),
+            RunOptions {
+                passes,
+                seed,
+                first_pass: 0,
+            },
+        )
+        .unwrap();
+    assert_eq!(all.samples, passes);
+    let mut acc = Accumulators::new(all.depth.len());
+    for m in 0..passes {
+        let one = p
+            .predict(
+                &image(),
+                RunOptions {
+                    passes: 1,
+                    seed,
+                    first_pass: m,
+                },
+            )
+            .unwrap();
+        acc.update(&one.depth, &one.aleatoric);
+    }
+    let epistemic: Vec<f32> = acc.m2.iter().map(|v| v / passes as f32).collect();
+    // Same f32 operations in the same order, except FMA contraction on the GPU.
+    assert_close("depth", &all.depth, &acc.mean, 1e-6);
+    assert_close("epistemic", &all.epistemic, &epistemic, 1e-5);
+    assert_close("aleatoric", &all.aleatoric, &acc.alea_mean, 1e-6);
+}
+
+#[test]
+fn memory_does_not_grow_with_passes() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    p.predict(
+        &image(),
+        RunOptions {
+            passes: 1,
+            seed: 0,
+            first_pass: 0,
+        },
+    )
+    .unwrap();
+    let m1 = p.memory();
+    let before = ctx
+        .device
+        .generate_allocator_report()
+        .map(|r| r.total_allocated_bytes);
+    p.predict(
+        &image(),
+        RunOptions {
+            passes: 64,
+            seed: 0,
+            first_pass: 0,
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        m1,
+        p.memory(),
+        "memory report changed between M = 1 and M = 64"
+    );
+    let after = ctx
+        .device
+        .generate_allocator_report()
+        .map(|r| r.total_allocated_bytes);
+    assert_eq!(before, after, "the allocator grew between M = 1 and M = 64");
+}
+
+fn perturbed(model: &Model, factor: f32) -> Model {
+    let mut m = model.clone();
+    for t in m.members[0].convs.values_mut() {
+        t.bias.iter_mut().for_each(|b| *b *= factor);
+    }
+    m
+}
+
+#[test]
+fn an_ensemble_is_the_moments_of_its_members() {
+    let Some(ctx) = ctx() else { return };
+    let members = [tiny(), perturbed(&tiny(), 1.5), perturbed(&tiny(), 0.5)];
+    let off = || PredictorConfig {
+        dropout_sites: Some(vec![]),
+        ..Default::default()
+    };
+    let opts = RunOptions {
+        passes: 1,
+        seed: 0,
+        first_pass: 0,
+    };
+    let mut ensemble = predictor(&ctx, &members, off());
+    assert_eq!(ensemble.member_count(), 3);
+    let got = ensemble.predict(&image(), opts).unwrap();
+    assert_eq!(got.samples, 3);
+    let mut acc = Accumulators::new(got.depth.len());
+    for m in &members {
+        let one = predictor(&ctx, std::slice::from_ref(m), off())
+            .predict(&image(), opts)
+            .unwrap();
+        acc.update(&one.depth, &one.aleatoric);
+    }
+    let epistemic: Vec<f32> = acc.m2.iter().map(|v| v / 3.0).collect();
+    assert_close("ensemble depth", &got.depth, &acc.mean, 1e-6);
+    assert_close("ensemble epistemic", &got.epistemic, &epistemic, 1e-5);
+    assert_close("ensemble aleatoric", &got.aleatoric, &acc.alea_mean, 1e-6);
+    assert!(
+        got.epistemic.iter().any(|&e| e > 1e-6),
+        "different members must disagree"
+    );
+
+    // N members hold N weight sets and share everything else.
+    let single = predictor(&ctx, &[tiny()], off()).memory();
+    let mut two = predictor(&ctx, &members[..2], off());
+    two.predict(&image(), opts).unwrap();
+    let (two, three) = (two.memory(), ensemble.memory());
+    assert_eq!(three.weights, 3 * single.weights);
+    assert_eq!(2 * three.weights, 3 * two.weights);
+    assert_eq!(three.activations, two.activations);
+    assert_eq!(three.accumulators, two.accumulators);
+    assert_eq!(three.staging, two.staging);
+}
+
+#[test]
+fn bad_requests_are_clear_errors() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let err = p
+        .predict(
+            &image(),
+            RunOptions {
+                passes: 0,
+                seed: 0,
+                first_pass: 0,
+            },
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("passes") && err.contains("got 0"), "{err}");
+
+    let err = Predictor::new(ctx.clone(), &[], PredictorConfig::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("expected at least one model"), "{err}");
+
+    let mut other = tiny();
+    other.widths.dec[0] = 7;
+    other.path = PathBuf::from("other.safetensors");
+    let err = Predictor::new(ctx.clone(), &[tiny(), other], PredictorConfig::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("members must share an architecture") && err.contains("other.safetensors"),
+        "{err}"
+    );
+
+    let bad_p = PredictorConfig {
+        dropout_p: Some(1.0),
+        ..Default::default()
+    };
+    assert!(Predictor::new(ctx.clone(), &[tiny()], bad_p).is_err());
+    let bad_site = PredictorConfig {
+        dropout_sites: Some(vec![30]),
+        ..Default::default()
+    };
+    let err = Predictor::new(ctx.clone(), &[tiny()], bad_site)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("got 30"), "{err}");
+    let bad_c = PredictorConfig {
+        aleatoric_c: 0.0,
+        ..Default::default()
+    };
+    assert!(Predictor::new(ctx.clone(), &[tiny()], bad_c).is_err());
+}
+
+#[test]
+fn images_of_any_size_come_back_at_their_size() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let opts = RunOptions {
+        passes: 2,
+        seed: 3,
+        first_pass: 0,
+    };
+    for (w, h) in [(37u32, 23u32), (200, 130), (96, 64)] {
+        let data: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let pred = p
+            .predict(&RgbImage::new(w, h, data).unwrap(), opts)
+            .unwrap();
+        assert_eq!((pred.width, pred.height), (w, h));
+        assert_eq!(pred.depth.len(), (w * h) as usize);
+        assert!(planes(&pred).iter().all(|v| v.is_finite()));
+        for i in 0..pred.total.len() {
+            assert!(
+                (pred.total[i] - pred.epistemic[i] - pred.aleatoric[i]).abs()
+                    <= 1e-6 * pred.total[i].abs().max(1.0)
+            );
+            assert!(pred.epistemic[i] >= 0.0 && pred.aleatoric[i] > 0.0);
+        }
+    }
+}
