@@ -30,14 +30,6 @@ fn predictor(ctx: &Arc<GpuContext>, models: &[Model], config: PredictorConfig) -
     Predictor::new(ctx.clone(), models, config).unwrap()
 }
 
-fn cdec() -> PredictorConfig {
-    PredictorConfig {
-        dropout_sites: Some((17..27).collect()),
-        dropout_p: Some(0.5),
-        ..Default::default()
-    }
-}
-
 fn planes(p: &Prediction) -> Vec<f32> {
     [p.depth.as_slice(), &p.epistemic, &p.aleatoric, &p.total].concat()
 }
