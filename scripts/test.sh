@@ -11,7 +11,9 @@ export BAYESDEPTH_PYTHON="$python"
 if [ -d weights_tools/tests ]; then
   "$python" -m pytest -q weights_tools/tests
 fi
-if [ -f weights_tools/make_fixtures.py ]; then
-  "$python" weights_tools/make_fixtures.py --full --out tests/fixtures/full
-fi
+# The full-width fixture (57 MB, not committed); its Rust test fails if it is missing.
+"$python" weights_tools/make_fixtures.py --full --out tests/fixtures/full
+export BAYESDEPTH_REQUIRE_FULL_FIXTURE=1
 cargo nextest run --no-fail-fast
+# The host-application example: its own device, bayesdepth's output consumed on the GPU.
+cargo run --quiet --example host_app -- tests/fixtures/tiny.safetensors target/host_app_uncertainty.png

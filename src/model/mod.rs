@@ -4,6 +4,7 @@
 
 mod load;
 mod meta;
+mod synthetic;
 
 pub use load::{conv_layout, has_downsample, Model, NetWeights};
 pub use meta::{DropoutSettings, ModelMeta};

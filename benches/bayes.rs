@@ -1,0 +1,182 @@
+//! MC dropout and ensembles at full width (encoder 64-512, decoder 16-256) and 192x256 on the
+//! adapter `GpuContext::new` picks, with synthetic weights. Prints:
+//! - the speedup of prefix reuse for CDec at M = 8 and 32 (reuse vs recompute every pass);
+//! - GPU memory by class for MC dropout at M = 1..24 and for ensembles of N = 1..24 members.
+//! Run: `cargo bench --bench bayes` (a few minutes on lavapipe). BAYESDEPTH_BENCH_QUICK=1 runs
+//! a reduced set.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use bayesdepth::kernels::conv2d::DropoutMode;
+use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
+
+const PAPER: Widths = Widths {
+    enc: [64, 64, 128, 256, 512],
+    dec: [16, 32, 64, 128, 256],
+};
+const H: u32 = 192;
+const W: u32 = 256;
+
+fn dropout(variant: &str, p: f32) -> DropoutSettings {
+    DropoutSettings {
+        variant: variant.into(),
+        sites: variant_sites(variant).unwrap().into_iter().collect(),
+        p,
+        mode: DropoutMode::Element,
+    }
+}
+
+fn frame() -> RgbImage {
+    let data = (0..W * H * 3).map(|i| (i * 31 % 255) as u8).collect();
+    RgbImage::new(W, H, data).unwrap()
+}
+
+fn median_secs(p: &mut Predictor, img: &RgbImage, passes: u32, runs: usize) -> f64 {
+    p.predict(
+        img,
+        RunOptions {
+            passes,
+            seed: 0,
+            first_pass: 0,
+        },
+    )
+    .unwrap(); // warm-up
+    let mut t: Vec<f64> = (0..runs)
+        .map(|r| {
+            let s = Instant::now();
+            p.predict(
+                img,
+                RunOptions {
+                    passes,
+                    seed: r as u64,
+                    first_pass: 0,
+                },
+            )
+            .unwrap();
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+fn mib(b: u64) -> f64 {
+    b as f64 / (1024.0 * 1024.0)
+}
+
+fn main() {
+    let quick = std::env::var("BAYESDEPTH_BENCH_QUICK").is_ok();
+    let ctx = Arc::new(GpuContext::new().expect("a gpu adapter"));
+    println!("adapter: {}", ctx.adapter_info().name);
+    let img = frame();
+
+    println!("\nprefix reuse, CDec p = 0.5, full width, {H}x{W} (median of 3 after warm-up):");
+    println!(
+        "{:>4} {:>12} {:>12} {:>8}",
+        "M", "reuse [s]", "recompute [s]", "speedup"
+    );
+    let cdec = Model::synthetic(PAPER, H, W, dropout("CDec", 0.5), 1);
+    let mut reuse = Predictor::new(
+        ctx.clone(),
+        std::slice::from_ref(&cdec),
+        PredictorConfig::default(),
+    )
+    .unwrap();
+    let mut full = Predictor::new(
+        ctx.clone(),
+        std::slice::from_ref(&cdec),
+        PredictorConfig {
+            reuse_prefix: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (flops, prefix) = reuse.plan().flops();
+    println!(
+        "(one pass {:.2} GFLOP, of which the reused prefix {:.2})",
+        flops as f64 / 1e9,
+        prefix as f64 / 1e9
+    );
+    for m in if quick { vec![8] } else { vec![8, 32] } {
+        let a = median_secs(&mut reuse, &img, m, 3);
+        let b = median_secs(&mut full, &img, m, 3);
+        println!("{m:>4} {a:>12.3} {b:>12.3} {:>7.2}x", b / a);
+    }
+    drop((reuse, full));
+
+    println!("\nGPU memory [MiB], MC dropout (CEnc p = 0.3), one model, by passes M:");
+    println!(
+        "{:>4} {:>8} {:>11} {:>12} {:>8} {:>8} {:>8}",
+        "M", "weights", "activations", "accumulators", "staging", "uniforms", "total"
+    );
+    let cenc = Model::synthetic(PAPER, H, W, dropout("CEnc", 0.3), 2);
+    let mut mc = Predictor::new(
+        ctx.clone(),
+        std::slice::from_ref(&cenc),
+        PredictorConfig::default(),
+    )
+    .unwrap();
+    for m in if quick {
+        vec![1, 2]
+    } else {
+        vec![1, 2, 4, 8, 16, 24]
+    } {
+        mc.predict(
+            &img,
+            RunOptions {
+                passes: m,
+                seed: 0,
+                first_pass: 0,
+            },
+        )
+        .unwrap();
+        let r = mc.memory();
+        println!(
+            "{m:>4} {:>8.2} {:>11.2} {:>12.2} {:>8.2} {:>8.3} {:>8.2}",
+            mib(r.weights),
+            mib(r.activations),
+            mib(r.accumulators),
+            mib(r.staging),
+            mib(r.uniforms),
+            mib(r.total())
+        );
+    }
+    drop(mc);
+
+    println!("\nGPU memory [MiB], deep ensemble (no dropout), by members N (one prediction each):");
+    println!(
+        "{:>4} {:>8} {:>11} {:>12} {:>8} {:>8} {:>8}",
+        "N", "weights", "activations", "accumulators", "staging", "uniforms", "total"
+    );
+    for n in if quick {
+        vec![1u32, 2]
+    } else {
+        vec![1u32, 2, 4, 8, 16, 24]
+    } {
+        let members: Vec<Model> = (0..n)
+            .map(|i| Model::synthetic(PAPER, H, W, dropout("none", 0.0), 100 + u64::from(i)))
+            .collect();
+        let mut e = Predictor::new(ctx.clone(), &members, PredictorConfig::default()).unwrap();
+        e.predict(
+            &img,
+            RunOptions {
+                passes: 1,
+                seed: 0,
+                first_pass: 0,
+            },
+        )
+        .unwrap();
+        let r = e.memory();
+        println!(
+            "{n:>4} {:>8.2} {:>11.2} {:>12.2} {:>8.2} {:>8.3} {:>8.2}",
+            mib(r.weights),
+            mib(r.activations),
+            mib(r.accumulators),
+            mib(r.staging),
+            mib(r.uniforms),
+            mib(r.total())
+        );
+    }
+}
