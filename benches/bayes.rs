@@ -2,6 +2,7 @@
 //! adapter `GpuContext::new` picks, with synthetic weights. Prints:
 //! - the speedup of prefix reuse for CDec at M = 8 and 32 (reuse vs recompute every pass);
 //! - GPU memory by class for MC dropout at M = 1..24 and for ensembles of N = 1..24 members.
+//!
 //! Run: `cargo bench --bench bayes` (a few minutes on lavapipe). BAYESDEPTH_BENCH_QUICK=1 runs
 //! a reduced set.
 
