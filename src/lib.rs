@@ -9,7 +9,9 @@ pub use error::{Error, Result};
 pub use gpu::GpuContext;
 pub mod bayes;
 pub mod graph;
+pub mod icp;
 pub mod io;
+pub mod metrics;
 pub mod model;
 
 pub use bayes::{Prediction, Predictor, PredictorConfig, RunOptions};

@@ -4,8 +4,12 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod common;
+mod eval;
 mod info;
 mod inspect;
+mod plot;
+mod predict;
 
 #[derive(Parser)]
 #[command(
@@ -24,6 +28,10 @@ enum Command {
     Info(info::Args),
     /// Architecture, widths, dropout sites and p, parameter count and metadata of a weight file.
     Inspect(inspect::Args),
+    /// Depth and uncertainty maps for images.
+    Predict(predict::Args),
+    /// Depth and uncertainty metrics over a dataset folder.
+    Eval(eval::Args),
 }
 
 pub fn run() -> Result<()> {
@@ -31,5 +39,7 @@ pub fn run() -> Result<()> {
     match cli.command {
         Command::Info(args) => info::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Predict(args) => predict::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }

@@ -1,6 +1,9 @@
 //! Files in and out: images, npy arrays. Pure CPU code.
 
+pub mod dataset;
 pub mod npy;
+pub mod ply;
+pub mod png;
 
 use std::path::Path;
 

@@ -6,6 +6,7 @@ mod bayes;
 mod cli;
 mod common;
 mod kernels;
+mod metrics;
 mod network;
 mod philox;
 mod shaders;

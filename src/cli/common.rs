@@ -1,0 +1,112 @@
+//! What the subcommands share: opening the device, choosing the model(s), atomic file output.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use bayesdepth::{GpuContext, Model};
+
+/// The shipped demo model (MC dropout, CEnc), built into the binary so that every command
+/// works without `--model` from any directory. See models/demo_cenc.md.
+const DEMO_MODEL: &[u8] = include_bytes!("../../models/demo_cenc.safetensors");
+pub const DEMO_MODEL_NAME: &str = "models/demo_cenc.safetensors (built in)";
+
+/// Model selection shared by every command that runs a network.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ModelArgs {
+    /// Weight file (repeat for a deep ensemble). Default: the shipped demo model.
+    #[arg(long = "model", value_name = "FILE")]
+    pub models: Vec<PathBuf>,
+    /// Override the file's dropout probability p.
+    #[arg(long)]
+    pub dropout_p: Option<f32>,
+    /// Override the dropout sites: comma-separated ids (DESIGN section 3), a variant name
+    /// (CEnc, CDec, ...), or `none` to switch dropout off.
+    #[arg(long)]
+    pub dropout_sites: Option<String>,
+    /// Aleatoric variance factor c in v = c b^2 (2: Laplace variance; 1: the paper's formula).
+    #[arg(long, default_value_t = 2.0)]
+    pub aleatoric_c: f32,
+}
+
+impl ModelArgs {
+    pub fn load(&self) -> Result<Vec<Model>> {
+        if self.models.is_empty() {
+            return Ok(vec![Model::from_bytes(
+                DEMO_MODEL,
+                Path::new(DEMO_MODEL_NAME),
+            )?]);
+        }
+        self.models
+            .iter()
+            .map(|p| Model::load(p).with_context(|| format!("loading `{}`", p.display())))
+            .collect()
+    }
+
+    pub fn config(&self) -> Result<bayesdepth::PredictorConfig> {
+        let sites = match self.dropout_sites.as_deref() {
+            None => None,
+            Some(text) => Some(parse_sites(text)?),
+        };
+        Ok(bayesdepth::PredictorConfig {
+            aleatoric_c: self.aleatoric_c,
+            dropout_p: self.dropout_p,
+            dropout_sites: sites,
+            reuse_prefix: true,
+        })
+    }
+}
+
+fn parse_sites(text: &str) -> Result<Vec<u32>> {
+    if let Some(sites) = bayesdepth::model::variant_sites(text) {
+        return Ok(sites);
+    }
+    text.split(',')
+        .map(|s| {
+            s.trim().parse::<u32>().with_context(|| {
+                format!(
+                    "`--dropout-sites {text}`: expected a variant name or comma-separated site ids"
+                )
+            })
+        })
+        .collect()
+}
+
+pub fn gpu() -> Result<Arc<GpuContext>> {
+    Ok(Arc::new(GpuContext::new().context("opening the gpu")?))
+}
+
+/// Writes several files so that either all of them appear or none: each goes to a temporary
+/// name in the same folder first, and only when every write succeeded are they renamed.
+pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
+    let mut temps = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+        let tmp = path.with_file_name(format!(".{name}.partial"));
+        if let Err(e) = std::fs::write(&tmp, bytes) {
+            for t in &temps {
+                let _ = std::fs::remove_file(t);
+            }
+            let _ = std::fs::remove_file(&tmp);
+            bail!("writing `{}`: {e}", path.display());
+        }
+        temps.push(tmp);
+    }
+    for (tmp, (path, _)) in temps.iter().zip(files) {
+        std::fs::rename(tmp, path)
+            .with_context(|| format!("renaming into `{}`", path.display()))?;
+    }
+    Ok(())
+}
+
+/// A progress bar on a terminal; hidden when stderr is not one.
+pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_string());
+    bar
+}

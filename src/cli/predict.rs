@@ -1,0 +1,194 @@
+//! `bayesdepth predict IMAGE...`: depth and uncertainty maps per image (DESIGN section 10).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use bayesdepth::io::ply::{encode_ply, Intrinsics, DEFAULT_FOV_X_DEG};
+use bayesdepth::io::{npy, png, RgbImage};
+use bayesdepth::{Prediction, Predictor, RunOptions};
+
+use super::common::{self, ModelArgs};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input images (PNG or JPEG, any size).
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// MC dropout passes M (ensembles: passes per member).
+    #[arg(long, default_value_t = 16)]
+    passes: u32,
+    /// Seed of the dropout masks.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder (created if missing).
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Also write STEM.ply: points in the camera frame with their total variance.
+    #[arg(long)]
+    ply: bool,
+    /// Pinhole intrinsics for --ply (intrinsics.json of DESIGN section 9; scaled to each
+    /// image's size). Default: a centred camera with a 60 degree horizontal field of view.
+    #[arg(long)]
+    intrinsics: Option<PathBuf>,
+    /// Write a JSON summary of what was written.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.passes == 0 {
+        bail!("`--passes` must be at least 1, got 0");
+    }
+    // Every image must be readable before anything is written.
+    for img in &args.images {
+        image::image_dimensions(img)
+            .with_context(|| format!("reading image `{}`", img.display()))?;
+    }
+    let stems = stems(&args.images)?;
+    let intrinsics = args
+        .intrinsics
+        .as_deref()
+        .map(Intrinsics::load)
+        .transpose()?;
+    let models = args.model.load()?;
+    let ctx = common::gpu()?;
+    let mut predictor =
+        Predictor::new(ctx, &models, args.model.config()?).context("building the predictor")?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating `{}`", args.out.display()))?;
+    let bar = common::progress(args.images.len() as u64, "predict");
+    let mut summary = Vec::new();
+    for (path, stem) in args.images.iter().zip(&stems) {
+        let image =
+            RgbImage::open(path).with_context(|| format!("reading image `{}`", path.display()))?;
+        let start = std::time::Instant::now();
+        let pred = predictor
+            .predict(
+                &image,
+                RunOptions {
+                    passes: args.passes,
+                    seed: args.seed,
+                    first_pass: 0,
+                },
+            )
+            .with_context(|| format!("predicting `{}`", path.display()))?;
+        let seconds = start.elapsed().as_secs_f64();
+        let k = intrinsics.map_or_else(
+            || Intrinsics::from_fov(pred.width, pred.height, DEFAULT_FOV_X_DEG),
+            |k| k.scaled_to(pred.width, pred.height),
+        );
+        let files = outputs(&args.out, stem, &pred, args.ply.then_some(&k))?;
+        common::write_all_or_nothing(&files)?;
+        summary.push(serde_json::json!({
+            "image": path,
+            "width": pred.width,
+            "height": pred.height,
+            "samples": pred.samples,
+            "seconds": seconds,
+            "mean_depth_m": mean(&pred.depth),
+            "mean_total_std_m": mean(&pred.total.iter().map(|v| v.sqrt()).collect::<Vec<_>>()),
+            "files": files.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+        }));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if let Some(json) = &args.json {
+        let doc = serde_json::json!({"model": models.iter().map(|m| m.path.clone()).collect::<Vec<_>>(), "passes": args.passes, "seed": args.seed, "images": summary});
+        common::write_all_or_nothing(&[(json.clone(), serde_json::to_vec_pretty(&doc)?)])?;
+    }
+    println!(
+        "wrote {} image(s) to {}",
+        args.images.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Output stems: the file stems, which must be distinct.
+fn stems(images: &[PathBuf]) -> Result<Vec<String>> {
+    let mut seen = std::collections::BTreeMap::new();
+    let mut out = Vec::with_capacity(images.len());
+    for img in images {
+        let stem = img
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .with_context(|| format!("`{}` has no usable file name", img.display()))?
+            .to_string();
+        if let Some(prev) = seen.insert(stem.clone(), img.clone()) {
+            bail!(
+                "`{}` and `{}` would write the same outputs `{stem}_*`",
+                prev.display(),
+                img.display()
+            );
+        }
+        out.push(stem);
+    }
+    Ok(out)
+}
+
+/// Every file of one prediction, encoded.
+fn outputs(
+    dir: &Path,
+    stem: &str,
+    p: &Prediction,
+    ply: Option<&Intrinsics>,
+) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+    let (w, h) = (p.width, p.height);
+    let shape = [h as usize, w as usize];
+    let path = |suffix: &str| dir.join(format!("{stem}_{suffix}"));
+    let mut files = vec![
+        (path("depth.png"), png::encode_depth_mm(w, h, &p.depth)?),
+        (path("depth.npy"), npy::encode_f32(&shape, &p.depth)),
+        (path("epistemic.npy"), npy::encode_f32(&shape, &p.epistemic)),
+        (path("aleatoric.npy"), npy::encode_f32(&shape, &p.aleatoric)),
+        (path("total.npy"), npy::encode_f32(&shape, &p.total)),
+    ];
+    let (rgb, lo, hi) = png::colorize(&p.depth);
+    files.push((
+        path("depth_color.png"),
+        png::encode_rgb(w, h, &rgb, &range_text("depth", "m", lo, hi))?,
+    ));
+    let std: Vec<f32> = p.total.iter().map(|v| v.max(0.0).sqrt()).collect();
+    let (rgb, lo, hi) = png::colorize(&std);
+    files.push((
+        path("uncertainty_color.png"),
+        png::encode_rgb(
+            w,
+            h,
+            &rgb,
+            &range_text("total standard deviation", "m", lo, hi),
+        )?,
+    ));
+    if let Some(k) = ply {
+        let mut points = Vec::with_capacity(p.depth.len());
+        for v in 0..h {
+            for u in 0..w {
+                points.push(k.back_project(u, v, f64::from(p.depth[(v * w + u) as usize])));
+            }
+        }
+        files.push((
+            dir.join(format!("{stem}.ply")),
+            encode_ply(&points, &p.total),
+        ));
+    }
+    Ok(files)
+}
+
+fn range_text(quantity: &str, unit: &str, lo: f32, hi: f32) -> Vec<(&'static str, String)> {
+    vec![
+        ("bayesdepth.quantity", quantity.to_string()),
+        ("bayesdepth.unit", unit.to_string()),
+        ("bayesdepth.min", format!("{lo}")),
+        ("bayesdepth.max", format!("{hi}")),
+        (
+            "bayesdepth.colormap",
+            "linear from min (dark blue) to max (yellow), clamped".to_string(),
+        ),
+    ]
+}
