@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod common;
 mod eval;
+mod icp;
 mod info;
 mod inspect;
 mod plot;
@@ -32,6 +33,8 @@ enum Command {
     Predict(predict::Args),
     /// Depth and uncertainty metrics over a dataset folder.
     Eval(eval::Args),
+    /// Pseudo-RGBD ICP over a dataset's pairs, keeping the least uncertain points.
+    Icp(icp::Args),
 }
 
 pub fn run() -> Result<()> {
@@ -41,5 +44,6 @@ pub fn run() -> Result<()> {
         Command::Inspect(args) => inspect::run(args),
         Command::Predict(args) => predict::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Icp(args) => icp::run(args),
     }
 }

@@ -15,7 +15,7 @@
 
 mod linalg;
 
-pub use linalg::{Mat4, IDENTITY};
+pub use linalg::{from_rt, mul, rigid_inverse, Mat4, IDENTITY};
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
@@ -194,8 +194,11 @@ pub fn icp(
 pub fn pose_error(truth: &Mat4, estimate: &Mat4) -> (f64, f64) {
     let e = linalg::mul(&linalg::rigid_inverse(truth), estimate);
     let t = (e[0][3] * e[0][3] + e[1][3] * e[1][3] + e[2][3] * e[2][3]).sqrt();
-    let c = ((e[0][0] + e[1][1] + e[2][2] - 1.0) / 2.0).clamp(-1.0, 1.0);
-    (t, c.acos().to_degrees())
+    // atan2 of sin and cos of the angle: accurate near 0 and 180 degrees, where acos is not.
+    let cos = (e[0][0] + e[1][1] + e[2][2] - 1.0) / 2.0;
+    let axis = [e[2][1] - e[1][2], e[0][2] - e[2][0], e[1][0] - e[0][1]];
+    let sin = 0.5 * (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
+    (t, sin.atan2(cos).to_degrees())
 }
 
 /// Keeps the fraction `q` (0 < q <= 1) of points with the lowest variance: the

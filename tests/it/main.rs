@@ -5,6 +5,7 @@
 mod bayes;
 mod cli;
 mod common;
+mod icp;
 mod kernels;
 mod metrics;
 mod network;
