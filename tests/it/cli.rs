@@ -51,3 +51,223 @@ fn inspect_refuses_a_broken_file_with_one_line_and_a_non_zero_exit() {
     assert!(lines[0].contains("broken.safetensors"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("bayesdepth-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn dataset() -> String {
+    fixture("dataset")
+}
+
+/// Runs the binary; with no adapter and without BAYESDEPTH_REQUIRE_GPU, says so and gives None.
+fn run_gpu(args: &[&str]) -> Option<std::process::Output> {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success()
+        && err.contains("no gpu adapter")
+        && std::env::var("BAYESDEPTH_REQUIRE_GPU").as_deref() != Ok("1")
+    {
+        eprintln!("!!! GPU TEST SKIPPED: {err}");
+        return None;
+    }
+    Some(out)
+}
+
+#[test]
+fn predict_writes_every_output_with_the_shipped_model() {
+    let out_dir = temp_dir("predict");
+    let img = format!("{}/rgb/000001.png", dataset());
+    let Some(out) = run_gpu(&[
+        "predict",
+        &img,
+        "--passes",
+        "3",
+        "--ply",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--json",
+        out_dir.join("s.json").to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "000001_depth.png",
+        "000001_depth.npy",
+        "000001_epistemic.npy",
+        "000001_aleatoric.npy",
+        "000001_total.npy",
+        "000001_depth_color.png",
+        "000001_uncertainty_color.png",
+        "000001.ply",
+        "s.json",
+    ] {
+        assert!(out_dir.join(f).exists(), "{f} missing");
+    }
+    let depth = image::open(out_dir.join("000001_depth.png")).unwrap();
+    assert_eq!((depth.width(), depth.height()), (160, 120));
+    assert!(
+        matches!(depth, image::DynamicImage::ImageLuma16(_)),
+        "depth PNG must be 16-bit"
+    );
+    let npy = bayesdepth::io::npy::read_f32(out_dir.join("000001_total.npy")).unwrap();
+    assert_eq!(npy.shape, vec![120, 160]);
+    assert!(npy.data.iter().all(|v| v.is_finite() && *v > 0.0));
+    let color = std::fs::read(out_dir.join("000001_uncertainty_color.png")).unwrap();
+    let text = String::from_utf8_lossy(&color);
+    assert!(
+        text.contains("bayesdepth.min") && text.contains("bayesdepth.max"),
+        "value range missing from the PNG text chunks"
+    );
+    let ply = std::fs::read(out_dir.join("000001.ply")).unwrap();
+    assert!(String::from_utf8_lossy(&ply[..300]).contains("element vertex 19200"));
+    assert!(!std::fs::read_dir(&out_dir).unwrap().any(|e| e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .ends_with(".partial")));
+}
+
+#[test]
+fn predict_refuses_an_unreadable_image_and_writes_nothing() {
+    let out_dir = temp_dir("predict-bad");
+    let bad = out_dir.join("broken.png");
+    std::fs::write(&bad, b"not a png").unwrap();
+    let good = format!("{}/rgb/000000.png", dataset());
+    let target = out_dir.join("out");
+    let out = bin()
+        .args([
+            "predict",
+            &good,
+            bad.to_str().unwrap(),
+            "--out",
+            target.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.png"), "{err}");
+    assert!(
+        !target.exists(),
+        "nothing may be written when an input is unreadable"
+    );
+    let out = bin()
+        .args(["predict", &good, "--passes", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("got 0"));
+}
+
+#[test]
+fn eval_prints_the_table_and_writes_json_and_plots() {
+    let dir = temp_dir("eval");
+    let json = dir.join("eval.json");
+    let plots = dir.join("plots");
+    let Some(out) = run_gpu(&[
+        "eval",
+        "--data",
+        &dataset(),
+        "--passes",
+        "1,2",
+        "--json",
+        json.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.starts_with("Model"), "{table}");
+    for col in ["Abs Rel", "Sq Rel", "RMSE log", "d<1.25^3", "AUCE", "AUSE"] {
+        assert!(table.contains(col), "{col} missing:\n{table}");
+    }
+    assert_eq!(
+        table.lines().count(),
+        3,
+        "a header and one row per M:\n{table}"
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(doc["rows"].as_array().unwrap().len(), 2);
+    assert_eq!(
+        doc["rows"][0]["uncertainty"]["coverage"]
+            .as_array()
+            .unwrap()
+            .len(),
+        99
+    );
+    for f in ["calibration.png", "sparsification.png", "metrics_vs_m.png"] {
+        assert!(plots.join(f).exists(), "{f} missing");
+    }
+}
+
+#[test]
+fn icp_reports_every_percentile() {
+    let dir = temp_dir("icp");
+    let json = dir.join("icp.json");
+    let Some(out) = run_gpu(&[
+        "icp",
+        "--data",
+        &dataset(),
+        "--passes",
+        "2",
+        "--percentiles",
+        "0.5,1",
+        "--json",
+        json.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("RMSE t [m]") && text.contains("0.50") && text.contains("1.00"),
+        "{text}"
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows = doc["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        let counted = r["used"].as_u64().unwrap()
+            + r["too_few_points"].as_u64().unwrap()
+            + r["not_converged"].as_u64().unwrap();
+        assert_eq!(
+            counted,
+            r["pairs"].as_u64().unwrap(),
+            "every pair is used or reported"
+        );
+    }
+    // The oracle runs on ground-truth depth.
+    let Some(out) = run_gpu(&[
+        "icp",
+        "--data",
+        &dataset(),
+        "--passes",
+        "1",
+        "--oracle",
+        "--percentiles",
+        "1",
+    ]) else {
+        return;
+    };
+    assert!(
+        out.status.success() && String::from_utf8_lossy(&out.stdout).contains("ground truth depth")
+    );
+}
