@@ -4,5 +4,7 @@
 //! place, and finalizes the predictive distribution at the image's size.
 
 mod predictor;
+mod profile;
 
 pub use predictor::{MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions};
+pub use profile::KernelTime;

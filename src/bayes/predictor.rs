@@ -102,28 +102,28 @@ impl MemoryReport {
     }
 }
 
-struct ImageIo {
+pub(crate) struct ImageIo {
     width: u32,
     height: u32,
-    rgb: StorageBuffer,
+    pub(crate) rgb: StorageBuffer,
     out: StorageBuffer,
     readback: wgpu::Buffer,
-    preprocess: Preprocess,
-    finalize: Finalize,
+    pub(crate) preprocess: Preprocess,
+    pub(crate) finalize: Finalize,
     bytes: u64,
     uniform_bytes: u64,
 }
 
 /// MC dropout over one model, or a deep ensemble over several, on one device.
 pub struct Predictor {
-    ctx: Arc<GpuContext>,
-    ws: Workspace,
-    members: Vec<MemberNet>,
+    pub(crate) ctx: Arc<GpuContext>,
+    pub(crate) ws: Workspace,
+    pub(crate) members: Vec<MemberNet>,
     meta: ModelMeta,
     widths: Widths,
     dropout: DropoutSettings,
     table: wgpu::Buffer,
-    io: Option<ImageIo>,
+    pub(crate) io: Option<ImageIo>,
     uniform_bytes: u64,
 }
 
@@ -265,7 +265,7 @@ impl Predictor {
         }
     }
 
-    fn prepare_io(&mut self, image: &RgbImage) -> Result<()> {
+    pub(crate) fn prepare_io(&mut self, image: &RgbImage) -> Result<()> {
         let (w, h) = (image.width, image.height);
         if let Some(io) = &self.io {
             if (io.width, io.height) == (w, h) {

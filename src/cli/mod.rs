@@ -4,6 +4,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod common;
 mod eval;
 mod icp;
@@ -35,6 +36,8 @@ enum Command {
     Eval(eval::Args),
     /// Pseudo-RGBD ICP over a dataset's pairs, keeping the least uncertain points.
     Icp(icp::Args),
+    /// Latency, GFLOP/s and GPU memory; --profile times every kernel.
+    Bench(bench::Args),
 }
 
 pub fn run() -> Result<()> {
@@ -45,5 +48,6 @@ pub fn run() -> Result<()> {
         Command::Predict(args) => predict::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Icp(args) => icp::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

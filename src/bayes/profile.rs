@@ -1,0 +1,107 @@
+//! Per-kernel GPU times of one pass (`bayesdepth bench --profile`), from timestamp queries:
+//! each kernel runs in its own compute pass with begin and end timestamps.
+
+use crate::bayes::Predictor;
+use crate::graph::OpKind;
+use crate::io::RgbImage;
+use crate::kernels::PassInfo;
+use crate::{Error, Result};
+
+/// The GPU time of one kernel launch.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelTime {
+    pub label: String,
+    pub flops: u64,
+    pub seconds: f64,
+}
+
+impl Predictor {
+    /// Times every kernel of one full pass of member 0 (preprocess, every op, finalize).
+    pub fn profile(&mut self, image: &RgbImage, seed: u64) -> Result<Vec<KernelTime>> {
+        if !self.ctx.has_timestamps() {
+            return Err(Error::invalid(
+                "profile",
+                "the device has no TIMESTAMP_QUERY feature",
+            ));
+        }
+        self.prepare_io(image)?;
+        let ctx = self.ctx.clone();
+        let io = self
+            .io
+            .as_ref()
+            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+        io.preprocess
+            .set_source_size(&ctx, &io.rgb, image.height, image.width)?;
+        ctx.queue.write_buffer(
+            &io.rgb.buffer,
+            0,
+            bytemuck::cast_slice(&crate::kernels::preprocess::pack_rgb(&image.data)),
+        );
+        ctx.queue.write_buffer(
+            &self.ws.pass_info,
+            0,
+            bytemuck::bytes_of(&PassInfo::new(0, seed)),
+        );
+        io.finalize.set_passes(&ctx, 1);
+        let ops = &self.ws.plan.ops;
+        let mut labels: Vec<(String, u64)> = vec![("preprocess".into(), 0)];
+        labels.extend(ops.iter().map(|op| {
+            let label = match &op.kind {
+                OpKind::Conv { weights, .. } => weights.clone(),
+                OpKind::MaxPool { .. } => "enc.maxpool".into(),
+                OpKind::Head { .. } => "dec.head0 + welford".into(),
+            };
+            (label, op.flops())
+        }));
+        labels.push(("finalize".into(), 0));
+        let count = 2 * labels.len() as u32;
+        let (set, resolve) = ctx.scoped("profiling", || {
+            let set = ctx.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("profile"),
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            });
+            let size = u64::from(count) * 8;
+            let resolve = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("profile resolve"),
+                size,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            Ok((set, resolve))
+        })?;
+        ctx.run("profiled pass", |enc| {
+            for k in 0..labels.len() as u32 {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("profiled kernel"),
+                    timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                        query_set: &set,
+                        beginning_of_pass_write_index: Some(2 * k),
+                        end_of_pass_write_index: Some(2 * k + 1),
+                    }),
+                });
+                let k = k as usize;
+                if k == 0 {
+                    io.preprocess.encode(&mut pass);
+                } else if k == labels.len() - 1 {
+                    io.finalize.encode(&mut pass);
+                } else {
+                    self.members[0].encode(&mut pass, k - 1..k);
+                }
+            }
+            enc.resolve_query_set(&set, 0..count, &resolve, 0);
+        })?;
+        let bytes = ctx.read_bytes(&resolve, 0, u64::from(count) * 8)?;
+        let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
+        let period_ns = f64::from(ctx.queue.get_timestamp_period());
+        Ok(labels
+            .into_iter()
+            .enumerate()
+            .map(|(k, (label, flops))| KernelTime {
+                label,
+                flops,
+                seconds: ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period_ns * 1e-9,
+            })
+            .collect())
+    }
+}

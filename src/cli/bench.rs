@@ -1,0 +1,227 @@
+//! `bayesdepth bench`: latency, GFLOP/s and GPU memory (DESIGN section 11), optionally the
+//! time of every kernel of one pass (`--profile`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use bayesdepth::kernels::conv2d::DropoutMode;
+use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+use bayesdepth::{Model, Predictor, RgbImage, RunOptions};
+
+use super::common::{self, ModelArgs};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Instead of a file: synthetic weights at the paper's widths (`paper`: encoder 64-512,
+    /// decoder 16-256) or the demo model's (`demo`: 16-96 / 8-96).
+    #[arg(long)]
+    synthetic: Option<String>,
+    /// Dropout variant of a synthetic model (p = 0.3).
+    #[arg(long, default_value = "CEnc")]
+    variant: String,
+    /// Passes M of the predictions to time (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,8")]
+    passes: Vec<u32>,
+    /// Network input size HxW (default: the model's).
+    #[arg(long)]
+    size: Option<String>,
+    /// Timed runs per measurement, after one warm-up.
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Print the GPU time of every kernel of one pass (timestamp queries).
+    #[arg(long)]
+    profile: bool,
+    /// Disable Mesa's on-disk shader cache (MESA_SHADER_CACHE_DISABLE) for a truly cold start.
+    #[arg(long)]
+    no_shader_cache: bool,
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(serde::Serialize)]
+struct Timing {
+    passes: u32,
+    median_s: f64,
+    min_s: f64,
+    max_s: f64,
+}
+
+fn time_runs(p: &mut Predictor, img: &RgbImage, passes: u32, runs: usize) -> Result<Timing> {
+    p.predict(
+        img,
+        RunOptions {
+            passes,
+            seed: 0,
+            first_pass: 0,
+        },
+    )?;
+    let mut t = Vec::with_capacity(runs);
+    for r in 0..runs {
+        let s = Instant::now();
+        p.predict(
+            img,
+            RunOptions {
+                passes,
+                seed: r as u64 + 1,
+                first_pass: 0,
+            },
+        )?;
+        t.push(s.elapsed().as_secs_f64());
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(Timing {
+        passes,
+        median_s: t[t.len() / 2],
+        min_s: t[0],
+        max_s: t[t.len() - 1],
+    })
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (h, w) = s
+        .split_once('x')
+        .with_context(|| format!("`--size {s}`: expected HxW"))?;
+    Ok((
+        h.trim().parse().with_context(|| format!("`--size {s}`"))?,
+        w.trim().parse().with_context(|| format!("`--size {s}`"))?,
+    ))
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.runs == 0 || args.passes.contains(&0) {
+        bail!("`--runs` and every `--passes` must be at least 1");
+    }
+    if args.no_shader_cache {
+        // Read by Mesa when the Vulkan driver loads, which happens below; single-threaded here.
+        std::env::set_var("MESA_SHADER_CACHE_DISABLE", "true");
+    }
+    let start = Instant::now();
+    let mut models = match args.synthetic.as_deref() {
+        None => args.model.load()?,
+        Some(kind) => {
+            let widths = match kind {
+                "paper" => Widths {
+                    enc: [64, 64, 128, 256, 512],
+                    dec: [16, 32, 64, 128, 256],
+                },
+                "demo" => Widths {
+                    enc: [16, 16, 32, 64, 96],
+                    dec: [8, 16, 32, 48, 96],
+                },
+                other => bail!("`--synthetic` must be `paper` or `demo`, got `{other}`"),
+            };
+            let sites = variant_sites(&args.variant)
+                .with_context(|| format!("unknown variant `{}`", args.variant))?;
+            let dropout = DropoutSettings {
+                variant: args.variant.clone(),
+                sites: sites.into_iter().collect(),
+                p: 0.3,
+                mode: DropoutMode::Element,
+            };
+            vec![Model::synthetic(widths, 192, 256, dropout, 1)]
+        }
+    };
+    if let Some(size) = &args.size {
+        let (h, w) = parse_size(size)?;
+        for m in &mut models {
+            m.meta.height = h;
+            m.meta.width = w;
+        }
+    }
+    let (h, w) = (models[0].meta.height, models[0].meta.width);
+    let ctx = common::gpu()?;
+    let adapter = ctx.adapter_info().name.clone();
+    let mut predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)?;
+    let img = RgbImage::new(w, h, (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect())?;
+    predictor.predict(
+        &img,
+        RunOptions {
+            passes: 1,
+            seed: 0,
+            first_pass: 0,
+        },
+    )?;
+    let cold_s = start.elapsed().as_secs_f64();
+    let (flops, prefix_flops) = predictor.plan().flops();
+    let pass = time_runs(&mut predictor, &img, 1, args.runs)?;
+    let mut predictions = Vec::new();
+    for &m in &args.passes {
+        predictions.push(time_runs(&mut predictor, &img, m, args.runs)?);
+    }
+    let memory = predictor.memory();
+    let gflops = flops as f64 / pass.median_s / 1e9;
+
+    println!("adapter:      {adapter}");
+    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites", super::eval::model_name(&models), predictor.member_count(), predictor.widths().enc, predictor.widths().dec, predictor.dropout().variant, predictor.dropout().sites.len());
+    println!(
+        "one pass:     {:.2} GFLOP (deterministic prefix {:.2} GFLOP, computed once per image)",
+        flops as f64 / 1e9,
+        prefix_flops as f64 / 1e9
+    );
+    println!(
+        "cold start:   {:.2} s (load, {} pipelines, first pass){}",
+        cold_s,
+        ctx.pipeline_count(),
+        if args.no_shader_cache {
+            ", shader cache off"
+        } else {
+            ""
+        }
+    );
+    println!("pass (M=1):   median {:.1} ms, min {:.1}, max {:.1} ({gflops:.2} GFLOP/s, including upload, finalize and readback)", pass.median_s * 1e3, pass.min_s * 1e3, pass.max_s * 1e3);
+    for t in &predictions {
+        println!(
+            "M={:<4}       median {:.1} ms, min {:.1}, max {:.1}",
+            t.passes,
+            t.median_s * 1e3,
+            t.min_s * 1e3,
+            t.max_s * 1e3
+        );
+    }
+    let mib = |b: u64| b as f64 / 1048576.0;
+    println!(
+        "gpu memory:   weights {:.2} MiB, activations {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
+        mib(memory.weights), mib(memory.activations), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
+    );
+    let profile = if args.profile {
+        let times = predictor.profile(&img, 0)?;
+        let total: f64 = times.iter().map(|t| t.seconds).sum();
+        println!(
+            "\nprofile of one pass (GPU timestamps), total {:.1} ms:",
+            total * 1e3
+        );
+        println!(
+            "{:<28} {:>9} {:>8} {:>9}",
+            "kernel", "ms", "GFLOP", "GFLOP/s"
+        );
+        for t in &times {
+            let rate = if t.seconds > 0.0 {
+                t.flops as f64 / t.seconds / 1e9
+            } else {
+                0.0
+            };
+            println!(
+                "{:<28} {:>9.2} {:>8.3} {:>9.2}",
+                t.label,
+                t.seconds * 1e3,
+                t.flops as f64 / 1e9,
+                rate
+            );
+        }
+        Some(times)
+    } else {
+        None
+    };
+    if let Some(path) = &args.json {
+        let doc = serde_json::json!({
+            "adapter": adapter, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
+            "cold_start_s": cold_s, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
+            "predictions": predictions, "memory": memory, "profile": profile,
+        });
+        common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;
+    }
+    Ok(())
+}
