@@ -109,10 +109,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     }
     //@end
 
-    var acc: array<vec4<f32>, TILE>;
+    // One named vec4 accumulator per pixel (a private array of them ran 10-30% slower).
     let b = bias[co4];
     //@unroll p < tile
-    acc[p] = b;
+    var acc@p = b;
     //@end
 
     let plane_a = params.h_a * params.w_a;
@@ -142,7 +142,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
             {
                 let wv = weights[w_base + kx * params.co4_count];
                 //@unroll p < tile
-                acc[p] = fma(vec4<f32>(row[p * STRIDE + kx]), wv, acc[p]);
+                acc@p = fma(vec4<f32>(row[p * STRIDE + kx]), wv, acc@p);
                 //@end
             }
             //@end
@@ -155,7 +155,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     // Plain stores, unrolled (the accumulators must stay in registers) ...
     //@unroll p < tile
     //@unroll i < 4
-    store(co4 * 4u + i, oy, ox0 + p, acc[p][i]);
+    store(co4 * 4u + i, oy, ox0 + p, acc@p[i]);
     //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code

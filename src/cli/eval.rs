@@ -43,6 +43,29 @@ pub struct Args {
     /// Evaluate only the first N frames.
     #[arg(long)]
     limit: Option<usize>,
+    /// Also score the constant predictor: the mean valid depth of this (training) folder's
+    /// ground truth, predicted everywhere.
+    #[arg(long)]
+    baseline_from: Option<PathBuf>,
+}
+
+/// Mean valid ground-truth depth of a dataset folder.
+fn mean_depth(dir: &std::path::Path, range: DepthRange) -> Result<f64> {
+    let data = Dataset::open(dir).with_context(|| format!("opening `{}`", dir.display()))?;
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for i in 0..data.len() {
+        for d in data.depth(i)?.2 {
+            let d = f64::from(d);
+            if d > range.min_m && d < range.max_m {
+                sum += d;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        bail!("no valid depth in `{}`", dir.display());
+    }
+    Ok(sum / n as f64)
 }
 
 #[derive(serde::Serialize)]
@@ -71,6 +94,12 @@ pub fn run(args: Args) -> Result<()> {
     };
     let mut predictor = Predictor::new(common::gpu()?, &models, args.model.config()?)?;
     let frames = args.limit.unwrap_or(data.len()).min(data.len());
+    let baseline = args
+        .baseline_from
+        .as_deref()
+        .map(|d| mean_depth(d, range))
+        .transpose()?;
+    let mut baseline_acc = DepthAccumulator::default();
     let bar = common::progress((frames * args.passes.len()) as u64, "eval");
     let mut rows = Vec::new();
     for &passes in &args.passes {
@@ -99,6 +128,9 @@ pub fn run(args: Args) -> Result<()> {
             samples = p.samples;
             depth.add(&gt, &p.depth, range);
             unc.add(&gt, &p.depth, &p.total);
+            if let (Some(b), true) = (baseline, rows.is_empty()) {
+                baseline_acc.add(&gt, &vec![b as f32; gt.len()], range);
+            }
             bar.inc(1);
         }
         let (Some(d), Some(u)) = (depth.mean(), unc.finish()) else {
@@ -120,9 +152,24 @@ pub fn run(args: Args) -> Result<()> {
     }
     bar.finish_and_clear();
     print!("{}", table(&rows));
+    for r in &rows {
+        println!(
+            "{} M={}: Spearman rank correlation of |error| and predicted sigma {:.3} over {} pixels",
+            r.model, r.samples, r.uncertainty.spearman_error_sigma, r.uncertainty.pixels
+        );
+    }
+    let baseline_row = baseline.and_then(|b| baseline_acc.mean().map(|m| (b, m)));
+    if let Some((b, m)) = &baseline_row {
+        println!(
+            "constant {b:.3} m everywhere: abs_rel {:.4}, rmse {:.4}, a1 {:.4}",
+            m.abs_rel, m.rmse, m.a1
+        );
+    }
     if let Some(path) = &args.json {
-        let doc =
-            serde_json::json!({"data": args.data, "range": range, "seed": args.seed, "rows": rows});
+        let baseline = baseline_row.map(
+            |(b, m)| serde_json::json!({"depth_m": b, "from": args.baseline_from, "metrics": m}),
+        );
+        let doc = serde_json::json!({"data": args.data, "range": range, "seed": args.seed, "rows": rows, "constant_baseline": baseline});
         common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;
     }
     if let Some(dir) = &args.plots {

@@ -5,8 +5,9 @@
 //! It also unrolls loops, because lavapipe (Mesa 22.3) does not: a loop over a private array
 //! stays a loop with dynamic indices, which spill to memory and ran the conv 5x slower. Lines
 //! between `//@unroll NAME < BOUND` and `//@end` are repeated for NAME = 0..BOUND, with every
-//! whole-word NAME replaced by the literal `iu`; BOUND is a number or the name of a filled
-//! value. Unrolls nest.
+//! whole-word NAME replaced by the literal `iu` and `@NAME` by the bare number `i` (so that
+//! `acc@p` names one scalar per iteration); BOUND is a number or the name of a filled value.
+//! Unrolls nest.
 
 use crate::{Error, Result};
 
@@ -112,13 +113,21 @@ fn unroll(
     Ok(())
 }
 
-/// Replaces every whole-word occurrence of `word` in `line`.
+/// Replaces `@word` by the bare number (so `acc@p` names a scalar `acc3`) and every other
+/// whole-word occurrence of `word` by `with` (the literal `3u`).
 fn replace_word(line: &str, word: &str, with: &str) -> String {
+    let bare = with.trim_end_matches('u');
+    let line = replace_whole(line, &format!("@{word}"), bare, false);
+    replace_whole(&line, word, with, true)
+}
+
+/// Replaces occurrences of `word` that end a word (and, with `start`, begin one).
+fn replace_whole(line: &str, word: &str, with: &str, start: bool) -> String {
     let is_ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
     let mut out = String::with_capacity(line.len());
     let mut rest = line;
     while let Some(pos) = rest.find(word) {
-        let before_ok = !rest[..pos].chars().next_back().is_some_and(is_ident);
+        let before_ok = !start || !rest[..pos].chars().next_back().is_some_and(is_ident);
         let after = &rest[pos + word.len()..];
         let after_ok = !after.chars().next().is_some_and(is_ident);
         out.push_str(&rest[..pos]);
@@ -160,6 +169,8 @@ mod tests {
             got,
             "x[0u][0u] = xi + 0u;\nx[0u][1u] = xi + 0u;\nx[1u][0u] = xi + 1u;\nx[1u][1u] = xi + 1u;\ntail\n"
         );
+        let named = fill("t", "//@unroll p < 3\nvar acc@p = p;\n//@end", &[]).unwrap();
+        assert_eq!(named, "var acc0 = 0u;\nvar acc1 = 1u;\nvar acc2 = 2u;\n");
         assert!(fill("t", "//@unroll i < 2\nx", &[]).is_err());
         assert!(fill("t", "//@end", &[]).is_err());
         assert!(fill("t", "//@unroll i < m\n//@end", &[]).is_err());

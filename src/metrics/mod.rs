@@ -200,6 +200,48 @@ pub struct UncertaintyMetrics {
     pub sparsification: Vec<f64>,
     /// The same keeping the lowest squared errors (the oracle).
     pub oracle: Vec<f64>,
+    /// Spearman rank correlation between the absolute error and sigma over the pixels kept
+    /// for AUSE (all of them while `ause_exact`).
+    pub spearman_error_sigma: f64,
+}
+
+/// Ranks 1..n of `values` (ties get their average rank).
+fn ranks(values: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..values.len()).collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let mut r = vec![0.0; values.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
+            j += 1;
+        }
+        let avg = (i + j) as f64 / 2.0 + 1.0;
+        for &k in &order[i..=j] {
+            r[k] = avg;
+        }
+        i = j + 1;
+    }
+    r
+}
+
+/// Spearman's rank correlation of two samples (Pearson's r of their tie-averaged ranks); 0
+/// when either is constant.
+pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = ra.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    if saa == 0.0 || sbb == 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
 }
 
 /// Accumulates valid pixels of a set for [`UncertaintyMetrics`].
@@ -325,6 +367,8 @@ impl UncertaintyAccumulator {
         };
         let sparsification = curve(self.pairs.clone(), false);
         let oracle = curve(self.pairs.clone(), true);
+        let sigmas: Vec<f64> = self.pairs.iter().map(|p| f64::from(p.0)).collect();
+        let errors: Vec<f64> = self.pairs.iter().map(|p| f64::from(p.1)).collect();
         let diff: Vec<f64> = sparsification
             .iter()
             .zip(&oracle)
@@ -342,6 +386,7 @@ impl UncertaintyAccumulator {
             fractions,
             sparsification,
             oracle,
+            spearman_error_sigma: spearman(&errors, &sigmas),
         })
     }
 }

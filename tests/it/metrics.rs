@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use bayesdepth::io::npy;
 use bayesdepth::metrics::{
-    depth_metrics, normal_quantile, DepthAccumulator, DepthRange, UncertaintyAccumulator,
+    depth_metrics, normal_quantile, spearman, DepthAccumulator, DepthRange, UncertaintyAccumulator,
 };
 
 use crate::common::Rng;
@@ -190,4 +190,16 @@ fn normal_quantiles() {
     assert!((normal_quantile(0.975) - 1.959_963_984_540_054).abs() < 1e-12);
     assert!((normal_quantile(0.5)).abs() < 1e-12);
     assert!((normal_quantile(0.995) - 2.575_829_303_548_901).abs() < 1e-12);
+}
+
+#[test]
+fn spearman_by_hand() {
+    assert!((spearman(&[1.0, 2.0, 3.0, 4.0], &[10.0, 20.0, 35.0, 100.0]) - 1.0).abs() < 1e-12);
+    assert!((spearman(&[1.0, 2.0, 3.0, 4.0], &[4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+    // ranks a = 1 2 3 4, b = 2 1 4 3: d^2 sums to 4, rho = 1 - 6*4/(4*15) = 0.6
+    assert!((spearman(&[1.0, 2.0, 3.0, 4.0], &[5.0, 1.0, 9.0, 7.0]) - 0.6).abs() < 1e-12);
+    // ties: b ranks 1.5 1.5 3 4
+    let r = spearman(&[1.0, 2.0, 3.0, 4.0], &[1.0, 1.0, 2.0, 3.0]);
+    assert!((r - 0.948_683_298_050_513_8).abs() < 1e-12, "{r}");
+    assert_eq!(spearman(&[1.0, 2.0], &[3.0, 3.0]), 0.0);
 }
