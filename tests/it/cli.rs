@@ -195,11 +195,10 @@ fn eval_prints_the_table_and_writes_json_and_plots() {
     for col in ["Abs Rel", "Sq Rel", "RMSE log", "d<1.25^3", "AUCE", "AUSE"] {
         assert!(table.contains(col), "{col} missing:\n{table}");
     }
-    assert_eq!(
-        table.lines().count(),
-        3,
-        "a header and one row per M:\n{table}"
-    );
+    let (spearman, rows): (Vec<&str>, Vec<&str>) =
+        table.lines().partition(|l| l.contains("Spearman"));
+    assert_eq!(rows.len(), 3, "a header and one row per M:\n{table}");
+    assert_eq!(spearman.len(), 2, "one Spearman line per M:\n{table}");
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(doc["rows"].as_array().unwrap().len(), 2);
     assert_eq!(
