@@ -312,6 +312,25 @@ impl Predictor {
         Ok(())
     }
 
+    /// Sizes the image buffers for `image`, uploads it, and sets the number of samples the
+    /// finalize step divides by.
+    pub(crate) fn upload(&mut self, image: &RgbImage, samples: u32) -> Result<()> {
+        self.prepare_io(image)?;
+        let io = self
+            .io
+            .as_ref()
+            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+        io.preprocess
+            .set_source_size(&self.ctx, &io.rgb, image.height, image.width)?;
+        self.ctx.queue.write_buffer(
+            &io.rgb.buffer,
+            0,
+            bytemuck::cast_slice(&pack_rgb(&image.data)),
+        );
+        io.finalize.set_passes(&self.ctx, samples);
+        Ok(())
+    }
+
     /// Runs a prediction and leaves it on the GPU: the returned buffer holds 4 planes of
     /// `height x width` f32 (depth, epistemic, aleatoric, total), valid for work submitted
     /// after this call on the same queue, until the next call.
@@ -381,20 +400,12 @@ impl Predictor {
                     format!("{} passes x {members} members is too many", opts.passes),
                 )
             })?;
-        self.prepare_io(image)?;
+        self.upload(image, samples)?;
         let ctx = self.ctx.clone();
         let io = self
             .io
             .as_ref()
             .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
-        io.preprocess
-            .set_source_size(&ctx, &io.rgb, image.height, image.width)?;
-        ctx.queue.write_buffer(
-            &io.rgb.buffer,
-            0,
-            bytemuck::cast_slice(&pack_rgb(&image.data)),
-        );
-        io.finalize.set_passes(&ctx, samples);
 
         let n_ops = self.ws.plan.ops.len();
         let repeat_from = self.ws.plan.repeat_from;

@@ -24,25 +24,17 @@ impl Predictor {
                 "the device has no TIMESTAMP_QUERY feature",
             ));
         }
-        self.prepare_io(image)?;
+        self.upload(image, 1)?;
         let ctx = self.ctx.clone();
         let io = self
             .io
             .as_ref()
             .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
-        io.preprocess
-            .set_source_size(&ctx, &io.rgb, image.height, image.width)?;
-        ctx.queue.write_buffer(
-            &io.rgb.buffer,
-            0,
-            bytemuck::cast_slice(&crate::kernels::preprocess::pack_rgb(&image.data)),
-        );
         ctx.queue.write_buffer(
             &self.ws.pass_info,
             0,
             bytemuck::bytes_of(&PassInfo::new(0, seed)),
         );
-        io.finalize.set_passes(&ctx, 1);
         let ops = &self.ws.plan.ops;
         let mut labels: Vec<(String, u64)> = vec![("preprocess".into(), 0)];
         labels.extend(ops.iter().map(|op| {

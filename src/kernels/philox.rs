@@ -54,6 +54,26 @@ pub fn keep(seed: u64, site: u32, pass_index: u32, element: u32, threshold: u32)
     philox4x32_10([element, site, pass_index, 0], seed_key(seed))[0] >= threshold
 }
 
+/// Random123's known answers for Philox4x32-10 (counter, key, output), as quoted in DESIGN
+/// section 4.
+pub const KNOWN_ANSWERS: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
+    (
+        [0; 4],
+        [0; 2],
+        [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8],
+    ),
+    (
+        [0xffffffff; 4],
+        [0xffffffff; 2],
+        [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd],
+    ),
+    (
+        [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
+        [0xa4093822, 0x299f31d0],
+        [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1],
+    ),
+];
+
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct FillParams {
@@ -187,28 +207,9 @@ pub fn dropout_mask_gpu(
 mod tests {
     use super::*;
 
-    /// Random123's known answers (kat_vectors), as quoted in DESIGN section 4.
-    pub(crate) const KAT: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
-        (
-            [0; 4],
-            [0; 2],
-            [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8],
-        ),
-        (
-            [0xffffffff; 4],
-            [0xffffffff; 2],
-            [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd],
-        ),
-        (
-            [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
-            [0xa4093822, 0x299f31d0],
-            [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1],
-        ),
-    ];
-
     #[test]
     fn cpu_philox_known_answers() {
-        for (ctr, key, want) in KAT {
+        for (ctr, key, want) in KNOWN_ANSWERS {
             assert_eq!(philox4x32_10(ctr, key), want, "ctr {ctr:x?} key {key:x?}");
         }
     }

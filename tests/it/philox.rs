@@ -4,28 +4,10 @@ use bayesdepth::kernels::philox::{self, dropout_mask_gpu, philox_fill_gpu, MaskD
 
 use crate::common::gpu;
 
-const KAT: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
-    (
-        [0; 4],
-        [0; 2],
-        [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8],
-    ),
-    (
-        [0xffffffff; 4],
-        [0xffffffff; 2],
-        [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd],
-    ),
-    (
-        [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
-        [0xa4093822, 0x299f31d0],
-        [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1],
-    ),
-];
-
 #[test]
 fn gpu_philox_reproduces_random123_known_answers() {
     let Some(ctx) = gpu() else { return };
-    for (ctr, key, want) in KAT {
+    for (ctr, key, want) in philox::KNOWN_ANSWERS {
         let got = philox_fill_gpu(&ctx, &[ctr], key).unwrap();
         assert_eq!(got[0], want, "ctr {ctr:08x?} key {key:08x?}");
     }
