@@ -17,8 +17,8 @@ mkdir -p docs/eval docs/icp
 # Metrics against M (the paper's Fig. 4) on the first 80 test frames.
 $bd eval --data data/synth-test --model models/demo_cenc.safetensors --name CEnc --passes 1,2,4,8,16,32 --limit 80 --json docs/eval/cenc_vs_m.json --plots docs/eval/cenc_vs_m | tee docs/eval/cenc_vs_m.txt
 $bd eval --data data/synth-test --model models/cdec.safetensors --name CDec --passes 1,2,4,8,16,32 --limit 80 --json docs/eval/cdec_vs_m.json --plots docs/eval/cdec_vs_m | tee docs/eval/cdec_vs_m.txt
-for m in demo_cenc ensemble; do
-  $bd icp --data data/synth-test --model models/$m.safetensors --passes 16 --json docs/icp/$m.json | tee docs/icp/$m.txt
-done
-$bd icp --data data/synth-test --model models/ensemble.safetensors --oracle --json docs/icp/oracle.json | tee docs/icp/oracle.txt
+# MC dropout with 16 passes; the ensemble with one pass per member.
+$bd icp --data data/synth-test --model models/demo_cenc.safetensors --passes 16 --json docs/icp/demo_cenc.json | tee docs/icp/demo_cenc.txt
+$bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --json docs/icp/ensemble.json | tee docs/icp/ensemble.txt
+$bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --oracle --json docs/icp/oracle.json | tee docs/icp/oracle.txt
 
