@@ -7,5 +7,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/system_deps.sh
 cargo build --release --quiet
-./target/release/bayesdepth info | head -n 1
+./target/release/bayesdepth info
 ./target/release/bayesdepth predict examples/images/*.png --passes 16 --ply --out out/demo --json out/demo/summary.json

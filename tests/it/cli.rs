@@ -270,3 +270,18 @@ fn icp_reports_every_percentile() {
         out.status.success() && String::from_utf8_lossy(&out.stdout).contains("ground truth depth")
     );
 }
+
+#[test]
+fn a_closed_stdout_ends_quietly_without_a_panic() {
+    use std::process::Stdio;
+    let mut child = bin()
+        .args(["inspect", &fixture("tiny.safetensors")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader goes away, as with `| head -n 0`
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+}
