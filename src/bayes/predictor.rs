@@ -349,29 +349,8 @@ impl Predictor {
             .io
             .as_ref()
             .ok_or_else(|| Error::invalid("predictor", "no output"))?;
-        let fail = |reason: String| Error::Readback {
-            buffer: "prediction readback".into(),
-            reason,
-        };
-        let (tx, rx) = std::sync::mpsc::channel();
-        io.readback.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
-        self.ctx
-            .device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| fail(e.to_string()))?;
-        rx.recv()
-            .map_err(|e| fail(e.to_string()))?
-            .map_err(|e| fail(e.to_string()))?;
-        let planes: Vec<f32> = {
-            let view = io
-                .readback
-                .get_mapped_range(..)
-                .map_err(|e| fail(e.to_string()))?;
-            bytemuck::pod_collect_to_vec(&view)
-        };
-        io.readback.unmap();
+        let planes: Vec<f32> =
+            bytemuck::pod_collect_to_vec(&self.ctx.map_read(&io.readback, "prediction readback")?);
         let n = io.width as usize * io.height as usize;
         Ok(Prediction {
             width: io.width,

@@ -247,10 +247,6 @@ impl GpuContext {
         len_bytes: u64,
     ) -> Result<Vec<u8>> {
         let label = "readback staging";
-        let fail = |reason: String| Error::Readback {
-            buffer: format!("{:?}", buffer),
-            reason,
-        };
         if len_bytes == 0 {
             return Ok(Vec::new());
         }
@@ -268,8 +264,18 @@ impl GpuContext {
             self.queue.submit([encoder.finish()]);
             Ok(staging)
         })?;
+        self.map_read(&staging, label)
+    }
+
+    /// Maps a whole MAP_READ buffer once all submitted work is done, copies it out and unmaps
+    /// it; `what` names it in errors.
+    pub fn map_read(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
+        let fail = |reason: String| Error::Readback {
+            buffer: what.to_string(),
+            reason,
+        };
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        buffer.map_async(wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
         self.device
@@ -278,12 +284,11 @@ impl GpuContext {
         rx.recv()
             .map_err(|e| fail(e.to_string()))?
             .map_err(|e| fail(e.to_string()))?;
-        let view = staging
+        let out = buffer
             .get_mapped_range(..)
-            .map_err(|e| fail(e.to_string()))?;
-        let out = view.to_vec();
-        drop(view);
-        staging.unmap();
+            .map_err(|e| fail(e.to_string()))?
+            .to_vec();
+        buffer.unmap();
         Ok(out)
     }
 
