@@ -9,17 +9,18 @@
 //
 // Work split (lavapipe runs a workgroup's x dimension across 8 SIMD lanes): a workgroup
 // computes TILE consecutive pixels of one output row (workgroup_id x: tile, y: row) for WG
-// groups of 4 output channels (workgroup_id z: block of channel groups; lane: channel group).
-// The pixel tile depends only on the workgroup id, so every activation load has the same
-// address in all lanes and is done once and broadcast; neighbouring lanes read weights that
-// lie side by side (one vec4 each). Per input channel and kernel row, ROW = (TILE - 1) *
-// STRIDE + K activations are loaded once and reused by every kx.
+// groups of LANE_CH output channels (workgroup_id z: block of groups; lane: group). LANE_CH
+// is 4 (vec4) where the layer has at least 8 such groups, else 2 or 1, so that narrow layers
+// (16 or 8 channels) still fill the 8 lanes. The pixel tile depends only on the workgroup id,
+// so every activation load has the same address in all lanes and is done once and broadcast;
+// neighbouring lanes read weights that lie side by side (one W each). Per input channel and
+// kernel row, ROW = (TILE - 1) * STRIDE + K activations are loaded once and reused by every kx.
 //
 // Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed, rewritten before
-// every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][co4] vec4, zero-padded past
-// c_out), 5 bias ([co4] vec4), 6 residual, 7 dst. Unused inputs get a dummy buffer.
-// Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(co4_count / WG)). Lanes past
-// co4_count compute a clamped channel group and store nothing (no early return, so the
+// every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
+// c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
+// Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(groups / WG)). Lanes past
+// groups compute a clamped channel group and store nothing (no early return, so the
 // loads stay uniform).
 // Residual, activation and dropout are runtime parameters (uniform branches in the epilogue),
 // so layers that differ only in them share a pipeline. Dropout (1 element, 2 channel) follows
@@ -36,6 +37,14 @@ const ROW: u32 = {{ row }};
 const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
 const WG: u32 = {{ workgroup }};
+const LANE_CH: u32 = {{ lanech }};
+// The channels of one lane: vec4<f32>, vec2<f32> or f32.
+alias W = {{ wtype }};
+
+// Component i of a lane's channels.
+fn channel(v: W, i: u32) -> f32 {
+    return {{ channel }};
+}
 
 struct Params {
     c_a: u32,
@@ -45,7 +54,7 @@ struct Params {
     h_a: u32,
     w_a: u32,
     c_out: u32,
-    co4_count: u32,
+    groups: u32,
     h_out: u32,
     w_out: u32,
     tiles_x: u32,
@@ -73,8 +82,8 @@ struct PassInfo {
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
 @group(0) @binding(2) var<storage, read> src_a: array<f32>;
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
-@group(0) @binding(4) var<storage, read> weights: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> weights: array<W>;
+@group(0) @binding(5) var<storage, read> bias: array<W>;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
 
@@ -92,8 +101,8 @@ fn fold(i: i32, n: i32) -> i32 {
 
 @compute @workgroup_size(WG, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let lane_co4 = wid.z * WG + lid.x;
-    let co4 = min(lane_co4, params.co4_count - 1u);
+    let lane_group = wid.z * WG + lid.x;
+    let group = min(lane_group, params.groups - 1u);
     let oy = wid.y;
     let ox0 = wid.x * TILE;
 
@@ -109,8 +118,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     }
     //@end
 
-    // One named vec4 accumulator per pixel (a private array of them ran 10-30% slower).
-    let b = bias[co4];
+    // One named accumulator per pixel (a private array of them ran 10-30% slower).
+    let b = bias[group];
     //@unroll p < tile
     var acc@p = b;
     //@end
@@ -137,25 +146,25 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
                 row[j] = src_b[base + xi[j]] * xm[j];
                 //@end
             }
-            let w_base = (ci * K + ky) * K * params.co4_count + co4;
+            let w_base = (ci * K + ky) * K * params.groups + group;
             //@unroll kx < k
             {
-                let wv = weights[w_base + kx * params.co4_count];
+                let wv = weights[w_base + kx * params.groups];
                 //@unroll p < tile
-                acc@p = fma(vec4<f32>(row[p * STRIDE + kx]), wv, acc@p);
+                acc@p = fma(W(row[p * STRIDE + kx]), wv, acc@p);
                 //@end
             }
             //@end
         }
     }
 
-    if (lane_co4 >= params.co4_count) {
+    if (lane_group >= params.groups) {
         return;
     }
     // Plain stores, unrolled (the accumulators must stay in registers) ...
     //@unroll p < tile
-    //@unroll i < 4
-    store(co4 * 4u + i, oy, ox0 + p, acc@p[i]);
+    //@unroll i < lanech
+    store(group * LANE_CH + i, oy, ox0 + p, channel(acc@p, i));
     //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code
@@ -164,8 +173,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         return;
     }
     for (var p = 0u; p < TILE; p = p + 1u) {
-        for (var i = 0u; i < 4u; i = i + 1u) {
-            epilogue(co4 * 4u + i, oy, ox0 + p);
+        for (var i = 0u; i < LANE_CH; i = i + 1u) {
+            epilogue(group * LANE_CH + i, oy, ox0 + p);
         }
     }
 }

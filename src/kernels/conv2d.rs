@@ -167,17 +167,22 @@ impl Conv2dSpec {
         }
     }
 
-    /// Lanes per workgroup, one per group of 4 output channels: the channel groups rounded up
-    /// to a multiple of lavapipe's 8 SIMD lanes, at most 64.
+    /// Lanes per workgroup, one per group of [`lane_channels`] output channels: the groups
+    /// rounded up to a multiple of lavapipe's 8 SIMD lanes, at most 64.
     fn workgroup(&self) -> u32 {
-        (self.c_out.div_ceil(4).div_ceil(8) * 8).min(64)
+        (groups(self.c_out).div_ceil(8) * 8).min(64)
     }
 
     /// The WGSL of this specialization (what the pipeline compiles, and what the naga test
     /// validates).
     pub fn source(&self) -> Result<String> {
         let tile = self.tile();
+        let lane_ch = lane_channels(self.c_out);
         let flag = |b: bool| u(b as u32);
+        let (wtype, channel) = match lane_ch {
+            1 => ("f32", "v"),
+            n => (if n == 2 { "vec2<f32>" } else { "vec4<f32>" }, "v[i]"),
+        };
         fill(
             "conv2d.wgsl",
             include_str!("../../shaders/conv2d.wgsl"),
@@ -191,6 +196,9 @@ impl Conv2dSpec {
                 ("upsample", flag(self.upsample)),
                 ("reflect", flag(self.padding == Padding::Reflect)),
                 ("workgroup", u(self.workgroup())),
+                ("lanech", u(lane_ch)),
+                ("wtype", wtype.to_string()),
+                ("channel", channel.to_string()),
             ],
         )
     }
@@ -205,16 +213,33 @@ pub struct Conv2dWeights {
     pub k: u32,
 }
 
-/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][co4][4]`, zero-padding the
-/// output channels to a multiple of 4.
+/// Output channels per lane: 4 (one vec4) where that leaves at least 8 groups for the 8 SIMD
+/// lanes, else 2, else 1, so that a 16- or 8-channel layer does not leave half the lanes idle.
+pub fn lane_channels(c_out: u32) -> u32 {
+    if c_out.div_ceil(4) >= 8 {
+        4
+    } else if c_out.div_ceil(2) >= 8 {
+        2
+    } else {
+        1
+    }
+}
+
+/// Groups of [`lane_channels`] output channels (the last one zero-padded).
+fn groups(c_out: u32) -> u32 {
+    c_out.div_ceil(lane_channels(c_out))
+}
+
+/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][group][lane_channels]`,
+/// zero-padding the output channels to a whole number of groups.
 pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32) -> Vec<f32> {
+    let padded = (groups(c_out) * lane_channels(c_out)) as usize;
     let (c_out, c_in, k) = (c_out as usize, c_in as usize, k as usize);
-    let co4 = c_out.div_ceil(4);
-    let mut out = vec![0.0; c_in * k * k * co4 * 4];
+    let mut out = vec![0.0; c_in * k * k * padded];
     for co in 0..c_out {
         for ci in 0..c_in {
             for t in 0..k * k {
-                out[(ci * k * k + t) * co4 * 4 + co] = oihw[(co * c_in + ci) * k * k + t];
+                out[(ci * k * k + t) * padded + co] = oihw[(co * c_in + ci) * k * k + t];
             }
         }
     }
@@ -238,11 +263,11 @@ impl Conv2dWeights {
             (c_out * c_in * k * k) as usize,
         )?;
         check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
-        let mut bias4 = bias.to_vec();
-        bias4.resize(c_out.div_ceil(4) as usize * 4, 0.0);
+        let mut padded_bias = bias.to_vec();
+        padded_bias.resize((groups(c_out) * lane_channels(c_out)) as usize, 0.0);
         Ok(Self {
             weights: ctx.storage_from(&format!("{label}.weight"), &repack(oihw, c_out, c_in, k))?,
-            bias: ctx.storage_from(&format!("{label}.bias"), &bias4)?,
+            bias: ctx.storage_from(&format!("{label}.bias"), &padded_bias)?,
             c_out,
             c_in,
             k,
@@ -274,7 +299,7 @@ struct Params {
     h_a: u32,
     w_a: u32,
     c_out: u32,
-    co4_count: u32,
+    groups: u32,
     h_out: u32,
     w_out: u32,
     tiles_x: u32,
@@ -347,9 +372,9 @@ impl Conv2d {
         check_len(&format!("`{label}` output"), io.dst.len, spec.out_len())?;
 
         let tile = spec.tile();
-        let co4_count = spec.c_out.div_ceil(4);
+        let groups = groups(spec.c_out);
         let tiles_x = w_out.div_ceil(tile);
-        let dispatch = [tiles_x, h_out, co4_count.div_ceil(spec.workgroup())];
+        let dispatch = [tiles_x, h_out, groups.div_ceil(spec.workgroup())];
         let max = ctx.limits().max_compute_workgroups_per_dimension;
         if dispatch.iter().any(|&d| d > max) {
             return Err(Error::invalid(
@@ -371,7 +396,7 @@ impl Conv2d {
             h_a,
             w_a,
             c_out: spec.c_out,
-            co4_count,
+            groups,
             h_out,
             w_out,
             tiles_x,

@@ -138,6 +138,18 @@ fn conv2d_matches_reference() {
         },
         // A tile wider than the row (w_out = 3).
         Conv2dSpec::plain(3, 1, 1, 4, 4, 5, 3),
+        // Two channels per lane (17 outputs: 9 groups, the last one padded), element dropout.
+        Conv2dSpec {
+            act: Activation::Relu,
+            dropout: element(5),
+            ..Conv2dSpec::plain(3, 1, 1, 7, 17, 7, 19)
+        },
+        // Four channels per lane, 300 outputs: 75 groups, two workgroups of 64 along z.
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            ..Conv2dSpec::plain(3, 1, 1, 9, 300, 4, 6)
+        },
     ];
     for (i, spec) in cases.into_iter().enumerate() {
         run_conv(

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use bayesdepth::io::{npy, RgbImage};
+use bayesdepth::kernels::conv2d::lane_channels;
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 
 use crate::common::gpu;
@@ -187,7 +188,8 @@ fn memory_report_matches_the_allocator() {
         .unwrap();
     let report = predictor.memory();
     let expected_weights: u64 = {
-        // Repacked weights: output channels padded to a multiple of 4; the head keeps 2.
+        // Repacked weights: output channels padded to a multiple of the channels per lane
+        // (4, 2 or 1); the head keeps 2.
         let m = Model::load(fixtures().join("tiny.safetensors")).unwrap();
         m.members[0]
             .convs
@@ -196,8 +198,9 @@ fn memory_report_matches_the_allocator() {
                 if name == "dec.head0" {
                     (t.weight.len()) as u64 * 4
                 } else {
-                    let c4 = t.c_out.div_ceil(4) as u64 * 4;
-                    (c4 * u64::from(t.c_in * t.k * t.k) + c4) * 4
+                    let lane = lane_channels(t.c_out);
+                    let padded = u64::from(t.c_out.div_ceil(lane) * lane);
+                    (padded * u64::from(t.c_in * t.k * t.k) + padded) * 4
                 }
             })
             .sum()

@@ -39,7 +39,10 @@ fn every_fixed_shader_validates() {
 }
 
 /// Every conv2d specialization the kernel can compose: each kernel size with its padding,
-/// both strides, every tile width, every fused option.
+/// both strides, every tile width, both paddings, with and without the upsample, and every
+/// channels-per-lane width (5, 16 and 40 output channels give 1, 2 and 4). Residual,
+/// activation and dropout are runtime parameters: the last check shows they leave the source
+/// unchanged.
 #[test]
 fn every_conv2d_specialization_validates() {
     let mut count = 0;
@@ -47,34 +50,33 @@ fn every_conv2d_specialization_validates() {
         for stride in [1, 2] {
             for w_in in [8, 16, 32] {
                 for padding in [Padding::Zero, Padding::Reflect] {
-                    for act in [Activation::None, Activation::Relu, Activation::Elu] {
-                        for residual in [false, true] {
-                            for dropout in
-                                [None, Some(DropoutMode::Element), Some(DropoutMode::Channel)]
-                            {
-                                for upsample in [false, true] {
-                                    let spec = Conv2dSpec {
-                                        padding,
-                                        act,
-                                        residual,
-                                        dropout: dropout.map(|mode| Dropout {
-                                            site: 3,
-                                            p: 0.3,
-                                            mode,
-                                        }),
-                                        upsample,
-                                        c_b: 2,
-                                        ..Conv2dSpec::plain(k, stride, pad, 3, 5, 16, w_in)
-                                    };
-                                    validate(&format!("conv2d {spec:?}"), &spec.source().unwrap());
-                                    count += 1;
-                                }
-                            }
+                    for upsample in [false, true] {
+                        for c_out in [5, 16, 40] {
+                            let spec = Conv2dSpec {
+                                padding,
+                                upsample,
+                                c_b: 2,
+                                ..Conv2dSpec::plain(k, stride, pad, 3, c_out, 16, w_in)
+                            };
+                            validate(&format!("conv2d {spec:?}"), &spec.source().unwrap());
+                            count += 1;
                         }
                     }
                 }
             }
         }
     }
-    assert_eq!(count, 3 * 2 * 3 * 2 * 3 * 2 * 3 * 2);
+    assert_eq!(count, 3 * 2 * 3 * 2 * 2 * 3);
+    let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
+    let fused = Conv2dSpec {
+        act: Activation::Elu,
+        residual: true,
+        dropout: Some(Dropout {
+            site: 3,
+            p: 0.3,
+            mode: DropoutMode::Channel,
+        }),
+        ..plain
+    };
+    assert_eq!(plain.source().unwrap(), fused.source().unwrap());
 }
