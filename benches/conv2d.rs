@@ -1,10 +1,13 @@
 //! conv2d throughput on the adapter `GpuContext::new` picks (lavapipe on a machine without a
-//! GPU), at the three shapes the issue names. Prints GFLOP/s per shape after criterion's own
+//! GPU), at the three shapes the issue names and the first with the epilogue of an encoder
+//! block (residual, relu, dropout). Prints GFLOP/s per shape after criterion's own
 //! report. Run: `cargo bench --bench conv2d`.
 
 use std::time::{Duration, Instant};
 
-use bayesdepth::kernels::conv2d::{Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights};
+use bayesdepth::kernels::conv2d::{
+    Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, Dropout, DropoutMode,
+};
 use bayesdepth::kernels::PassInfo;
 use bayesdepth::GpuContext;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -20,6 +23,21 @@ fn shapes() -> Vec<Shape> {
             name: "3x3 64->64 96x128",
             spec: Conv2dSpec {
                 act: Activation::Relu,
+                ..Conv2dSpec::plain(3, 1, 1, 64, 64, 96, 128)
+            },
+        },
+        // The same conv as an encoder block's conv2: residual, relu and element dropout
+        // (Philox per output) in the epilogue.
+        Shape {
+            name: "3x3 64->64 +res+drop",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                residual: true,
+                dropout: Some(Dropout {
+                    site: 4,
+                    p: 0.2,
+                    mode: DropoutMode::Element,
+                }),
                 ..Conv2dSpec::plain(3, 1, 1, 64, 64, 96, 128)
             },
         },
@@ -56,6 +74,7 @@ fn bench(c: &mut Criterion) {
         let n_w = (s.c_out * s.c_in() * s.k * s.k) as usize;
         let a = ctx.storage_from("a", &vec![0.5f32; n_in]).unwrap();
         let dst = ctx.storage_zeroed("dst", s.out_len()).unwrap();
+        let dst_residual = ctx.storage_zeroed("residual", s.out_len()).unwrap();
         let w = Conv2dWeights::new(
             &ctx,
             "w",
@@ -75,7 +94,7 @@ fn bench(c: &mut Criterion) {
             Conv2dIo {
                 a: &a,
                 b: None,
-                residual: None,
+                residual: s.residual.then_some(&dst_residual),
                 dst: &dst,
                 pass_info: &pass_info,
             },

@@ -22,10 +22,13 @@
 // Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(groups / WG)). Lanes past
 // groups compute a clamped channel group and store nothing (no early return, so the
 // loads stay uniform).
-// Residual, activation and dropout are runtime parameters (uniform branches in the epilogue),
-// so layers that differ only in them share a pipeline. Dropout (1 element, 2 channel) follows
-// DESIGN section 4: element index = flat NCHW
-// index of the output (channel mode: co), counter (element, site, pass, 0).
+// Lavapipe (Mesa 22.3) runs both sides of every branch under a lane mask, uniform or not, so
+// the kernel keeps branches out of its hot loop: the skip input gets a loop of its own (`parts`)
+// and the Philox code is compiled in only where the layer drops out (DROPOUT). Residual,
+// activation and the dropout mode (1 element, 2 channel) are runtime parameters of the
+// epilogue, so layers that differ only in them share a pipeline. Dropout follows DESIGN
+// section 4: element index = flat NCHW index of the output (channel mode: co), counter
+// (element, site, pass, 0).
 
 {{ philox }}
 
@@ -38,6 +41,8 @@ const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
 const WG: u32 = {{ workgroup }};
 const LANE_CH: u32 = {{ lanech }};
+// 1 where the layer drops out: only then is the Philox code compiled in.
+const DROPOUT: u32 = {{ dropout }};
 // The channels of one lane: vec4<f32>, vec2<f32> or f32.
 alias W = {{ wtype }};
 
@@ -127,7 +132,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let plane_a = params.h_a * params.w_a;
     let plane_b = params.h_in * params.w_in;
     let h_in = i32(params.h_in);
-    for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
+    // Part 0: channels 0..c_a of src_a; part 1 (only where there is a skip): c_a..c_in of
+    // src_b. Two loops instead of a branch per channel (a branch here cost 25% of the time).
+    //@unroll part < parts
+    for (var ci = select(0u, params.c_a, part == 1u); ci < select(params.c_a, params.c_in, part == 1u); ci = ci + 1u) {
         for (var ky = 0u; ky < K; ky = ky + 1u) {
             let iy_signed = fold(i32(oy * STRIDE + ky) - i32(PAD), h_in);
             if (iy_signed < 0 || iy_signed >= h_in) {
@@ -135,7 +143,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
             }
             let iy = u32(iy_signed);
             var row: array<f32, ROW>;
-            if (ci < params.c_a) {
+            if (part == 0u) {
                 let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
                 //@unroll j < row
                 row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * xm[j];
@@ -157,6 +165,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
             //@end
         }
     }
+    //@end
 
     if (lane_group >= params.groups) {
         return;
@@ -200,7 +209,7 @@ fn epilogue(co: u32, oy: u32, ox: u32) {
     } else if (params.act == 2u) {
         v = select(exp(v) - 1.0, v, v > 0.0);
     }
-    if (params.dropout != 0u) {
+    if (DROPOUT == 1u && params.dropout != 0u) {
         let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
         if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {

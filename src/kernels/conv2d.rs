@@ -197,6 +197,8 @@ impl Conv2dSpec {
                 ("reflect", flag(self.padding == Padding::Reflect)),
                 ("workgroup", u(self.workgroup())),
                 ("lanech", u(lane_ch)),
+                ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
+                ("dropout", flag(self.dropout.is_some())),
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
             ],

@@ -39,10 +39,10 @@ fn every_fixed_shader_validates() {
 }
 
 /// Every conv2d specialization the kernel can compose: each kernel size with its padding,
-/// both strides, every tile width, both paddings, with and without the upsample, and every
-/// channels-per-lane width (5, 16 and 40 output channels give 1, 2 and 4). Residual,
-/// activation and dropout are runtime parameters: the last check shows they leave the source
-/// unchanged.
+/// both strides, every tile width, both paddings, with and without the upsample, the skip
+/// input and dropout, and every channels-per-lane width (5, 16 and 40 output channels give 1,
+/// 2 and 4). Residual, activation and the dropout mode are runtime parameters: the last checks
+/// show they leave the source unchanged.
 #[test]
 fn every_conv2d_specialization_validates() {
     let mut count = 0;
@@ -50,33 +50,47 @@ fn every_conv2d_specialization_validates() {
         for stride in [1, 2] {
             for w_in in [8, 16, 32] {
                 for padding in [Padding::Zero, Padding::Reflect] {
-                    for upsample in [false, true] {
-                        for c_out in [5, 16, 40] {
-                            let spec = Conv2dSpec {
-                                padding,
-                                upsample,
-                                c_b: 2,
-                                ..Conv2dSpec::plain(k, stride, pad, 3, c_out, 16, w_in)
-                            };
-                            validate(&format!("conv2d {spec:?}"), &spec.source().unwrap());
-                            count += 1;
+                    for (upsample, c_b) in [(false, 0), (true, 2)] {
+                        for dropout in [None, Some(DropoutMode::Element)] {
+                            for c_out in [5, 16, 40] {
+                                let spec = Conv2dSpec {
+                                    padding,
+                                    upsample,
+                                    c_b,
+                                    dropout: dropout.map(|mode| Dropout {
+                                        site: 3,
+                                        p: 0.3,
+                                        mode,
+                                    }),
+                                    ..Conv2dSpec::plain(k, stride, pad, 3, c_out, 16, w_in)
+                                };
+                                validate(&format!("conv2d {spec:?}"), &spec.source().unwrap());
+                                count += 1;
+                            }
                         }
                     }
                 }
             }
         }
     }
-    assert_eq!(count, 3 * 2 * 3 * 2 * 2 * 3);
+    assert_eq!(count, 3 * 2 * 3 * 2 * 2 * 2 * 3);
     let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
     let fused = Conv2dSpec {
         act: Activation::Elu,
         residual: true,
-        dropout: Some(Dropout {
-            site: 3,
-            p: 0.3,
-            mode: DropoutMode::Channel,
-        }),
         ..plain
     };
     assert_eq!(plain.source().unwrap(), fused.source().unwrap());
+    let dropout = |mode, site, p| Conv2dSpec {
+        dropout: Some(Dropout { site, p, mode }),
+        ..fused
+    };
+    assert_eq!(
+        dropout(DropoutMode::Element, 3, 0.3).source().unwrap(),
+        dropout(DropoutMode::Channel, 17, 0.5).source().unwrap()
+    );
+    assert_ne!(
+        plain.source().unwrap(),
+        dropout(DropoutMode::Element, 3, 0.3).source().unwrap()
+    );
 }
