@@ -136,34 +136,37 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     // src_b. Two loops instead of a branch per channel (a branch here cost 25% of the time).
     //@unroll part < parts
     for (var ci = select(0u, params.c_a, part == 1u); ci < select(params.c_a, params.c_in, part == 1u); ci = ci + 1u) {
-        for (var ky = 0u; ky < K; ky = ky + 1u) {
+        // Kernel rows unrolled too: every loop level costs lavapipe mask bookkeeping per trip
+        // (3x3 convs 12-25% faster; the 7x7 stem 15% slower, which is one layer).
+        //@unroll ky < k
+        {
             let iy_signed = fold(i32(oy * STRIDE + ky) - i32(PAD), h_in);
-            if (iy_signed < 0 || iy_signed >= h_in) {
-                continue;
-            }
-            let iy = u32(iy_signed);
-            var row: array<f32, ROW>;
-            if (part == 0u) {
-                let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
-                //@unroll j < row
-                row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * xm[j];
+            if (iy_signed >= 0 && iy_signed < h_in) {
+                let iy = u32(iy_signed);
+                var row: array<f32, ROW>;
+                if (part == 0u) {
+                    let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
+                    //@unroll j < row
+                    row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * xm[j];
+                    //@end
+                } else {
+                    let base = (ci - params.c_a) * plane_b + iy * params.w_in;
+                    //@unroll j < row
+                    row[j] = src_b[base + xi[j]] * xm[j];
+                    //@end
+                }
+                let w_base = (ci * K + ky) * K * params.groups + group;
+                //@unroll kx < k
+                {
+                    let wv = weights[w_base + kx * params.groups];
+                    //@unroll p < tile
+                    acc@p = fma(W(row[p * STRIDE + kx]), wv, acc@p);
+                    //@end
+                }
                 //@end
-            } else {
-                let base = (ci - params.c_a) * plane_b + iy * params.w_in;
-                //@unroll j < row
-                row[j] = src_b[base + xi[j]] * xm[j];
-                //@end
             }
-            let w_base = (ci * K + ky) * K * params.groups + group;
-            //@unroll kx < k
-            {
-                let wv = weights[w_base + kx * params.groups];
-                //@unroll p < tile
-                acc@p = fma(W(row[p * STRIDE + kx]), wv, acc@p);
-                //@end
-            }
-            //@end
         }
+        //@end
     }
     //@end
 
