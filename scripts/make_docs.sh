@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates the committed results under docs/: the paper's comparison in miniature on the
 # synthetic test split (eval tables, plots, metrics against M) and the ICP tables, with the
-# shipped models. Needs data/synth-test (weights_tools/synthetic.py --split test).
+# shipped models, and checks the demo model against issue 6's targets (docs/eval/targets.txt).
+# Needs data/synth-test and data/synth-train (weights_tools/synthetic.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python="$(bash weights_tools/setup_venv.sh | tail -n 1)"
@@ -22,3 +23,17 @@ $bd icp --data data/synth-test --model models/demo_cenc.safetensors --passes 16 
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --json docs/icp/ensemble.json | tee docs/icp/ensemble.txt
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --oracle --json docs/icp/oracle.json | tee docs/icp/oracle.txt
 
+# Issue 6's targets for the demo model: Abs Rel at most half the constant predictor's, and
+# Spearman(|error|, sigma) above 0.3 (exit status 1 when either is missed).
+"$python" - <<'PY' | tee docs/eval/targets.txt
+import json, sys
+d = json.load(open("docs/eval/cenc.json"))
+row, base = d["rows"][0], d["constant_baseline"]
+abs_rel, base_rel = row["depth"]["abs_rel"], base["metrics"]["abs_rel"]
+rho = row["uncertainty"]["spearman_error_sigma"]
+ok_rel, ok_rho = abs_rel <= 0.5 * base_rel, rho > 0.3
+print(f"demo model, M = {row['passes']}, {row['images']} test frames:")
+print(f"  abs_rel {abs_rel:.4f} <= 0.5 x constant {base['depth_m']:.3f} m ({base_rel:.4f}) = {0.5 * base_rel:.4f}: {'met' if ok_rel else 'MISSED'}")
+print(f"  Spearman(|error|, sigma) {rho:.3f} > 0.3: {'met' if ok_rho else 'MISSED'}")
+sys.exit(0 if ok_rel and ok_rho else 1)
+PY

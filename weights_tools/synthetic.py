@@ -20,7 +20,9 @@ down, z forward; world y up), pairs.txt ("i j"), scenes.txt ("index scene_seed")
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import multiprocessing
 import os
 
 import numpy as np
@@ -28,7 +30,9 @@ from PIL import Image
 
 WIDTH, HEIGHT = 160, 120
 FOV_X_DEG = 60.0
-SPLITS = {"train": (0, 120, 16), "test": (100_000, 30, 8)}  # first seed, scenes, frames/scene
+# first seed, scenes, frames per scene. Many rooms with few frames each: 120 rooms of 16 frames
+# (the first models' data, still `--scenes 120 --frames 16`) let a network learn the rooms.
+SPLITS = {"train": (0, 1500, 4), "test": (100_000, 30, 8)}
 
 
 def intrinsics(w=WIDTH, h=HEIGHT, fov_x=FOV_X_DEG):
@@ -294,7 +298,14 @@ def render(scene: Scene, R, t, K):
     return np.clip(np.round(rgb * 255), 0, 255).astype(np.uint8), z
 
 
-def write_split(out: str, split: str, scenes: int | None = None, frames: int | None = None):
+def render_scene(seed: int, n_frames: int):
+    """[(rgb, z, R, t)] of one scene's trajectory; depends only on the seed and frame count."""
+    scene = Scene(seed)
+    K = intrinsics()
+    return [(*render(scene, R, t, K), R, t) for R, t in trajectory(scene, n_frames)]
+
+
+def write_split(out: str, split: str, scenes: int | None = None, frames: int | None = None, jobs: int = 1):
     first, n_scenes, n_frames = SPLITS[split]
     n_scenes = scenes or n_scenes
     n_frames = frames or n_frames
@@ -306,12 +317,12 @@ def write_split(out: str, split: str, scenes: int | None = None, frames: int | N
         f.write("\n")
     poses, pairs, scene_of = [], [], []
     idx = 0
-    for s in range(n_scenes):
-        seed = first + s
-        scene = Scene(seed)
+    seeds = [first + s for s in range(n_scenes)]
+    pool = multiprocessing.Pool(jobs) if jobs > 1 else None
+    rendered = pool.imap(functools.partial(render_scene, n_frames=n_frames), seeds) if pool else (render_scene(s, n_frames) for s in seeds)
+    for seed, frames_of_scene in zip(seeds, rendered):
         base = idx
-        for R, t in trajectory(scene, n_frames):
-            rgb, z = render(scene, R, t, K)
+        for rgb, z, R, t in frames_of_scene:
             Image.fromarray(rgb).save(os.path.join(out, "rgb", f"{idx:06d}.png"))
             mm = np.clip(np.round(z * 1000), 0, 65535).astype(np.uint16)
             Image.fromarray(mm).save(os.path.join(out, "depth", f"{idx:06d}.png"))
@@ -321,6 +332,8 @@ def write_split(out: str, split: str, scenes: int | None = None, frames: int | N
             idx += 1
         for i in range(base, idx - 2, 2):
             pairs.append(f"{i} {i + 2}")
+    if pool:
+        pool.close()
     for name, lines in (("poses.txt", poses), ("pairs.txt", pairs), ("scenes.txt", scene_of)):
         with open(os.path.join(out, name), "w") as f:
             f.write("\n".join(lines) + "\n")
@@ -332,8 +345,9 @@ def main():
     ap.add_argument("--split", choices=sorted(SPLITS), required=True)
     ap.add_argument("--scenes", type=int, help="number of scenes (default: the split's)")
     ap.add_argument("--frames", type=int, help="frames per scene (default: the split's)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="rendering processes (the output does not depend on it)")
     args = ap.parse_args()
-    write_split(args.out, args.split, args.scenes, args.frames)
+    write_split(args.out, args.split, args.scenes, args.frames, args.jobs)
 
 
 if __name__ == "__main__":
