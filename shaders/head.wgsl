@@ -59,20 +59,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let x = i % params.w;
     let y = i / params.w;
-    var cols: array<u32, 3>;
-    var rows: array<u32, 3>;
-    for (var k = 0u; k < 3u; k = k + 1u) {
-        cols[k] = reflect_index(i32(x + k) - 1, i32(params.w));
-        rows[k] = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
-    }
+    // The 3x3 taps are unrolled, leaving one loop (over input channels): lavapipe pays mask
+    // bookkeeping on every trip of every loop level (13.5 -> 11.7 ms at 192x256, 16 channels;
+    // the rest is mostly the per-lane activation loads).
+    //@unroll k < 3
+    let col@k = reflect_index(i32(x + k) - 1, i32(params.w));
+    let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
+    //@end
     var o = vec2<f32>(params.bias0, params.bias1);
     for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
         let base = ci * plane;
-        for (var ky = 0u; ky < 3u; ky = ky + 1u) {
-            for (var kx = 0u; kx < 3u; kx = kx + 1u) {
-                o = fma(vec2<f32>(src[base + rows[ky] + cols[kx]]), weights[(ci * 3u + ky) * 3u + kx], o);
-            }
-        }
+        //@unroll ky < 3
+        //@unroll kx < 3
+        o = fma(vec2<f32>(src[base + row@ky + col@kx]), weights[ci * 9u + ky * 3u + kx], o);
+        //@end
+        //@end
     }
     var d = o.x;
     if (params.depth_act == 1u) {
