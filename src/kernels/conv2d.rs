@@ -167,10 +167,12 @@ impl Conv2dSpec {
         }
     }
 
-    /// Lanes per workgroup, one per group of [`lane_channels`] output channels: the groups
-    /// rounded up to a multiple of lavapipe's 8 SIMD lanes, at most 64.
+    /// Lanes per workgroup, one per group of [`lane_channels`] output channels: lavapipe's 8
+    /// SIMD lanes, for every layer. (Rounding the groups up to 16-64 lanes ran no faster and
+    /// gave each channel count a pipeline of its own: 25 instead of 16 for the paper's
+    /// network, 17.9 instead of 10.2 s of cold start with an empty shader cache.)
     fn workgroup(&self) -> u32 {
-        (groups(self.c_out).div_ceil(8) * 8).min(64)
+        8
     }
 
     /// The WGSL of this specialization (what the pipeline compiles, and what the naga test

@@ -144,7 +144,7 @@ fn conv2d_matches_reference() {
             dropout: element(5),
             ..Conv2dSpec::plain(3, 1, 1, 7, 17, 7, 19)
         },
-        // Four channels per lane, 300 outputs: 75 groups, two workgroups of 64 along z.
+        // Four channels per lane, 300 outputs: 75 groups, 10 workgroups of 8 along z.
         Conv2dSpec {
             act: Activation::Relu,
             residual: true,
