@@ -160,6 +160,11 @@ impl Conv2dSpec {
     /// Output pixels per invocation: the widest tile that the output row fills.
     fn tile(&self) -> u32 {
         let (_, w_out) = self.out_size();
+        // Two channels per lane hold 2 x 32 accumulators, as many as 4 x 16: the full-resolution
+        // 16-channel decoder convs ran 30-40% faster with 32 pixels than with 16.
+        if lane_channels(self.c_out) == 2 && w_out >= 32 {
+            return 32;
+        }
         match w_out {
             w if w >= 16 => 16,
             w if w >= 8 => 8,

@@ -144,6 +144,15 @@ fn conv2d_matches_reference() {
             dropout: element(5),
             ..Conv2dSpec::plain(3, 1, 1, 7, 17, 7, 19)
         },
+        // Two channels per lane on a 46-pixel row: tiles of 32, the second one partial;
+        // reflection and an upsampled input with a skip.
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            upsample: true,
+            c_b: 3,
+            ..Conv2dSpec::plain(3, 1, 1, 4, 18, 6, 46)
+        },
         // Four channels per lane, 300 outputs: 75 groups, 10 workgroups of 8 along z.
         Conv2dSpec {
             act: Activation::Relu,
