@@ -16,11 +16,7 @@ fn inspect_describes_the_tiny_model() {
         .args(["inspect", &fixture("tiny.safetensors")])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     for want in [
         "[8, 8, 16, 32, 40]",
@@ -50,6 +46,15 @@ fn inspect_refuses_a_broken_file_with_one_line_and_a_non_zero_exit() {
     assert_eq!(lines.len(), 1, "{err}");
     assert!(lines[0].contains("broken.safetensors"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Fails with the command's stderr unless it exited successfully.
+fn assert_success(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -94,11 +99,7 @@ fn predict_writes_every_output_with_the_shipped_model() {
     ]) else {
         return;
     };
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     for f in [
         "000001_depth.png",
         "000001_depth.npy",
@@ -185,11 +186,7 @@ fn eval_prints_the_table_and_writes_json_and_plots() {
     ]) else {
         return;
     };
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let table = String::from_utf8(out.stdout).unwrap();
     assert!(table.starts_with("Model"), "{table}");
     for col in ["Abs Rel", "Sq Rel", "RMSE log", "d<1.25^3", "AUCE", "AUSE"] {
@@ -230,11 +227,7 @@ fn icp_reports_every_percentile() {
     ]) else {
         return;
     };
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(
         text.contains("RMSE t [m]") && text.contains("0.50") && text.contains("1.00"),
