@@ -7,16 +7,11 @@
 //! a reduced set.
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use bayesdepth::kernels::conv2d::DropoutMode;
 use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
 use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
 
-const PAPER: Widths = Widths {
-    enc: [64, 64, 128, 256, 512],
-    dec: [16, 32, 64, 128, 256],
-};
 const H: u32 = 192;
 const W: u32 = 256;
 
@@ -35,32 +30,7 @@ fn frame() -> RgbImage {
 }
 
 fn median_secs(p: &mut Predictor, img: &RgbImage, passes: u32, runs: usize) -> f64 {
-    p.predict(
-        img,
-        RunOptions {
-            passes,
-            seed: 0,
-            first_pass: 0,
-        },
-    )
-    .unwrap(); // warm-up
-    let mut t: Vec<f64> = (0..runs)
-        .map(|r| {
-            let s = Instant::now();
-            p.predict(
-                img,
-                RunOptions {
-                    passes,
-                    seed: r as u64,
-                    first_pass: 0,
-                },
-            )
-            .unwrap();
-            s.elapsed().as_secs_f64()
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
+    p.time_predictions(img, passes, runs).unwrap().median_s
 }
 
 fn mib(b: u64) -> f64 {
@@ -78,7 +48,7 @@ fn main() {
         "{:>4} {:>12} {:>12} {:>8}",
         "M", "reuse [s]", "recompute [s]", "speedup"
     );
-    let cdec = Model::synthetic(PAPER, H, W, dropout("CDec", 0.5), 1);
+    let cdec = Model::synthetic(Widths::PAPER, H, W, dropout("CDec", 0.5), 1);
     let mut reuse = Predictor::new(
         ctx.clone(),
         std::slice::from_ref(&cdec),
@@ -112,7 +82,7 @@ fn main() {
         "{:>4} {:>8} {:>11} {:>12} {:>8} {:>8} {:>8}",
         "M", "weights", "activations", "accumulators", "staging", "uniforms", "total"
     );
-    let cenc = Model::synthetic(PAPER, H, W, dropout("CEnc", 0.3), 2);
+    let cenc = Model::synthetic(Widths::PAPER, H, W, dropout("CEnc", 0.3), 2);
     let mut mc = Predictor::new(
         ctx.clone(),
         std::slice::from_ref(&cenc),
@@ -157,7 +127,15 @@ fn main() {
         vec![1u32, 2, 4, 8, 16, 24]
     } {
         let members: Vec<Model> = (0..n)
-            .map(|i| Model::synthetic(PAPER, H, W, dropout("none", 0.0), 100 + u64::from(i)))
+            .map(|i| {
+                Model::synthetic(
+                    Widths::PAPER,
+                    H,
+                    W,
+                    dropout("none", 0.0),
+                    100 + u64::from(i),
+                )
+            })
             .collect();
         let mut e = Predictor::new(ctx.clone(), &members, PredictorConfig::default()).unwrap();
         e.predict(

@@ -7,4 +7,4 @@ mod predictor;
 mod profile;
 
 pub use predictor::{MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions};
-pub use profile::KernelTime;
+pub use profile::{KernelTime, Timing};

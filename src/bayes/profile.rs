@@ -1,11 +1,23 @@
-//! Per-kernel GPU times of one pass (`bayesdepth bench --profile`), from timestamp queries:
-//! each kernel runs in its own compute pass with begin and end timestamps.
+//! Timing for `bayesdepth bench` and the benchmarks: wall-clock latency of whole
+//! predictions, and per-kernel GPU times of one pass (`--profile`) from timestamp queries, each
+//! kernel in its own compute pass with begin and end timestamps.
 
-use crate::bayes::Predictor;
+use std::time::Instant;
+
+use crate::bayes::{Predictor, RunOptions};
 use crate::graph::OpKind;
 use crate::io::RgbImage;
 use crate::kernels::PassInfo;
 use crate::{Error, Result};
+
+/// Wall-clock latency of `predict` with a given number of passes, over several runs.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Timing {
+    pub passes: u32,
+    pub median_s: f64,
+    pub min_s: f64,
+    pub max_s: f64,
+}
 
 /// The GPU time of one kernel launch.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -16,6 +28,38 @@ pub struct KernelTime {
 }
 
 impl Predictor {
+    /// Times `runs` predictions of `passes` passes (seeds 1..=runs) after one warm-up
+    /// prediction (seed 0), including upload, finalize and readback.
+    pub fn time_predictions(
+        &mut self,
+        image: &RgbImage,
+        passes: u32,
+        runs: usize,
+    ) -> Result<Timing> {
+        if runs == 0 {
+            return Err(Error::invalid("timing runs", "must be at least 1"));
+        }
+        let options = |seed| RunOptions {
+            passes,
+            seed,
+            first_pass: 0,
+        };
+        self.predict(image, options(0))?;
+        let mut t = Vec::with_capacity(runs);
+        for r in 1..=runs as u64 {
+            let start = Instant::now();
+            self.predict(image, options(r))?;
+            t.push(start.elapsed().as_secs_f64());
+        }
+        t.sort_by(f64::total_cmp);
+        Ok(Timing {
+            passes,
+            median_s: t[t.len() / 2],
+            min_s: t[0],
+            max_s: t[t.len() - 1],
+        })
+    }
+
     /// Times every kernel of one full pass of member 0 (preprocess, every op, finalize).
     pub fn profile(&mut self, image: &RgbImage, seed: u64) -> Result<Vec<KernelTime>> {
         if !self.ctx.has_timestamps() {

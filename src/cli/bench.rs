@@ -41,45 +41,6 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-#[derive(serde::Serialize)]
-struct Timing {
-    passes: u32,
-    median_s: f64,
-    min_s: f64,
-    max_s: f64,
-}
-
-fn time_runs(p: &mut Predictor, img: &RgbImage, passes: u32, runs: usize) -> Result<Timing> {
-    p.predict(
-        img,
-        RunOptions {
-            passes,
-            seed: 0,
-            first_pass: 0,
-        },
-    )?;
-    let mut t = Vec::with_capacity(runs);
-    for r in 0..runs {
-        let s = Instant::now();
-        p.predict(
-            img,
-            RunOptions {
-                passes,
-                seed: r as u64 + 1,
-                first_pass: 0,
-            },
-        )?;
-        t.push(s.elapsed().as_secs_f64());
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(Timing {
-        passes,
-        median_s: t[t.len() / 2],
-        min_s: t[0],
-        max_s: t[t.len() - 1],
-    })
-}
-
 fn parse_size(s: &str) -> Result<(u32, u32)> {
     let (h, w) = s
         .split_once('x')
@@ -103,14 +64,8 @@ pub fn run(args: Args) -> Result<()> {
         None => args.model.load()?,
         Some(kind) => {
             let widths = match kind {
-                "paper" => Widths {
-                    enc: [64, 64, 128, 256, 512],
-                    dec: [16, 32, 64, 128, 256],
-                },
-                "demo" => Widths {
-                    enc: [16, 16, 32, 64, 96],
-                    dec: [8, 16, 32, 48, 96],
-                },
+                "paper" => Widths::PAPER,
+                "demo" => Widths::DEMO,
                 other => bail!("`--synthetic` must be `paper` or `demo`, got `{other}`"),
             };
             let sites = variant_sites(&args.variant)
@@ -146,11 +101,15 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     let cold_s = start.elapsed().as_secs_f64();
     let (flops, prefix_flops) = predictor.plan().flops();
-    let pass = time_runs(&mut predictor, &img, 1, args.runs)?;
     let mut predictions = Vec::new();
     for &m in &args.passes {
-        predictions.push(time_runs(&mut predictor, &img, m, args.runs)?);
+        predictions.push(predictor.time_predictions(&img, m, args.runs)?);
     }
+    // M = 1 is the pass itself: timed once when --passes asks for it too.
+    let pass = match predictions.iter().find(|t| t.passes == 1) {
+        Some(t) => t.clone(),
+        None => predictor.time_predictions(&img, 1, args.runs)?,
+    };
     let memory = predictor.memory();
     let gflops = flops as f64 / pass.median_s / 1e9;
 

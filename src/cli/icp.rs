@@ -222,25 +222,20 @@ pub fn run(args: Args) -> Result<()> {
     for row in rows.iter_mut() {
         let used: Vec<&PairResult> = row.results.iter().filter(|r| r.status == "ok").collect();
         row.used = used.len();
-        if !used.is_empty() {
+        // Root mean square of one error over the used pairs (None when no pair was used).
+        let rms = |error: fn(&PairResult) -> Option<f64>| {
             let n = used.len() as f64;
-            row.rmse_t_m = Some(
+            (n > 0.0).then(|| {
                 (used
                     .iter()
-                    .map(|r| r.translation_error_m.unwrap_or(0.0).powi(2))
+                    .map(|r| error(r).unwrap_or(0.0).powi(2))
                     .sum::<f64>()
                     / n)
-                    .sqrt(),
-            );
-            row.rmse_r_deg = Some(
-                (used
-                    .iter()
-                    .map(|r| r.rotation_error_deg.unwrap_or(0.0).powi(2))
-                    .sum::<f64>()
-                    / n)
-                    .sqrt(),
-            );
-        }
+                    .sqrt()
+            })
+        };
+        row.rmse_t_m = rms(|r| r.translation_error_m);
+        row.rmse_r_deg = rms(|r| r.rotation_error_deg);
     }
     let depth_source = if args.oracle {
         "ground truth"

@@ -375,11 +375,6 @@ mod tests {
         }
     }
 
-    const PAPER: Widths = Widths {
-        enc: [64, 64, 128, 256, 512],
-        dec: [16, 32, 64, 128, 256],
-    };
-
     /// No two tensors that are alive at the same op share a slot.
     fn check_no_overlap(plan: &Plan) {
         let n = plan.tensors.len();
@@ -417,7 +412,8 @@ mod tests {
     fn plans_reuse_buffers_without_overlap() {
         for sites in [&[][..], &[0], &[16], &[17, 18], &[26]] {
             for repeat_all in [false, true] {
-                let plan = Plan::new(&PAPER, 192, 256, &settings(sites), repeat_all).unwrap();
+                let plan =
+                    Plan::new(&Widths::PAPER, 192, 256, &settings(sites), repeat_all).unwrap();
                 check_no_overlap(&plan);
             }
         }
@@ -425,7 +421,7 @@ mod tests {
 
     #[test]
     fn prefix_ends_at_the_first_stochastic_site() {
-        let none = Plan::new(&PAPER, 192, 256, &settings(&[]), false).unwrap();
+        let none = Plan::new(&Widths::PAPER, 192, 256, &settings(&[]), false).unwrap();
         assert_eq!(none.first_stochastic, none.ops.len());
         assert_eq!(
             none.repeat_from,
@@ -433,7 +429,7 @@ mod tests {
             "the head is always repeated"
         );
         let cenc = Plan::new(
-            &PAPER,
+            &Widths::PAPER,
             192,
             256,
             &settings(&(0..17).collect::<Vec<_>>()),
@@ -443,7 +439,7 @@ mod tests {
         assert_eq!(cenc.first_stochastic, 0);
         assert_eq!(cenc.repeat_from, 0);
         let cdec = Plan::new(
-            &PAPER,
+            &Widths::PAPER,
             192,
             256,
             &settings(&(17..27).collect::<Vec<_>>()),
@@ -460,7 +456,7 @@ mod tests {
     fn full_width_flops_match_the_issue() {
         // Issue 9: one pass at 192x256 is 6.41 GFLOP (encoder 3.55, decoder 2.86), counting
         // the convs only.
-        let plan = Plan::new(&PAPER, 192, 256, &settings(&[]), false).unwrap();
+        let plan = Plan::new(&Widths::PAPER, 192, 256, &settings(&[]), false).unwrap();
         let conv_flops: u64 = plan
             .ops
             .iter()
@@ -474,7 +470,7 @@ mod tests {
 
     #[test]
     fn bad_sizes_are_refused() {
-        assert!(Plan::new(&PAPER, 100, 256, &settings(&[]), false).is_err());
-        assert!(Plan::new(&PAPER, 32, 256, &settings(&[]), false).is_err());
+        assert!(Plan::new(&Widths::PAPER, 100, 256, &settings(&[]), false).is_err());
+        assert!(Plan::new(&Widths::PAPER, 32, 256, &settings(&[]), false).is_err());
     }
 }

@@ -21,6 +21,19 @@ pub struct Widths {
     pub dec: [u32; 5],
 }
 
+impl Widths {
+    /// The paper's network: ResNet18 encoder 64-512, decoder 16-256.
+    pub const PAPER: Widths = Widths {
+        enc: [64, 64, 128, 256, 512],
+        dec: [16, 32, 64, 128, 256],
+    };
+    /// The shipped demo models' widths (models/demo_cenc.md).
+    pub const DEMO: Widths = Widths {
+        enc: [16, 16, 32, 64, 96],
+        dec: [8, 16, 32, 48, 96],
+    };
+}
+
 /// One conv's weights: OIHW weight and bias, f32.
 #[derive(Clone, Debug)]
 pub struct ConvTensor {

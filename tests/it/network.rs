@@ -143,10 +143,7 @@ fn full_width_model_matches_pytorch_fixtures() {
 fn full_width_activation_memory_is_at_most_half_the_tensors() {
     use bayesdepth::graph::Plan;
     use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
-    let widths = Widths {
-        enc: [64, 64, 128, 256, 512],
-        dec: [16, 32, 64, 128, 256],
-    };
+    let widths = Widths::PAPER;
     for variant in ["none", "CEnc", "CDec", "LEnc", "LDec"] {
         let dropout = DropoutSettings {
             variant: variant.into(),
