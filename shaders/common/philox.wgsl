@@ -14,18 +14,40 @@ fn philox_mulhi(a: u32, b: u32) -> u32 {
     return a1 * b1 + (u >> 16u) + (w1 >> 16u);
 }
 
+fn philox_round(c: vec4<u32>, k: vec2<u32>) -> vec4<u32> {
+    let hi0 = philox_mulhi(0xD2511F53u, c.x);
+    let lo0 = 0xD2511F53u * c.x;
+    let hi1 = philox_mulhi(0xCD9E8D57u, c.z);
+    let lo1 = 0xCD9E8D57u * c.z;
+    return vec4<u32>(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
+}
+
+// The ten rounds written out, not looped: lavapipe does not unroll loops, a loop costs mask
+// bookkeeping per trip, and straight code lets the compiler drop what the caller never reads
+// (philox_keep reads word 0 only).
 fn philox4x32_10(counter: vec4<u32>, key: vec2<u32>) -> vec4<u32> {
+    let bump = vec2<u32>(0x9E3779B9u, 0xBB67AE85u);
     var c = counter;
     var k = key;
-    for (var r = 0u; r < 10u; r = r + 1u) {
-        let hi0 = philox_mulhi(0xD2511F53u, c.x);
-        let lo0 = 0xD2511F53u * c.x;
-        let hi1 = philox_mulhi(0xCD9E8D57u, c.z);
-        let lo1 = 0xCD9E8D57u * c.z;
-        c = vec4<u32>(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
-        k = k + vec2<u32>(0x9E3779B9u, 0xBB67AE85u);
-    }
-    return c;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    c = philox_round(c, k);
+    k = k + bump;
+    return philox_round(c, k);
 }
 
 // True where the element is kept: dropped iff word 0 < floor(p * 2^32) (`threshold`).
