@@ -8,20 +8,29 @@
 //   concatenation) at the conv's input size. All tensors are NCHW f32, batch 1.
 //
 // Work split (lavapipe runs a workgroup's x dimension across 8 SIMD lanes): a workgroup
-// computes TILE consecutive pixels of one output row (workgroup_id x: tile, y: row) for WG
-// groups of LANE_CH output channels (workgroup_id z: block of groups; lane: group). LANE_CH
-// is 4 (vec4) where the layer has at least 8 such groups, else 2 or 1, so that narrow layers
-// (16 or 8 channels) still fill the 8 lanes. The pixel tile depends only on the workgroup id,
-// so every activation load has the same address in all lanes and is done once and broadcast;
-// neighbouring lanes read weights that lie side by side (one W each). Per input channel and
-// kernel row, ROW = (TILE - 1) * STRIDE + K activations are loaded once and reused by every kx.
+// computes TILE consecutive pixels of ROWS output rows (workgroup_id x: tile, y: block of rows)
+// for WG groups of LANE_CH output channels (workgroup_id z: block of groups; lane: group).
+// LANE_CH is 4 (vec4) where the layer has at least 8 such groups, else 2 or 1, so that narrow
+// layers (16 or 8 channels) still fill the 8 lanes. All lanes need the same activations and
+// different weights (neighbouring lanes read weights that lie side by side, one W each). Per
+// input channel and kernel row, a lane loads its K weights once for all ROWS x TILE pixels, and
+// per output row ROW = (TILE - 1) * STRIDE + K activations, reused by every kx.
+//
+// What the code is shaped by: lavapipe 22.3 turns every storage-buffer load and store into a
+// loop over the 8 lanes, one scalar (or one vec4) per trip, even where all lanes use the same
+// address. So where the device has subgroups of exactly 8 (`subgroups`, RowLoads::Subgroup in
+// the Rust side) each lane loads every 8th activation of a row and subgroupBroadcast hands them
+// round (3x3 convs 1.8x faster); weights are few per FMA because ROWS x TILE pixels share
+// them; and the outputs are stored 4 pixels at a time where rows are whole vec4s
+// (`quads_out`), which cut the code LLVM compiles at the first dispatch by more than half.
 //
 // Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed, rewritten before
 // every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
 // c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
-// Workgroup WG x 1 x 1. Dispatch (tiles_x, h_out, ceil(groups / WG)). Lanes past
-// groups compute a clamped channel group and store nothing (no early return, so the
-// loads stay uniform).
+// Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), ceil(groups / WG)). Lanes past
+// groups compute a clamped channel group and store nothing (no early return before the
+// stores: the subgroup broadcasts need every lane). Rows past h_out and pixels past w_out are
+// computed from clamped addresses and not stored.
 // Lavapipe (Mesa 22.3) runs both sides of every branch under a lane mask, uniform or not, so
 // the kernel keeps branches out of its hot loop: the skip input gets a loop of its own (`parts`)
 // and the Philox code is compiled in only where the layer drops out (DROPOUT). Residual,
@@ -36,10 +45,12 @@ const K: u32 = {{ k }};
 const STRIDE: u32 = {{ stride }};
 const PAD: u32 = {{ pad }};
 const TILE: u32 = {{ tile }};
+const ROWS: u32 = {{ rows }};
 const ROW: u32 = {{ row }};
 const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
 const WG: u32 = {{ workgroup }};
+const CHUNKS: u32 = {{ chunks }};
 const LANE_CH: u32 = {{ lanech }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
@@ -90,7 +101,12 @@ struct PassInfo {
 @group(0) @binding(4) var<storage, read> weights: array<W>;
 @group(0) @binding(5) var<storage, read> bias: array<W>;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
+// Viewed as vec4s where every output row is a whole number of them (QUADS_OUT).
+//@if quads_out
+@group(0) @binding(7) var<storage, read_write> dst: array<vec4<f32>>;
+//@else
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
+//@end
 
 // Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).
 fn fold(i: i32, n: i32) -> i32 {
@@ -105,14 +121,33 @@ fn fold(i: i32, n: i32) -> i32 {
 }
 
 @compute @workgroup_size(WG, 1, 1)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    //@if subgroups
+    @builtin(subgroup_invocation_id) sid: u32,
+    //@end
+) {
     let lane_group = wid.z * WG + lid.x;
     let group = min(lane_group, params.groups - 1u);
-    let oy = wid.y;
+    let oy0 = wid.y * ROWS;
     let ox0 = wid.x * TILE;
 
-    // Input columns of this tile: clamped index and a 0/1 mask for zero padding.
+    // Input columns of this tile: clamped index and a 0/1 mask for zero padding. With
+    // subgroups, lane `sid` holds columns sid, sid + WG, ... of the row (CHUNKS of them);
+    // without, every lane holds all ROW.
     let w_in = i32(params.w_in);
+    //@if subgroups
+    var xi: array<u32, CHUNKS>;
+    var xm: array<f32, CHUNKS>;
+    //@unroll t < chunks
+    {
+        let ix = fold(i32(ox0 * STRIDE + t * WG + sid) - i32(PAD), w_in);
+        xi[t] = u32(clamp(ix, 0, w_in - 1));
+        xm[t] = select(0.0, 1.0, ix >= 0 && ix < w_in);
+    }
+    //@end
+    //@else
     var xi: array<u32, ROW>;
     var xm: array<f32, ROW>;
     //@unroll j < row
@@ -122,11 +157,18 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         xm[j] = select(0.0, 1.0, ix >= 0 && ix < w_in);
     }
     //@end
+    //@end
 
-    // One named accumulator per pixel (a private array of them ran 10-30% slower).
+    // One named accumulator per output row and pixel (a private array of them ran 10-30%
+    // slower).
     let b = bias[group];
-    //@unroll p < tile
-    var acc@p = b;
+    // Pixel p = 4q + c of output row r is acc@r@q@c.
+    //@unroll r < rows
+    //@unroll q < quads
+    //@unroll c < 4
+    var acc@r@q@c = b;
+    //@end
+    //@end
     //@end
 
     let plane_a = params.h_a * params.w_a;
@@ -140,31 +182,58 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         // (3x3 convs 12-25% faster; the 7x7 stem 15% slower, which is one layer).
         //@unroll ky < k
         {
-            let iy_signed = fold(i32(oy * STRIDE + ky) - i32(PAD), h_in);
-            if (iy_signed >= 0 && iy_signed < h_in) {
-                let iy = u32(iy_signed);
+            // This kernel row's weights, shared by the ROWS output rows.
+            let w_base = (ci * K + ky) * K * params.groups + group;
+            //@unroll kx < k
+            let w@kx = weights[w_base + kx * params.groups];
+            //@end
+            //@unroll r < rows
+            {
+                let iy_signed = fold(i32((oy0 + r) * STRIDE + ky) - i32(PAD), h_in);
+                // A padding row is read clamped and weighted by 0 instead of skipped: lavapipe
+                // would run a skipped row anyway, and the branch cost a masked write of every
+                // accumulator per row.
+                let iy = u32(clamp(iy_signed, 0, h_in - 1));
+                let ym = select(0.0, 1.0, iy_signed >= 0 && iy_signed < h_in);
+                // The row's ROW activations. Lavapipe 22.3 loads from a storage buffer lane by
+                // lane, even where every lane reads the same address, so with subgroups each
+                // lane loads its own columns and the row is assembled by broadcasts (one lane
+                // loop per WG columns instead of one per column: 3x3 convs 1.8x faster).
                 var row: array<f32, ROW>;
+                //@if subgroups
+                var mine: array<f32, CHUNKS>;
+                //@unroll t < chunks
+                if (part == 0u) {
+                    mine[t] = src_a[ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
+                } else {
+                    mine[t] = src_b[(ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
+                }
+                //@end
+                //@unroll j < row
+                row[j] = subgroupBroadcast(mine[j / WG], j % WG);
+                //@end
+                //@else
                 if (part == 0u) {
                     let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
                     //@unroll j < row
-                    row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * xm[j];
+                    row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * (xm[j] * ym);
                     //@end
                 } else {
                     let base = (ci - params.c_a) * plane_b + iy * params.w_in;
                     //@unroll j < row
-                    row[j] = src_b[base + xi[j]] * xm[j];
-                    //@end
-                }
-                let w_base = (ci * K + ky) * K * params.groups + group;
-                //@unroll kx < k
-                {
-                    let wv = weights[w_base + kx * params.groups];
-                    //@unroll p < tile
-                    acc@p = fma(W(row[p * STRIDE + kx]), wv, acc@p);
+                    row[j] = src_b[base + xi[j]] * (xm[j] * ym);
                     //@end
                 }
                 //@end
+                //@unroll kx < k
+                //@unroll q < quads
+                //@unroll c < 4
+                acc@r@q@c = fma(W(row[(q * 4u + c) * STRIDE + kx]), w@kx, acc@r@q@c);
+                //@end
+                //@end
+                //@end
             }
+            //@end
         }
         //@end
     }
@@ -173,10 +242,25 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     if (lane_group >= params.groups) {
         return;
     }
-    // Plain stores, unrolled (the accumulators must stay in registers) ...
-    //@unroll p < tile
+    // Plain stores, unrolled (the accumulators must stay in registers): 4 pixels at a time
+    // where rows are a whole number of vec4s (QUADS_OUT), since every store is a loop over
+    // the lanes too, and those loops were most of the code to compile ...
+    //@unroll r < rows
+    //@unroll q < quads
     //@unroll i < lanech
-    store(group * LANE_CH + i, oy, ox0 + p, channel(acc@p, i));
+    {
+        //@unroll c < 4
+        let v@c = channel(acc@r@q@c, i);
+        //@end
+        //@if quads_out
+        store4(group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
+        //@else
+        //@unroll c < 4
+        store(group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
+        //@end
+        //@end
+    }
+    //@end
     //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code
@@ -184,26 +268,41 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     if (params.residual == 0u && params.act == 0u && params.dropout == 0u) {
         return;
     }
-    for (var p = 0u; p < TILE; p = p + 1u) {
-        for (var i = 0u; i < LANE_CH; i = i + 1u) {
-            epilogue(group * LANE_CH + i, oy, ox0 + p);
+    for (var r = 0u; r < ROWS; r = r + 1u) {
+        for (var p = 0u; p < TILE; p = p + 1u) {
+            for (var i = 0u; i < LANE_CH; i = i + 1u) {
+                epilogue(group * LANE_CH + i, oy0 + r, ox0 + p);
+            }
         }
     }
 }
 
+//@if quads_out
+// Four pixels from `ox` (a multiple of 4, as is w_out): all in the row or all past it.
+fn store4(co: u32, oy: u32, ox: u32, v: vec4<f32>) {
+    if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
+        dst[(co * params.h_out * params.w_out + oy * params.w_out + ox) / 4u] = v;
+    }
+}
+//@else
 fn store(co: u32, oy: u32, ox: u32, v: f32) {
-    if (ox < params.w_out && co < params.c_out) {
+    if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
         dst[co * params.h_out * params.w_out + oy * params.w_out + ox] = v;
     }
 }
+//@end
 
 // Residual, activation and dropout of one output element, in place.
 fn epilogue(co: u32, oy: u32, ox: u32) {
-    if (ox >= params.w_out || co >= params.c_out) {
+    if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
         return;
     }
     let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
+    //@if quads_out
+    var v = dst[e / 4u][e % 4u];
+    //@else
     var v = dst[e];
+    //@end
     if (params.residual == 1u) {
         v = v + residual[e];
     }
@@ -221,5 +320,9 @@ fn epilogue(co: u32, oy: u32, ox: u32) {
             v = 0.0;
         }
     }
+    //@if quads_out
+    dst[e / 4u][e % 4u] = v;
+    //@else
     dst[e] = v;
+    //@end
 }

@@ -6,7 +6,7 @@ pub mod gpu;
 pub mod kernels;
 
 pub use error::{Error, Result};
-pub use gpu::GpuContext;
+pub use gpu::{GpuContext, RowLoads};
 pub mod bayes;
 pub mod graph;
 pub mod icp;

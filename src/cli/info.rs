@@ -32,6 +32,12 @@ pub fn run(args: Args) -> Result<()> {
         "timestamps: {}",
         if ctx.has_timestamps() { "yes" } else { "no" }
     );
+    println!(
+        "subgroups: {}-{} lanes; conv row loads {:?}",
+        info.subgroup_min_size,
+        info.subgroup_max_size,
+        ctx.row_loads()
+    );
     if let Some(path) = args.json {
         let value = serde_json::json!({
             "adapter": info.name,
@@ -43,6 +49,8 @@ pub fn run(args: Args) -> Result<()> {
             "max_storage_buffer_binding_size": limits.max_storage_buffer_binding_size,
             "max_buffer_size": limits.max_buffer_size,
             "timestamps": ctx.has_timestamps(),
+            "subgroup_sizes": [info.subgroup_min_size, info.subgroup_max_size],
+            "row_loads": format!("{:?}", ctx.row_loads()),
         });
         std::fs::write(&path, serde_json::to_string_pretty(&value)?)
             .with_context(|| format!("writing `{}`", path.display()))?;

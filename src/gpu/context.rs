@@ -13,7 +13,9 @@ use crate::{Error, Result};
 /// Create one with [`GpuContext::new`] (bayesdepth picks and owns the adapter) or
 /// [`GpuContext::from_device`] (a host application shares its own device). bayesdepth needs
 /// no optional feature and works within [`wgpu::Limits::default`]; it uses
-/// [`wgpu::Features::TIMESTAMP_QUERY`] for `bench --profile` only where the device has it.
+/// [`wgpu::Features::TIMESTAMP_QUERY`] for `bench --profile` only where the device has it, and
+/// [`wgpu::Features::SUBGROUP`] for faster loads only where subgroups are 8 lanes wide (see
+/// [`RowLoads`]).
 /// Every resource bayesdepth creates is created inside an error scope, so validation errors
 /// come back as [`Error::Gpu`] on the calling thread.
 pub struct GpuContext {
@@ -21,9 +23,25 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
+    row_loads: RowLoads,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
     uniform_bytes: AtomicU64,
+}
+
+/// How the conv kernel loads the input rows that all 8 lanes of a workgroup share.
+///
+/// Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a time, even where every lane
+/// reads the same address, so a row that all lanes need costs 8 scalar loads per column. With
+/// subgroups of exactly 8 lanes (a workgroup is then one subgroup) each lane loads every 8th
+/// column and `subgroupBroadcast` hands the columns round: 3x3 convs ran 1.8x faster.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RowLoads {
+    /// Every lane loads the whole row itself: any device.
+    PerLane,
+    /// Each lane loads its share of the row and broadcasts it: devices with
+    /// [`wgpu::Features::SUBGROUP`] enabled and subgroups of exactly 8 lanes.
+    Subgroup,
 }
 
 /// A storage buffer with the number of f32 elements it was created for.
@@ -64,6 +82,9 @@ impl GpuContext {
         if adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
             features |= wgpu::Features::TIMESTAMP_QUERY;
         }
+        if adapter.features().contains(wgpu::Features::SUBGROUP) {
+            features |= wgpu::Features::SUBGROUP;
+        }
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("bayesdepth"),
@@ -94,11 +115,19 @@ impl GpuContext {
 
     fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
         let limits = device.limits();
+        let subgroups_of_8 = device.features().contains(wgpu::Features::SUBGROUP)
+            && info.subgroup_min_size == 8
+            && info.subgroup_max_size == 8;
         Self {
             device,
             queue,
             info,
             limits,
+            row_loads: if subgroups_of_8 {
+                RowLoads::Subgroup
+            } else {
+                RowLoads::PerLane
+            },
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
             uniform_bytes: AtomicU64::new(0),
@@ -113,6 +142,18 @@ impl GpuContext {
     /// The device's limits (for an own device: [`wgpu::Limits::default`]).
     pub fn limits(&self) -> &wgpu::Limits {
         &self.limits
+    }
+
+    /// How the conv kernels load their shared input rows on this device.
+    pub fn row_loads(&self) -> RowLoads {
+        self.row_loads
+    }
+
+    /// The same device with [`RowLoads::PerLane`] for every pipeline created from now on (the
+    /// portable path, for tests and for comparing the two).
+    pub fn without_subgroup_loads(mut self) -> Self {
+        self.row_loads = RowLoads::PerLane;
+        self
     }
 
     /// Whether GPU timestamps can be taken (`bench --profile`).

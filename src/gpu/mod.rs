@@ -5,4 +5,4 @@
 
 mod context;
 
-pub use context::{GpuContext, StorageBuffer};
+pub use context::{GpuContext, RowLoads, StorageBuffer};

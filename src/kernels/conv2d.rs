@@ -2,7 +2,7 @@
 //! input through an optional nearest 2x upsample and an optional channel concatenation (see
 //! `shaders/conv2d.wgsl` for the work split).
 
-use crate::gpu::{GpuContext, StorageBuffer};
+use crate::gpu::{GpuContext, RowLoads, StorageBuffer};
 use crate::kernels::philox::{drop_threshold, keep, keep_scale};
 use crate::kernels::template::{fill, u, PHILOX_WGSL};
 use crate::kernels::{check_len, PassInfo};
@@ -157,12 +157,14 @@ impl Conv2dSpec {
         Ok(())
     }
 
-    /// Output pixels per invocation: the widest tile that the output row fills.
+    /// Output pixels per invocation and row: the widest tile that the output row fills, up to
+    /// 32. Every weight a lane loads serves `tile x rows` pixels, so wider is faster (32
+    /// instead of 16: the 32- to 128-pixel-wide layers 10-20% faster with subgroup row loads),
+    /// but the accumulators are unrolled code that LLVM compiles at the first dispatch. The 7x7
+    /// stem stays at 16: 32 ran it 5% faster and took 2.8 instead of 1.3 s to compile.
     fn tile(&self) -> u32 {
         let (_, w_out) = self.out_size();
-        // Two channels per lane hold 2 x 32 accumulators, as many as 4 x 16: the full-resolution
-        // 16-channel decoder convs ran 30-40% faster with 32 pixels than with 16.
-        if lane_channels(self.c_out) == 2 && w_out >= 32 {
+        if w_out >= 32 && self.k < 7 {
             return 32;
         }
         match w_out {
@@ -170,6 +172,19 @@ impl Conv2dSpec {
             w if w >= 8 => 8,
             _ => 4,
         }
+    }
+
+    /// Output rows per workgroup: they share every weight load, which with subgroup row loads
+    /// is most of what a lane loads. Profiles of the paper's network at 192x256: 2 rows instead
+    /// of 1 made the 16- and 8-pixel-wide layers 30-40% faster and the wider ones 10-20%; 4 rows
+    /// gained another 10-15% on the narrow layers and lost on the wide ones.
+    fn rows(&self) -> u32 {
+        let (h_out, w_out) = self.out_size();
+        let mut rows = if w_out <= 16 { 4 } else { 2 };
+        while rows > 1 && rows / 2 >= h_out {
+            rows /= 2;
+        }
+        rows
     }
 
     /// Lanes per workgroup, one per group of [`lane_channels`] output channels: lavapipe's 8
@@ -182,7 +197,7 @@ impl Conv2dSpec {
 
     /// The WGSL of this specialization (what the pipeline compiles, and what the naga test
     /// validates).
-    pub fn source(&self) -> Result<String> {
+    pub fn source(&self, loads: RowLoads) -> Result<String> {
         let tile = self.tile();
         let lane_ch = lane_channels(self.c_out);
         let flag = |b: bool| u(b as u32);
@@ -199,7 +214,15 @@ impl Conv2dSpec {
                 ("stride", u(self.stride)),
                 ("pad", u(self.pad)),
                 ("tile", u(tile)),
+                ("rows", u(self.rows())),
+                ("quads", u(tile / 4)),
+                ("quads_out", flag(self.out_size().1.is_multiple_of(4))),
                 ("row", u((tile - 1) * self.stride + self.k)),
+                (
+                    "chunks",
+                    u(((tile - 1) * self.stride + self.k).div_ceil(self.workgroup())),
+                ),
+                ("subgroups", flag(loads == RowLoads::Subgroup)),
                 ("upsample", flag(self.upsample)),
                 ("reflect", flag(self.padding == Padding::Reflect)),
                 ("workgroup", u(self.workgroup())),
@@ -383,7 +406,11 @@ impl Conv2d {
         let tile = spec.tile();
         let groups = groups(spec.c_out);
         let tiles_x = w_out.div_ceil(tile);
-        let dispatch = [tiles_x, h_out, groups.div_ceil(spec.workgroup())];
+        let dispatch = [
+            tiles_x,
+            h_out.div_ceil(spec.rows()),
+            groups.div_ceil(spec.workgroup()),
+        ];
         let max = ctx.limits().max_compute_workgroups_per_dimension;
         if dispatch.iter().any(|&d| d > max) {
             return Err(Error::invalid(
@@ -425,7 +452,7 @@ impl Conv2d {
             scale,
             _pad: [0; 3],
         };
-        let pipeline = ctx.pipeline("conv2d", &spec.source()?)?;
+        let pipeline = ctx.pipeline("conv2d", &spec.source(ctx.row_loads())?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
         let bind_group = ctx.bind_group(

@@ -8,6 +8,10 @@
 //! whole-word NAME replaced by the literal `iu` and `@NAME` by the bare number `i` (so that
 //! `acc@p` names one scalar per iteration); BOUND is a number or the name of a filled value.
 //! Unrolls nest.
+//!
+//! Lines between `//@if NAME` and `//@end` (or an `//@else`) are kept where the filled value
+//! NAME is 1 and dropped where it is 0, the `//@else` part the other way round: for code that
+//! must not appear at all in a variant, such as subgroup built-ins on a device without them.
 
 use crate::{Error, Result};
 
@@ -40,6 +44,8 @@ pub fn fill(shader: &str, template: &str, values: &[(&str, String)]) -> Result<S
     }
     out.push_str(rest);
     let lines: Vec<&str> = out.lines().collect();
+    let kept = select(&lines, values, &mut used).map_err(err)?;
+    let lines: Vec<&str> = kept.iter().map(String::as_str).collect();
     let mut unrolled = Vec::with_capacity(lines.len());
     unroll(&lines, values, &mut used, &mut unrolled).map_err(err)?;
     if let Some(i) = used.iter().position(|u| !u) {
@@ -50,6 +56,66 @@ pub fn fill(shader: &str, template: &str, values: &[(&str, String)]) -> Result<S
 
 const UNROLL: &str = "//@unroll ";
 const END: &str = "//@end";
+const IF: &str = "//@if ";
+const ELSE: &str = "//@else";
+
+/// Keeps the lines of `lines` that their `//@if` blocks select (the `//@unroll` blocks are
+/// passed on whole, their `//@end` included).
+fn select(
+    lines: &[&str],
+    values: &[(&str, String)],
+    used: &mut [bool],
+) -> Result<Vec<String>, String> {
+    // One entry per open block: Some(keeping) for an `//@if`, None for an `//@unroll`.
+    let mut open: Vec<Option<bool>> = Vec::new();
+    let mut out = Vec::with_capacity(lines.len());
+    for (i, raw) in lines.iter().enumerate() {
+        let line = raw.trim();
+        let keeping = open.iter().all(|b| b.unwrap_or(true));
+        if let Some(name) = line.strip_prefix(IF) {
+            let name = name.trim();
+            let idx = values
+                .iter()
+                .position(|(n, _)| *n == name)
+                .ok_or_else(|| format!("line {}: `//@if {name}` names no filled value", i + 1))?;
+            used[idx] = true;
+            let on = match values[idx].1.trim_end_matches('u') {
+                "1" => true,
+                "0" => false,
+                other => {
+                    return Err(format!(
+                        "line {}: `//@if {name}` needs 0 or 1, not `{other}`",
+                        i + 1
+                    ))
+                }
+            };
+            open.push(Some(on));
+        } else if line.starts_with(ELSE) {
+            match open.last_mut() {
+                Some(Some(on)) => *on = !*on,
+                _ => return Err(format!("line {}: `//@else` outside an `//@if`", i + 1)),
+            }
+        } else if line.starts_with(END) {
+            match open.pop() {
+                Some(Some(_)) => {}
+                Some(None) if keeping => out.push(raw.to_string()),
+                Some(None) => {}
+                None => return Err(format!("line {}: `//@end` without a block", i + 1)),
+            }
+        } else {
+            if line.starts_with(UNROLL) {
+                open.push(None);
+            }
+            if keeping {
+                out.push(raw.to_string());
+            }
+        }
+    }
+    if let Some(Some(_)) = open.last() {
+        return Err("an `//@if` has no `//@end`".into());
+    }
+    Ok(out)
+}
 
 /// Expands the `//@unroll` blocks of `lines` into `out`.
 fn unroll(
@@ -174,5 +240,22 @@ mod tests {
         assert!(fill("t", "//@unroll i < 2\nx", &[]).is_err());
         assert!(fill("t", "//@end", &[]).is_err());
         assert!(fill("t", "//@unroll i < m\n//@end", &[]).is_err());
+    }
+
+    #[test]
+    fn keeps_the_selected_side_of_each_if() {
+        let t = "a\n//@if on\nb\n//@else\nc\n//@end\n//@if off\nd\n//@end\n//@unroll i < 2\n//@if on\nx@i\n//@end\n//@end";
+        let got = fill("t", t, &[("on", u(1)), ("off", u(0))]).unwrap();
+        assert_eq!(got, "a\nb\nx0\nx1\n");
+        let nested =
+            "//@if off\n//@if on\nb\n//@end\n//@unroll i < 2\ny\n//@end\n//@else\nc\n//@end";
+        assert_eq!(
+            fill("t", nested, &[("on", u(1)), ("off", u(0))]).unwrap(),
+            "c\n"
+        );
+        assert!(fill("t", "//@if on\nb", &[("on", u(1))]).is_err());
+        assert!(fill("t", "//@else\n//@end", &[]).is_err());
+        assert!(fill("t", "//@if k\n//@end", &[("k", u(3))]).is_err());
+        assert!(fill("t", "//@if missing\n//@end", &[]).is_err());
     }
 }

@@ -9,7 +9,7 @@ use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActi
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::Error;
+use bayesdepth::{Error, RowLoads};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -153,6 +153,14 @@ fn conv2d_matches_reference() {
             c_b: 3,
             ..Conv2dSpec::plain(3, 1, 1, 4, 18, 6, 46)
         },
+        // Vec4 stores (w_out 36) in a 32-pixel tile and a partial one, 2 rows per workgroup
+        // over 5 rows (the last pair half empty), with the whole epilogue.
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            dropout: element(9),
+            ..Conv2dSpec::plain(3, 1, 1, 6, 40, 5, 36)
+        },
         // Four channels per lane, 300 outputs: 75 groups, 10 workgroups of 8 along z.
         Conv2dSpec {
             act: Activation::Relu,
@@ -160,14 +168,23 @@ fn conv2d_matches_reference() {
             ..Conv2dSpec::plain(3, 1, 1, 9, 300, 4, 6)
         },
     ];
-    for (i, spec) in cases.into_iter().enumerate() {
-        run_conv(
-            &ctx,
-            &ConvCase {
-                spec,
-                seed: 100 + i as u64,
-            },
-        );
+    // Both ways of loading the input rows (see RowLoads). Lavapipe has subgroups of exactly 8
+    // lanes, so there the fast one must be what the device gets by default.
+    if ctx.adapter_info().name.contains("llvmpipe") {
+        assert_eq!(ctx.row_loads(), RowLoads::Subgroup);
+    }
+    let per_lane = gpu().unwrap().without_subgroup_loads();
+    assert_eq!(per_lane.row_loads(), RowLoads::PerLane);
+    for ctx in [&ctx, &per_lane] {
+        for (i, spec) in cases.into_iter().enumerate() {
+            run_conv(
+                ctx,
+                &ConvCase {
+                    spec,
+                    seed: 100 + i as u64,
+                },
+            );
+        }
     }
 }
 

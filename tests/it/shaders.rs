@@ -3,16 +3,19 @@
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
 use bayesdepth::kernels::philox::{dropout_mask_source, MaskDispatch};
 use bayesdepth::kernels::{finalize, head, preprocess, template, welford_update};
+use bayesdepth::RowLoads;
 
 fn validate(name: &str, source: &str) {
+    validate_with(name, source, naga::valid::Capabilities::empty());
+}
+
+/// Validates with only `caps` beyond the baseline: a shader that uses more is an error.
+fn validate_with(name: &str, source: &str, caps: naga::valid::Capabilities) {
     let module = naga::front::wgsl::parse_str(source)
         .unwrap_or_else(|e| panic!("{name}: parse error:\n{}", e.emit_to_string(source)));
-    naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
-    )
-    .validate(&module)
-    .unwrap_or_else(|e| panic!("{name}: validation error:\n{}", e.emit_to_string(source)));
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{name}: validation error:\n{}", e.emit_to_string(source)));
 }
 
 #[test]
@@ -38,59 +41,92 @@ fn every_fixed_shader_validates() {
     }
 }
 
-/// Every conv2d specialization the kernel can compose: each kernel size with its padding,
-/// both strides, every tile width, both paddings, with and without the upsample, the skip
-/// input and dropout, and every channels-per-lane width (5, 16 and 40 output channels give 1,
-/// 2 and 4). Residual, activation and the dropout mode are runtime parameters: the last checks
-/// show they leave the source unchanged.
+/// The conv2d specializations: every combination of what changes the template's structure
+/// (row loads, the skip input with its upsample, dropout, 1, 2 or 4 channels per lane, vec4 or
+/// scalar stores), each with two of twelve geometries that between them give every kernel
+/// size, stride, padding, tile width (4 to 32) and row count (1, 2, 4). Each in the row-load
+/// variant it names: the per-lane one must need no capability at all, the subgroup one only
+/// subgroups. (The full product of all of these took 5 minutes in a debug build.) Residual,
+/// activation and the dropout mode are runtime parameters: the last checks show they leave
+/// the source unchanged.
 #[test]
 fn every_conv2d_specialization_validates() {
+    // (k, stride, pad, padding, h_in, w_in); the output widths 6, 8, 36, 13, 32, 16, 13, 32,
+    // 10, 8, 32, 16 need vec4 stores where they are multiples of 4.
+    let geometries = [
+        (1, 1, 0, Padding::Zero, 16, 6),
+        (1, 2, 0, Padding::Zero, 16, 16),
+        (3, 1, 1, Padding::Zero, 16, 36),
+        (3, 1, 1, Padding::Reflect, 5, 13),
+        (3, 2, 1, Padding::Zero, 9, 64),
+        (3, 1, 1, Padding::Reflect, 2, 16),
+        (3, 2, 1, Padding::Reflect, 16, 26),
+        (7, 2, 3, Padding::Zero, 16, 64),
+        (7, 2, 3, Padding::Zero, 8, 20),
+        (3, 1, 1, Padding::Zero, 1, 8),
+        (1, 1, 0, Padding::Reflect, 4, 32),
+        (3, 1, 1, Padding::Zero, 12, 16),
+    ];
     let mut count = 0;
-    for (k, pad) in [(1, 0), (3, 1), (7, 3)] {
-        for stride in [1, 2] {
-            for w_in in [8, 16, 32] {
-                for padding in [Padding::Zero, Padding::Reflect] {
-                    for (upsample, c_b) in [(false, 0), (true, 2)] {
-                        for dropout in [None, Some(DropoutMode::Element)] {
-                            for c_out in [5, 16, 40] {
-                                let spec = Conv2dSpec {
-                                    padding,
-                                    upsample,
-                                    c_b,
-                                    dropout: dropout.map(|mode| Dropout {
-                                        site: 3,
-                                        p: 0.3,
-                                        mode,
-                                    }),
-                                    ..Conv2dSpec::plain(k, stride, pad, 3, c_out, 16, w_in)
-                                };
-                                validate(&format!("conv2d {spec:?}"), &spec.source().unwrap());
-                                count += 1;
+    for loads in [RowLoads::PerLane, RowLoads::Subgroup] {
+        for (upsample, c_b) in [(false, 0), (true, 2)] {
+            for dropout in [None, Some(DropoutMode::Element)] {
+                for c_out in [5, 16, 40] {
+                    for pick in [count, count * 7 + 3] {
+                        let (k, stride, pad, padding, h, w) = geometries[pick % geometries.len()];
+                        // An upsampled input has an even size.
+                        let (h, w) = if upsample {
+                            (h + h % 2, w + w % 2)
+                        } else {
+                            (h, w)
+                        };
+                        let spec = Conv2dSpec {
+                            padding,
+                            upsample,
+                            c_b,
+                            dropout: dropout.map(|mode| Dropout {
+                                site: 3,
+                                p: 0.3,
+                                mode,
+                            }),
+                            ..Conv2dSpec::plain(k, stride, pad, 3, c_out, h, w)
+                        };
+                        let name = format!("conv2d {loads:?} {spec:?}");
+                        let source = spec.source(loads).unwrap();
+                        match loads {
+                            RowLoads::PerLane => validate(&name, &source),
+                            RowLoads::Subgroup => {
+                                validate_with(&name, &source, naga::valid::Capabilities::SUBGROUP)
                             }
                         }
                     }
+                    count += 1;
                 }
             }
         }
     }
-    assert_eq!(count, 3 * 2 * 3 * 2 * 2 * 2 * 3);
-    let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
-    let fused = Conv2dSpec {
-        act: Activation::Elu,
-        residual: true,
-        ..plain
-    };
-    assert_eq!(plain.source().unwrap(), fused.source().unwrap());
-    let dropout = |mode, site, p| Conv2dSpec {
-        dropout: Some(Dropout { site, p, mode }),
-        ..fused
-    };
-    assert_eq!(
-        dropout(DropoutMode::Element, 3, 0.3).source().unwrap(),
-        dropout(DropoutMode::Channel, 17, 0.5).source().unwrap()
-    );
-    assert_ne!(
-        plain.source().unwrap(),
-        dropout(DropoutMode::Element, 3, 0.3).source().unwrap()
-    );
+    assert_eq!(count, 2 * 2 * 2 * 3);
+    for loads in [RowLoads::PerLane, RowLoads::Subgroup] {
+        let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
+        let fused = Conv2dSpec {
+            act: Activation::Elu,
+            residual: true,
+            ..plain
+        };
+        assert_eq!(plain.source(loads).unwrap(), fused.source(loads).unwrap());
+        let dropout = |mode, site, p| Conv2dSpec {
+            dropout: Some(Dropout { site, p, mode }),
+            ..fused
+        };
+        assert_eq!(
+            dropout(DropoutMode::Element, 3, 0.3).source(loads).unwrap(),
+            dropout(DropoutMode::Channel, 17, 0.5)
+                .source(loads)
+                .unwrap()
+        );
+        assert_ne!(
+            plain.source(loads).unwrap(),
+            dropout(DropoutMode::Element, 3, 0.3).source(loads).unwrap()
+        );
+    }
 }
