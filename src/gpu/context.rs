@@ -353,14 +353,12 @@ impl GpuContext {
     /// Creates (or fetches from the cache) the compute pipeline for a composed shader source.
     /// Pipelines are keyed by their source, so layers with the same specialization share one.
     pub fn pipeline(&self, label: &str, source: &str) -> Result<Arc<wgpu::ComputePipeline>> {
-        let mut cache = self
-            .pipelines
-            .lock()
-            .map_err(|_| Error::invalid("pipeline cache", "a thread panicked while holding it"))?;
-        if let Some(p) = cache.get(source) {
-            return Ok(p.clone());
+        if let Some(p) = self.cached_pipeline(source)? {
+            return Ok(p);
         }
-        let pipeline = self.scoped(&format!("creating pipeline `{label}`"), || {
+        // Created outside the lock, so that `prepare_pipelines` can build several at once; if
+        // two threads race for one source, the first to finish is kept.
+        let pipeline = Arc::new(self.scoped(&format!("creating pipeline `{label}`"), || {
             let module = self
                 .device
                 .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -377,10 +375,65 @@ impl GpuContext {
                     compilation_options: Default::default(),
                     cache: None,
                 }))
-        })?;
-        let pipeline = Arc::new(pipeline);
-        cache.insert(source.to_string(), pipeline.clone());
-        Ok(pipeline)
+        })?);
+        Ok(self
+            .pipeline_cache()?
+            .entry(source.to_string())
+            .or_insert(pipeline)
+            .clone())
+    }
+
+    /// Creates the pipelines of `sources` (label, source) that the cache lacks, on up to one
+    /// thread per core. Most of a start with Mesa's shader cache warm is naga and the driver
+    /// turning the large unrolled conv shaders into pipelines, one independent job each.
+    pub fn prepare_pipelines(&self, sources: &[(&str, String)]) -> Result<()> {
+        let mut todo: Vec<&(&str, String)> = Vec::new();
+        for entry in sources {
+            if self.cached_pipeline(&entry.1)?.is_none() && !todo.iter().any(|t| t.1 == entry.1) {
+                todo.push(entry);
+            }
+        }
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(todo.len());
+        if threads <= 1 {
+            return todo
+                .iter()
+                .try_for_each(|(label, source)| self.pipeline(label, source).map(drop));
+        }
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads)
+                .map(|_| {
+                    scope.spawn(|| -> Result<()> {
+                        loop {
+                            let Some((label, source)) =
+                                todo.get(next.fetch_add(1, Ordering::Relaxed))
+                            else {
+                                return Ok(());
+                            };
+                            self.pipeline(label, source)?;
+                        }
+                    })
+                })
+                .collect();
+            workers.into_iter().try_for_each(|w| {
+                w.join()
+                    .map_err(|_| Error::invalid("pipeline creation", "a worker thread panicked"))?
+            })
+        })
+    }
+
+    fn pipeline_cache(
+        &self,
+    ) -> Result<std::sync::MutexGuard<'_, HashMap<String, Arc<wgpu::ComputePipeline>>>> {
+        self.pipelines
+            .lock()
+            .map_err(|_| Error::invalid("pipeline cache", "a thread panicked while holding it"))
+    }
+
+    fn cached_pipeline(&self, source: &str) -> Result<Option<Arc<wgpu::ComputePipeline>>> {
+        Ok(self.pipeline_cache()?.get(source).cloned())
     }
 
     /// Creates a bind group for binding group 0 of `pipeline` with `entries` (binding i gets

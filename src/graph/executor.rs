@@ -92,6 +92,19 @@ impl MemberNet {
         weights: &NetWeights,
         head_spec: HeadSpec,
     ) -> Result<Self> {
+        // Every distinct conv pipeline first, in parallel; the loop below then finds them.
+        let sources = ws
+            .plan
+            .ops
+            .iter()
+            .filter_map(|op| match &op.kind {
+                OpKind::Conv { spec, .. } => {
+                    Some(spec.source(ctx.row_loads()).map(|s| ("conv2d", s)))
+                }
+                _ => None,
+            })
+            .collect::<Result<Vec<_>>>()?;
+        ctx.prepare_pipelines(&sources)?;
         let mut steps = Vec::with_capacity(ws.plan.ops.len());
         let mut weight_bytes = 0;
         let missing = |name: &str| Error::invalid("network", format!("no weights for `{name}`"));
