@@ -6,7 +6,11 @@
 // scale_act: 0 exp, 1 softplus. softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
 // Bindings: 0 params, 1 pass_info (count k = 1-based pass), 2 src (c_in planes of h * w),
 // 3 weights ([ci][ky][kx] vec2: out channel 0, 1), 4 acc (3 planes of h * w).
-// Workgroup 64; one pixel per invocation (lanes over neighbouring pixels, weights broadcast).
+// Workgroup 64; an invocation computes P consecutive pixels of one row (lanes over
+// neighbouring groups of P). Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a
+// time even where all lanes read one address, so each weight load is shared by P pixels and
+// each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
+// update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles).
 
 {{ welford }}
 
@@ -50,31 +54,60 @@ fn softplus(x: f32) -> f32 {
     return max(x, 0.0) + log(1.0 + exp(-abs(x)));
 }
 
+const P: u32 = {{ pixels }};
+// Columns x0 - 1 .. x0 + P of the P pixels.
+const COLS: u32 = {{ cols }};
+
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane = params.h * params.w;
-    let i = gid.x + gid.y * 65535u * 64u;
-    if (i >= plane) {
+    let groups = (params.w + P - 1u) / P;
+    let g = gid.x + gid.y * 65535u * 64u;
+    if (g >= groups * params.h) {
         return;
     }
-    let x = i % params.w;
-    let y = i / params.w;
-    // The 3x3 taps are unrolled, leaving one loop (over input channels): lavapipe pays mask
-    // bookkeeping on every trip of every loop level (13.5 -> 11.7 ms at 192x256, 16 channels;
-    // the rest is mostly the per-lane activation loads).
+    let y = g / groups;
+    let x0 = (g % groups) * P;
+    // Reflected, then clamped for the columns of pixels past the row's end (not stored).
+    //@unroll j < cols
+    let col@j = min(reflect_index(i32(x0 + j) - 1, i32(params.w)), params.w - 1u);
+    //@end
     //@unroll k < 3
-    let col@k = reflect_index(i32(x + k) - 1, i32(params.w));
     let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
     //@end
-    var o = vec2<f32>(params.bias0, params.bias1);
+    // The taps and the pixels are unrolled, leaving one loop (over input channels): lavapipe
+    // pays mask bookkeeping on every trip of every loop level.
+    //@unroll p < pixels
+    var o@p = vec2<f32>(params.bias0, params.bias1);
+    //@end
     for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
         let base = ci * plane;
         //@unroll ky < 3
-        //@unroll kx < 3
-        o = fma(vec2<f32>(src[base + row@ky + col@kx]), weights[ci * 9u + ky * 3u + kx], o);
-        //@end
+        {
+            var v: array<f32, COLS>;
+            //@unroll j < cols
+            v[j] = src[base + row@ky + col@j];
+            //@end
+            //@unroll kx < 3
+            {
+                let wv = weights[ci * 9u + ky * 3u + kx];
+                //@unroll p < pixels
+                o@p = fma(vec2<f32>(v[p + kx]), wv, o@p);
+                //@end
+            }
+            //@end
+        }
         //@end
     }
+    //@unroll p < pixels
+    if (x0 + p < params.w) {
+        finish(y * params.w + x0 + p, plane, o@p);
+    }
+    //@end
+}
+
+// The activations of pixel i's two outputs and its Welford update.
+fn finish(i: u32, plane: u32, o: vec2<f32>) {
     var d = o.x;
     if (params.depth_act == 1u) {
         d = softplus(o.x);

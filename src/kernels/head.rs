@@ -2,7 +2,7 @@
 //! activations and the Welford update, fused: it writes only the accumulators.
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::template::fill;
+use crate::kernels::template::{fill, u};
 use crate::kernels::welford_update::{Accumulators, WELFORD_WGSL};
 use crate::kernels::{check_len, Dispatch};
 use crate::{Error, Result};
@@ -80,12 +80,19 @@ struct Params {
     _pad: [u32; 2],
 }
 
+/// Pixels per invocation (consecutive in a row).
+const PIXELS: u32 = 4;
+
 /// The composed WGSL.
 pub fn source() -> Result<String> {
     fill(
         "head.wgsl",
         include_str!("../../shaders/head.wgsl"),
-        &[("welford", WELFORD_WGSL.to_string())],
+        &[
+            ("welford", WELFORD_WGSL.to_string()),
+            ("pixels", u(PIXELS)),
+            ("cols", u(PIXELS + 2)),
+        ],
     )
 }
 
@@ -166,7 +173,7 @@ impl Head {
         Ok(Self {
             pipeline,
             bind_group,
-            dispatch: Dispatch::new(spec.h * spec.w, 64),
+            dispatch: Dispatch::new(spec.w.div_ceil(PIXELS) * spec.h, 64),
         })
     }
 

@@ -262,6 +262,15 @@ fn head_matches_reference_over_passes() {
             1.0,
         ),
         (3, 3, 67, DepthActivation::Exp, ScaleActivation::Exp, 2.0),
+        // Narrower than one group of 4 pixels: reflected columns past the row end.
+        (
+            3,
+            3,
+            2,
+            DepthActivation::Exp,
+            ScaleActivation::Softplus,
+            2.0,
+        ),
         (
             2,
             4,
