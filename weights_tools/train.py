@@ -3,7 +3,7 @@ log-likelihood at 4 scales (each head upsampled to the input size, averaged over
 on the CPU, and export it (BatchNorm folded) to safetensors.
 
     python weights_tools/train.py --data data/synth-train --variant CEnc --p 0.2 \\
-        --epochs 12 --seed 0 --out models/demo_cenc.safetensors
+        --epochs 8 --seed 0 --out models/demo_cenc.safetensors
     python weights_tools/train.py ... --variant none --seeds 0 1 2 --out models/ensemble.safetensors
 
 Several --seeds train one member each (same data and budget) and write one ensemble file.
@@ -110,7 +110,7 @@ def main():
     ap.add_argument("--variant", default="none")
     ap.add_argument("--p", type=float, default=0.0)
     ap.add_argument("--mode", default="element", choices=["element", "channel"])
-    ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
