@@ -175,16 +175,19 @@ impl Conv2dSpec {
     }
 
     /// Output rows per workgroup: they share every weight load, which with subgroup row loads
-    /// is most of what a lane loads. Profiles of the paper's network at 192x256: 2 rows instead
-    /// of 1 made the 16- and 8-pixel-wide layers 30-40% faster and the wider ones 10-20%; 4 rows
-    /// gained another 10-15% on the narrow layers and lost on the wide ones.
+    /// is most of what a lane loads. Up to 64 pixels (tile x rows) per workgroup, split evenly
+    /// over the output's rows: profiles of the paper's network at 192x256 showed 2 rows instead
+    /// of 1 making the 16- and 8-pixel-wide layers 30-40% faster and the wider ones 10-20%,
+    /// 4 rows gaining another 10-15% on the narrow layers, and the 6x8 layer 4 faster still
+    /// with all 6 rows in one workgroup than with 4 + 2 (4 rows of 32 pixels ran a few percent
+    /// faster again but doubled the compile time). The 7x7 stem, with 49 taps to unroll,
+    /// gets 32 pixels (4 rows ran it 7% faster and added 2.3 s to a start without the cache).
     fn rows(&self) -> u32 {
-        let (h_out, w_out) = self.out_size();
-        let mut rows = if w_out <= 16 { 4 } else { 2 };
-        while rows > 1 && rows / 2 >= h_out {
-            rows /= 2;
-        }
-        rows
+        let h_out = self.out_size().0.max(1);
+        let pixels = if self.k >= 7 { 32 } else { 64 };
+        let most = (pixels / self.tile()).max(1);
+        let blocks = h_out.div_ceil(most);
+        h_out.div_ceil(blocks)
     }
 
     /// Lanes per workgroup, one per group of [`lane_channels`] output channels: lavapipe's 8
