@@ -22,31 +22,18 @@ fn philox_round(c: vec4<u32>, k: vec2<u32>) -> vec4<u32> {
     return vec4<u32>(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
 }
 
-// The ten rounds written out, not looped: lavapipe does not unroll loops, a loop costs mask
-// bookkeeping per trip, and straight code lets the compiler drop what the caller never reads
-// (philox_keep reads word 0 only).
+// The ten rounds unrolled by the template (every shader that includes this file is filled by
+// it), not looped: lavapipe does not unroll loops, a loop costs mask bookkeeping per trip, and
+// straight code lets the compiler drop what the caller never reads (philox_keep reads word 0
+// only).
 fn philox4x32_10(counter: vec4<u32>, key: vec2<u32>) -> vec4<u32> {
     let bump = vec2<u32>(0x9E3779B9u, 0xBB67AE85u);
     var c = counter;
     var k = key;
+    //@unroll round < 9
     c = philox_round(c, k);
     k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
-    c = philox_round(c, k);
-    k = k + bump;
+    //@end
     return philox_round(c, k);
 }
 
