@@ -8,20 +8,14 @@
 
 use std::sync::Arc;
 
-use bayesdepth::kernels::conv2d::DropoutMode;
-use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+use bayesdepth::{DropoutMode, DropoutSettings, Widths};
 use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
 
 const H: u32 = 192;
 const W: u32 = 256;
 
 fn dropout(variant: &str, p: f32) -> DropoutSettings {
-    DropoutSettings {
-        variant: variant.into(),
-        sites: variant_sites(variant).unwrap().into_iter().collect(),
-        p,
-        mode: DropoutMode::Element,
-    }
+    DropoutSettings::variant(variant, p, DropoutMode::Element).unwrap()
 }
 
 fn frame() -> RgbImage {
@@ -58,10 +52,7 @@ fn main() {
     let mut full = Predictor::new(
         ctx.clone(),
         std::slice::from_ref(&cdec),
-        PredictorConfig {
-            reuse_prefix: false,
-            ..Default::default()
-        },
+        PredictorConfig::default().with_reuse_prefix(false),
     )
     .unwrap();
     let (flops, prefix) = reuse.plan().flops();
@@ -94,15 +85,7 @@ fn main() {
     } else {
         vec![1, 2, 4, 8, 16, 24]
     } {
-        mc.predict(
-            &img,
-            RunOptions {
-                passes: m,
-                seed: 0,
-                first_pass: 0,
-            },
-        )
-        .unwrap();
+        mc.predict(&img, RunOptions::new(m).with_seed(0)).unwrap();
         let r = mc.memory();
         println!(
             "{m:>4} {:>8.2} {:>11.2} {:>12.2} {:>8.2} {:>8.3} {:>8.2}",
@@ -138,15 +121,7 @@ fn main() {
             })
             .collect();
         let mut e = Predictor::new(ctx.clone(), &members, PredictorConfig::default()).unwrap();
-        e.predict(
-            &img,
-            RunOptions {
-                passes: 1,
-                seed: 0,
-                first_pass: 0,
-            },
-        )
-        .unwrap();
+        e.predict(&img, RunOptions::new(1).with_seed(0)).unwrap();
         let r = e.memory();
         println!(
             "{n:>4} {:>8.2} {:>11.2} {:>12.2} {:>8.2} {:>8.3} {:>8.2}",

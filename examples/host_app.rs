@@ -50,14 +50,7 @@ fn main() -> Result<()> {
         }
     }
     let frame = RgbImage::new(w, h, data)?;
-    let planes = predictor.run(
-        &frame,
-        RunOptions {
-            passes: 16,
-            seed: 1,
-            first_pass: 0,
-        },
-    )?;
+    let planes = predictor.run(&frame, RunOptions::new(16).with_seed(1))?;
 
     // The host's kernel reads bayesdepth's buffer directly: no readback in between.
     let texture = device.create_texture(&wgpu::TextureDescriptor {
@@ -105,7 +98,7 @@ fn main() -> Result<()> {
             },
             wgpu::BindGroupEntry {
                 binding: 1,
-                resource: planes.buffer.as_entire_binding(),
+                resource: planes.buffer().as_entire_binding(),
             },
             wgpu::BindGroupEntry {
                 binding: 2,

@@ -87,12 +87,7 @@ struct Params {
     _pad2: u32,
 }
 
-struct PassInfo {
-    index: u32,
-    count: u32,
-    seed_lo: u32,
-    seed_hi: u32,
-}
+{{ pass_info }}
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;

@@ -3,9 +3,11 @@
 // mean of c * b^2, total = epistemic + aleatoric; each plane resized bilinearly (half-pixel
 // centres; the identity when the sizes are equal).
 // Bindings: 0 params, 1 acc (3 planes of h_src * w_src), 2 dst (4 planes of h_out * w_out:
-// depth, epistemic, aleatoric, total). Workgroup 64; one output pixel per invocation.
+// depth, epistemic, aleatoric, total). Workgroup WG (WORKGROUP_1D); one output pixel per invocation.
 
 {{ bilinear }}
+
+{{ grid }}
 
 struct Params {
     h_src: u32,
@@ -29,10 +31,13 @@ fn sample_plane(p: u32, ty: Taps, tx: Taps) -> f32 {
     return bilinear_mix(acc[r0 + tx.i0], acc[r0 + tx.i1], acc[r1 + tx.i0], acc[r1 + tx.i1], ty, tx);
 }
 
-@compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
     let n = params.h_out * params.w_out;
-    let i = gid.x + gid.y * 65535u * 64u;
+    let i = flat_index(gid, grid);
     if (i >= n) {
         return;
     }

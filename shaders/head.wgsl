@@ -6,13 +6,15 @@
 // scale_act: 0 exp, 1 softplus. softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
 // Bindings: 0 params, 1 pass_info (count k = 1-based pass), 2 src (c_in planes of h * w),
 // 3 weights ([ci][ky][kx] vec2: out channel 0, 1), 4 acc (3 planes of h * w).
-// Workgroup 64; an invocation computes P consecutive pixels of one row (lanes over
+// Workgroup WG (WORKGROUP_1D); an invocation computes P consecutive pixels of one row (lanes over
 // neighbouring groups of P). Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a
 // time even where all lanes read one address, so each weight load is shared by P pixels and
 // each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
 // update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles).
 
 {{ welford }}
+
+{{ grid }}
 
 struct Params {
     c_in: u32,
@@ -29,12 +31,7 @@ struct Params {
     _pad1: u32,
 }
 
-struct PassInfo {
-    index: u32,
-    count: u32,
-    seed_lo: u32,
-    seed_hi: u32,
-}
+{{ pass_info }}
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
@@ -58,11 +55,14 @@ const P: u32 = {{ pixels }};
 // Columns x0 - 1 .. x0 + P of the P pixels.
 const COLS: u32 = {{ cols }};
 
-@compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
     let plane = params.h * params.w;
     let groups = (params.w + P - 1u) / P;
-    let g = gid.x + gid.y * 65535u * 64u;
+    let g = flat_index(gid, grid);
     if (g >= groups * params.h) {
         return;
     }

@@ -1,7 +1,9 @@
 // maxpool: 3x3 max pooling, stride 2, padding 1 (padding never wins: only in-range taps count),
 // NCHW f32. out[c, oy, ox] = max over iy = 2oy-1..2oy+1, ix = 2ox-1..2ox+1 of in[c, iy, ix].
-// Bindings: 0 params (uniform), 1 src, 2 dst. Workgroup 64; one output per invocation,
-// g = gid.x + gid.y * row_stride over c * h_out * w_out.
+// Bindings: 0 params (uniform), 1 src, 2 dst. Workgroup WG; one output per invocation,
+// g = flat_index(...) over c * h_out * w_out.
+
+{{ grid }}
 
 struct Params {
     h_in: u32,
@@ -9,18 +11,21 @@ struct Params {
     h_out: u32,
     w_out: u32,
     work: u32,
-    row_stride: u32,
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 
-@compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let g = gid.x + gid.y * params.row_stride;
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
+    let g = flat_index(gid, grid);
     if (g >= params.work) {
         return;
     }

@@ -2,9 +2,11 @@
 // network's normalized NCHW f32 input: bilinear resize (half-pixel centres, no antialiasing)
 // of the 0..255 values, then x = (v / 255 - mean[c]) / std[c].
 // Bindings: 0 params (uniform), 1 rgb (u32 words), 2 dst (3 planes of h_out * w_out).
-// Workgroup 64; one output pixel (all three channels) per invocation.
+// Workgroup WG (WORKGROUP_1D); one output pixel (all three channels) per invocation.
 
 {{ bilinear }}
+
+{{ grid }}
 
 struct Params {
     h_src: u32,
@@ -27,10 +29,13 @@ fn texel(y: u32, x: u32, c: u32) -> f32 {
     return byte_at((y * params.w_src + x) * 3u + c);
 }
 
-@compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
     let n = params.h_out * params.w_out;
-    let i = gid.x + gid.y * 65535u * 64u;
+    let i = flat_index(gid, grid);
     if (i >= n) {
         return;
     }

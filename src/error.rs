@@ -1,10 +1,12 @@
 //! The library's one error type, grouped by layer. Messages are lowercase, name the thing that
 //! was wrong in backticks and say "expected X, got Y" where there is an expectation.
+//! [`Error::kind`] sorts the variants into what a caller can act on.
 
 use std::path::PathBuf;
 
 /// Everything a caller of the library cannot rule out: the device, files, weights, bad input.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     // ---- device -------------------------------------------------------------------------
     /// No adapter could be found (or the one named by `WGPU_ADAPTER_NAME` is absent).
@@ -13,38 +15,46 @@ pub enum Error {
     /// The adapter refused to create a device.
     #[error("could not create a device on `{adapter}`: {reason}")]
     DeviceRequest { adapter: String, reason: String },
-    /// A wgpu validation, out-of-memory or internal error, captured by an error scope.
+    /// The device ran out of memory (wgpu's `OutOfMemory`, captured by an error scope). A
+    /// caller can degrade: a smaller input, fewer ensemble members, another predictor freed.
+    #[error("gpu out of memory during {during}: {message}")]
+    OutOfMemory { during: String, message: String },
+    /// A wgpu validation or internal error captured by an error scope, or a lost device.
     #[error("gpu error during {during}: {message}")]
-    Gpu { during: String, message: String },
+    Gpu {
+        during: String,
+        kind: GpuErrorKind,
+        message: String,
+    },
     /// Mapping a buffer for readback failed or the device was lost while waiting.
     #[error("gpu readback of `{buffer}` failed: {reason}")]
     Readback { buffer: String, reason: String },
-    /// A buffer would exceed what the device can bind or allocate.
-    #[error("`{what}` needs {len_bytes} bytes, more than the device's limit `{limit_name}` of {limit_bytes} bytes")]
-    TooLarge {
+    /// A request exceeds one of the device's limits (a binding's size, a dispatch's
+    /// workgroups): `requested` and `limit` are in `unit`.
+    #[error("`{what}` needs {requested} {unit}, more than the device's limit `{limit_name}` of {limit} {unit}")]
+    DeviceLimit {
         what: String,
-        len_bytes: u64,
+        requested: u64,
+        limit: u64,
+        unit: &'static str,
         limit_name: &'static str,
-        limit_bytes: u64,
     },
 
-    // ---- kernels and shapes -------------------------------------------------------------
-    /// A kernel was called with tensors whose shapes do not fit together.
+    // ---- input --------------------------------------------------------------------------
+    /// An argument is outside of what is supported; `what` names the argument.
+    #[error("invalid {what}: {reason}")]
+    InvalidInput { what: String, reason: String },
+    /// Buffers or images whose shapes do not fit together.
     #[error("shape mismatch in `{what}`: expected {expected}, got {got}")]
     Shape {
         what: String,
         expected: String,
         got: String,
     },
-    /// A parameter is outside of what is supported.
-    #[error("invalid {what}: {reason}")]
-    Invalid { what: String, reason: String },
-    /// A shader template hole was left unfilled or a value was given for no hole.
-    #[error("shader template `{shader}`: {reason}")]
-    Template { shader: String, reason: String },
 
     // ---- weight files -------------------------------------------------------------------
-    /// A weight file is malformed or does not describe a supported network.
+    /// A weight file is malformed or does not describe a supported network (`reason` names
+    /// the field).
     #[error("weight file `{path}`: {reason}")]
     Weights { path: PathBuf, reason: String },
     /// A tensor in a weight file does not match the architecture.
@@ -57,24 +67,101 @@ pub enum Error {
     },
 
     // ---- files --------------------------------------------------------------------------
-    /// Reading or writing a file failed.
+    /// Reading a file failed.
     #[error("`{path}`: {source}")]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    /// An image could not be decoded or encoded.
-    #[error("image `{path}`: {reason}")]
-    Image { path: PathBuf, reason: String },
+
+    // ---- bayesdepth itself --------------------------------------------------------------
+    /// A fault of bayesdepth's own (an unfilled shader template hole, a poisoned lock, a
+    /// state the code should not reach): a bug to report, not something a caller caused.
+    #[error("internal error in {what}: {reason}")]
+    Internal { what: String, reason: String },
+}
+
+/// What kind of failure an [`Error`] is, for callers that act on it rather than print it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// No adapter, or the adapter would not create a device.
+    NoAdapter,
+    /// The device ran out of memory.
+    OutOfMemory,
+    /// A request exceeds a device limit ([`Error::DeviceLimit`]).
+    DeviceLimit,
+    /// Another device failure: validation, internal, lost device, failed readback.
+    Device,
+    /// Bad input: an argument, an image's size or bytes.
+    InvalidInput,
+    /// A weight file that is malformed or does not fit the architecture.
+    InvalidModel,
+    /// A file could not be read.
+    Io,
+    /// A bug in bayesdepth.
+    Internal,
+}
+
+/// The kind of a wgpu error that was not out-of-memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum GpuErrorKind {
+    /// wgpu's validation rejected a call.
+    Validation,
+    /// wgpu or the driver failed internally.
+    Internal,
+    /// The device was lost or stopped answering while bayesdepth waited for it.
+    DeviceLost,
 }
 
 /// The library's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
+    /// Which kind of failure this is.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::NoAdapter(_) | Error::DeviceRequest { .. } => ErrorKind::NoAdapter,
+            Error::OutOfMemory { .. } => ErrorKind::OutOfMemory,
+            Error::DeviceLimit { .. } => ErrorKind::DeviceLimit,
+            Error::Gpu { .. } | Error::Readback { .. } => ErrorKind::Device,
+            Error::InvalidInput { .. } | Error::Shape { .. } => ErrorKind::InvalidInput,
+            Error::Weights { .. } | Error::Tensor { .. } => ErrorKind::InvalidModel,
+            Error::Io { .. } => ErrorKind::Io,
+            Error::Internal { .. } => ErrorKind::Internal,
+        }
+    }
+
+    /// A wgpu error caught while doing `during`, sorted by wgpu's own kind.
+    pub(crate) fn from_wgpu(during: &str, e: &wgpu::Error) -> Self {
+        let message = error_text(e);
+        let during = during.to_string();
+        match e {
+            wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory { during, message },
+            wgpu::Error::Validation { .. } => Error::Gpu {
+                during,
+                kind: GpuErrorKind::Validation,
+                message,
+            },
+            _ => Error::Gpu {
+                during,
+                kind: GpuErrorKind::Internal,
+                message,
+            },
+        }
+    }
+
     pub(crate) fn invalid(what: impl Into<String>, reason: impl Into<String>) -> Self {
-        Error::Invalid {
+        Error::InvalidInput {
+            what: what.into(),
+            reason: reason.into(),
+        }
+    }
+
+    pub(crate) fn internal(what: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Internal {
             what: what.into(),
             reason: reason.into(),
         }
@@ -90,5 +177,55 @@ impl Error {
             expected: expected.to_string(),
             got: got.to_string(),
         }
+    }
+}
+
+/// wgpu's Display gives the top line; the source chain holds the specifics. One line.
+fn error_text(e: &wgpu::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_sort_the_variants() {
+        let limit = Error::DeviceLimit {
+            what: "x".into(),
+            requested: 2,
+            limit: 1,
+            unit: "bytes",
+            limit_name: "max_buffer_size",
+        };
+        assert_eq!(limit.kind(), ErrorKind::DeviceLimit);
+        assert_eq!(
+            limit.to_string(),
+            "`x` needs 2 bytes, more than the device's limit `max_buffer_size` of 1 bytes"
+        );
+        assert_eq!(
+            Error::invalid("passes", "0").kind(),
+            ErrorKind::InvalidInput
+        );
+        assert_eq!(Error::internal("a", "b").kind(), ErrorKind::Internal);
+        let oom = Error::OutOfMemory {
+            during: "d".into(),
+            message: "m".into(),
+        };
+        assert_eq!(oom.kind(), ErrorKind::OutOfMemory);
     }
 }

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::graph::{MemberNet, Plan, Workspace};
-use crate::io::RgbImage;
+use crate::RgbImage;
 use crate::kernels::finalize::Finalize;
 use crate::kernels::head::HeadSpec;
 use crate::kernels::preprocess::{pack_rgb, Normalization, Preprocess};
@@ -16,8 +16,10 @@ use crate::{Error, Result};
 /// several submissions. Fixed, so that memory does not grow with M.
 pub const PASSES_PER_SUBMISSION: u32 = 256;
 
-/// Settings fixed when a predictor is built (they decide which kernels exist).
+/// Settings fixed when a predictor is built (they decide which kernels exist). Start from
+/// [`PredictorConfig::default`] and change what differs with the `with_` methods.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct PredictorConfig {
     /// v = c b^2 is the aleatoric variance of one pass: 2 (default) is the Laplace variance,
     /// 1 reproduces the paper's formula literally.
@@ -43,8 +45,35 @@ impl Default for PredictorConfig {
     }
 }
 
-/// Settings of one prediction.
+impl PredictorConfig {
+    /// The factor c of the aleatoric variance c b^2.
+    pub fn with_aleatoric_c(mut self, c: f32) -> Self {
+        self.aleatoric_c = c;
+        self
+    }
+
+    /// Replaces the file's dropout probability (None: the file's).
+    pub fn with_dropout_p(mut self, p: Option<f32>) -> Self {
+        self.dropout_p = p;
+        self
+    }
+
+    /// Replaces the file's dropout sites (None: the file's; empty: dropout off).
+    pub fn with_dropout_sites(mut self, sites: Option<Vec<u32>>) -> Self {
+        self.dropout_sites = sites;
+        self
+    }
+
+    /// Whether the deterministic prefix is computed once per image (default true).
+    pub fn with_reuse_prefix(mut self, reuse: bool) -> Self {
+        self.reuse_prefix = reuse;
+        self
+    }
+}
+
+/// Settings of one prediction: `RunOptions::new(passes).with_seed(seed)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct RunOptions {
     /// MC dropout: the number of passes M. Ensemble: passes per member (usually 1).
     pub passes: u32,
@@ -64,8 +93,31 @@ impl Default for RunOptions {
     }
 }
 
+impl RunOptions {
+    /// `passes` passes (M; for an ensemble, per member) with seed 0 from pass index 0.
+    pub fn new(passes: u32) -> Self {
+        Self {
+            passes,
+            ..Self::default()
+        }
+    }
+
+    /// The seed of the dropout masks.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// The pass index (RNG counter) of the first pass.
+    pub fn with_first_pass(mut self, first_pass: u32) -> Self {
+        self.first_pass = first_pass;
+        self
+    }
+}
+
 /// The predictive distribution at the image's size, read back to the CPU. Row-major planes.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Prediction {
     pub width: u32,
     pub height: u32,
@@ -83,6 +135,7 @@ pub struct Prediction {
 
 /// GPU memory held by a predictor, in bytes, by class.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[non_exhaustive]
 pub struct MemoryReport {
     /// Weights of every member, as repacked for the kernels.
     pub weights: u64,
@@ -111,7 +164,6 @@ pub(crate) struct ImageIo {
     pub(crate) preprocess: Preprocess,
     pub(crate) finalize: Finalize,
     bytes: u64,
-    uniform_bytes: u64,
 }
 
 /// MC dropout over one model, or a deep ensemble over several, on one device.
@@ -124,7 +176,6 @@ pub struct Predictor {
     dropout: DropoutSettings,
     table: wgpu::Buffer,
     pub(crate) io: Option<ImageIo>,
-    uniform_bytes: u64,
 }
 
 impl Predictor {
@@ -185,7 +236,6 @@ impl Predictor {
             &dropout,
             ensemble || !config.reuse_prefix,
         )?;
-        let uniforms_before = ctx.uniform_bytes();
         let ws = Workspace::new(&ctx, plan)?;
         let head = HeadSpec {
             c_in: first.widths.dec[0],
@@ -207,7 +257,6 @@ impl Predictor {
                 mapped_at_creation: false,
             }))
         })?;
-        let uniform_bytes = ctx.uniform_bytes() - uniforms_before + PASS_INFO_BYTES;
         Ok(Self {
             ctx,
             ws,
@@ -217,7 +266,6 @@ impl Predictor {
             dropout,
             table,
             io: None,
-            uniform_bytes,
         })
     }
 
@@ -252,16 +300,19 @@ impl Predictor {
 
     /// GPU memory held now, by class.
     pub fn memory(&self) -> MemoryReport {
-        let (io_bytes, io_uniforms) = self
-            .io
-            .as_ref()
-            .map_or((0, 0), |io| (io.bytes, io.uniform_bytes));
+        let (io_bytes, io_uniforms) = self.io.as_ref().map_or((0, 0), |io| {
+            (
+                io.bytes,
+                io.preprocess.uniform_bytes() + io.finalize.uniform_bytes(),
+            )
+        });
+        let member_uniforms: u64 = self.members.iter().map(|m| m.uniform_bytes).sum();
         MemoryReport {
             weights: self.members.iter().map(|m| m.weight_bytes).sum(),
             activations: self.ws.activation_bytes(),
             accumulators: self.ws.accumulator_bytes(),
             staging: io_bytes + u64::from(PASSES_PER_SUBMISSION) * PASS_INFO_BYTES,
-            uniforms: self.uniform_bytes + io_uniforms,
+            uniforms: member_uniforms + PASS_INFO_BYTES + io_uniforms,
         }
     }
 
@@ -278,7 +329,6 @@ impl Predictor {
         let out_bytes = n_out as u64 * 4;
         ctx.check_binding_size(&format!("output planes of a {w}x{h} image"), out_bytes)?;
         let words = (w as usize * h as usize * 3).div_ceil(4);
-        let uniforms_before = ctx.uniform_bytes();
         let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
         let out = ctx.storage_zeroed("prediction planes", n_out)?;
         let readback = ctx.scoped("creating `prediction readback`", || {
@@ -297,7 +347,6 @@ impl Predictor {
         let preprocess = Preprocess::new(ctx, &rgb, h, w, &self.ws.input(), mh, mw, norm)?;
         let finalize = Finalize::new(ctx, &self.ws.acc, mh, mw, &out, h, w, 1)?;
         let bytes = rgb.len as u64 * 4 + 2 * out_bytes;
-        let uniform_bytes = ctx.uniform_bytes() - uniforms_before;
         self.io = Some(ImageIo {
             width: w,
             height: h,
@@ -307,7 +356,6 @@ impl Predictor {
             preprocess,
             finalize,
             bytes,
-            uniform_bytes,
         });
         Ok(())
     }
@@ -319,7 +367,7 @@ impl Predictor {
         let io = self
             .io
             .as_ref()
-            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+            .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
         io.preprocess
             .set_source_size(&self.ctx, &io.rgb, image.height, image.width)?;
         self.ctx.queue.write_buffer(
@@ -339,7 +387,7 @@ impl Predictor {
         self.io
             .as_ref()
             .map(|io| &io.out)
-            .ok_or_else(|| Error::invalid("predictor", "no output"))
+            .ok_or_else(|| Error::internal("predictor", "no output"))
     }
 
     /// Runs a prediction and reads it back.
@@ -348,7 +396,7 @@ impl Predictor {
         let io = self
             .io
             .as_ref()
-            .ok_or_else(|| Error::invalid("predictor", "no output"))?;
+            .ok_or_else(|| Error::internal("predictor", "no output"))?;
         let planes: Vec<f32> =
             bytemuck::pod_collect_to_vec(&self.ctx.map_read(&io.readback, "prediction readback")?);
         let n = io.width as usize * io.height as usize;
@@ -384,7 +432,7 @@ impl Predictor {
         let io = self
             .io
             .as_ref()
-            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+            .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
 
         let n_ops = self.ws.plan.ops.len();
         let repeat_from = self.ws.plan.repeat_from;

@@ -6,12 +6,13 @@ use std::time::Instant;
 
 use crate::bayes::{Predictor, RunOptions};
 use crate::graph::OpKind;
-use crate::io::RgbImage;
+use crate::RgbImage;
 use crate::kernels::PassInfo;
 use crate::{Error, Result};
 
 /// Wall-clock latency of `predict` with a given number of passes, over several runs.
 #[derive(Clone, Debug, serde::Serialize)]
+#[non_exhaustive]
 pub struct Timing {
     pub passes: u32,
     pub median_s: f64,
@@ -21,6 +22,7 @@ pub struct Timing {
 
 /// The GPU time of one kernel launch.
 #[derive(Clone, Debug, serde::Serialize)]
+#[non_exhaustive]
 pub struct KernelTime {
     pub label: String,
     pub flops: u64,
@@ -73,7 +75,7 @@ impl Predictor {
         let io = self
             .io
             .as_ref()
-            .ok_or_else(|| Error::invalid("predictor", "no image buffers"))?;
+            .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
         ctx.queue.write_buffer(
             &self.ws.pass_info,
             0,

@@ -1,12 +1,12 @@
 //! [`GpuContext`]: a wgpu device and queue, created by bayesdepth or borrowed from a host.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use wgpu::util::DeviceExt;
 
-use crate::{Error, Result};
+use crate::{Error, GpuErrorKind, Result};
 
 /// A wgpu device and queue plus what bayesdepth keeps per device (the pipeline cache).
 ///
@@ -19,14 +19,13 @@ use crate::{Error, Result};
 /// Every resource bayesdepth creates is created inside an error scope, so validation errors
 /// come back as [`Error::Gpu`] on the calling thread.
 pub struct GpuContext {
-    pub device: wgpu::Device,
-    pub queue: wgpu::Queue,
+    pub(crate) device: wgpu::Device,
+    pub(crate) queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
     row_loads: RowLoads,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
-    uniform_bytes: AtomicU64,
 }
 
 /// How the conv kernel loads the input rows that all 8 lanes of a workgroup share.
@@ -47,8 +46,25 @@ pub enum RowLoads {
 /// A storage buffer with the number of f32 elements it was created for.
 #[derive(Clone, Debug)]
 pub struct StorageBuffer {
-    pub buffer: wgpu::Buffer,
-    pub len: usize,
+    pub(crate) buffer: wgpu::Buffer,
+    pub(crate) len: usize,
+}
+
+impl StorageBuffer {
+    /// The wgpu buffer (storage, copy source and destination).
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+
+    /// Number of 4-byte elements it was created for.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether it was created for no element (it still holds one, as WGSL requires).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
 }
 
 impl GpuContext {
@@ -101,7 +117,7 @@ impl GpuContext {
             })?;
         // Our own device: anything that escapes an error scope is reported, never a panic.
         device.on_uncaptured_error(Arc::new(|e| {
-            eprintln!("bayesdepth: uncaptured wgpu error: {e}");
+            log::error!("bayesdepth: uncaptured wgpu error: {e}");
         }));
         Ok(Self::wrap(device, queue, info))
     }
@@ -130,8 +146,17 @@ impl GpuContext {
             },
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
-            uniform_bytes: AtomicU64::new(0),
         }
+    }
+
+    /// The device (a clone shares it: wgpu handles are reference counted).
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The queue bayesdepth submits to.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
     }
 
     /// The adapter this device runs on.
@@ -164,7 +189,7 @@ impl GpuContext {
     }
 
     /// Runs `f` inside validation and out-of-memory error scopes and turns whatever they caught
-    /// into [`Error::Gpu`] naming `during`.
+    /// into [`Error::OutOfMemory`] or [`Error::Gpu`] naming `during`.
     pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -172,10 +197,7 @@ impl GpuContext {
         let validation = pollster::block_on(validation.pop());
         let oom = pollster::block_on(oom.pop());
         if let Some(e) = validation.or(oom) {
-            return Err(Error::Gpu {
-                during: during.to_string(),
-                message: error_text(&e),
-            });
+            return Err(Error::from_wgpu(during, &e));
         }
         out
     }
@@ -191,11 +213,12 @@ impl GpuContext {
         ];
         for (limit_name, limit_bytes) in checks {
             if len_bytes > limit_bytes {
-                return Err(Error::TooLarge {
+                return Err(Error::DeviceLimit {
                     what: what.to_string(),
-                    len_bytes,
+                    requested: len_bytes,
+                    limit: limit_bytes,
+                    unit: "bytes",
                     limit_name,
-                    limit_bytes,
                 });
             }
         }
@@ -259,16 +282,8 @@ impl GpuContext {
         Ok(self.dummy.get_or_init(|| d))
     }
 
-    /// Bytes of all uniform buffers created through [`GpuContext::uniform`] so far (memory
-    /// accounting).
-    pub fn uniform_bytes(&self) -> u64 {
-        self.uniform_bytes.load(Ordering::Relaxed)
-    }
-
     /// A uniform buffer holding `value`, writable later with `queue.write_buffer`.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> Result<wgpu::Buffer> {
-        self.uniform_bytes
-            .fetch_add(std::mem::size_of::<T>() as u64, Ordering::Relaxed);
         self.scoped(&format!("creating `{label}`"), || {
             Ok(self
                 .device
@@ -325,12 +340,14 @@ impl GpuContext {
         rx.recv()
             .map_err(|e| fail(e.to_string()))?
             .map_err(|e| fail(e.to_string()))?;
+        // The buffer is mapped from here on: unmap it whatever happens next, or every later
+        // readback through it fails.
         let out = buffer
             .get_mapped_range(..)
-            .map_err(|e| fail(e.to_string()))?
-            .to_vec();
+            .map(|view| view.to_vec())
+            .map_err(|e| fail(e.to_string()));
         buffer.unmap();
-        Ok(out)
+        out
     }
 
     /// Reads a whole f32 storage buffer back.
@@ -419,7 +436,7 @@ impl GpuContext {
                 .collect();
             workers.into_iter().try_for_each(|w| {
                 w.join()
-                    .map_err(|_| Error::invalid("pipeline creation", "a worker thread panicked"))?
+                    .map_err(|_| Error::internal("pipeline creation", "a worker thread panicked"))?
             })
         })
     }
@@ -429,7 +446,7 @@ impl GpuContext {
     ) -> Result<std::sync::MutexGuard<'_, HashMap<String, Arc<wgpu::ComputePipeline>>>> {
         self.pipelines
             .lock()
-            .map_err(|_| Error::invalid("pipeline cache", "a thread panicked while holding it"))
+            .map_err(|_| Error::internal("pipeline cache", "a thread panicked while holding it"))
     }
 
     fn cached_pipeline(&self, source: &str) -> Result<Option<Arc<wgpu::ComputePipeline>>> {
@@ -477,6 +494,7 @@ impl GpuContext {
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu {
                 during: label.to_string(),
+                kind: GpuErrorKind::DeviceLost,
                 message: e.to_string(),
             })?;
         Ok(())
@@ -507,23 +525,4 @@ fn pick_adapter(adapters: Vec<wgpu::Adapter>) -> Result<wgpu::Adapter> {
         .into_iter()
         .min_by_key(|a| rank(a.get_info().device_type))
         .ok_or_else(|| Error::NoAdapter("no adapter".into()))
-}
-
-fn error_text(e: &wgpu::Error) -> String {
-    // wgpu's Display gives the top line; the source chain holds the specifics.
-    let mut text = e.to_string();
-    let mut source = std::error::Error::source(e);
-    while let Some(s) = source {
-        let s_text = s.to_string();
-        if !text.contains(&s_text) {
-            text.push_str(": ");
-            text.push_str(&s_text);
-        }
-        source = s.source();
-    }
-    text.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
 }

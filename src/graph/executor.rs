@@ -83,6 +83,8 @@ pub struct MemberNet {
     steps: Vec<Step>,
     /// Bytes of this member's weight buffers.
     pub weight_bytes: u64,
+    /// Bytes of its kernels' parameter uniforms.
+    pub uniform_bytes: u64,
 }
 
 impl MemberNet {
@@ -107,7 +109,7 @@ impl MemberNet {
         ctx.prepare_pipelines(&sources)?;
         let mut steps = Vec::with_capacity(ws.plan.ops.len());
         let mut weight_bytes = 0;
-        let missing = |name: &str| Error::invalid("network", format!("no weights for `{name}`"));
+        let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
         for op in &ws.plan.ops {
             let step = match &op.kind {
                 OpKind::Conv {
@@ -164,9 +166,18 @@ impl MemberNet {
             };
             steps.push(step);
         }
+        let uniform_bytes = steps
+            .iter()
+            .map(|step| match step {
+                Step::Conv(c) => c.uniform_bytes(),
+                Step::Pool(p) => p.uniform_bytes(),
+                Step::Head(h) => h.uniform_bytes(),
+            })
+            .sum();
         Ok(Self {
             steps,
             weight_bytes,
+            uniform_bytes,
         })
     }
 
@@ -179,13 +190,5 @@ impl MemberNet {
                 Step::Head(h) => h.encode(pass),
             }
         }
-    }
-
-    pub fn len(&self) -> usize {
-        self.steps.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.steps.is_empty()
     }
 }

@@ -6,4 +6,4 @@ pub mod executor;
 pub mod plan;
 
 pub use executor::{MemberNet, Workspace};
-pub use plan::{Op, OpKind, Plan, TensorId};
+pub use plan::{OpKind, Plan};

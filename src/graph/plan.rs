@@ -63,7 +63,7 @@ impl Op {
         match &self.kind {
             OpKind::Conv { spec, .. } => spec.flops(),
             OpKind::MaxPool { c, h, w, .. } => {
-                u64::from(*c * maxpool::out_size(*h) * maxpool::out_size(*w) * 9)
+                9 * crate::kernels::elements(&[*c, maxpool::out_size(*h), maxpool::out_size(*w)]) as u64
             }
             OpKind::Head { .. } => 0,
         }

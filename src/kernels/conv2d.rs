@@ -5,7 +5,7 @@
 use crate::gpu::{GpuContext, RowLoads, StorageBuffer};
 use crate::kernels::philox::{drop_threshold, keep, keep_scale};
 use crate::kernels::template::{fill, u, PHILOX_WGSL};
-use crate::kernels::{check_len, PassInfo};
+use crate::kernels::{check_len, elements, PassInfo, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
 /// The activation applied after the bias (and residual).
@@ -213,6 +213,7 @@ impl Conv2dSpec {
             include_str!("../../shaders/conv2d.wgsl"),
             &[
                 ("philox", PHILOX_WGSL.to_string()),
+                ("pass_info", PASS_INFO_WGSL.to_string()),
                 ("k", u(self.k)),
                 ("stride", u(self.stride)),
                 ("pad", u(self.pad)),
@@ -295,7 +296,7 @@ impl Conv2dWeights {
         check_len(
             &format!("`{label}` weights"),
             oihw.len(),
-            (c_out * c_in * k * k) as usize,
+            elements(&[c_out, c_in, k, k]),
         )?;
         check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
         let mut padded_bias = bias.to_vec();
@@ -353,6 +354,7 @@ pub struct Conv2d {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     dispatch: [u32; 3],
+    uniform_bytes: u64,
 }
 
 impl Conv2d {
@@ -376,14 +378,14 @@ impl Conv2d {
         check_len(
             &format!("`{label}` input a"),
             io.a.len,
-            (spec.c_a * h_a * w_a) as usize,
+            elements(&[spec.c_a, h_a, w_a]),
         )?;
         match (io.b, spec.c_b) {
             (None, 0) => {}
             (Some(b), c_b) if c_b > 0 => check_len(
                 &format!("`{label}` input b"),
                 b.len,
-                (c_b * spec.h_in * spec.w_in) as usize,
+                elements(&[c_b, spec.h_in, spec.w_in]),
             )?,
             (b, c_b) => {
                 return Err(Error::shape(
@@ -415,13 +417,14 @@ impl Conv2d {
             groups.div_ceil(spec.workgroup()),
         ];
         let max = ctx.limits().max_compute_workgroups_per_dimension;
-        if dispatch.iter().any(|&d| d > max) {
-            return Err(Error::invalid(
-                format!("`{label}`"),
-                format!(
-                    "dispatch {dispatch:?} exceeds the device's {max} workgroups per dimension"
-                ),
-            ));
+        if let Some(&d) = dispatch.iter().find(|&&d| d > max) {
+            return Err(Error::DeviceLimit {
+                what: format!("`{label}` dispatch {dispatch:?}"),
+                requested: u64::from(d),
+                limit: u64::from(max),
+                unit: "workgroups",
+                limit_name: "max_compute_workgroups_per_dimension",
+            });
         }
         let (site, threshold, scale) = match spec.dropout {
             Some(d) => (d.site, drop_threshold(d.p)?, keep_scale(d.p)),
@@ -477,7 +480,13 @@ impl Conv2d {
             pipeline,
             bind_group,
             dispatch,
+            uniform_bytes: params.size(),
         })
+    }
+
+    /// Bytes of its parameter uniform (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {

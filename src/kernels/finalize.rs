@@ -5,7 +5,7 @@ use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::preprocess::{resize_plane, BILINEAR_WGSL};
 use crate::kernels::template::fill;
 use crate::kernels::welford_update::Accumulators;
-use crate::kernels::{check_len, Dispatch};
+use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
 use crate::Result;
 
 #[repr(C)]
@@ -24,7 +24,10 @@ pub fn source() -> Result<String> {
     fill(
         "finalize.wgsl",
         include_str!("../../shaders/finalize.wgsl"),
-        &[("bilinear", BILINEAR_WGSL.to_string())],
+        &[
+            ("bilinear", BILINEAR_WGSL.to_string()),
+            ("grid", grid_wgsl()?),
+        ],
     )
 }
 
@@ -52,9 +55,9 @@ impl Finalize {
         check_len(
             "finalize accumulators",
             acc.len,
-            (3 * h_src * w_src) as usize,
+            elements(&[3, h_src, w_src]),
         )?;
-        check_len("finalize output", dst.len, (4 * h_out * w_out) as usize)?;
+        check_len("finalize output", dst.len, elements(&[4, h_out, w_out]))?;
         let pipeline = ctx.pipeline("finalize", &source()?)?;
         let sizes = [h_src, w_src, h_out, w_out];
         let params = ctx.uniform("finalize params", &Self::params(sizes, passes))?;
@@ -71,7 +74,7 @@ impl Finalize {
             pipeline,
             bind_group,
             params,
-            dispatch: Dispatch::new(h_out * w_out, 64),
+            dispatch: Dispatch::on(ctx, "finalize", h_out * w_out)?,
             sizes,
         })
     }
@@ -94,6 +97,11 @@ impl Finalize {
             0,
             bytemuck::bytes_of(&Self::params(self.sizes, passes)),
         );
+    }
+
+    /// Bytes of its parameter uniform (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.params.size()
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {

@@ -4,7 +4,7 @@
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::template::{fill, u};
 use crate::kernels::welford_update::{Accumulators, WELFORD_WGSL};
-use crate::kernels::{check_len, Dispatch};
+use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
 /// Activation turning output channel 0 into depth.
@@ -90,6 +90,8 @@ pub fn source() -> Result<String> {
         include_str!("../../shaders/head.wgsl"),
         &[
             ("welford", WELFORD_WGSL.to_string()),
+            ("grid", grid_wgsl()?),
+            ("pass_info", PASS_INFO_WGSL.to_string()),
             ("pixels", u(PIXELS)),
             ("cols", u(PIXELS + 2)),
         ],
@@ -113,6 +115,7 @@ pub struct Head {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     dispatch: Dispatch,
+    uniform_bytes: u64,
 }
 
 impl Head {
@@ -131,7 +134,7 @@ impl Head {
                 format!("input {}x{} is too small", spec.h, spec.w),
             ));
         }
-        let plane = (spec.h * spec.w) as usize;
+        let plane = elements(&[spec.h, spec.w]);
         check_len("head input", src.len, spec.c_in as usize * plane)?;
         check_len("head weights", weights.len, spec.c_in as usize * 18)?;
         check_len("head accumulators", acc.len, 3 * plane)?;
@@ -173,8 +176,14 @@ impl Head {
         Ok(Self {
             pipeline,
             bind_group,
-            dispatch: Dispatch::new(spec.w.div_ceil(PIXELS) * spec.h, 64),
+            dispatch: Dispatch::on(ctx, "head", spec.w.div_ceil(PIXELS) * spec.h)?,
+            uniform_bytes: params.size(),
         })
+    }
+
+    /// Bytes of its parameter uniform (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {

@@ -1,7 +1,7 @@
 //! `maxpool`: 3x3 max pooling, stride 2, padding 1 (the ResNet stem).
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::{check_len, Dispatch};
+use crate::kernels::{check_len, elements, Dispatch};
 use crate::{Error, Result};
 
 #[repr(C)]
@@ -12,8 +12,7 @@ struct Params {
     h_out: u32,
     w_out: u32,
     work: u32,
-    row_stride: u32,
-    _pad: [u32; 2],
+    _pad: [u32; 3],
 }
 
 /// Output size of the pooling for an input of `n`.
@@ -21,11 +20,21 @@ pub fn out_size(n: u32) -> u32 {
     (n + 2 - 3) / 2 + 1
 }
 
+/// The composed WGSL.
+pub fn source() -> Result<String> {
+    crate::kernels::template::fill(
+        "maxpool.wgsl",
+        include_str!("../../shaders/maxpool.wgsl"),
+        &[("grid", crate::kernels::grid_wgsl()?)],
+    )
+}
+
 /// One pooling, bound to its buffers.
 pub struct MaxPool {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     dispatch: Dispatch,
+    uniform_bytes: u64,
 }
 
 impl MaxPool {
@@ -45,11 +54,11 @@ impl MaxPool {
             ));
         }
         let (h_out, w_out) = (out_size(h), out_size(w));
-        check_len("maxpool input", src.len, (c * h * w) as usize)?;
-        check_len("maxpool output", dst.len, (c * h_out * w_out) as usize)?;
+        check_len("maxpool input", src.len, elements(&[c, h, w]))?;
+        check_len("maxpool output", dst.len, elements(&[c, h_out, w_out]))?;
         let work = c * h_out * w_out;
-        let dispatch = Dispatch::new(work, 64);
-        let pipeline = ctx.pipeline("maxpool", include_str!("../../shaders/maxpool.wgsl"))?;
+        let dispatch = Dispatch::on(ctx, "maxpool", work)?;
+        let pipeline = ctx.pipeline("maxpool", &source()?)?;
         let params = ctx.uniform(
             "maxpool params",
             &Params {
@@ -58,8 +67,7 @@ impl MaxPool {
                 h_out,
                 w_out,
                 work,
-                row_stride: dispatch.row_stride,
-                _pad: [0; 2],
+                _pad: [0; 3],
             },
         )?;
         let bind_group = ctx.bind_group(
@@ -75,7 +83,13 @@ impl MaxPool {
             pipeline,
             bind_group,
             dispatch,
+            uniform_bytes: params.size(),
         })
+    }
+
+    /// Bytes of its parameter uniform (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
@@ -88,7 +102,7 @@ impl MaxPool {
 /// The CPU definition.
 pub fn reference(src: &[f32], c: u32, h: u32, w: u32) -> Vec<f32> {
     let (h_out, w_out) = (out_size(h), out_size(w));
-    let mut out = Vec::with_capacity((c * h_out * w_out) as usize);
+    let mut out = Vec::with_capacity(elements(&[c, h_out, w_out]));
     for ch in 0..c as i64 {
         for oy in 0..h_out as i64 {
             for ox in 0..w_out as i64 {

@@ -2,6 +2,11 @@
 //! pipeline and bind group, an `encode` method, and `reference`, the CPU definition the shader
 //! must match. Kernels know nothing of the network; the graph module strings them together.
 
+// The CPU references (`reference` in each kernel, Philox on the CPU) and the test kernels
+// (philox_fill, dropout_mask, welford_update) exist for the tests, which reach them through
+// the `internals` feature; without it they are unused by design.
+#![cfg_attr(not(feature = "internals"), allow(dead_code))]
+
 pub mod conv2d;
 pub mod finalize;
 pub mod head;
@@ -40,29 +45,69 @@ impl PassInfo {
 /// Size of one [`PassInfo`] in bytes (a multiple of the copy alignment).
 pub const PASS_INFO_BYTES: u64 = std::mem::size_of::<PassInfo>() as u64;
 
-/// How `work` invocations of a 1-D kernel are laid over a 2-D grid of workgroups, since one
-/// dimension holds at most 65535 of them. The shader recovers `g = gid.x + gid.y * row_stride`.
+/// Invocations per workgroup of every 1-D kernel (preprocess, maxpool, head, finalize,
+/// welford_update, philox_fill): filled into shaders/common/grid.wgsl as `WG`.
+pub const WORKGROUP_1D: u32 = 64;
+
+/// shaders/common/pass_info.wgsl: the WGSL twin of [`PassInfo`], pasted into every shader that
+/// binds it.
+pub(crate) const PASS_INFO_WGSL: &str = include_str!("../../shaders/common/pass_info.wgsl");
+
+/// shaders/common/grid.wgsl with [`WORKGROUP_1D`] filled in: `WG` and `flat_index`, the
+/// shader's half of [`Dispatch`].
+pub(crate) fn grid_wgsl() -> crate::Result<String> {
+    template::fill(
+        "common/grid.wgsl",
+        include_str!("../../shaders/common/grid.wgsl"),
+        &[("workgroup", WORKGROUP_1D.to_string())],
+    )
+}
+
+/// How `work` invocations of a 1-D kernel are laid over a 2-D grid of workgroups of
+/// [`WORKGROUP_1D`], since one dimension holds at most the device's
+/// `max_compute_workgroups_per_dimension`. The shader recovers the flat index from the
+/// dispatch itself (`flat_index` in shaders/common/grid.wgsl: `gid.x + gid.y * groups.x * WG`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dispatch {
     pub groups_x: u32,
     pub groups_y: u32,
-    pub row_stride: u32,
 }
 
 impl Dispatch {
-    pub fn new(work: u32, workgroup: u32) -> Self {
-        let groups = work.div_ceil(workgroup).max(1);
-        let groups_x = groups.min(65535);
-        Self {
-            groups_x,
-            groups_y: groups.div_ceil(groups_x),
-            row_stride: groups_x * workgroup,
+    /// The grid for `work` invocations of the kernel `what` on a device whose dimensions hold
+    /// `max_per_dimension` workgroups; refuses work that not even a square grid holds.
+    pub fn new(what: &str, work: u32, max_per_dimension: u32) -> crate::Result<Self> {
+        let groups = work.div_ceil(WORKGROUP_1D).max(1);
+        let max = max_per_dimension.max(1);
+        let groups_x = groups.min(max);
+        let groups_y = groups.div_ceil(groups_x);
+        if groups_y > max {
+            return Err(crate::Error::DeviceLimit {
+                what: what.to_string(),
+                requested: u64::from(groups),
+                limit: u64::from(max) * u64::from(max),
+                unit: "workgroups",
+                limit_name: "max_compute_workgroups_per_dimension (squared)",
+            });
         }
+        Ok(Self { groups_x, groups_y })
+    }
+
+    /// The grid for `work` invocations on `ctx`'s device.
+    pub(crate) fn on(ctx: &crate::GpuContext, what: &str, work: u32) -> crate::Result<Self> {
+        Self::new(what, work, ctx.limits().max_compute_workgroups_per_dimension)
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
         pass.dispatch_workgroups(self.groups_x, self.groups_y, 1);
     }
+}
+
+/// The number of elements of a tensor of `dims`, computed in usize (u32 products overflow at
+/// the widths and sizes the loader accepts); saturates, so a check against it fails cleanly.
+pub fn elements(dims: &[u32]) -> usize {
+    dims.iter()
+        .fold(1usize, |n, &d| n.saturating_mul(d as usize))
 }
 
 /// Checks that a buffer holds exactly `expected` f32 elements.

@@ -83,18 +83,25 @@ struct FillParams {
     _pad: u32,
 }
 
+/// The composed WGSL of the `philox_fill` kernel.
+pub fn fill_source() -> Result<String> {
+    fill(
+        "philox_fill.wgsl",
+        include_str!("../../shaders/philox_fill.wgsl"),
+        &[
+            ("philox", PHILOX_WGSL.to_string()),
+            ("grid", crate::kernels::grid_wgsl()?),
+        ],
+    )
+}
+
 /// Runs the WGSL generator on `counters` (the `philox_fill` kernel).
 pub fn philox_fill_gpu(
     ctx: &GpuContext,
     counters: &[[u32; 4]],
     key: [u32; 2],
 ) -> Result<Vec<[u32; 4]>> {
-    let source = fill(
-        "philox_fill.wgsl",
-        include_str!("../../shaders/philox_fill.wgsl"),
-        &[("philox", PHILOX_WGSL.to_string())],
-    )?;
-    let pipeline = ctx.pipeline("philox_fill", &source)?;
+    let pipeline = ctx.pipeline("philox_fill", &fill_source()?)?;
     let n = counters.len();
     let params = ctx.uniform(
         "philox_fill params",
@@ -105,6 +112,7 @@ pub fn philox_fill_gpu(
             _pad: 0,
         },
     )?;
+    let dispatch = crate::kernels::Dispatch::on(ctx, "philox_fill", n as u32)?;
     let flat: Vec<u32> = counters.iter().flatten().copied().collect();
     let input = ctx.storage_from("philox counters", &flat)?;
     let out = ctx.storage_zeroed("philox out", n * 4)?;
@@ -121,7 +129,7 @@ pub fn philox_fill_gpu(
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_pipeline(&pipeline);
         pass.set_bind_group(0, &bind, &[]);
-        pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
+        dispatch.encode(&mut pass);
     })?;
     let words = ctx.read_u32(&out)?;
     Ok(words

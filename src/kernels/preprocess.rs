@@ -2,7 +2,7 @@
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::template::fill;
-use crate::kernels::{check_len, Dispatch};
+use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
 use crate::Result;
 
 pub(crate) const BILINEAR_WGSL: &str = include_str!("../../shaders/common/bilinear.wgsl");
@@ -30,7 +30,10 @@ pub fn source() -> Result<String> {
     fill(
         "preprocess.wgsl",
         include_str!("../../shaders/preprocess.wgsl"),
-        &[("bilinear", BILINEAR_WGSL.to_string())],
+        &[
+            ("bilinear", BILINEAR_WGSL.to_string()),
+            ("grid", grid_wgsl()?),
+        ],
     )
 }
 
@@ -70,7 +73,7 @@ impl Preprocess {
         w_out: u32,
         norm: Normalization,
     ) -> Result<Self> {
-        check_len("preprocess output", dst.len, (3 * h_out * w_out) as usize)?;
+        check_len("preprocess output", dst.len, elements(&[3, h_out, w_out]))?;
         check_source(rgb, h_src, w_src)?;
         let pipeline = ctx.pipeline("preprocess", &source()?)?;
         let params = ctx.uniform(
@@ -90,7 +93,7 @@ impl Preprocess {
             pipeline,
             bind_group,
             params,
-            dispatch: Dispatch::new(h_out * w_out, 64),
+            dispatch: Dispatch::on(ctx, "preprocess", h_out * w_out)?,
             h_out,
             w_out,
             norm,
@@ -121,6 +124,11 @@ impl Preprocess {
         ctx.queue
             .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
         Ok(())
+    }
+
+    /// Bytes of its parameter uniform (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.params.size()
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
@@ -183,7 +191,7 @@ pub fn reference(
     w_out: u32,
     norm: Normalization,
 ) -> Vec<f32> {
-    let mut out = Vec::with_capacity((3 * h_out * w_out) as usize);
+    let mut out = Vec::with_capacity(elements(&[3, h_out, w_out]));
     for c in 0..3 {
         let plane: Vec<f32> = rgb
             .iter()

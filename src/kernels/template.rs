@@ -20,10 +20,7 @@ pub const PHILOX_WGSL: &str = include_str!("../../shaders/common/philox.wgsl");
 
 /// Fills every `{{ name }}` hole of `template` (the shader file named `shader`).
 pub fn fill(shader: &str, template: &str, values: &[(&str, String)]) -> Result<String> {
-    let err = |reason: String| Error::Template {
-        shader: shader.to_string(),
-        reason,
-    };
+    let err = |reason: String| Error::internal(format!("shader template `{shader}`"), reason);
     let mut out = String::with_capacity(template.len() + 1024);
     let mut used = vec![false; values.len()];
     let mut rest = template;

@@ -3,7 +3,7 @@
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::template::fill;
-use crate::kernels::{check_len, Dispatch};
+use crate::kernels::{check_len, grid_wgsl, Dispatch, PASS_INFO_WGSL};
 use crate::Result;
 
 pub(crate) const WELFORD_WGSL: &str = include_str!("../../shaders/common/welford.wgsl");
@@ -20,7 +20,11 @@ pub fn source() -> Result<String> {
     fill(
         "welford_update.wgsl",
         include_str!("../../shaders/welford_update.wgsl"),
-        &[("welford", WELFORD_WGSL.to_string())],
+        &[
+            ("welford", WELFORD_WGSL.to_string()),
+            ("grid", grid_wgsl()?),
+            ("pass_info", PASS_INFO_WGSL.to_string()),
+        ],
     )
 }
 
@@ -56,7 +60,7 @@ impl WelfordUpdate {
         Ok(Self {
             pipeline,
             bind_group,
-            dispatch: Dispatch::new(n, 64),
+            dispatch: Dispatch::on(ctx, "welford_update", n)?,
         })
     }
 

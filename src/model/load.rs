@@ -30,11 +30,12 @@ impl NetWeights {
 
 /// A loaded, validated model file: metadata, widths and one weight set per member.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct Model {
     pub path: PathBuf,
     pub meta: ModelMeta,
     pub widths: Widths,
-    pub members: Vec<NetWeights>,
+    pub(crate) members: Vec<NetWeights>,
     /// Size of the file in bytes.
     pub file_bytes: u64,
     /// The dtype the weights were stored in (`F32` or `F16`).
@@ -133,6 +134,23 @@ impl Model {
     /// Parameters of one member.
     pub fn param_count(&self) -> usize {
         self.members.first().map_or(0, NetWeights::param_count)
+    }
+
+    /// Number of ensemble members the file holds (1 for an MC dropout model).
+    pub fn member_count(&self) -> usize {
+        self.members.len()
+    }
+
+    /// Every member's weights (tests and benchmarks).
+    #[cfg(feature = "internals")]
+    pub fn members(&self) -> &[NetWeights] {
+        &self.members
+    }
+
+    /// Every member's weights, to change (tests).
+    #[cfg(feature = "internals")]
+    pub fn members_mut(&mut self) -> &mut [NetWeights] {
+        &mut self.members
     }
 }
 

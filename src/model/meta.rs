@@ -49,6 +49,7 @@ struct RawHeads {
 
 /// Which sites drop, with what probability and in which mode.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct DropoutSettings {
     pub variant: String,
     pub sites: BTreeSet<u32>,
@@ -57,6 +58,20 @@ pub struct DropoutSettings {
 }
 
 impl DropoutSettings {
+    /// The sites of a named variant (DESIGN section 3: `none`, `CEnc`, `FEnc`, `LEnc`, `CDec`,
+    /// `FDec`, `LDec`, `CEncCDec`) dropping with probability `p`.
+    pub fn variant(name: &str, p: f32, mode: DropoutMode) -> crate::Result<Self> {
+        let sites = crate::model::variant_sites(name).ok_or_else(|| {
+            crate::Error::invalid("dropout variant", format!("unknown variant `{name}`"))
+        })?;
+        Ok(Self {
+            variant: name.to_string(),
+            sites: sites.into_iter().collect(),
+            p,
+            mode,
+        })
+    }
+
     /// Whether any site drops anything.
     pub fn is_active(&self) -> bool {
         self.p > 0.0 && !self.sites.is_empty()
@@ -70,6 +85,7 @@ impl DropoutSettings {
 
 /// The validated metadata of a weight file.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct ModelMeta {
     pub height: u32,
     pub width: u32,

@@ -16,12 +16,18 @@ pub const SITE_COUNT: u32 = 27;
 
 /// Channel widths, read from the weight shapes: encoder E0..E4, decoder D0..D4.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Widths {
     pub enc: [u32; 5],
     pub dec: [u32; 5],
 }
 
 impl Widths {
+    /// Encoder widths E0..E4 and decoder widths D0..D4.
+    pub const fn new(enc: [u32; 5], dec: [u32; 5]) -> Self {
+        Self { enc, dec }
+    }
+
     /// The paper's network: ResNet18 encoder 64-512, decoder 16-256.
     pub const PAPER: Widths = Widths {
         enc: [64, 64, 128, 256, 512],

@@ -3,9 +3,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bayesdepth::io::{npy, RgbImage};
 use bayesdepth::kernels::welford_update::Accumulators;
+use bayesdepth::RgbImage;
 use bayesdepth::{GpuContext, Model, Prediction, Predictor, PredictorConfig, RunOptions};
+use bayesdepth_eval::io::npy;
 
 use crate::common::{assert_close, gpu};
 
@@ -46,14 +47,7 @@ fn tiny_moments_over_8_passes_match_pytorch() {
     let seed = meta["moments"]["seed"].as_u64().unwrap();
     let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
     let got = p
-        .predict(
-            &image(),
-            RunOptions {
-                passes: 8,
-                seed,
-                first_pass: 0,
-            },
-        )
+        .predict(&image(), RunOptions::new(8).with_seed(seed))
         .unwrap();
     let want = npy::read_f32(fixtures().join("tiny_moments.npy")).unwrap();
     let n = (got.width * got.height) as usize;
@@ -82,26 +76,13 @@ fn tiny_moments_over_8_passes_match_pytorch() {
 #[test]
 fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     let Some(ctx) = ctx() else { return };
-    let opts = RunOptions {
-        passes: 6,
-        seed: 42,
-        first_pass: 0,
-    };
+    let opts = RunOptions::new(6).with_seed(42);
     for sites in [(17..27).collect::<Vec<u32>>(), vec![16], vec![26]] {
-        let config = PredictorConfig {
-            dropout_sites: Some(sites.clone()),
-            dropout_p: Some(0.4),
-            ..Default::default()
-        };
+        let config = PredictorConfig::default()
+            .with_dropout_p(Some(0.4))
+            .with_dropout_sites(Some(sites.clone()));
         let mut reuse = predictor(&ctx, &[tiny()], config.clone());
-        let mut full = predictor(
-            &ctx,
-            &[tiny()],
-            PredictorConfig {
-                reuse_prefix: false,
-                ..config
-            },
-        );
+        let mut full = predictor(&ctx, &[tiny()], config.with_reuse_prefix(false));
         assert!(reuse.plan().repeat_from > 0 && full.plan().repeat_from == 0);
         let a = reuse.predict(&image(), opts).unwrap();
         let b = full.predict(&image(), opts).unwrap();
@@ -116,11 +97,7 @@ fn prefix_reuse_gives_the_same_bits_as_recomputing() {
 #[test]
 fn same_seed_same_bits_other_seed_other_result() {
     let Some(ctx) = ctx() else { return };
-    let opts = RunOptions {
-        passes: 4,
-        seed: 7,
-        first_pass: 0,
-    };
+    let opts = RunOptions::new(4).with_seed(7);
     let mut one = predictor(&ctx, &[tiny()], PredictorConfig::default());
     let a = one.predict(&image(), opts).unwrap();
     let again = one.predict(&image(), opts).unwrap();
@@ -130,9 +107,7 @@ fn same_seed_same_bits_other_seed_other_result() {
         a == again && a == fresh,
         "the same seed must give the same bits"
     );
-    let other = one
-        .predict(&image(), RunOptions { seed: 8, ..opts })
-        .unwrap();
+    let other = one.predict(&image(), opts.with_seed(8)).unwrap();
     let differing = a
         .depth
         .iter()
@@ -153,14 +128,7 @@ fn many_passes_equal_welford_over_single_passes() {
     let (passes, seed) = (260u32, 99u64);
     let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
     let all = p
-        .predict(
-            &image(),
-            RunOptions {
-                passes,
-                seed,
-                first_pass: 0,
-            },
-        )
+        .predict(&image(), RunOptions::new(passes).with_seed(seed))
         .unwrap();
     assert_eq!(all.samples, passes);
     let mut acc = Accumulators::new(all.depth.len());
@@ -168,11 +136,7 @@ fn many_passes_equal_welford_over_single_passes() {
         let one = p
             .predict(
                 &image(),
-                RunOptions {
-                    passes: 1,
-                    seed,
-                    first_pass: m,
-                },
+                RunOptions::new(1).with_seed(seed).with_first_pass(m),
             )
             .unwrap();
         acc.update(&one.depth, &one.aleatoric);
@@ -188,36 +152,22 @@ fn many_passes_equal_welford_over_single_passes() {
 fn memory_does_not_grow_with_passes() {
     let Some(ctx) = ctx() else { return };
     let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
-    p.predict(
-        &image(),
-        RunOptions {
-            passes: 1,
-            seed: 0,
-            first_pass: 0,
-        },
-    )
-    .unwrap();
+    p.predict(&image(), RunOptions::new(1).with_seed(0))
+        .unwrap();
     let m1 = p.memory();
     let before = ctx
-        .device
+        .device()
         .generate_allocator_report()
         .map(|r| r.total_allocated_bytes);
-    p.predict(
-        &image(),
-        RunOptions {
-            passes: 64,
-            seed: 0,
-            first_pass: 0,
-        },
-    )
-    .unwrap();
+    p.predict(&image(), RunOptions::new(64).with_seed(0))
+        .unwrap();
     assert_eq!(
         m1,
         p.memory(),
         "memory report changed between M = 1 and M = 64"
     );
     let after = ctx
-        .device
+        .device()
         .generate_allocator_report()
         .map(|r| r.total_allocated_bytes);
     assert_eq!(before, after, "the allocator grew between M = 1 and M = 64");
@@ -225,7 +175,7 @@ fn memory_does_not_grow_with_passes() {
 
 fn perturbed(model: &Model, factor: f32) -> Model {
     let mut m = model.clone();
-    for t in m.members[0].convs.values_mut() {
+    for t in m.members_mut()[0].convs.values_mut() {
         t.bias.iter_mut().for_each(|b| *b *= factor);
     }
     m
@@ -235,15 +185,8 @@ fn perturbed(model: &Model, factor: f32) -> Model {
 fn an_ensemble_is_the_moments_of_its_members() {
     let Some(ctx) = ctx() else { return };
     let members = [tiny(), perturbed(&tiny(), 1.5), perturbed(&tiny(), 0.5)];
-    let off = || PredictorConfig {
-        dropout_sites: Some(vec![]),
-        ..Default::default()
-    };
-    let opts = RunOptions {
-        passes: 1,
-        seed: 0,
-        first_pass: 0,
-    };
+    let off = || PredictorConfig::default().with_dropout_sites(Some(vec![]));
+    let opts = RunOptions::new(1).with_seed(0);
     let mut ensemble = predictor(&ctx, &members, off());
     assert_eq!(ensemble.member_count(), 3);
     let got = ensemble.predict(&image(), opts).unwrap();
@@ -281,14 +224,7 @@ fn bad_requests_are_clear_errors() {
     let Some(ctx) = ctx() else { return };
     let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
     let err = p
-        .predict(
-            &image(),
-            RunOptions {
-                passes: 0,
-                seed: 0,
-                first_pass: 0,
-            },
-        )
+        .predict(&image(), RunOptions::new(0).with_seed(0))
         .unwrap_err()
         .to_string();
     assert!(err.contains("passes") && err.contains("got 0"), "{err}");
@@ -311,24 +247,15 @@ fn bad_requests_are_clear_errors() {
         "{err}"
     );
 
-    let bad_p = PredictorConfig {
-        dropout_p: Some(1.0),
-        ..Default::default()
-    };
+    let bad_p = PredictorConfig::default().with_dropout_p(Some(1.0));
     assert!(Predictor::new(ctx.clone(), &[tiny()], bad_p).is_err());
-    let bad_site = PredictorConfig {
-        dropout_sites: Some(vec![30]),
-        ..Default::default()
-    };
+    let bad_site = PredictorConfig::default().with_dropout_sites(Some(vec![30]));
     let err = Predictor::new(ctx.clone(), &[tiny()], bad_site)
         .err()
         .unwrap()
         .to_string();
     assert!(err.contains("got 30"), "{err}");
-    let bad_c = PredictorConfig {
-        aleatoric_c: 0.0,
-        ..Default::default()
-    };
+    let bad_c = PredictorConfig::default().with_aleatoric_c(0.0);
     assert!(Predictor::new(ctx.clone(), &[tiny()], bad_c).is_err());
 }
 
@@ -336,11 +263,7 @@ fn bad_requests_are_clear_errors() {
 fn images_of_any_size_come_back_at_their_size() {
     let Some(ctx) = ctx() else { return };
     let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
-    let opts = RunOptions {
-        passes: 2,
-        seed: 3,
-        first_pass: 0,
-    };
+    let opts = RunOptions::new(2).with_seed(3);
     for (w, h) in [(37u32, 23u32), (200, 130), (96, 64)] {
         let data: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
         let pred = p

@@ -301,9 +301,9 @@ fn head_matches_reference_over_passes() {
         let mut acc = Accumulators::new(plane);
         for m in 0..5 {
             let src = rng.vec(c_in as usize * plane, -1.0, 1.0);
-            ctx.queue
-                .write_buffer(&src_buf.buffer, 0, bytemuck::cast_slice(&src));
-            ctx.queue
+            ctx.queue()
+                .write_buffer(src_buf.buffer(), 0, bytemuck::cast_slice(&src));
+            ctx.queue()
                 .write_buffer(&pass_buf, 0, bytemuck::bytes_of(&PassInfo::new(m, 1)));
             run(&ctx, |p| head_k.encode(p));
             head::reference(&spec, &src, &oihw, bias, &mut acc);
@@ -346,12 +346,12 @@ fn welford_matches_f64_two_pass_on_ill_conditioned_data() {
     let update = WelfordUpdate::new(&ctx, &samples_buf, &acc_buf, &pass_buf, n as u32).unwrap();
     for (m, d) in samples.iter().enumerate() {
         let v: Vec<f32> = d.iter().map(|x| 0.5 * x).collect();
-        ctx.queue.write_buffer(
-            &samples_buf.buffer,
+        ctx.queue().write_buffer(
+            samples_buf.buffer(),
             0,
             bytemuck::cast_slice(&[d.as_slice(), v.as_slice()].concat()),
         );
-        ctx.queue.write_buffer(
+        ctx.queue().write_buffer(
             &pass_buf,
             0,
             bytemuck::bytes_of(&PassInfo::new(m as u32, 0)),
@@ -474,14 +474,12 @@ fn tensors_beyond_the_binding_limit_are_errors() {
         .storage_zeroed("huge activation", too_many)
         .expect_err("must fail");
     match err {
-        Error::TooLarge {
-            len_bytes,
-            limit_bytes,
-            ..
+        Error::DeviceLimit {
+            requested, limit, ..
         } => {
-            assert!(len_bytes > limit_bytes);
+            assert!(requested > limit);
         }
-        other => panic!("expected TooLarge, got {other}"),
+        other => panic!("expected DeviceLimit, got {other}"),
     }
 }
 
@@ -490,7 +488,7 @@ fn wgpu_validation_errors_become_errors() {
     let Some(ctx) = gpu() else { return };
     // A uniform-only buffer bound where the kernel wants storage: wgpu rejects the bind group.
     let pipeline = ctx
-        .pipeline("maxpool", include_str!("../../shaders/maxpool.wgsl"))
+        .pipeline("maxpool", &maxpool::source().unwrap())
         .unwrap();
     let uniform = ctx.uniform("u", &[0u32; 8]).unwrap();
     let storage: StorageBuffer = ctx.storage_zeroed("s", 16).unwrap();
@@ -501,7 +499,7 @@ fn wgpu_validation_errors_become_errors() {
             &[
                 uniform.as_entire_binding(),
                 uniform.as_entire_binding(),
-                storage.buffer.as_entire_binding(),
+                storage.buffer().as_entire_binding(),
             ],
         )
         .expect_err("must fail");

@@ -3,11 +3,8 @@
 //! `BAYESDEPTH_REQUIRE_GPU=1` (set by .ci/run) they fail instead.
 
 mod bayes;
-mod cli;
 mod common;
-mod icp;
 mod kernels;
-mod metrics;
 mod network;
 mod philox;
 mod shaders;

@@ -4,9 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bayesdepth::io::{npy, RgbImage};
 use bayesdepth::kernels::conv2d::lane_channels;
+use bayesdepth::RgbImage;
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
+use bayesdepth_eval::io::npy;
 
 use crate::common::gpu;
 
@@ -82,21 +83,15 @@ fn check_fixture_cases(dir: &Path, prefix: &str) {
     let image = input_image(dir, prefix);
     for name in ["off", "cenc", "cdec"] {
         let c = case(&meta, name);
-        let config = PredictorConfig {
-            dropout_sites: Some(c.sites.clone()),
-            dropout_p: Some(c.p),
-            ..Default::default()
-        };
+        let config = PredictorConfig::default()
+            .with_dropout_p(Some(c.p))
+            .with_dropout_sites(Some(c.sites.clone()));
         let mut predictor =
             Predictor::new(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
         let pred = predictor
             .predict(
                 &image,
-                RunOptions {
-                    passes: 1,
-                    seed: c.seed,
-                    first_pass: c.pass,
-                },
+                RunOptions::new(1).with_seed(c.seed).with_first_pass(c.pass),
             )
             .unwrap();
         let want_d = npy::read_f32(dir.join(format!("{prefix}_{name}_d.npy")))
@@ -142,15 +137,10 @@ fn full_width_model_matches_pytorch_fixtures() {
 #[test]
 fn full_width_activation_memory_is_at_most_half_the_tensors() {
     use bayesdepth::graph::Plan;
-    use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+    use bayesdepth::{DropoutMode, DropoutSettings, Widths};
     let widths = Widths::PAPER;
     for variant in ["none", "CEnc", "CDec", "LEnc", "LDec"] {
-        let dropout = DropoutSettings {
-            variant: variant.into(),
-            sites: variant_sites(variant).unwrap().into_iter().collect(),
-            p: 0.3,
-            mode: bayesdepth::kernels::conv2d::DropoutMode::Element,
-        };
+        let dropout = DropoutSettings::variant(variant, 0.3, DropoutMode::Element).unwrap();
         let plan = Plan::new(&widths, 192, 256, &dropout, false).unwrap();
         let (slots, all) = (plan.slot_bytes(), plan.tensor_bytes());
         eprintln!(
@@ -171,24 +161,17 @@ fn memory_report_matches_the_allocator() {
     let ctx = Arc::new(ctx);
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
     let image = input_image(&fixtures(), "tiny");
-    let before = ctx.device.generate_allocator_report();
+    let before = ctx.device().generate_allocator_report();
     let mut predictor = Predictor::new(ctx.clone(), &[model], PredictorConfig::default()).unwrap();
     predictor
-        .predict(
-            &image,
-            RunOptions {
-                passes: 2,
-                seed: 1,
-                first_pass: 0,
-            },
-        )
+        .predict(&image, RunOptions::new(2).with_seed(1))
         .unwrap();
     let report = predictor.memory();
     let expected_weights: u64 = {
         // Repacked weights: output channels padded to a multiple of the channels per lane
         // (4, 2 or 1); the head keeps 2.
         let m = Model::load(fixtures().join("tiny.safetensors")).unwrap();
-        m.members[0]
+        m.members()[0]
             .convs
             .iter()
             .map(|(name, t)| {
@@ -205,7 +188,7 @@ fn memory_report_matches_the_allocator() {
     assert_eq!(report.weights, expected_weights);
     assert_eq!(report.accumulators, 3 * 64 * 96 * 4);
     assert_eq!(report.activations, predictor.plan().slot_bytes());
-    if let (Some(before), Some(after)) = (before, ctx.device.generate_allocator_report()) {
+    if let (Some(before), Some(after)) = (before, ctx.device().generate_allocator_report()) {
         let grown = after.total_allocated_bytes - before.total_allocated_bytes;
         // Every buffer we count was allocated; the allocator adds alignment and a few small
         // buffers of wgpu's own (at most 1 KiB per buffer, and well under 25% here).

@@ -1,8 +1,8 @@
 //! naga parses and validates every shader as it is composed at run time (no GPU needed).
 
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
-use bayesdepth::kernels::philox::{dropout_mask_source, MaskDispatch};
-use bayesdepth::kernels::{finalize, head, preprocess, template, welford_update};
+use bayesdepth::kernels::philox::{self, dropout_mask_source, MaskDispatch};
+use bayesdepth::kernels::{finalize, head, maxpool, preprocess, welford_update};
 use bayesdepth::RowLoads;
 
 fn validate(name: &str, source: &str) {
@@ -20,18 +20,12 @@ fn validate_with(name: &str, source: &str, caps: naga::valid::Capabilities) {
 
 #[test]
 fn every_fixed_shader_validates() {
-    validate("maxpool", include_str!("../../shaders/maxpool.wgsl"));
+    validate("maxpool", &maxpool::source().unwrap());
     validate("preprocess", &preprocess::source().unwrap());
     validate("head", &head::source().unwrap());
     validate("finalize", &finalize::source().unwrap());
     validate("welford_update", &welford_update::source().unwrap());
-    let philox_fill = template::fill(
-        "philox_fill.wgsl",
-        include_str!("../../shaders/philox_fill.wgsl"),
-        &[("philox", template::PHILOX_WGSL.to_string())],
-    )
-    .unwrap();
-    validate("philox_fill", &philox_fill);
+    validate("philox_fill", &philox::fill_source().unwrap());
     for (workgroup, per_invocation) in [(64, 1), (8, 7), (256, 3)] {
         let shape = MaskDispatch {
             workgroup,

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use bayesdepth::io::png;
+use bayesdepth_eval::io::png;
 
 use super::common;
 use super::eval::Row;

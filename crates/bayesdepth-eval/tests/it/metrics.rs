@@ -3,15 +3,15 @@
 
 use std::path::{Path, PathBuf};
 
-use bayesdepth::io::npy;
-use bayesdepth::metrics::{
+use bayesdepth_eval::io::npy;
+use bayesdepth_eval::metrics::{
     depth_metrics, normal_quantile, spearman, DepthAccumulator, DepthRange, UncertaintyAccumulator,
 };
 
 use crate::common::Rng;
 
 fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/metrics")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/metrics")
 }
 
 const REF_TOL: f64 = 1e-6;

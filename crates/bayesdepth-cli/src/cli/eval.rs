@@ -4,11 +4,11 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::io::dataset::Dataset;
-use bayesdepth::metrics::{
+use bayesdepth::{Predictor, RunOptions};
+use bayesdepth_eval::io::dataset::Dataset;
+use bayesdepth_eval::metrics::{
     DepthAccumulator, DepthMetrics, DepthRange, UncertaintyAccumulator, UncertaintyMetrics,
 };
-use bayesdepth::{Predictor, RunOptions};
 
 use super::common::{self, ModelArgs};
 use super::plot;
@@ -117,14 +117,7 @@ pub fn run(args: Args) -> Result<()> {
                     rgb.height
                 );
             }
-            let p = predictor.predict(
-                &rgb,
-                RunOptions {
-                    passes,
-                    seed: args.seed,
-                    first_pass: 0,
-                },
-            )?;
+            let p = predictor.predict(&rgb, RunOptions::new(passes).with_seed(args.seed))?;
             samples = p.samples;
             depth.add(&gt, &p.depth, range);
             unc.add(&gt, &p.depth, &p.total);
@@ -179,7 +172,7 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 pub fn model_name(models: &[bayesdepth::Model]) -> String {
-    let members: usize = models.iter().map(|m| m.members.len()).sum();
+    let members: usize = models.iter().map(|m| m.member_count()).sum();
     if members > 1 {
         return format!("ensemble({members})");
     }

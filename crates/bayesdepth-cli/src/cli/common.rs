@@ -8,7 +8,7 @@ use bayesdepth::{GpuContext, Model};
 
 /// The shipped demo model (MC dropout, CEnc), built into the binary so that every command
 /// works without `--model` from any directory. See models/demo_cenc.md.
-const DEMO_MODEL: &[u8] = include_bytes!("../../models/demo_cenc.safetensors");
+const DEMO_MODEL: &[u8] = include_bytes!("../../../../models/demo_cenc.safetensors");
 pub const DEMO_MODEL_NAME: &str = "models/demo_cenc.safetensors (built in)";
 
 /// Model selection shared by every command that runs a network.
@@ -48,17 +48,16 @@ impl ModelArgs {
             None => None,
             Some(text) => Some(parse_sites(text)?),
         };
-        Ok(bayesdepth::PredictorConfig {
-            aleatoric_c: self.aleatoric_c,
-            dropout_p: self.dropout_p,
-            dropout_sites: sites,
-            reuse_prefix: true,
-        })
+        Ok(bayesdepth::PredictorConfig::default()
+            .with_aleatoric_c(self.aleatoric_c)
+            .with_dropout_p(self.dropout_p)
+            .with_dropout_sites(sites)
+            .with_reuse_prefix(true))
     }
 }
 
 fn parse_sites(text: &str) -> Result<Vec<u32>> {
-    if let Some(sites) = bayesdepth::model::variant_sites(text) {
+    if let Some(sites) = bayesdepth::variant_sites(text) {
         return Ok(sites);
     }
     text.split(',')

@@ -2,15 +2,15 @@
 
 use std::path::{Path, PathBuf};
 
-use bayesdepth::icp::{
+use bayesdepth_eval::icp::{
     estimate_normals, icp, lowest_variance, pose_error, IcpParams, Mat4, Method, IDENTITY,
 };
-use bayesdepth::io::npy;
+use bayesdepth_eval::io::npy;
 
 use crate::common::Rng;
 
 fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/icp")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/icp")
 }
 
 fn cloud(path: &str) -> Vec<[f64; 3]> {

@@ -3,9 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::io::ply::{encode_ply, Intrinsics, DEFAULT_FOV_X_DEG};
-use bayesdepth::io::{npy, png, RgbImage};
 use bayesdepth::{Prediction, Predictor, RunOptions};
+use bayesdepth_eval::io::ply::{encode_ply, Intrinsics, DEFAULT_FOV_X_DEG};
+use bayesdepth_eval::io::{npy, png};
 
 use super::common::{self, ModelArgs};
 
@@ -61,18 +61,11 @@ pub fn run(args: Args) -> Result<()> {
     let bar = common::progress(args.images.len() as u64, "predict");
     let mut summary = Vec::new();
     for (path, stem) in args.images.iter().zip(&stems) {
-        let image =
-            RgbImage::open(path).with_context(|| format!("reading image `{}`", path.display()))?;
+        let image = bayesdepth_eval::io::read_rgb(path)
+            .with_context(|| format!("reading image `{}`", path.display()))?;
         let start = std::time::Instant::now();
         let pred = predictor
-            .predict(
-                &image,
-                RunOptions {
-                    passes: args.passes,
-                    seed: args.seed,
-                    first_pass: 0,
-                },
-            )
+            .predict(&image, RunOptions::new(args.passes).with_seed(args.seed))
             .with_context(|| format!("predicting `{}`", path.display()))?;
         let seconds = start.elapsed().as_secs_f64();
         let k = intrinsics.map_or_else(

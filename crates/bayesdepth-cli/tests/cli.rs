@@ -7,7 +7,7 @@ fn bin() -> Command {
 }
 
 fn fixture(name: &str) -> String {
-    format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
+    format!("{}/../../tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
 #[test]
@@ -119,7 +119,7 @@ fn predict_writes_every_output_with_the_shipped_model() {
         matches!(depth, image::DynamicImage::ImageLuma16(_)),
         "depth PNG must be 16-bit"
     );
-    let npy = bayesdepth::io::npy::read_f32(out_dir.join("000001_total.npy")).unwrap();
+    let npy = bayesdepth_eval::io::npy::read_f32(out_dir.join("000001_total.npy")).unwrap();
     assert_eq!(npy.shape, vec![120, 160]);
     assert!(npy.data.iter().all(|v| v.is_finite() && *v > 0.0));
     let color = std::fs::read(out_dir.join("000001_uncertainty_color.png")).unwrap();

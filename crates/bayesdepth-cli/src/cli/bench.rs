@@ -5,8 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::kernels::conv2d::DropoutMode;
-use bayesdepth::model::{variant_sites, DropoutSettings, Widths};
+use bayesdepth::{DropoutMode, DropoutSettings, Widths};
 use bayesdepth::{Model, Predictor, RgbImage, RunOptions};
 
 use super::common::{self, ModelArgs};
@@ -68,14 +67,7 @@ pub fn run(args: Args) -> Result<()> {
                 "demo" => Widths::DEMO,
                 other => bail!("`--synthetic` must be `paper` or `demo`, got `{other}`"),
             };
-            let sites = variant_sites(&args.variant)
-                .with_context(|| format!("unknown variant `{}`", args.variant))?;
-            let dropout = DropoutSettings {
-                variant: args.variant.clone(),
-                sites: sites.into_iter().collect(),
-                p: 0.3,
-                mode: DropoutMode::Element,
-            };
+            let dropout = DropoutSettings::variant(&args.variant, 0.3, DropoutMode::Element)?;
             vec![Model::synthetic(widths, 192, 256, dropout, 1)]
         }
     };
@@ -91,14 +83,7 @@ pub fn run(args: Args) -> Result<()> {
     let adapter = ctx.adapter_info().name.clone();
     let mut predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)?;
     let img = RgbImage::new(w, h, (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect())?;
-    predictor.predict(
-        &img,
-        RunOptions {
-            passes: 1,
-            seed: 0,
-            first_pass: 0,
-        },
-    )?;
+    predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
     let cold_s = start.elapsed().as_secs_f64();
     let (flops, prefix_flops) = predictor.plan().flops();
     let mut predictions = Vec::new();

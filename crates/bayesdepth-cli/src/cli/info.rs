@@ -19,7 +19,7 @@ pub fn run(args: Args) -> Result<()> {
         info.name, info.device_type, info.backend
     );
     println!("driver:    {} {}", info.driver, info.driver_info);
-    println!("features:  {:?}", ctx.device.features());
+    println!("features:  {:?}", ctx.device().features());
     println!(
         "limits:    max_storage_buffer_binding_size {} B, max_buffer_size {} B, \
          max_compute_workgroups_per_dimension {}, max_storage_buffers_per_shader_stage {}",
@@ -45,7 +45,7 @@ pub fn run(args: Args) -> Result<()> {
             "backend": format!("{:?}", info.backend),
             "driver": info.driver,
             "driver_info": info.driver_info,
-            "features": format!("{:?}", ctx.device.features()),
+            "features": format!("{:?}", ctx.device().features()),
             "max_storage_buffer_binding_size": limits.max_storage_buffer_binding_size,
             "max_buffer_size": limits.max_buffer_size,
             "timestamps": ctx.has_timestamps(),

@@ -5,13 +5,13 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::icp::{
+use bayesdepth::{Prediction, Predictor, RunOptions};
+use bayesdepth_eval::icp::{
     estimate_normals, from_rt, icp, lowest_variance, mul, pose_error, rigid_inverse, IcpParams,
     Mat4, Method, IDENTITY,
 };
-use bayesdepth::io::dataset::{Dataset, Pose};
-use bayesdepth::io::ply::Intrinsics;
-use bayesdepth::{Prediction, Predictor, RunOptions};
+use bayesdepth_eval::io::dataset::{Dataset, Pose};
+use bayesdepth_eval::io::ply::Intrinsics;
 
 use super::common::{self, ModelArgs};
 
@@ -153,11 +153,7 @@ pub fn run(args: Args) -> Result<()> {
     for &f in &frames {
         let pred = predictor.predict(
             &data.rgb(f)?,
-            RunOptions {
-                passes: args.passes,
-                seed: args.seed,
-                first_pass: 0,
-            },
+            RunOptions::new(args.passes).with_seed(args.seed),
         )?;
         clouds.insert(
             f,

@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use crate::io::ply::Intrinsics;
-use crate::io::RgbImage;
 use crate::{Error, Result};
+use bayesdepth::RgbImage;
 
 /// A camera-to-world pose: rotation (row-major 3x3) and translation, f64.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,7 +110,7 @@ impl Dataset {
     }
 
     pub fn rgb(&self, i: usize) -> Result<RgbImage> {
-        RgbImage::open(self.root.join("rgb").join(&self.frames[i]))
+        crate::io::read_rgb(self.root.join("rgb").join(&self.frames[i]))
     }
 
     /// Ground-truth depth of frame i in metres (0 = no measurement), row-major, with its size.

@@ -1,7 +1,7 @@
 //! `bayesdepth inspect FILE`: what a weight file holds.
 
 use anyhow::{Context, Result};
-use bayesdepth::model::site_name;
+use bayesdepth::site_name;
 use bayesdepth::Model;
 
 #[derive(clap::Args)]
@@ -22,7 +22,7 @@ pub fn run(args: Args) -> Result<()> {
         model.stored_dtype
     );
     println!("arch:        resnet18-unet, schema format 1");
-    println!("members:     {}", model.members.len());
+    println!("members:     {}", model.member_count());
     println!("encoder:     {:?}", w.enc);
     println!("decoder:     {:?}", w.dec);
     println!(
@@ -49,7 +49,7 @@ pub fn run(args: Args) -> Result<()> {
     println!(
         "parameters:  {params} per member ({:.2} M), {} bytes as f32",
         params as f64 / 1e6,
-        params * 4 * model.members.len()
+        params * 4 * model.member_count()
     );
     Ok(())
 }

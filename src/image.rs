@@ -1,16 +1,11 @@
-//! Files in and out: images, npy arrays. Pure CPU code.
-
-pub mod dataset;
-pub mod npy;
-pub mod ply;
-pub mod png;
-
-use std::path::Path;
+//! [`RgbImage`]: the host image a prediction starts from. Decoding files is not the core's
+//! job (`bayesdepth-eval` reads PNG and JPEG); this is only the checked pixel container.
 
 use crate::{Error, Result};
 
 /// An 8-bit RGB image, rows top to bottom, pixels interleaved R, G, B.
 #[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct RgbImage {
     pub width: u32,
     pub height: u32,
@@ -33,17 +28,5 @@ impl RgbImage {
             height,
             data,
         })
-    }
-
-    /// Decodes an image file (PNG or JPEG; any colour type is converted to 8-bit RGB).
-    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let img = image::open(path).map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        let rgb = img.to_rgb8();
-        let (w, h) = rgb.dimensions();
-        Self::new(w, h, rgb.into_raw())
     }
 }

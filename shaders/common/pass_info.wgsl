@@ -1,0 +1,9 @@
+// The per-pass uniform every stochastic kernel binds (`PassInfo` in src/kernels/mod.rs): the
+// pass index of the RNG counter, the 1-based Welford count k, and the seed's two halves.
+
+struct PassInfo {
+    index: u32,
+    count: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+}
