@@ -325,27 +325,27 @@ pub struct Conv2dIo<'a> {
     pub pass_info: &'a wgpu::Buffer,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    c_a: u32,
-    c_in: u32,
-    h_in: u32,
-    w_in: u32,
-    h_a: u32,
-    w_a: u32,
-    c_out: u32,
-    groups: u32,
-    h_out: u32,
-    w_out: u32,
-    tiles_x: u32,
-    act: u32,
-    dropout: u32,
-    residual: u32,
-    site: u32,
-    threshold: u32,
-    scale: f32,
-    _pad: [u32; 3],
+uniform_struct! {
+    pub(crate) struct Params {
+        c_a: u32,
+        c_in: u32,
+        h_in: u32,
+        w_in: u32,
+        h_a: u32,
+        w_a: u32,
+        c_out: u32,
+        groups: u32,
+        h_out: u32,
+        w_out: u32,
+        tiles_x: u32,
+        act: u32,
+        dropout: u32,
+        residual: u32,
+        site: u32,
+        threshold: u32,
+        scale: f32,
+        _pad: [u32; 3],
+    }
 }
 
 /// One conv layer, bound to its buffers, ready to encode.

@@ -8,15 +8,15 @@ use crate::kernels::welford_update::Accumulators;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
 use crate::Result;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    h_src: u32,
-    w_src: u32,
-    h_out: u32,
-    w_out: u32,
-    passes: f32,
-    _pad: [u32; 3],
+uniform_struct! {
+    pub(crate) struct Params {
+        h_src: u32,
+        w_src: u32,
+        h_out: u32,
+        w_out: u32,
+        passes: f32,
+        _pad: [u32; 3],
+    }
 }
 
 /// The composed WGSL.

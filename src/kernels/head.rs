@@ -64,20 +64,20 @@ pub struct HeadSpec {
     pub aleatoric_c: f32,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    c_in: u32,
-    h: u32,
-    w: u32,
-    depth_act: u32,
-    scale_act: u32,
-    bias0: f32,
-    bias1: f32,
-    range_lo: f32,
-    range_hi: f32,
-    aleatoric_c: f32,
-    _pad: [u32; 2],
+uniform_struct! {
+    pub(crate) struct Params {
+        c_in: u32,
+        h: u32,
+        w: u32,
+        depth_act: u32,
+        scale_act: u32,
+        bias0: f32,
+        bias1: f32,
+        range_lo: f32,
+        range_hi: f32,
+        aleatoric_c: f32,
+        _pad: [u32; 2],
+    }
 }
 
 /// Pixels per invocation (consecutive in a row).

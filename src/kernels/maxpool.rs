@@ -4,15 +4,15 @@ use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::{check_len, elements, Dispatch};
 use crate::{Error, Result};
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    h_in: u32,
-    w_in: u32,
-    h_out: u32,
-    w_out: u32,
-    work: u32,
-    _pad: [u32; 3],
+uniform_struct! {
+    pub(crate) struct Params {
+        h_in: u32,
+        w_in: u32,
+        h_out: u32,
+        w_out: u32,
+        work: u32,
+        _pad: [u32; 3],
+    }
 }
 
 /// Output size of the pooling for an input of `n`.

@@ -7,6 +7,40 @@
 // the `internals` feature; without it they are unused by design.
 #![cfg_attr(not(feature = "internals"), allow(dead_code))]
 
+/// Declares a uniform struct that a WGSL struct mirrors field by field: `#[repr(C)]`, Pod,
+/// and `host_layout()` (its size and the offsets of its named fields) for the test that
+/// checks the two layouts agree (naga's layouter on the WGSL side).
+macro_rules! uniform_struct {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $($fvis:vis $field:ident : $ty:ty),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+        $vis struct $name {
+            $($fvis $field: $ty),*
+        }
+
+        impl $name {
+            /// Size in bytes and (field, offset) of every field whose name does not start with
+            /// `_` (padding).
+            #[allow(dead_code)]
+            pub(crate) fn host_layout() -> crate::kernels::HostLayout {
+                crate::kernels::HostLayout {
+                    size: std::mem::size_of::<Self>(),
+                    fields: [$((stringify!($field), std::mem::offset_of!(Self, $field))),*]
+                        .into_iter()
+                        .filter(|(name, _)| !name.starts_with('_'))
+                        .collect(),
+                }
+            }
+        }
+    };
+}
+
 pub mod conv2d;
 pub mod finalize;
 pub mod head;
@@ -16,17 +50,18 @@ pub mod preprocess;
 pub mod template;
 pub mod welford_update;
 
-/// The per-pass uniform every stochastic kernel reads (WGSL `PassInfo`): the pass index used
-/// by the RNG, the 1-based count k used by Welford, and the seed. Before each MC pass the
-/// executor copies the next entry of a table of these into the one bound buffer, so bind
-/// groups never change and all M passes go into one submission.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct PassInfo {
-    pub index: u32,
-    pub count: u32,
-    pub seed_lo: u32,
-    pub seed_hi: u32,
+uniform_struct! {
+    /// The per-pass uniform every stochastic kernel reads (WGSL `PassInfo`): the pass index used
+    /// by the RNG, the 1-based count k used by Welford, and the seed. Before each MC pass the
+    /// executor copies the next entry of a table of these into the one bound buffer, so bind
+    /// groups never change and all M passes go into one submission.
+    #[derive(Debug, Default, PartialEq, Eq)]
+    pub struct PassInfo {
+        pub index: u32,
+        pub count: u32,
+        pub seed_lo: u32,
+        pub seed_hi: u32,
+    }
 }
 
 impl PassInfo {
@@ -40,6 +75,31 @@ impl PassInfo {
             seed_hi: key[1],
         }
     }
+}
+
+/// A host struct's layout: its size and its named fields' offsets, in bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HostLayout {
+    pub size: usize,
+    pub fields: Vec<(&'static str, usize)>,
+}
+
+/// Every uniform the kernels bind, by (shader stem, WGSL struct name), with the layout of the
+/// Rust struct that fills it.
+pub fn uniform_layouts() -> Vec<(&'static str, &'static str, HostLayout)> {
+    vec![
+        ("conv2d", "Params", conv2d::Params::host_layout()),
+        ("conv2d", "PassInfo", PassInfo::host_layout()),
+        ("finalize", "Params", finalize::Params::host_layout()),
+        ("head", "Params", head::Params::host_layout()),
+        ("head", "PassInfo", PassInfo::host_layout()),
+        ("maxpool", "Params", maxpool::Params::host_layout()),
+        ("preprocess", "Params", preprocess::Params::host_layout()),
+        ("welford_update", "Params", welford_update::Params::host_layout()),
+        ("welford_update", "PassInfo", PassInfo::host_layout()),
+        ("philox_fill", "Params", philox::FillParams::host_layout()),
+        ("dropout_mask", "Params", philox::MaskParams::host_layout()),
+    ]
 }
 
 /// Size of one [`PassInfo`] in bytes (a multiple of the copy alignment).

@@ -74,13 +74,13 @@ pub const KNOWN_ANSWERS: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
     ),
 ];
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct FillParams {
-    n: u32,
-    key_lo: u32,
-    key_hi: u32,
-    _pad: u32,
+uniform_struct! {
+    pub(crate) struct FillParams {
+        n: u32,
+        key_lo: u32,
+        key_hi: u32,
+        _pad: u32,
+    }
 }
 
 /// The composed WGSL of the `philox_fill` kernel.
@@ -138,16 +138,16 @@ pub fn philox_fill_gpu(
         .collect())
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct MaskParams {
-    n: u32,
-    seed_lo: u32,
-    seed_hi: u32,
-    site: u32,
-    pass_index: u32,
-    threshold: u32,
-    _pad: [u32; 2],
+uniform_struct! {
+    pub(crate) struct MaskParams {
+        n: u32,
+        seed_lo: u32,
+        seed_hi: u32,
+        site: u32,
+        pass_index: u32,
+        threshold: u32,
+        _pad: [u32; 2],
+    }
 }
 
 /// How the `dropout_mask` kernel spreads its work: invocations per workgroup and elements per

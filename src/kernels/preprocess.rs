@@ -7,15 +7,15 @@ use crate::Result;
 
 pub(crate) const BILINEAR_WGSL: &str = include_str!("../../shaders/common/bilinear.wgsl");
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    h_src: u32,
-    w_src: u32,
-    h_out: u32,
-    w_out: u32,
-    mean: [f32; 4],
-    stdev: [f32; 4],
+uniform_struct! {
+    pub(crate) struct Params {
+        h_src: u32,
+        w_src: u32,
+        h_out: u32,
+        w_out: u32,
+        mean: [f32; 4],
+        stdev: [f32; 4],
+    }
 }
 
 /// Per-channel normalization: x = (v / 255 - mean) / std.

@@ -8,11 +8,11 @@ use crate::Result;
 
 pub(crate) const WELFORD_WGSL: &str = include_str!("../../shaders/common/welford.wgsl");
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    _pad: [u32; 3],
+uniform_struct! {
+    pub(crate) struct Params {
+        n: u32,
+        _pad: [u32; 3],
+    }
 }
 
 /// The composed WGSL.

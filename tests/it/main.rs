@@ -5,6 +5,7 @@
 mod bayes;
 mod common;
 mod kernels;
+mod limits;
 mod network;
 mod philox;
 mod shaders;

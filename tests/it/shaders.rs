@@ -124,3 +124,75 @@ fn every_conv2d_specialization_validates() {
         );
     }
 }
+
+/// Every uniform struct the kernels bind has the same layout in WGSL (naga's layouter, as the
+/// driver sees it) as the Rust struct that fills it: the same named fields at the same byte
+/// offsets, and the same size. A field added on one side only, reordered or padded
+/// differently fails here instead of as wrong numbers on the GPU.
+#[test]
+fn uniform_layouts_match_their_rust_structs() {
+    let source = |stem: &str| -> String {
+        match stem {
+            "conv2d" => {
+                let spec = Conv2dSpec {
+                    dropout: Some(Dropout {
+                        site: 3,
+                        p: 0.3,
+                        mode: DropoutMode::Element,
+                    }),
+                    ..Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16)
+                };
+                spec.source(RowLoads::PerLane).unwrap()
+            }
+            "finalize" => finalize::source().unwrap(),
+            "head" => head::source().unwrap(),
+            "maxpool" => maxpool::source().unwrap(),
+            "preprocess" => preprocess::source().unwrap(),
+            "welford_update" => welford_update::source().unwrap(),
+            "philox_fill" => philox::fill_source().unwrap(),
+            "dropout_mask" => dropout_mask_source(MaskDispatch {
+                workgroup: 64,
+                per_invocation: 1,
+            })
+            .unwrap(),
+            other => panic!("no source for `{other}`"),
+        }
+    };
+    let layouts = bayesdepth::kernels::uniform_layouts();
+    assert!(layouts.len() >= 8, "expected every kernel's uniforms");
+    for (stem, struct_name, host) in layouts {
+        let src = source(stem);
+        let module = naga::front::wgsl::parse_str(&src)
+            .unwrap_or_else(|e| panic!("{stem}: {}", e.emit_to_string(&src)));
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (handle, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(struct_name))
+            .unwrap_or_else(|| panic!("{stem}: no WGSL struct `{struct_name}`"));
+        let naga::TypeInner::Struct { members, .. } = &ty.inner else {
+            panic!("{stem}: `{struct_name}` is not a struct");
+        };
+        let wgsl_fields: Vec<(String, usize)> = members
+            .iter()
+            .filter_map(|m| {
+                let name = m.name.clone().unwrap_or_default();
+                (!name.starts_with('_')).then_some((name, m.offset as usize))
+            })
+            .collect();
+        let host_fields: Vec<(String, usize)> = host
+            .fields
+            .iter()
+            .map(|(n, o)| (n.to_string(), *o))
+            .collect();
+        assert_eq!(
+            wgsl_fields, host_fields,
+            "{stem}: `{struct_name}` fields (name, offset) differ between WGSL and Rust"
+        );
+        assert_eq!(
+            layouter[handle].size as usize, host.size,
+            "{stem}: `{struct_name}` size differs between WGSL and Rust"
+        );
+    }
+}

@@ -1,0 +1,190 @@
+//! The edges of what the runtime accepts: sizes past u32 at the loader's largest widths,
+//! dispatches against the device's workgroup limits, a failed readback, memory accounting with
+//! predictors built at once (issue 20's small risks).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bayesdepth::graph::{OpKind, Plan};
+use bayesdepth::kernels::conv2d::Conv2dWeights;
+use bayesdepth::kernels::maxpool::MaxPool;
+use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
+use bayesdepth::kernels::{Dispatch, PassInfo, WORKGROUP_1D};
+use bayesdepth::{
+    DropoutMode, DropoutSettings, Error, ErrorKind, GpuContext, Model, Predictor, PredictorConfig,
+    RgbImage, RunOptions, Widths,
+};
+use bayesdepth_eval::io::npy;
+
+use crate::common::{gpu, Rng};
+
+fn fixtures() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
+}
+
+fn tiny_image() -> RgbImage {
+    let rgb = npy::read_u8(fixtures().join("tiny_input_rgb.npy")).unwrap();
+    RgbImage::new(rgb.shape[1] as u32, rgb.shape[0] as u32, rgb.data).unwrap()
+}
+
+/// The widest network and largest input the loader accepts (8192 channels, 8192 x 8192):
+/// element and FLOP counts that overflow u32 are computed in 64 bits.
+#[test]
+fn counts_at_the_loaders_largest_widths_do_not_overflow() {
+    let widths = Widths::new([8192; 5], [8192; 5]);
+    let dropout = DropoutSettings::variant("none", 0.0, DropoutMode::Element).unwrap();
+    let plan = Plan::new(&widths, 8192, 8192, &dropout, false).unwrap();
+    let pool = plan
+        .ops
+        .iter()
+        .find(|op| matches!(op.kind, OpKind::MaxPool { .. }))
+        .expect("the plan has the stem's maxpool");
+    // The stem halves 8192 to 4096, the pool to 2048: 9 comparisons per output.
+    let want: u64 = 9 * 8192 * 2048 * 2048;
+    assert!(want > u64::from(u32::MAX));
+    assert_eq!(pool.flops(), want);
+    assert!(plan.flops().0 > want);
+}
+
+/// Kernels given shapes whose element counts pass u32 refuse them as shape errors (the
+/// buffers do not hold them) instead of overflowing.
+#[test]
+fn kernels_refuse_shapes_past_u32_cleanly() {
+    let Some(ctx) = gpu() else { return };
+    let small = ctx.storage_zeroed("small", 16).unwrap();
+    let err = MaxPool::new(&ctx, &small, &small, 8192, 8192, 8192)
+        .err()
+        .expect("must fail");
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+    let err = Conv2dWeights::new(&ctx, "huge", &[0.0; 4], &[0.0], 8192, 8192, 7)
+        .err()
+        .expect("must fail");
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+}
+
+#[test]
+fn dispatch_grids_stay_within_the_limit() {
+    let wg = WORKGROUP_1D;
+    let d = Dispatch::new("k", wg * 10, 4).unwrap();
+    assert_eq!((d.groups_x, d.groups_y), (4, 3));
+    let d = Dispatch::new("k", 1, 65535).unwrap();
+    assert_eq!((d.groups_x, d.groups_y), (1, 1));
+    let d = Dispatch::new("k", wg * 16, 4).unwrap();
+    assert_eq!((d.groups_x, d.groups_y), (4, 4));
+    let err = Dispatch::new("k", wg * 17, 4).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::DeviceLimit);
+    assert!(err.to_string().contains("17 workgroups"), "{err}");
+}
+
+/// A host device that allows only 8 workgroups per dimension: 1-D kernels lay their work over
+/// several rows of the grid and still compute every element once (the shader reads the row
+/// stride from the dispatch), and a network whose conv dispatches do not fit is refused with
+/// the limit named, not by a wgpu validation error.
+#[test]
+fn a_device_with_a_small_workgroup_limit_is_respected() {
+    if gpu().is_none() {
+        return;
+    }
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("an adapter (gpu() found one)");
+    let limits = wgpu::Limits {
+        max_compute_workgroups_per_dimension: 8,
+        ..wgpu::Limits::default()
+    };
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .unwrap();
+    let ctx = Arc::new(GpuContext::from_device(device, queue, adapter.get_info()));
+    assert_eq!(ctx.limits().max_compute_workgroups_per_dimension, 8);
+
+    // 3 rows of 8 workgroups and a partial fourth.
+    let n = (WORKGROUP_1D * 8 * 3 + 5) as usize;
+    let mut rng = Rng(11);
+    let d = rng.vec(n, 0.5, 3.0);
+    let v = rng.vec(n, 0.0, 1.0);
+    let samples = ctx
+        .storage_from("samples", &[d.as_slice(), v.as_slice()].concat())
+        .unwrap();
+    let acc = ctx.storage_zeroed("acc", 3 * n).unwrap();
+    let pass = ctx.uniform("pass", &PassInfo::new(0, 0)).unwrap();
+    let update = WelfordUpdate::new(&ctx, &samples, &acc, &pass, n as u32).unwrap();
+    ctx.run("welford", |enc| {
+        let mut p = enc.begin_compute_pass(&Default::default());
+        update.encode(&mut p);
+    })
+    .unwrap();
+    let got = ctx.read_f32(&acc).unwrap();
+    let mut want = Accumulators::new(n);
+    want.update(&d, &v);
+    assert_eq!(
+        got[..n],
+        want.mean[..],
+        "every element written once, by its own invocation"
+    );
+
+    let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
+    let err = Predictor::new(ctx, &[model], PredictorConfig::default())
+        .err()
+        .expect("the tiny model's convs need more than 8 workgroups in y");
+    assert_eq!(err.kind(), ErrorKind::DeviceLimit, "{err}");
+    assert!(
+        err.to_string()
+            .contains("max_compute_workgroups_per_dimension"),
+        "{err}"
+    );
+}
+
+/// A readback that fails (here: a buffer that cannot be mapped) is an error, and the context
+/// and the predictor on it go on working: the next prediction gives the same bits.
+#[test]
+fn a_failed_readback_leaves_the_predictor_usable() {
+    let Some(ctx) = gpu().map(Arc::new) else {
+        return;
+    };
+    let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
+    let mut p = Predictor::new(ctx.clone(), &[model], PredictorConfig::default()).unwrap();
+    let opts = RunOptions::new(2).with_seed(5);
+    let before = p.predict(&tiny_image(), opts).unwrap();
+    let not_mappable = ctx.storage_zeroed("not mappable", 4).unwrap();
+    let err = ctx
+        .map_read(not_mappable.buffer(), "not mappable")
+        .expect_err("a storage buffer cannot be mapped");
+    assert!(matches!(err, Error::Readback { .. }), "{err}");
+    let after = p.predict(&tiny_image(), opts).unwrap();
+    assert_eq!(before, after);
+}
+
+/// Predictors built at the same time on one shared context each report the memory they hold:
+/// the same as one built alone.
+#[test]
+fn predictors_built_at_once_report_their_own_memory() {
+    let Some(ctx) = gpu().map(Arc::new) else {
+        return;
+    };
+    let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
+    let image = tiny_image();
+    let build = |ctx: Arc<GpuContext>| {
+        let mut p = Predictor::new(ctx, &[model.clone()], PredictorConfig::default()).unwrap();
+        p.predict(&image, RunOptions::new(1)).unwrap();
+        p.memory()
+    };
+    let alone = build(ctx.clone());
+    assert!(alone.uniforms > 0 && alone.total() > alone.uniforms);
+    let together: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..3)
+            .map(|_| {
+                let ctx = ctx.clone();
+                s.spawn(|| build(ctx))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for m in together {
+        assert_eq!(m, alone);
+    }
+}
