@@ -169,7 +169,12 @@ fn predictors_built_at_once_report_their_own_memory() {
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
     let image = tiny_image();
     let build = |ctx: Arc<GpuContext>| {
-        let mut p = Predictor::new(ctx, &[model.clone()], PredictorConfig::default()).unwrap();
+        let mut p = Predictor::new(
+            ctx,
+            std::slice::from_ref(&model),
+            PredictorConfig::default(),
+        )
+        .unwrap();
         p.predict(&image, RunOptions::new(1)).unwrap();
         p.memory()
     };
