@@ -41,7 +41,7 @@ macro_rules! internal_modules {
     };
 }
 
-internal_modules!(bayes, gpu, graph, kernels, model);
+internal_modules!(arch, bayes, gpu, graph, kernels, model);
 
 mod error;
 mod image;

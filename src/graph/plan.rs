@@ -1,9 +1,10 @@
 //! The ops of DESIGN section 2 for one input size, tensor lifetimes, and the assignment of
 //! tensors to reusable activation buffers ("slots").
 
-use crate::kernels::conv2d::{Activation, Conv2dSpec, Dropout, Padding};
+use crate::kernels::conv2d::{Conv2dSpec, Dropout};
 use crate::kernels::maxpool;
-use crate::model::{has_downsample, DropoutSettings, Widths};
+use crate::arch::{Conv, Network};
+use crate::model::{DropoutSettings, Widths};
 use crate::{Error, Result};
 
 /// Index of a tensor in [`Plan::tensors`]. Tensor 0 is the network input.
@@ -111,26 +112,16 @@ impl Plan {
             dropout,
         };
         let input = b.tensor("input", 3, height, width);
-        let (e, d) = (w.enc, w.dec);
+        let net = Network::new(w);
 
         // Encoder.
+        let f0 = b.conv(&net.stem, height, width, input, None, None);
         let (h2, w2) = (height / 2, width / 2);
-        let f0 = b.conv(
-            "enc.conv1",
-            0,
-            Conv2dSpec {
-                act: Activation::Relu,
-                ..Conv2dSpec::plain(7, 2, 3, 3, e[0], height, width)
-            },
-            input,
-            None,
-            None,
-        );
-        let mut x = b.tensor("enc.maxpool", e[0], h2 / 2, w2 / 2);
+        let mut x = b.tensor("enc.maxpool", net.stem.c_out, h2 / 2, w2 / 2);
         b.ops.push(Op {
             kind: OpKind::MaxPool {
                 src: f0,
-                c: e[0],
+                c: net.stem.c_out,
                 h: h2,
                 w: w2,
             },
@@ -138,87 +129,34 @@ impl Plan {
         });
         let mut feats = vec![f0];
         let (mut hc, mut wc) = (h2 / 2, w2 / 2);
-        let mut site = 1;
-        for l in 1..=4usize {
-            for blk in 0..2 {
-                let stride = if l > 1 && blk == 0 { 2 } else { 1 };
-                let c_in = if blk == 0 { e[l - 1] } else { e[l] };
-                let p = format!("enc.layer{l}.{blk}");
-                let y = b.conv(
-                    &format!("{p}.conv1"),
-                    site,
-                    Conv2dSpec {
-                        act: Activation::Relu,
-                        ..Conv2dSpec::plain(3, stride, 1, c_in, e[l], hc, wc)
-                    },
-                    x,
-                    None,
-                    None,
-                );
-                let short = if blk == 0 && has_downsample(w, l) {
-                    b.conv(
-                        &format!("{p}.downsample"),
-                        u32::MAX,
-                        Conv2dSpec::plain(1, stride, 0, c_in, e[l], hc, wc),
-                        x,
-                        None,
-                        None,
-                    )
-                } else {
-                    x
+        for blocks in &net.layers {
+            for blk in blocks {
+                let y = b.conv(&blk.conv1, hc, wc, x, None, None);
+                let short = match &blk.downsample {
+                    Some(ds) => b.conv(ds, hc, wc, x, None, None),
+                    None => x,
                 };
-                hc /= stride;
-                wc /= stride;
-                x = b.conv(
-                    &format!("{p}.conv2"),
-                    site + 1,
-                    Conv2dSpec {
-                        act: Activation::Relu,
-                        residual: true,
-                        ..Conv2dSpec::plain(3, 1, 1, e[l], e[l], hc, wc)
-                    },
-                    y,
-                    None,
-                    Some(short),
-                );
-                site += 2;
+                hc /= blk.conv1.stride;
+                wc /= blk.conv1.stride;
+                x = b.conv(&blk.conv2, hc, wc, y, None, Some(short));
             }
             feats.push(x);
         }
 
         // Decoder.
-        let reflect = |k, c_in, c_out, h, w| Conv2dSpec {
-            padding: Padding::Reflect,
-            act: Activation::Elu,
-            ..Conv2dSpec::plain(k, 1, 1, c_in, c_out, h, w)
-        };
-        let mut x = feats[4];
         let (mut hc, mut wc) = (height / 32, width / 32);
-        let mut site = 17;
-        for i in (0..5usize).rev() {
-            let c_up = if i == 4 { e[4] } else { d[i + 1] };
-            let u = b.conv(
-                &format!("dec.upconv{i}"),
-                site,
-                reflect(3, c_up, d[i], hc, wc),
-                x,
-                None,
-                None,
-            );
+        for stage in &net.decoder {
+            let u = b.conv(&stage.upconv, hc, wc, x, None, None);
             hc *= 2;
             wc *= 2;
-            let skip = (i > 0).then(|| feats[i - 1]);
-            let c_b = if i > 0 { e[i - 1] } else { 0 };
-            let spec = Conv2dSpec {
-                upsample: true,
-                c_b,
-                ..reflect(3, d[i], d[i], hc, wc)
-            };
-            x = b.conv(&format!("dec.iconv{i}"), site + 1, spec, u, skip, None);
-            site += 2;
+            let skip = (stage.i > 0).then(|| feats[stage.i - 1]);
+            x = b.conv(&stage.iconv, hc, wc, u, skip, None);
         }
         b.ops.push(Op {
-            kind: OpKind::Head { src: x, c_in: d[0] },
+            kind: OpKind::Head {
+                src: x,
+                c_in: net.head.c_in,
+            },
             out: None,
         });
 
@@ -280,21 +218,30 @@ impl Builder<'_> {
     }
 
     /// Adds a conv whose output is dropout site `site` (u32::MAX: not a site).
+    /// Adds `layer` reading `a` (and the skip `b`, the shortcut `residual`) at an input of
+    /// `h` x `w`, with dropout where the settings drop its site.
     fn conv(
         &mut self,
-        name: &str,
-        site: u32,
-        spec: Conv2dSpec,
+        layer: &Conv,
+        h: u32,
+        w: u32,
         a: TensorId,
         b: Option<TensorId>,
         residual: Option<TensorId>,
     ) -> TensorId {
-        let dropout = self.dropout.drops(site).then_some(Dropout {
-            site,
-            p: self.dropout.p,
-            mode: self.dropout.mode,
-        });
-        let spec = Conv2dSpec { dropout, ..spec };
+        let name = layer.name.as_str();
+        let dropout = layer
+            .site
+            .filter(|&site| self.dropout.drops(site))
+            .map(|site| Dropout {
+                site,
+                p: self.dropout.p,
+                mode: self.dropout.mode,
+            });
+        let spec = Conv2dSpec {
+            dropout,
+            ..layer.spec(h, w)
+        };
         let (h, w) = spec.out_size();
         let out = self.tensor(name, spec.c_out, h, w);
         self.ops.push(Op {

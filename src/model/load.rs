@@ -156,32 +156,11 @@ impl Model {
 
 /// The conv layers of a resnet18-unet with widths `w`: (name, c_out, c_in, k).
 pub fn conv_layout(w: &Widths) -> Vec<(String, u32, u32, u32)> {
-    let (e, d) = (w.enc, w.dec);
-    let mut out = vec![("enc.conv1".to_string(), e[0], 3, 7)];
-    for l in 1..=4usize {
-        for b in 0..2 {
-            let c_in = if b == 0 { e[l - 1] } else { e[l] };
-            let p = format!("enc.layer{l}.{b}");
-            out.push((format!("{p}.conv1"), e[l], c_in, 3));
-            out.push((format!("{p}.conv2"), e[l], e[l], 3));
-            if b == 0 && has_downsample(w, l) {
-                out.push((format!("{p}.downsample"), e[l], e[l - 1], 1));
-            }
-        }
-    }
-    for i in (0..5usize).rev() {
-        let c_up = if i == 4 { e[4] } else { d[i + 1] };
-        out.push((format!("dec.upconv{i}"), d[i], c_up, 3));
-        let c_cat = d[i] + if i > 0 { e[i - 1] } else { 0 };
-        out.push((format!("dec.iconv{i}"), d[i], c_cat, 3));
-    }
-    out.push(("dec.head0".to_string(), 2, d[0], 3));
-    out
-}
-
-/// Whether the first block of layer `l` (1..=4) has a 1x1 shortcut conv.
-pub fn has_downsample(w: &Widths, l: usize) -> bool {
-    l > 1 || w.enc[0] != w.enc[1]
+    crate::arch::Network::new(w)
+        .convs()
+        .into_iter()
+        .map(|c| (c.name.clone(), c.c_out, c.c_in, c.k))
+        .collect()
 }
 
 struct Reader<'a, 'd> {

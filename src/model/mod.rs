@@ -6,13 +6,12 @@ mod load;
 mod meta;
 mod synthetic;
 
-pub use load::{conv_layout, has_downsample, Model, NetWeights};
+pub use load::{conv_layout, Model, NetWeights};
 pub use meta::{DropoutSettings, ModelMeta};
 
 use crate::kernels::conv2d::DropoutMode;
 
-/// Number of dropout sites (DESIGN section 3).
-pub const SITE_COUNT: u32 = 27;
+pub use crate::arch::{site_name, variant_sites, SITE_COUNT};
 
 /// Channel widths, read from the weight shapes: encoder E0..E4, decoder D0..D4.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,47 +53,6 @@ impl ConvTensor {
     pub fn param_count(&self) -> usize {
         self.weight.len() + self.bias.len()
     }
-}
-
-/// The name of site `id` (DESIGN section 3), e.g. 1 -> `enc.layer1.0.conv1`.
-pub fn site_name(id: u32) -> Option<String> {
-    match id {
-        0 => Some("enc.conv1".into()),
-        1..=16 => {
-            let j = id - 1;
-            Some(format!(
-                "enc.layer{}.{}.conv{}",
-                j / 4 + 1,
-                (j / 2) % 2,
-                j % 2 + 1
-            ))
-        }
-        17..=26 => {
-            let j = id - 17;
-            let kind = if j.is_multiple_of(2) {
-                "upconv"
-            } else {
-                "iconv"
-            };
-            Some(format!("dec.{kind}{}", 4 - j / 2))
-        }
-        _ => None,
-    }
-}
-
-/// The sites of a named variant (DESIGN section 3), or None for an unknown name.
-pub fn variant_sites(variant: &str) -> Option<Vec<u32>> {
-    Some(match variant {
-        "none" => vec![],
-        "CEnc" => (0..=16).collect(),
-        "FEnc" => vec![0],
-        "LEnc" => vec![16],
-        "CDec" => (17..=26).collect(),
-        "FDec" => vec![17, 18],
-        "LDec" => vec![26],
-        "CEncCDec" => (0..=26).collect(),
-        _ => return None,
-    })
 }
 
 /// Parses a dropout mode name.
