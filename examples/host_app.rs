@@ -1,6 +1,8 @@
-//! A host application that owns its wgpu device, lends it to bayesdepth, and consumes the
-//! prediction on the GPU: its own compute shader colormaps the total variance into a texture,
-//! which it then saves as a PNG. Runs headless (lavapipe on a machine without a GPU).
+//! A host application that owns its wgpu device, lends it to bayesdepth, hands it a camera
+//! frame that is already a texture on that device, and consumes the prediction on the GPU:
+//! its own compute shader colormaps the total variance into a texture, which it then saves as
+//! a PNG. Nothing crosses to the host between the frame and the colormap. Runs headless
+//! (lavapipe on a machine without a GPU).
 //!
 //!     cargo run --example host_app -- [MODEL] [OUT.png]
 //!
@@ -9,7 +11,7 @@
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
+use bayesdepth::{GpuContext, GpuImage, Model, Predictor, PredictorConfig, RunOptions};
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -39,18 +41,44 @@ fn main() -> Result<()> {
     let model = Model::load(model_path)?;
     let mut predictor = Predictor::new(ctx, &[model], PredictorConfig::default())?;
 
-    // A synthetic frame: a gradient with a bright box.
+    // The host's camera frame, already a texture on its device (here: a gradient with a
+    // bright box, written once; in an application, a render target or a decoded camera image).
     let (w, h) = (160u32, 120u32);
-    let mut data = Vec::with_capacity((w * h * 3) as usize);
+    let mut rgba = Vec::with_capacity((w * h * 4) as usize);
     for y in 0..h {
         for x in 0..w {
             let inside = (40..100).contains(&x) && (30..80).contains(&y);
             let v = if inside { 230 } else { (x * 255 / w) as u8 };
-            data.extend_from_slice(&[v, (y * 255 / h) as u8, 128]);
+            rgba.extend_from_slice(&[v, (y * 255 / h) as u8, 128, 255]);
         }
     }
-    let frame = RgbImage::new(w, h, data)?;
-    let planes = predictor.run(&frame, RunOptions::new(16).with_seed(1))?;
+    let extent = wgpu::Extent3d {
+        width: w,
+        height: h,
+        depth_or_array_layers: 1,
+    };
+    let frame = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("camera frame"),
+        size: extent,
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    queue.write_texture(
+        frame.as_image_copy(),
+        &rgba,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(4 * w),
+            rows_per_image: Some(h),
+        },
+        extent,
+    );
+    // bayesdepth reads the texture directly: no host image, no readback.
+    let planes = predictor.run_gpu(GpuImage::Texture(&frame), RunOptions::new(16).with_seed(1))?;
 
     // The host's kernel reads bayesdepth's buffer directly: no readback in between.
     let texture = device.create_texture(&wgpu::TextureDescriptor {

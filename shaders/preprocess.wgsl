@@ -1,7 +1,9 @@
-// preprocess: an 8-bit RGB image of any size (interleaved, packed 4 bytes per u32) to the
-// network's normalized NCHW f32 input: bilinear resize (half-pixel centres, no antialiasing)
-// of the 0..255 values, then x = (v / 255 - mean[c]) / std[c].
-// Bindings: 0 params (uniform), 1 rgb (u32 words), 2 dst (3 planes of h_out * w_out).
+// preprocess: an 8-bit RGB image of any size (interleaved, packed 4 bytes per u32; or, in
+// the `texture` variant, an rgba8unorm texture whose alpha is ignored) to the network's
+// normalized NCHW f32 input: bilinear resize (half-pixel centres, no antialiasing) of the
+// 0..255 values, then x = (v / 255 - mean[c]) / std[c].
+// Bindings: 0 params (uniform), 1 rgb (u32 words) or src (texture_2d<f32>), 2 dst (3 planes
+// of h_out * w_out).
 // Workgroup WG (WORKGROUP_1D); one output pixel (all three channels) per invocation.
 
 {{ bilinear }}
@@ -18,8 +20,18 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> rgb: array<u32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+
+//@if texture
+@group(0) @binding(1) var src: texture_2d<f32>;
+
+// rgba8unorm holds the byte k as k / 255; round(255 t) gives k back exactly, so a texture
+// predicts the bits of the same image uploaded from the host.
+fn texel(y: u32, x: u32, c: u32) -> f32 {
+    return round(textureLoad(src, vec2<u32>(x, y), 0)[c] * 255.0);
+}
+//@else
+@group(0) @binding(1) var<storage, read> rgb: array<u32>;
 
 fn byte_at(i: u32) -> f32 {
     return f32((rgb[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu);
@@ -28,6 +40,7 @@ fn byte_at(i: u32) -> f32 {
 fn texel(y: u32, x: u32, c: u32) -> f32 {
     return byte_at((y * params.w_src + x) * 3u + c);
 }
+//@end
 
 @compute @workgroup_size(WG, 1, 1)
 fn main(

@@ -46,8 +46,10 @@ internal_modules!(arch, bayes, gpu, graph, kernels, model);
 mod error;
 mod image;
 
+pub use arch::VARIANTS;
 pub use bayes::{
-    KernelTime, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions, Timing,
+    GpuImage, KernelTime, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions, Timing,
+    IMAGE_SIZES_CACHED,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
 pub use gpu::{GpuContext, RowLoads, StorageBuffer};

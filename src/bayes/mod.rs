@@ -3,8 +3,10 @@
 //! member in full for an ensemble), folds each pass into per-pixel Welford accumulators in
 //! place, and finalizes the predictive distribution at the image's size.
 
-mod predictor;
+pub(crate) mod predictor;
 mod profile;
 
-pub use predictor::{MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions};
+pub use predictor::{
+    GpuImage, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions, IMAGE_SIZES_CACHED,
+};
 pub use profile::{KernelTime, Timing};

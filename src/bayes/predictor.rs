@@ -7,7 +7,8 @@ use crate::graph::{MemberNet, Plan, Workspace};
 use crate::RgbImage;
 use crate::kernels::finalize::Finalize;
 use crate::kernels::head::HeadSpec;
-use crate::kernels::preprocess::{pack_rgb, Normalization, Preprocess};
+use crate::kernels::elements;
+use crate::kernels::preprocess::{pack_rgb, Normalization, Preprocess, Source};
 use crate::kernels::{PassInfo, PASS_INFO_BYTES};
 use crate::model::{DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
 use crate::{Error, Result};
@@ -155,15 +156,70 @@ impl MemoryReport {
     }
 }
 
+/// Image sizes whose buffers a predictor keeps, the least recently used dropped first: two
+/// or three cameras of different sizes do not rebuild them on every switch.
+pub const IMAGE_SIZES_CACHED: usize = 4;
+
+/// An input image that is already on the predictor's device: a camera frame or a render
+/// target handed over without a host round trip.
+#[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
+pub enum GpuImage<'a> {
+    /// A 2-D `Rgba8Unorm` texture with `TEXTURE_BINDING` usage; alpha is ignored. Its values
+    /// are read back as the bytes they encode, so it predicts the same bits as the same
+    /// pixels given as an [`RgbImage`].
+    Texture(&'a wgpu::Texture),
+    /// A storage buffer holding `width x height` interleaved 8-bit RGB pixels, rows top to
+    /// bottom, packed 4 bytes per little-endian u32 (the bytes of an [`RgbImage`]'s data,
+    /// zero-padded to a multiple of 4).
+    Rgb8 {
+        buffer: &'a wgpu::Buffer,
+        width: u32,
+        height: u32,
+    },
+}
+
+impl GpuImage<'_> {
+    /// Width and height in pixels.
+    pub fn size(&self) -> (u32, u32) {
+        match self {
+            GpuImage::Texture(t) => (t.width(), t.height()),
+            GpuImage::Rgb8 { width, height, .. } => (*width, *height),
+        }
+    }
+}
+
+/// What a prediction starts from.
+#[derive(Clone, Copy)]
+pub(crate) enum Input<'a> {
+    Host(&'a RgbImage),
+    Gpu(GpuImage<'a>),
+}
+
+impl Input<'_> {
+    fn size(&self) -> (u32, u32) {
+        match self {
+            Input::Host(image) => (image.width, image.height),
+            Input::Gpu(g) => g.size(),
+        }
+    }
+}
+
+/// The buffers of one image size: the output planes and their readback, the finalize step,
+/// and (made at the first host image of this size) the upload buffer with its preprocessing.
 pub(crate) struct ImageIo {
     width: u32,
     height: u32,
-    pub(crate) rgb: StorageBuffer,
+    pub(crate) host: Option<HostUpload>,
     out: StorageBuffer,
     readback: wgpu::Buffer,
-    pub(crate) preprocess: Preprocess,
     pub(crate) finalize: Finalize,
-    bytes: u64,
+    out_bytes: u64,
+}
+
+pub(crate) struct HostUpload {
+    rgb: StorageBuffer,
+    pub(crate) preprocess: Preprocess,
 }
 
 /// MC dropout over one model, or a deep ensemble over several, on one device.
@@ -175,7 +231,8 @@ pub struct Predictor {
     widths: Widths,
     dropout: DropoutSettings,
     table: wgpu::Buffer,
-    pub(crate) io: Option<ImageIo>,
+    /// Most recently used last; at most [`IMAGE_SIZES_CACHED`].
+    pub(crate) io: Vec<ImageIo>,
 }
 
 impl Predictor {
@@ -265,7 +322,7 @@ impl Predictor {
             widths: first.widths,
             dropout,
             table,
-            io: None,
+            io: Vec::new(),
         })
     }
 
@@ -300,12 +357,15 @@ impl Predictor {
 
     /// GPU memory held now, by class.
     pub fn memory(&self) -> MemoryReport {
-        let (io_bytes, io_uniforms) = self.io.as_ref().map_or((0, 0), |io| {
-            (
-                io.bytes,
-                io.preprocess.uniform_bytes() + io.finalize.uniform_bytes(),
-            )
-        });
+        let (mut io_bytes, mut io_uniforms) = (0, 0);
+        for io in &self.io {
+            io_bytes += io.out_bytes * 2;
+            io_uniforms += io.finalize.uniform_bytes();
+            if let Some(host) = &io.host {
+                io_bytes += host.rgb.len as u64 * 4;
+                io_uniforms += host.preprocess.uniform_bytes();
+            }
+        }
         let member_uniforms: u64 = self.members.iter().map(|m| m.uniform_bytes).sum();
         MemoryReport {
             weights: self.members.iter().map(|m| m.weight_bytes).sum(),
@@ -316,20 +376,21 @@ impl Predictor {
         }
     }
 
-    pub(crate) fn prepare_io(&mut self, image: &RgbImage) -> Result<()> {
-        let (w, h) = (image.width, image.height);
-        if let Some(io) = &self.io {
-            if (io.width, io.height) == (w, h) {
-                return Ok(());
-            }
+    /// Makes the buffers of a `w` x `h` image the most recent entry of the cache (building
+    /// them, and dropping the least recently used size, where needed).
+    fn select_io(&mut self, w: u32, h: u32) -> Result<()> {
+        if let Some(i) = self.io.iter().position(|io| (io.width, io.height) == (w, h)) {
+            let io = self.io.remove(i);
+            self.io.push(io);
+            return Ok(());
         }
-        self.io = None;
+        if self.io.len() >= IMAGE_SIZES_CACHED {
+            self.io.remove(0);
+        }
         let ctx = &self.ctx;
-        let n_out = 4 * w as usize * h as usize;
+        let n_out = elements(&[4, w, h]);
         let out_bytes = n_out as u64 * 4;
         ctx.check_binding_size(&format!("output planes of a {w}x{h} image"), out_bytes)?;
-        let words = (w as usize * h as usize * 3).div_ceil(4);
-        let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
         let out = ctx.storage_zeroed("prediction planes", n_out)?;
         let readback = ctx.scoped("creating `prediction readback`", || {
             Ok(ctx.device.create_buffer(&wgpu::BufferDescriptor {
@@ -339,64 +400,128 @@ impl Predictor {
                 mapped_at_creation: false,
             }))
         })?;
-        let norm = Normalization {
-            mean: self.meta.mean,
-            std: self.meta.std,
-        };
         let (mh, mw) = (self.meta.height, self.meta.width);
-        let preprocess = Preprocess::new(ctx, &rgb, h, w, &self.ws.input(), mh, mw, norm)?;
         let finalize = Finalize::new(ctx, &self.ws.acc, mh, mw, &out, h, w, 1)?;
-        let bytes = rgb.len as u64 * 4 + 2 * out_bytes;
-        self.io = Some(ImageIo {
+        self.io.push(ImageIo {
             width: w,
             height: h,
-            rgb,
+            host: None,
             out,
             readback,
-            preprocess,
             finalize,
-            bytes,
+            out_bytes,
         });
         Ok(())
     }
 
-    /// Sizes the image buffers for `image`, uploads it, and sets the number of samples the
-    /// finalize step divides by.
-    pub(crate) fn upload(&mut self, image: &RgbImage, samples: u32) -> Result<()> {
-        self.prepare_io(image)?;
+    fn normalization(&self) -> Normalization {
+        Normalization {
+            mean: self.meta.mean,
+            std: self.meta.std,
+        }
+    }
+
+    /// The buffers of the image being predicted (the most recent entry).
+    pub(crate) fn current_io(&self) -> Result<&ImageIo> {
+        self.io
+            .last()
+            .ok_or_else(|| Error::internal("predictor", "no image buffers"))
+    }
+
+    /// Sizes the image buffers for `input`, uploads a host image, and sets the number of
+    /// samples the finalize step divides by. Returns the preprocessing step of a GPU input,
+    /// bound to it for this prediction (a host image's step is cached with its buffers).
+    pub(crate) fn prepare(&mut self, input: Input<'_>, samples: u32) -> Result<Option<Preprocess>> {
+        let (w, h) = input.size();
+        if w == 0 || h == 0 {
+            return Err(Error::invalid("image", format!("expected a non-empty image, got {w}x{h}")));
+        }
+        self.select_io(w, h)?;
+        let norm = self.normalization();
+        let (mh, mw) = (self.meta.height, self.meta.width);
+        let ctx = self.ctx.clone();
+        let dst = self.ws.input();
         let io = self
             .io
-            .as_ref()
+            .last_mut()
             .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
-        io.preprocess
-            .set_source_size(&self.ctx, &io.rgb, image.height, image.width)?;
-        self.ctx.queue.write_buffer(
-            &io.rgb.buffer,
-            0,
-            bytemuck::cast_slice(&pack_rgb(&image.data)),
-        );
-        io.finalize.set_passes(&self.ctx, samples);
-        Ok(())
+        io.finalize.set_passes(&ctx, samples);
+        match input {
+            Input::Host(image) => {
+                if io.host.is_none() {
+                    let words = (w as usize * h as usize * 3).div_ceil(4);
+                    let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
+                    let preprocess = Preprocess::new(&ctx, &rgb, h, w, &dst, mh, mw, norm)?;
+                    io.host = Some(HostUpload { rgb, preprocess });
+                }
+                let host = io
+                    .host
+                    .as_ref()
+                    .ok_or_else(|| Error::internal("predictor", "no upload buffer"))?;
+                host.preprocess.set_source_size(&ctx, &host.rgb, h, w)?;
+                ctx.queue.write_buffer(
+                    &host.rgb.buffer,
+                    0,
+                    bytemuck::cast_slice(&pack_rgb(&image.data)),
+                );
+                Ok(None)
+            }
+            Input::Gpu(GpuImage::Texture(texture)) => {
+                check_texture(texture)?;
+                let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+                let src = Source::Texture(&view);
+                Preprocess::with_source(&ctx, src, h, w, &dst, mh, mw, norm).map(Some)
+            }
+            Input::Gpu(GpuImage::Rgb8 { buffer, .. }) => {
+                let words = (w as u64 * h as u64 * 3).div_ceil(4);
+                ctx.check_binding_size(&format!("rgb buffer of a {w}x{h} image"), words * 4)?;
+                if !buffer.usage().contains(wgpu::BufferUsages::STORAGE) {
+                    return Err(Error::invalid(
+                        "rgb buffer",
+                        "expected a buffer with STORAGE usage",
+                    ));
+                }
+                if buffer.size() < words * 4 {
+                    return Err(Error::shape(
+                        format!("rgb buffer of a {w}x{h} image"),
+                        format!("at least {} bytes", words * 4),
+                        format!("{} bytes", buffer.size()),
+                    ));
+                }
+                let src = Source::Words(buffer);
+                Preprocess::with_source(&ctx, src, h, w, &dst, mh, mw, norm).map(Some)
+            }
+        }
     }
 
     /// Runs a prediction and leaves it on the GPU: the returned buffer holds 4 planes of
     /// `height x width` f32 (depth, epistemic, aleatoric, total), valid for work submitted
     /// after this call on the same queue, until the next call.
     pub fn run(&mut self, image: &RgbImage, opts: RunOptions) -> Result<&StorageBuffer> {
-        self.submit(image, opts, false)?;
-        self.io
-            .as_ref()
-            .map(|io| &io.out)
-            .ok_or_else(|| Error::internal("predictor", "no output"))
+        self.submit(Input::Host(image), opts, false)?;
+        Ok(&self.current_io()?.out)
+    }
+
+    /// [`Predictor::run`] from an image already on the device: nothing crosses to the host.
+    pub fn run_gpu(&mut self, image: GpuImage<'_>, opts: RunOptions) -> Result<&StorageBuffer> {
+        self.submit(Input::Gpu(image), opts, false)?;
+        Ok(&self.current_io()?.out)
     }
 
     /// Runs a prediction and reads it back.
     pub fn predict(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
-        let samples = self.submit(image, opts, true)?;
-        let io = self
-            .io
-            .as_ref()
-            .ok_or_else(|| Error::internal("predictor", "no output"))?;
+        let samples = self.submit(Input::Host(image), opts, true)?;
+        self.read_prediction(samples)
+    }
+
+    /// [`Predictor::predict`] from an image already on the device.
+    pub fn predict_gpu(&mut self, image: GpuImage<'_>, opts: RunOptions) -> Result<Prediction> {
+        let samples = self.submit(Input::Gpu(image), opts, true)?;
+        self.read_prediction(samples)
+    }
+
+    fn read_prediction(&self, samples: u32) -> Result<Prediction> {
+        let io = self.current_io()?;
         let planes: Vec<f32> =
             bytemuck::pod_collect_to_vec(&self.ctx.map_read(&io.readback, "prediction readback")?);
         let n = io.width as usize * io.height as usize;
@@ -412,7 +537,7 @@ impl Predictor {
     }
 
     /// Records and submits every pass; returns the number of samples.
-    fn submit(&mut self, image: &RgbImage, opts: RunOptions, readback: bool) -> Result<u32> {
+    fn submit(&mut self, input: Input<'_>, opts: RunOptions, readback: bool) -> Result<u32> {
         if opts.passes == 0 {
             return Err(Error::invalid("passes", "expected at least 1, got 0"));
         }
@@ -427,12 +552,14 @@ impl Predictor {
                     format!("{} passes x {members} members is too many", opts.passes),
                 )
             })?;
-        self.upload(image, samples)?;
+        let gpu_preprocess = self.prepare(input, samples)?;
         let ctx = self.ctx.clone();
-        let io = self
-            .io
-            .as_ref()
-            .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
+        let io = self.current_io()?;
+        let preprocess = match (&gpu_preprocess, &io.host) {
+            (Some(p), _) => p,
+            (None, Some(host)) => &host.preprocess,
+            (None, None) => return Err(Error::internal("predictor", "no preprocessing step")),
+        };
 
         let n_ops = self.ws.plan.ops.len();
         let repeat_from = self.ws.plan.repeat_from;
@@ -469,7 +596,7 @@ impl Predictor {
                         timestamp_writes: None,
                     });
                     if s == 0 {
-                        io.preprocess.encode(&mut pass);
+                        preprocess.encode(&mut pass);
                         self.members[0].encode(&mut pass, 0..repeat_from);
                     }
                     self.members[member].encode(&mut pass, repeat_from..n_ops);
@@ -498,4 +625,22 @@ impl Predictor {
         }
         Ok(samples)
     }
+}
+
+/// Refuses a texture the preprocessing cannot read.
+fn check_texture(texture: &wgpu::Texture) -> Result<()> {
+    let bad = |reason: String| Err(Error::invalid("input texture", reason));
+    if texture.format() != wgpu::TextureFormat::Rgba8Unorm {
+        return bad(format!("expected format Rgba8Unorm, got {:?}", texture.format()));
+    }
+    if !texture.usage().contains(wgpu::TextureUsages::TEXTURE_BINDING) {
+        return bad(format!("expected TEXTURE_BINDING usage, got {:?}", texture.usage()));
+    }
+    if texture.dimension() != wgpu::TextureDimension::D2
+        || texture.depth_or_array_layers() != 1
+        || texture.sample_count() != 1
+    {
+        return bad("expected one 2-D layer, not multisampled".into());
+    }
+    Ok(())
 }

@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use crate::bayes::predictor::Input;
 use crate::bayes::{Predictor, RunOptions};
 use crate::graph::OpKind;
 use crate::RgbImage;
@@ -70,12 +71,14 @@ impl Predictor {
                 "the device has no TIMESTAMP_QUERY feature",
             ));
         }
-        self.upload(image, 1)?;
+        self.prepare(Input::Host(image), 1)?;
         let ctx = self.ctx.clone();
-        let io = self
-            .io
+        let io = self.current_io()?;
+        let preprocess = io
+            .host
             .as_ref()
-            .ok_or_else(|| Error::internal("predictor", "no image buffers"))?;
+            .map(|host| &host.preprocess)
+            .ok_or_else(|| Error::internal("predictor", "no upload buffer"))?;
         ctx.queue.write_buffer(
             &self.ws.pass_info,
             0,
@@ -120,7 +123,7 @@ impl Predictor {
                 });
                 let k = k as usize;
                 if k == 0 {
-                    io.preprocess.encode(&mut pass);
+                    preprocess.encode(&mut pass);
                 } else if k == labels.len() - 1 {
                     io.finalize.encode(&mut pass);
                 } else {

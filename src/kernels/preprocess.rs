@@ -25,16 +25,31 @@ pub struct Normalization {
     pub std: [f32; 3],
 }
 
-/// The composed WGSL.
+/// The composed WGSL, reading packed RGB words.
 pub fn source() -> Result<String> {
+    variant_source(false)
+}
+
+/// The composed WGSL, reading packed RGB words or (`texture`) an rgba8unorm texture.
+pub fn variant_source(texture: bool) -> Result<String> {
     fill(
         "preprocess.wgsl",
         include_str!("../../shaders/preprocess.wgsl"),
         &[
             ("bilinear", BILINEAR_WGSL.to_string()),
             ("grid", grid_wgsl()?),
+            ("texture", u32::from(texture).to_string()),
         ],
     )
+}
+
+/// Where the preprocessing reads its image.
+#[derive(Clone, Copy, Debug)]
+pub enum Source<'a> {
+    /// Packed RGB words (see [`pack_rgb`]) in a storage buffer.
+    Words(&'a wgpu::Buffer),
+    /// A view of a 2-D `Rgba8Unorm` texture with `TEXTURE_BINDING` usage.
+    Texture(&'a wgpu::TextureView),
 }
 
 /// Packs interleaved RGB bytes into the kernel's u32 words (little-endian, zero-padded).
@@ -73,9 +88,30 @@ impl Preprocess {
         w_out: u32,
         norm: Normalization,
     ) -> Result<Self> {
-        check_len("preprocess output", dst.len, elements(&[3, h_out, w_out]))?;
         check_source(rgb, h_src, w_src)?;
-        let pipeline = ctx.pipeline("preprocess", &source()?)?;
+        let src = Source::Words(&rgb.buffer);
+        Self::with_source(ctx, src, h_src, w_src, dst, h_out, w_out, norm)
+    }
+
+    /// The same step reading `src`, which the caller has checked holds an `h_src` x `w_src`
+    /// image.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_source(
+        ctx: &GpuContext,
+        src: Source<'_>,
+        h_src: u32,
+        w_src: u32,
+        dst: &StorageBuffer,
+        h_out: u32,
+        w_out: u32,
+        norm: Normalization,
+    ) -> Result<Self> {
+        check_len("preprocess output", dst.len, elements(&[3, h_out, w_out]))?;
+        let (texture, binding) = match src {
+            Source::Words(buffer) => (false, buffer.as_entire_binding()),
+            Source::Texture(view) => (true, wgpu::BindingResource::TextureView(view)),
+        };
+        let pipeline = ctx.pipeline("preprocess", &variant_source(texture)?)?;
         let params = ctx.uniform(
             "preprocess params",
             &Self::params(h_src, w_src, h_out, w_out, norm),
@@ -83,11 +119,7 @@ impl Preprocess {
         let bind_group = ctx.bind_group(
             "preprocess",
             &pipeline,
-            &[
-                params.as_entire_binding(),
-                rgb.buffer.as_entire_binding(),
-                dst.buffer.as_entire_binding(),
-            ],
+            &[params.as_entire_binding(), binding, dst.buffer.as_entire_binding()],
         )?;
         Ok(Self {
             pipeline,

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use bayesdepth::kernels::welford_update::Accumulators;
 use bayesdepth::RgbImage;
-use bayesdepth::{GpuContext, Model, Prediction, Predictor, PredictorConfig, RunOptions};
+use bayesdepth::{GpuContext, GpuImage, Model, Prediction, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
 use crate::common::{assert_close, gpu};
@@ -280,4 +280,139 @@ fn images_of_any_size_come_back_at_their_size() {
             assert!(pred.epistemic[i] >= 0.0 && pred.aleatoric[i] > 0.0);
         }
     }
+}
+
+/// An rgba8 texture with the image's pixels (alpha 255).
+fn texture_of(ctx: &GpuContext, image: &RgbImage, format: wgpu::TextureFormat) -> wgpu::Texture {
+    let size = wgpu::Extent3d {
+        width: image.width,
+        height: image.height,
+        depth_or_array_layers: 1,
+    };
+    let texture = ctx.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("camera frame"),
+        size,
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    let rgba: Vec<u8> = image
+        .data
+        .chunks(3)
+        .flat_map(|p| [p[0], p[1], p[2], 255])
+        .collect();
+    ctx.queue().write_texture(
+        texture.as_image_copy(),
+        &rgba,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(4 * image.width),
+            rows_per_image: Some(image.height),
+        },
+        size,
+    );
+    texture
+}
+
+/// A frame already on the device, as a texture or as a buffer of packed RGB, predicts the
+/// bits of the same pixels uploaded from the host, at the model's size and at another.
+#[test]
+fn gpu_inputs_predict_the_bits_of_the_host_image() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let opts = RunOptions::new(3).with_seed(9);
+    let odd: Vec<u8> = (0..37 * 23 * 3).map(|i| (i * 13 % 256) as u8).collect();
+    for image in [image(), RgbImage::new(37, 23, odd).unwrap()] {
+        let host = p.predict(&image, opts).unwrap();
+        let texture = texture_of(&ctx, &image, wgpu::TextureFormat::Rgba8Unorm);
+        let from_texture = p.predict_gpu(GpuImage::Texture(&texture), opts).unwrap();
+        assert_eq!(
+            from_texture, host,
+            "texture input at {}x{}",
+            image.width, image.height
+        );
+        let words = bayesdepth::kernels::preprocess::pack_rgb(&image.data);
+        let buffer = ctx.storage_from("frame", &words).unwrap();
+        let from_buffer = p
+            .predict_gpu(
+                GpuImage::Rgb8 {
+                    buffer: buffer.buffer(),
+                    width: image.width,
+                    height: image.height,
+                },
+                opts,
+            )
+            .unwrap();
+        assert_eq!(
+            from_buffer, host,
+            "buffer input at {}x{}",
+            image.width, image.height
+        );
+    }
+    // What the preprocessing cannot read is refused by name.
+    let srgb = texture_of(&ctx, &image(), wgpu::TextureFormat::Rgba8UnormSrgb);
+    let err = p.predict_gpu(GpuImage::Texture(&srgb), opts).unwrap_err();
+    assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput, "{err}");
+    assert!(err.to_string().contains("Rgba8Unorm"), "{err}");
+    let short = ctx.storage_zeroed("short", 4).unwrap();
+    let err = p
+        .predict_gpu(
+            GpuImage::Rgb8 {
+                buffer: short.buffer(),
+                width: 96,
+                height: 64,
+            },
+            opts,
+        )
+        .unwrap_err();
+    assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput, "{err}");
+}
+
+/// Two cameras of different sizes: after one frame of each, alternating between them
+/// allocates nothing (their buffers are cached), and the cache keeps the most recent
+/// IMAGE_SIZES_CACHED sizes.
+#[test]
+fn alternating_image_sizes_reuse_their_buffers() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let opts = RunOptions::new(1);
+    let frame = |w: u32, h: u32| {
+        RgbImage::new(w, h, (0..w * h * 3).map(|i| (i % 251) as u8).collect()).unwrap()
+    };
+    let (a, b) = (frame(96, 64), frame(160, 120));
+    let first_a = p.predict(&a, opts).unwrap();
+    p.predict(&b, opts).unwrap();
+    let staging_two = p.memory().staging;
+    let allocated = || {
+        ctx.device()
+            .generate_allocator_report()
+            .map(|r| r.total_allocated_bytes)
+    };
+    let before = allocated();
+    assert!(
+        before.is_some(),
+        "wgpu gives no allocator report on this device"
+    );
+    for _ in 0..2 {
+        assert_eq!(p.predict(&a, opts).unwrap(), first_a);
+        p.predict(&b, opts).unwrap();
+    }
+    assert_eq!(allocated(), before, "alternating sizes allocated");
+    assert_eq!(p.memory().staging, staging_two);
+    // More sizes than the cache holds: the oldest go, the report follows.
+    for w in [64u32, 128, 192, 224] {
+        p.predict(&frame(w, 48), opts).unwrap();
+    }
+    let bytes = |w: u64, h: u64| (w * h * 3).div_ceil(4) * 4 + 2 * 16 * w * h;
+    let table = 256 * 16;
+    let want: u64 = [64u64, 128, 192, 224]
+        .iter()
+        .map(|&w| bytes(w, 48))
+        .sum::<u64>()
+        + table;
+    assert_eq!(bayesdepth::IMAGE_SIZES_CACHED, 4);
+    assert_eq!(p.memory().staging, want);
 }

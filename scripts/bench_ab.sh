@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# A/B in one sitting: builds revision BASE (default: the first parent of HEAD) in a worktree
+# under target/ab/, then runs `bayesdepth bench` alternately with the base binary and the
+# working tree's, ROUNDS times (default 2), on the full-width synthetic network at 192x256
+# (M = 1 and 8) and on the demo model at 96x128 (M = 1 and 16). Prints the median lines of
+# each run, labelled. Run it on an otherwise idle machine.
+#   bash scripts/bench_ab.sh [BASE] [ROUNDS]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+base="${1:-HEAD~1}"
+rounds="${2:-2}"
+rev="$(git rev-parse --short "$base")"
+tree="target/ab/tree-$rev"
+if [ ! -d "$tree" ]; then
+  git worktree add --detach -q "$tree" "$rev"
+fi
+(cd "$tree" && CARGO_TARGET_DIR="$PWD/../target-$rev" cargo build --release --quiet)
+cargo build --release --quiet
+old="target/ab/target-$rev/release/bayesdepth"
+new="target/release/bayesdepth"
+for r in $(seq "$rounds"); do
+  for side in base new; do
+    if [ "$side" = base ]; then bd="$old"; label="$rev"; else bd="$new"; label="work tree"; fi
+    "$bd" bench --synthetic paper --size 192x256 --passes 1,8 --runs 5 2>/dev/null \
+      | grep -E '^(M=|gpu memory)' | sed "s/^/round $r, $label, paper 192x256: /"
+    "$bd" bench --passes 1,16 --runs 5 2>/dev/null \
+      | grep -E '^(M=|gpu memory)' | sed "s/^/round $r, $label, demo 96x128: /"
+  done
+done
