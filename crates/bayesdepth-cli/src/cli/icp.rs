@@ -7,10 +7,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use bayesdepth::{Prediction, Predictor, RunOptions};
 use bayesdepth_eval::icp::{
-    estimate_normals, from_rt, icp, lowest_variance, mul, pose_error, rigid_inverse, IcpParams,
-    Mat4, Method, IDENTITY,
+    estimate_normals, icp, lowest_variance, pose_error, DAffine3, IcpParams, Method,
 };
-use bayesdepth_eval::io::dataset::{Dataset, Pose};
+use bayesdepth_eval::io::dataset::Dataset;
 use bayesdepth_eval::io::ply::Intrinsics;
 
 use super::common::{self, ModelArgs};
@@ -79,10 +78,6 @@ struct Row {
     rmse_t_m: Option<f64>,
     rmse_r_deg: Option<f64>,
     results: Vec<PairResult>,
-}
-
-fn to_mat(p: &Pose) -> Mat4 {
-    from_rt(p.rotation, p.translation)
 }
 
 /// Valid points of one frame and their predicted total variance.
@@ -177,7 +172,7 @@ pub fn run(args: Args) -> Result<()> {
         .collect();
     for &(i, j) in &data.pairs {
         // Align view j (source) to view i (target): the estimate is the pose of j in i.
-        let truth = mul(&rigid_inverse(&to_mat(&poses[i])), &to_mat(&poses[j]));
+        let truth = poses[i].inverse() * poses[j];
         let (tp, tv) = &clouds[&i];
         let (sp, sv) = &clouds[&j];
         for row in rows.iter_mut() {
@@ -199,7 +194,13 @@ pub fn run(args: Args) -> Result<()> {
             } else {
                 let normals =
                     (method == Method::PointToPlane).then(|| estimate_normals(&target, 30));
-                let res = icp(&source, &target, normals.as_deref(), IDENTITY, &params)?;
+                let res = icp(
+                    &source,
+                    &target,
+                    normals.as_deref(),
+                    DAffine3::IDENTITY,
+                    &params,
+                )?;
                 r.fitness = Some(res.fitness);
                 r.iterations = Some(res.iterations);
                 let (et, er) = pose_error(&truth, &res.transformation);

@@ -15,8 +15,9 @@
 
 mod linalg;
 
-pub use linalg::{from_rt, mul, rigid_inverse, Mat4, IDENTITY};
+pub use glam::DAffine3;
 
+use glam::DVec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
 /// Which error ICP minimizes.
@@ -52,8 +53,9 @@ impl Default for IcpParams {
 /// The outcome of one registration.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct IcpResult {
-    /// Maps source points onto the target (row-major 4x4).
-    pub transformation: Mat4,
+    /// Maps source points onto the target (serialized as the row-major 4x4 matrix).
+    #[serde(serialize_with = "row_major")]
+    pub transformation: DAffine3,
     /// Share of source points with a correspondence.
     pub fitness: f64,
     /// RMSE of the correspondence distances.
@@ -130,13 +132,19 @@ fn correspond(
     }
 }
 
+/// A rigid transform as its row-major 4x4 matrix, the form Open3D prints.
+fn row_major<S: serde::Serializer>(t: &DAffine3, s: S) -> Result<S::Ok, S::Error> {
+    let rows = glam::DMat4::from(*t).transpose().to_cols_array_2d();
+    serde::Serialize::serialize(&rows, s)
+}
+
 /// Registers `source` onto `target` starting from `init`. Point-to-plane needs
 /// `target_normals`.
 pub fn icp(
     source: &[[f64; 3]],
     target: &[[f64; 3]],
     target_normals: Option<&[[f64; 3]]>,
-    init: Mat4,
+    init: DAffine3,
     params: &IcpParams,
 ) -> crate::Result<IcpResult> {
     if params.method == Method::PointToPlane
@@ -166,7 +174,7 @@ pub fn icp(
                 &result.pairs,
             ),
         };
-        transformation = linalg::mul(&update, &transformation);
+        transformation = update * transformation;
         for p in moved.iter_mut() {
             *p = linalg::apply(&update, p);
         }
@@ -191,14 +199,15 @@ pub fn icp(
 
 /// Translation error [m] and rotation error [deg] of `estimate` against `truth`:
 /// E = truth^-1 estimate, e_t = |t_E|, e_r = angle of R_E.
-pub fn pose_error(truth: &Mat4, estimate: &Mat4) -> (f64, f64) {
-    let e = linalg::mul(&linalg::rigid_inverse(truth), estimate);
-    let t = (e[0][3] * e[0][3] + e[1][3] * e[1][3] + e[2][3] * e[2][3]).sqrt();
+pub fn pose_error(truth: &DAffine3, estimate: &DAffine3) -> (f64, f64) {
+    let e = truth.inverse() * *estimate;
+    let (c0, c1, c2) = (e.matrix3.x_axis, e.matrix3.y_axis, e.matrix3.z_axis);
     // atan2 of sin and cos of the angle: accurate near 0 and 180 degrees, where acos is not.
-    let cos = (e[0][0] + e[1][1] + e[2][2] - 1.0) / 2.0;
-    let axis = [e[2][1] - e[1][2], e[0][2] - e[2][0], e[1][0] - e[0][1]];
-    let sin = 0.5 * (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
-    (t, sin.atan2(cos).to_degrees())
+    // The columns c_j hold R_E[i][j] = c_j[i].
+    let cos = (c0.x + c1.y + c2.z - 1.0) / 2.0;
+    let axis = DVec3::new(c1.z - c2.y, c2.x - c0.z, c0.y - c1.x);
+    let sin = 0.5 * axis.length();
+    (e.translation.length(), sin.atan2(cos).to_degrees())
 }
 
 /// Keeps the fraction `q` (0 < q <= 1) of points with the lowest variance: the

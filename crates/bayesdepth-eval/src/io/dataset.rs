@@ -7,39 +7,13 @@ use crate::io::ply::Intrinsics;
 use crate::{Error, Result};
 use bayesdepth::RgbImage;
 
-/// A camera-to-world pose: rotation (row-major 3x3) and translation, f64.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pose {
-    pub rotation: [[f64; 3]; 3],
-    pub translation: [f64; 3],
-}
+/// A camera-to-world pose (rotation and translation, f64).
+pub type Pose = glam::DAffine3;
 
-impl Pose {
-    /// From a translation and a unit quaternion (qx, qy, qz, qw).
-    pub fn from_quaternion(t: [f64; 3], q: [f64; 4]) -> Self {
-        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        let (x, y, z, w) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
-        Self {
-            rotation: [
-                [
-                    1.0 - 2.0 * (y * y + z * z),
-                    2.0 * (x * y - z * w),
-                    2.0 * (x * z + y * w),
-                ],
-                [
-                    2.0 * (x * y + z * w),
-                    1.0 - 2.0 * (x * x + z * z),
-                    2.0 * (y * z - x * w),
-                ],
-                [
-                    2.0 * (x * z - y * w),
-                    2.0 * (y * z + x * w),
-                    1.0 - 2.0 * (x * x + y * y),
-                ],
-            ],
-            translation: t,
-        }
-    }
+/// The pose of a translation and a quaternion (qx, qy, qz, qw), normalized.
+pub fn pose_from_quaternion(t: [f64; 3], q: [f64; 4]) -> Pose {
+    let rotation = glam::DQuat::from_array(q).normalize();
+    Pose::from_rotation_translation(rotation, glam::DVec3::from_array(t))
 }
 
 /// An opened dataset folder.
@@ -176,7 +150,7 @@ fn read_poses(path: &Path, n: usize) -> Result<Vec<Pose>> {
                 ),
             ));
         }
-        poses[i] = Some(Pose::from_quaternion(
+        poses[i] = Some(pose_from_quaternion(
             [v[1], v[2], v[3]],
             [v[4], v[5], v[6], v[7]],
         ));

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use bayesdepth_eval::icp::{
-    estimate_normals, icp, lowest_variance, pose_error, IcpParams, Mat4, Method, IDENTITY,
+    estimate_normals, icp, lowest_variance, pose_error, DAffine3, IcpParams, Method,
 };
 use bayesdepth_eval::io::npy;
 
@@ -25,25 +25,31 @@ fn cloud(path: &str) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn matrix(v: &serde_json::Value) -> Mat4 {
-    let mut m = IDENTITY;
+/// Row-major 4x4 rows (as Open3D writes them) as a rigid transform.
+fn from_rows(rows: [[f64; 4]; 4]) -> DAffine3 {
+    DAffine3::from_mat4(glam::DMat4::from_cols_array_2d(&rows).transpose())
+}
+
+fn matrix(v: &serde_json::Value) -> DAffine3 {
+    let mut m = [[0.0; 4]; 4];
     for (i, row) in v.as_array().unwrap().iter().enumerate() {
         for (j, x) in row.as_array().unwrap().iter().enumerate() {
             m[i][j] = x.as_f64().unwrap();
         }
     }
-    m
+    from_rows(m)
 }
 
-fn max_diff(a: &Mat4, b: &Mat4) -> f64 {
-    (0..4)
-        .flat_map(|i| (0..4).map(move |j| (i, j)))
-        .map(|(i, j)| (a[i][j] - b[i][j]).abs())
+fn max_diff(a: &DAffine3, b: &DAffine3) -> f64 {
+    let (a, b) = (a.to_cols_array(), b.to_cols_array());
+    a.iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max)
 }
 
-fn transform(t: &Mat4, p: &[f64; 3]) -> [f64; 3] {
-    [0, 1, 2].map(|i| t[i][0] * p[0] + t[i][1] * p[1] + t[i][2] * p[2] + t[i][3])
+fn transform(t: &DAffine3, p: &[f64; 3]) -> [f64; 3] {
+    t.transform_point3(glam::DVec3::from_array(*p)).to_array()
 }
 
 /// Points on a floor, two walls and a slanted panel: a cloud that constrains all 6 DoF.
@@ -64,10 +70,10 @@ fn room(rng: &mut Rng, n: usize) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn small_motion() -> Mat4 {
+fn small_motion() -> DAffine3 {
     let (a, b, c) = (0.01f64, -0.02f64, 0.015f64);
     let (ca, sa, cb, sb, cc, sc) = (a.cos(), a.sin(), b.cos(), b.sin(), c.cos(), c.sin());
-    [
+    from_rows([
         [
             cc * cb,
             cc * sb * sa - sc * ca,
@@ -82,7 +88,7 @@ fn small_motion() -> Mat4 {
         ],
         [-sb, cb * sa, cb * ca, 0.025],
         [0.0, 0.0, 0.0, 1.0],
-    ]
+    ])
 }
 
 #[test]
@@ -98,7 +104,14 @@ fn a_known_rigid_transform_is_recovered_exactly_without_noise() {
             max_correspondence_distance: 0.3,
             ..Default::default()
         };
-        let r = icp(&source, &target, Some(&normals), IDENTITY, &params).unwrap();
+        let r = icp(
+            &source,
+            &target,
+            Some(&normals),
+            DAffine3::IDENTITY,
+            &params,
+        )
+        .unwrap();
         let err = max_diff(&r.transformation, &motion);
         assert!(
             r.converged,
@@ -132,7 +145,14 @@ fn results_match_open3d_on_the_fixture() {
             max_correspondence_distance: max_dist,
             ..Default::default()
         };
-        let r = icp(&source, &target, Some(&normals), IDENTITY, &params).unwrap();
+        let r = icp(
+            &source,
+            &target,
+            Some(&normals),
+            DAffine3::IDENTITY,
+            &params,
+        )
+        .unwrap();
         let want = matrix(&expected[name]["transformation"]);
         let err = max_diff(&r.transformation, &want);
         eprintln!(
@@ -172,12 +192,12 @@ fn lowest_variance_keeps_the_requested_fraction() {
 #[test]
 fn errors_instead_of_panics() {
     let pts = vec![[0.0, 0.0, 1.0]; 5];
-    assert!(icp(&pts, &[], None, IDENTITY, &IcpParams::default()).is_err());
+    assert!(icp(&pts, &[], None, DAffine3::IDENTITY, &IcpParams::default()).is_err());
     assert!(
-        icp(&pts, &pts, None, IDENTITY, &IcpParams::default()).is_err(),
+        icp(&pts, &pts, None, DAffine3::IDENTITY, &IcpParams::default()).is_err(),
         "point-to-plane without normals"
     );
-    let (t, r) = pose_error(&IDENTITY, &IDENTITY);
+    let (t, r) = pose_error(&DAffine3::IDENTITY, &DAffine3::IDENTITY);
     assert_eq!((t, r), (0.0, 0.0));
     let _ = npy::encode_f32(&[1], &[0.0]);
 }
