@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # A/B in one sitting: builds revision BASE (default: the first parent of HEAD) in a worktree
-# under target/ab/, then runs `bayesdepth bench` alternately with the base binary and the
+# under $TMPDIR (sharing target/ for the registry crates), keeps its binary in target/ab/, then
+# runs `bayesdepth bench` alternately with the base binary and the
 # working tree's, ROUNDS times (default 2), on the full-width synthetic network at 192x256
 # (M = 1 and 8) and on the demo model at 96x128 (M = 1 and 16). Prints the median lines of
 # each run, labelled. Run it on an otherwise idle machine.
@@ -10,13 +11,16 @@ cd "$(dirname "$0")/.."
 base="${1:-HEAD~1}"
 rounds="${2:-2}"
 rev="$(git rev-parse --short "$base")"
-tree="target/ab/tree-$rev"
+tree="${TMPDIR:-/tmp}/bayesdepth-ab-$rev"
+mkdir -p target/ab
 if [ ! -d "$tree" ]; then
   git worktree add --detach -q "$tree" "$rev"
 fi
-(cd "$tree" && CARGO_TARGET_DIR="$PWD/../target-$rev" cargo build --release --quiet)
+top="$PWD"
+(cd "$tree" && CARGO_TARGET_DIR="$top/target" cargo build --release --quiet --bin bayesdepth)
+old="target/ab/bayesdepth-$rev"
+cp target/release/bayesdepth "$old"
 cargo build --release --quiet
-old="target/ab/target-$rev/release/bayesdepth"
 new="target/release/bayesdepth"
 for r in $(seq "$rounds"); do
   for side in base new; do
