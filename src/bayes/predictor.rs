@@ -332,8 +332,14 @@ impl Predictor {
     }
 
     /// The plan of one pass (ops, tensors, buffer reuse).
+    #[cfg(feature = "internals")]
     pub fn plan(&self) -> &Plan {
         &self.ws.plan
+    }
+
+    /// FLOPs of one pass, and of its deterministic prefix (computed once per image).
+    pub fn flops_per_pass(&self) -> (u64, u64) {
+        self.ws.plan.flops()
     }
 
     /// The metadata of the (first) model.

@@ -176,6 +176,7 @@ impl GpuContext {
 
     /// The same device with [`RowLoads::PerLane`] for every pipeline created from now on (the
     /// portable path, for tests and for comparing the two).
+    #[cfg(feature = "internals")]
     pub fn without_subgroup_loads(mut self) -> Self {
         self.row_loads = RowLoads::PerLane;
         self
@@ -190,7 +191,8 @@ impl GpuContext {
 
     /// Runs `f` inside validation and out-of-memory error scopes and turns whatever they caught
     /// into [`Error::OutOfMemory`] or [`Error::Gpu`] naming `during`.
-    pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn scoped<T>(&self, during: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
@@ -203,7 +205,8 @@ impl GpuContext {
     }
 
     /// Checks that a storage binding of `len_bytes` fits the device's limits.
-    pub fn check_binding_size(&self, what: &str, len_bytes: u64) -> Result<()> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn check_binding_size(&self, what: &str, len_bytes: u64) -> Result<()> {
         let checks = [
             (
                 "max_storage_buffer_binding_size",
@@ -226,7 +229,8 @@ impl GpuContext {
     }
 
     /// A zero-filled f32 storage buffer of `len` elements (at least one, as WGSL requires).
-    pub fn storage_zeroed(&self, label: &str, len: usize) -> Result<StorageBuffer> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn storage_zeroed(&self, label: &str, len: usize) -> Result<StorageBuffer> {
         let len_bytes = (len.max(1) as u64) * 4;
         self.check_binding_size(label, len_bytes)?;
         let buffer = self.scoped(&format!("creating `{label}`"), || {
@@ -243,7 +247,8 @@ impl GpuContext {
     }
 
     /// A storage buffer holding `data` (f32 or any plain 4-byte type).
-    pub fn storage_from<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<StorageBuffer> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn storage_from<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<StorageBuffer> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         self.check_binding_size(label, bytes.len() as u64)?;
         let len = bytes.len() / 4;
@@ -274,7 +279,8 @@ impl GpuContext {
     }
 
     /// A small buffer bound where a kernel's optional input is absent (never read).
-    pub fn dummy(&self) -> Result<&StorageBuffer> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn dummy(&self) -> Result<&StorageBuffer> {
         if let Some(d) = self.dummy.get() {
             return Ok(d);
         }
@@ -283,7 +289,8 @@ impl GpuContext {
     }
 
     /// A uniform buffer holding `value`, writable later with `queue.write_buffer`.
-    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> Result<wgpu::Buffer> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> Result<wgpu::Buffer> {
         self.scoped(&format!("creating `{label}`"), || {
             Ok(self
                 .device
@@ -296,7 +303,8 @@ impl GpuContext {
     }
 
     /// Copies `len_bytes` of `buffer` from `offset` to the CPU, waiting for all work before it.
-    pub fn read_bytes(
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn read_bytes(
         &self,
         buffer: &wgpu::Buffer,
         offset: u64,
@@ -325,7 +333,8 @@ impl GpuContext {
 
     /// Maps a whole MAP_READ buffer once all submitted work is done, copies it out and unmaps
     /// it; `what` names it in errors.
-    pub fn map_read(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn map_read(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
         let fail = |reason: String| Error::Readback {
             buffer: what.to_string(),
             reason,
@@ -351,13 +360,15 @@ impl GpuContext {
     }
 
     /// Reads a whole f32 storage buffer back.
+    #[cfg(feature = "internals")]
     pub fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
     /// Reads a whole u32 storage buffer back.
-    pub fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
@@ -369,7 +380,8 @@ impl GpuContext {
 
     /// Creates (or fetches from the cache) the compute pipeline for a composed shader source.
     /// Pipelines are keyed by their source, so layers with the same specialization share one.
-    pub fn pipeline(&self, label: &str, source: &str) -> Result<Arc<wgpu::ComputePipeline>> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn pipeline(&self, label: &str, source: &str) -> Result<Arc<wgpu::ComputePipeline>> {
         if let Some(p) = self.cached_pipeline(source)? {
             return Ok(p);
         }
@@ -403,7 +415,8 @@ impl GpuContext {
     /// Creates the pipelines of `sources` (label, source) that the cache lacks, on up to one
     /// thread per core. Most of a start with Mesa's shader cache warm is naga and the driver
     /// turning the large unrolled conv shaders into pipelines, one independent job each.
-    pub fn prepare_pipelines(&self, sources: &[(&str, String)]) -> Result<()> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn prepare_pipelines(&self, sources: &[(&str, String)]) -> Result<()> {
         let mut todo: Vec<&(&str, String)> = Vec::new();
         for entry in sources {
             if self.cached_pipeline(&entry.1)?.is_none() && !todo.iter().any(|t| t.1 == entry.1) {
@@ -455,7 +468,8 @@ impl GpuContext {
 
     /// Creates a bind group for binding group 0 of `pipeline` with `entries` (binding i gets
     /// `entries[i]`), inside an error scope.
-    pub fn bind_group(
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn bind_group(
         &self,
         label: &str,
         pipeline: &wgpu::ComputePipeline,
@@ -481,7 +495,8 @@ impl GpuContext {
 
     /// Records `f` into a fresh encoder, submits it and waits for the device, inside error
     /// scopes.
-    pub fn run(&self, label: &str, f: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<()> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn run(&self, label: &str, f: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<()> {
         self.scoped(label, || {
             let mut encoder = self
                 .device

@@ -1,6 +1,10 @@
 //! The ops of DESIGN section 2 for one input size, tensor lifetimes, and the assignment of
 //! tensors to reusable activation buffers ("slots").
 
+// Tensor names, the first stochastic op and the byte totals are read by the tests and the
+// benchmarks (the `internals` feature) and by Debug output.
+#![cfg_attr(not(feature = "internals"), allow(dead_code))]
+
 use crate::kernels::conv2d::{Conv2dSpec, Dropout};
 use crate::kernels::maxpool;
 use crate::arch::{Conv, Network};

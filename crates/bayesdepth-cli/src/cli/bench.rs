@@ -85,7 +85,7 @@ pub fn run(args: Args) -> Result<()> {
     let img = RgbImage::new(w, h, (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect())?;
     predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
     let cold_s = start.elapsed().as_secs_f64();
-    let (flops, prefix_flops) = predictor.plan().flops();
+    let (flops, prefix_flops) = predictor.flops_per_pass();
     let mut predictions = Vec::new();
     for &m in &args.passes {
         predictions.push(predictor.time_predictions(&img, m, args.runs)?);
