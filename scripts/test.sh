@@ -15,5 +15,10 @@ fi
 "$python" weights_tools/make_fixtures.py --full --out tests/fixtures/full
 export BAYESDEPTH_REQUIRE_FULL_FIXTURE=1
 cargo nextest run --no-fail-fast
+# The conv kernels, the PyTorch fixture and the predictor on a second SIMD geometry: lavapipe
+# at 512 bits has subgroups of 16, so the convs run on workgroups of 16 lanes there (a GPU
+# driver ignores the variable).
+LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
+  -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
 # The host-application example: its own device, bayesdepth's output consumed on the GPU.
 cargo run --quiet --example host_app -- tests/fixtures/tiny.safetensors target/host_app_uncertainty.png

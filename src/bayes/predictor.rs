@@ -3,7 +3,8 @@
 use std::sync::Arc;
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::graph::{MemberNet, Plan, Workspace};
+use crate::graph::{MemberNet, OpKind, Plan, Workspace};
+use crate::kernels::conv2d::ConvLayout;
 use crate::RgbImage;
 use crate::kernels::finalize::Finalize;
 use crate::kernels::head::HeadSpec;
@@ -335,6 +336,20 @@ impl Predictor {
     #[cfg(feature = "internals")]
     pub fn plan(&self) -> &Plan {
         &self.ws.plan
+    }
+
+    /// Every conv of the network with its geometry on this predictor's device.
+    pub fn conv_layouts(&self) -> Vec<(String, ConvLayout)> {
+        let geometry = self.ctx.conv_geometry();
+        self.ws
+            .plan
+            .ops
+            .iter()
+            .filter_map(|op| match &op.kind {
+                OpKind::Conv { weights, spec, .. } => Some((weights.clone(), spec.layout(geometry))),
+                _ => None,
+            })
+            .collect()
     }
 
     /// FLOPs of one pass, and of its deterministic prefix (computed once per image).

@@ -23,24 +23,111 @@ pub struct GpuContext {
     pub(crate) queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
-    row_loads: RowLoads,
+    profile: DeviceProfile,
+    conv: ConvGeometry,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
 }
 
-/// How the conv kernel loads the input rows that all 8 lanes of a workgroup share.
+/// How the conv kernel loads the input rows that all lanes of a workgroup share.
 ///
 /// Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a time, even where every lane
-/// reads the same address, so a row that all lanes need costs 8 scalar loads per column. With
-/// subgroups of exactly 8 lanes (a workgroup is then one subgroup) each lane loads every 8th
-/// column and `subgroupBroadcast` hands the columns round: 3x3 convs ran 1.8x faster.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// reads the same address, so a row that all lanes need costs one scalar load per lane and
+/// column. Where a workgroup is exactly one subgroup (a fixed subgroup size) each lane loads
+/// every n-th column and `subgroupBroadcast` hands the columns round: 3x3 convs ran 1.8x
+/// faster on lavapipe's subgroups of 8.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum RowLoads {
     /// Every lane loads the whole row itself: any device.
     PerLane,
     /// Each lane loads its share of the row and broadcasts it: devices with
-    /// [`wgpu::Features::SUBGROUP`] enabled and subgroups of exactly 8 lanes.
+    /// [`wgpu::Features::SUBGROUP`] enabled and a fixed subgroup size of 8 to 64 lanes.
     Subgroup,
+}
+
+/// The facts of a device that the kernels' geometry is chosen from (`bayesdepth info` prints
+/// them).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[non_exhaustive]
+pub struct DeviceProfile {
+    /// wgpu's device type: `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` or `Other`.
+    pub device_type: String,
+    /// The subgroup sizes the adapter reports (min, max).
+    pub subgroup_sizes: (u32, u32),
+    /// Whether the device was created with [`wgpu::Features::SUBGROUP`].
+    pub subgroups: bool,
+    /// `max_compute_invocations_per_workgroup`.
+    pub max_invocations: u32,
+    /// `max_compute_workgroup_storage_size`, bytes.
+    pub workgroup_storage_bytes: u32,
+    /// `max_storage_buffer_binding_size`, bytes.
+    pub max_storage_binding_bytes: u64,
+    /// `max_storage_buffers_per_shader_stage`.
+    pub max_storage_buffers: u32,
+    /// Whether the adapter has `shader-f16`.
+    pub shader_f16: bool,
+}
+
+impl DeviceProfile {
+    fn read(device: &wgpu::Device, info: &wgpu::AdapterInfo) -> Self {
+        let limits = device.limits();
+        Self {
+            device_type: format!("{:?}", info.device_type),
+            subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
+            subgroups: device.features().contains(wgpu::Features::SUBGROUP),
+            max_invocations: limits.max_compute_invocations_per_workgroup,
+            workgroup_storage_bytes: limits.max_compute_workgroup_storage_size,
+            max_storage_binding_bytes: limits.max_storage_buffer_binding_size,
+            max_storage_buffers: limits.max_storage_buffers_per_shader_stage,
+            shader_f16: device.features().contains(wgpu::Features::SHADER_F16),
+        }
+    }
+
+    /// The conv kernels' geometry on this device: subgroup row loads with a workgroup of one
+    /// subgroup where the subgroup size is fixed (min = max) at 8, 16, 32 or 64 lanes and
+    /// fits a workgroup, else per-lane loads on workgroups of 8.
+    pub fn conv_geometry(&self) -> ConvGeometry {
+        let (min, max) = self.subgroup_sizes;
+        if self.subgroups && min == max && [8, 16, 32, 64].contains(&min) && min <= self.max_invocations {
+            ConvGeometry::subgroup(min)
+        } else {
+            ConvGeometry::PER_LANE
+        }
+    }
+}
+
+/// How the conv kernels are laid over a device: how the input rows are loaded and how many
+/// lanes (invocations, one per group of output channels) a workgroup has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct ConvGeometry {
+    pub row_loads: RowLoads,
+    pub lanes: u32,
+}
+
+impl ConvGeometry {
+    /// Per-lane loads on workgroups of 8 (lavapipe's 256-bit SIMD width): any device.
+    pub const PER_LANE: ConvGeometry = ConvGeometry {
+        row_loads: RowLoads::PerLane,
+        lanes: 8,
+    };
+
+    /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
+    pub const fn subgroup(lanes: u32) -> ConvGeometry {
+        ConvGeometry {
+            row_loads: RowLoads::Subgroup,
+            lanes,
+        }
+    }
+}
+
+/// Today's meaning of a bare [`RowLoads`]: workgroups of 8 lanes.
+impl From<RowLoads> for ConvGeometry {
+    fn from(loads: RowLoads) -> Self {
+        ConvGeometry {
+            row_loads: loads,
+            lanes: 8,
+        }
+    }
 }
 
 /// A storage buffer with the number of f32 elements it was created for.
@@ -131,19 +218,15 @@ impl GpuContext {
 
     fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
         let limits = device.limits();
-        let subgroups_of_8 = device.features().contains(wgpu::Features::SUBGROUP)
-            && info.subgroup_min_size == 8
-            && info.subgroup_max_size == 8;
+        let profile = DeviceProfile::read(&device, &info);
+        let conv = profile.conv_geometry();
         Self {
             device,
             queue,
             info,
             limits,
-            row_loads: if subgroups_of_8 {
-                RowLoads::Subgroup
-            } else {
-                RowLoads::PerLane
-            },
+            profile,
+            conv,
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
         }
@@ -171,15 +254,46 @@ impl GpuContext {
 
     /// How the conv kernels load their shared input rows on this device.
     pub fn row_loads(&self) -> RowLoads {
-        self.row_loads
+        self.conv.row_loads
     }
 
-    /// The same device with [`RowLoads::PerLane`] for every pipeline created from now on (the
-    /// portable path, for tests and for comparing the two).
+    /// The device's facts the kernels' geometry comes from.
+    pub fn profile(&self) -> &DeviceProfile {
+        &self.profile
+    }
+
+    /// The conv kernels' geometry on this device (from [`DeviceProfile::conv_geometry`]
+    /// unless forced).
+    pub fn conv_geometry(&self) -> ConvGeometry {
+        self.conv
+    }
+
+    /// The same device with [`ConvGeometry::PER_LANE`] for every pipeline created from now on
+    /// (the portable path, for tests and for comparing the two).
     #[cfg(feature = "internals")]
-    pub fn without_subgroup_loads(mut self) -> Self {
-        self.row_loads = RowLoads::PerLane;
-        self
+    pub fn without_subgroup_loads(self) -> Self {
+        Self {
+            conv: ConvGeometry::PER_LANE,
+            ..self
+        }
+    }
+
+    /// The same device with the conv geometry `conv` for every pipeline created from now on,
+    /// where the device can run it (subgroup loads need a fixed subgroup size of `lanes`).
+    #[cfg(feature = "internals")]
+    pub fn with_conv_geometry(self, conv: ConvGeometry) -> Result<Self> {
+        let (min, max) = self.profile.subgroup_sizes;
+        let fits = match conv.row_loads {
+            RowLoads::PerLane => conv.lanes >= 1 && conv.lanes <= self.profile.max_invocations,
+            RowLoads::Subgroup => self.profile.subgroups && min == max && min == conv.lanes,
+        };
+        if !fits {
+            return Err(Error::invalid(
+                "conv geometry",
+                format!("{conv:?} does not fit the device's profile {:?}", self.profile),
+            ));
+        }
+        Ok(Self { conv, ..self })
     }
 
     /// Whether GPU timestamps can be taken (`bench --profile`).
@@ -540,4 +654,37 @@ fn pick_adapter(adapters: Vec<wgpu::Adapter>) -> Result<wgpu::Adapter> {
         .into_iter()
         .min_by_key(|a| rank(a.get_info().device_type))
         .ok_or_else(|| Error::NoAdapter("no adapter".into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn profile(subgroups: bool, min: u32, max: u32) -> DeviceProfile {
+        DeviceProfile {
+            device_type: "Cpu".into(),
+            subgroup_sizes: (min, max),
+            subgroups,
+            max_invocations: 256,
+            workgroup_storage_bytes: 16384,
+            max_storage_binding_bytes: 128 << 20,
+            max_storage_buffers: 8,
+            shader_f16: false,
+        }
+    }
+
+    #[test]
+    fn subgroup_loads_where_the_subgroup_size_is_fixed() {
+        for lanes in [8, 16, 32, 64] {
+            assert_eq!(
+                profile(true, lanes, lanes).conv_geometry(),
+                ConvGeometry::subgroup(lanes)
+            );
+        }
+        // A range (AMD's 32-64, Intel's 8-32): the size a pipeline gets is not known.
+        assert_eq!(profile(true, 32, 64).conv_geometry(), ConvGeometry::PER_LANE);
+        assert_eq!(profile(true, 4, 4).conv_geometry(), ConvGeometry::PER_LANE);
+        assert_eq!(profile(true, 128, 128).conv_geometry(), ConvGeometry::PER_LANE);
+        assert_eq!(profile(false, 32, 32).conv_geometry(), ConvGeometry::PER_LANE);
+    }
 }

@@ -5,4 +5,4 @@
 
 mod context;
 
-pub use context::{GpuContext, RowLoads, StorageBuffer};
+pub use context::{ConvGeometry, DeviceProfile, GpuContext, RowLoads, StorageBuffer};

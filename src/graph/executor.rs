@@ -101,7 +101,7 @@ impl MemberNet {
             .iter()
             .filter_map(|op| match &op.kind {
                 OpKind::Conv { spec, .. } => {
-                    Some(spec.source(ctx.row_loads()).map(|s| ("conv2d", s)))
+                    Some(spec.source(ctx.conv_geometry()).map(|s| ("conv2d", s)))
                 }
                 _ => None,
             })

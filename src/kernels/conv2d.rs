@@ -2,7 +2,7 @@
 //! input through an optional nearest 2x upsample and an optional channel concatenation (see
 //! `shaders/conv2d.wgsl` for the work split).
 
-use crate::gpu::{GpuContext, RowLoads, StorageBuffer};
+use crate::gpu::{ConvGeometry, GpuContext, RowLoads, StorageBuffer};
 use crate::kernels::philox::{drop_threshold, keep, keep_scale};
 use crate::kernels::template::{fill, u, PHILOX_WGSL};
 use crate::kernels::{check_len, elements, PassInfo, PASS_INFO_WGSL};
@@ -190,19 +190,36 @@ impl Conv2dSpec {
         h_out.div_ceil(blocks)
     }
 
-    /// Lanes per workgroup, one per group of [`lane_channels`] output channels: lavapipe's 8
-    /// SIMD lanes, for every layer. (Rounding the groups up to 16-64 lanes ran no faster and
-    /// gave each channel count a pipeline of its own: 25 instead of 16 for the paper's
-    /// network, 17.9 instead of 10.2 s of cold start with an empty shader cache.)
-    fn workgroup(&self) -> u32 {
-        8
+    /// How this conv is laid over a device of `geometry`.
+    pub fn layout(&self, geometry: ConvGeometry) -> ConvLayout {
+        let (h_out, w_out) = self.out_size();
+        let lanes = geometry.lanes;
+        ConvLayout {
+            row_loads: geometry.row_loads,
+            lanes,
+            channels_per_lane: lane_channels(self.c_out, lanes),
+            tile: self.tile(),
+            rows: self.rows(),
+            workgroups: [
+                w_out.div_ceil(self.tile()),
+                h_out.div_ceil(self.rows()),
+                groups(self.c_out, lanes).div_ceil(lanes),
+            ],
+        }
     }
 
-    /// The WGSL of this specialization (what the pipeline compiles, and what the naga test
-    /// validates).
-    pub fn source(&self, loads: RowLoads) -> Result<String> {
+    /// The WGSL of this specialization on a device of `geometry` (what the pipeline
+    /// compiles, and what the naga test validates). A bare [`RowLoads`] means workgroups of 8
+    /// lanes. Lanes per workgroup are the same for every layer of a device: on lavapipe at 256
+    /// bits, its 8 SIMD lanes (rounding the groups up to 16-64 lanes there ran no faster and
+    /// gave each channel count a pipeline of its own: 25 instead of 16 for the paper's
+    /// network, 17.9 instead of 10.2 s of cold start with an empty shader cache); with
+    /// subgroup loads, one subgroup.
+    pub fn source(&self, geometry: impl Into<ConvGeometry>) -> Result<String> {
+        let geometry: ConvGeometry = geometry.into();
+        let lanes = geometry.lanes;
         let tile = self.tile();
-        let lane_ch = lane_channels(self.c_out);
+        let lane_ch = lane_channels(self.c_out, lanes);
         let flag = |b: bool| u(b as u32);
         let (wtype, channel) = match lane_ch {
             1 => ("f32", "v"),
@@ -224,12 +241,12 @@ impl Conv2dSpec {
                 ("row", u((tile - 1) * self.stride + self.k)),
                 (
                     "chunks",
-                    u(((tile - 1) * self.stride + self.k).div_ceil(self.workgroup())),
+                    u(((tile - 1) * self.stride + self.k).div_ceil(lanes)),
                 ),
-                ("subgroups", flag(loads == RowLoads::Subgroup)),
+                ("subgroups", flag(geometry.row_loads == RowLoads::Subgroup)),
                 ("upsample", flag(self.upsample)),
                 ("reflect", flag(self.padding == Padding::Reflect)),
-                ("workgroup", u(self.workgroup())),
+                ("workgroup", u(lanes)),
                 ("lanech", u(lane_ch)),
                 ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
                 ("dropout", flag(self.dropout.is_some())),
@@ -240,6 +257,21 @@ impl Conv2dSpec {
     }
 }
 
+/// One conv's geometry on a device (`bayesdepth info` prints it per layer): each workgroup
+/// computes `tile` pixels of `rows` output rows for `lanes` groups of `channels_per_lane`
+/// output channels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[non_exhaustive]
+pub struct ConvLayout {
+    pub row_loads: RowLoads,
+    pub lanes: u32,
+    pub channels_per_lane: u32,
+    pub tile: u32,
+    pub rows: u32,
+    /// The dispatch: (tiles along x, blocks of rows, blocks of channel groups).
+    pub workgroups: [u32; 3],
+}
+
 /// A conv's weights on the GPU, repacked for the kernel.
 pub struct Conv2dWeights {
     pub weights: StorageBuffer,
@@ -247,14 +279,17 @@ pub struct Conv2dWeights {
     pub c_out: u32,
     pub c_in: u32,
     pub k: u32,
+    /// The workgroup lanes the weights were packed for.
+    pub lanes: u32,
 }
 
-/// Output channels per lane: 4 (one vec4) where that leaves at least 8 groups for the 8 SIMD
-/// lanes, else 2, else 1, so that a 16- or 8-channel layer does not leave half the lanes idle.
-pub fn lane_channels(c_out: u32) -> u32 {
-    if c_out.div_ceil(4) >= 8 {
+/// Output channels per lane on workgroups of `lanes`: 4 (one vec4) where that leaves a group
+/// for every lane, else 2, else 1, so that narrow layers (16 or 8 channels on 8 lanes) do not
+/// leave half the lanes idle.
+pub fn lane_channels(c_out: u32, lanes: u32) -> u32 {
+    if c_out.div_ceil(4) >= lanes {
         4
-    } else if c_out.div_ceil(2) >= 8 {
+    } else if c_out.div_ceil(2) >= lanes {
         2
     } else {
         1
@@ -262,14 +297,14 @@ pub fn lane_channels(c_out: u32) -> u32 {
 }
 
 /// Groups of [`lane_channels`] output channels (the last one zero-padded).
-fn groups(c_out: u32) -> u32 {
-    c_out.div_ceil(lane_channels(c_out))
+fn groups(c_out: u32, lanes: u32) -> u32 {
+    c_out.div_ceil(lane_channels(c_out, lanes))
 }
 
-/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][group][lane_channels]`,
-/// zero-padding the output channels to a whole number of groups.
-pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32) -> Vec<f32> {
-    let padded = (groups(c_out) * lane_channels(c_out)) as usize;
+/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][group][lane_channels]` for
+/// workgroups of `lanes`, zero-padding the output channels to a whole number of groups.
+pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32, lanes: u32) -> Vec<f32> {
+    let padded = (groups(c_out, lanes) * lane_channels(c_out, lanes)) as usize;
     let (c_out, c_in, k) = (c_out as usize, c_in as usize, k as usize);
     let mut out = vec![0.0; c_in * k * k * padded];
     for co in 0..c_out {
@@ -299,14 +334,17 @@ impl Conv2dWeights {
             elements(&[c_out, c_in, k, k]),
         )?;
         check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
+        let lanes = ctx.conv_geometry().lanes;
         let mut padded_bias = bias.to_vec();
-        padded_bias.resize((groups(c_out) * lane_channels(c_out)) as usize, 0.0);
+        padded_bias.resize((groups(c_out, lanes) * lane_channels(c_out, lanes)) as usize, 0.0);
+        let packed = repack(oihw, c_out, c_in, k, lanes);
         Ok(Self {
-            weights: ctx.storage_from(&format!("{label}.weight"), &repack(oihw, c_out, c_in, k))?,
+            weights: ctx.storage_from(&format!("{label}.weight"), &packed)?,
             bias: ctx.storage_from(&format!("{label}.bias"), &padded_bias)?,
             c_out,
             c_in,
             k,
+            lanes,
         })
     }
 
@@ -408,13 +446,23 @@ impl Conv2d {
         }
         check_len(&format!("`{label}` output"), io.dst.len, spec.out_len())?;
 
+        let geometry = ctx.conv_geometry();
+        if weights.lanes != geometry.lanes {
+            return Err(Error::internal(
+                format!("`{label}`"),
+                format!(
+                    "weights packed for {} lanes, the device's convs have {}",
+                    weights.lanes, geometry.lanes
+                ),
+            ));
+        }
         let tile = spec.tile();
-        let groups = groups(spec.c_out);
+        let groups = groups(spec.c_out, geometry.lanes);
         let tiles_x = w_out.div_ceil(tile);
         let dispatch = [
             tiles_x,
             h_out.div_ceil(spec.rows()),
-            groups.div_ceil(spec.workgroup()),
+            groups.div_ceil(geometry.lanes),
         ];
         let max = ctx.limits().max_compute_workgroups_per_dimension;
         if let Some(&d) = dispatch.iter().find(|&&d| d > max) {
@@ -458,7 +506,7 @@ impl Conv2d {
             scale,
             _pad: [0; 3],
         };
-        let pipeline = ctx.pipeline("conv2d", &spec.source(ctx.row_loads())?)?;
+        let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
         let bind_group = ctx.bind_group(

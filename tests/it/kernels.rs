@@ -9,7 +9,7 @@ use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActi
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{Error, RowLoads};
+use bayesdepth::{ConvGeometry, Error, RowLoads};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -512,4 +512,34 @@ fn wgpu_validation_errors_become_errors() {
         )
         .expect_err("must fail");
     assert!(matches!(err, Error::Gpu { .. }), "{err}");
+}
+
+/// The device's conv geometry follows its subgroup size (lavapipe: 8 lanes at 256 bits, 16
+/// with `LP_NATIVE_VECTOR_WIDTH=512`, which scripts/test.sh runs the conv tests under too),
+/// and a geometry the device cannot run is refused.
+#[test]
+fn the_conv_geometry_follows_the_subgroup_size() {
+    let Some(ctx) = gpu() else { return };
+    let profile = ctx.profile().clone();
+    let geometry = ctx.conv_geometry();
+    if ctx.adapter_info().name.contains("llvmpipe") {
+        let (min, max) = profile.subgroup_sizes;
+        assert_eq!(min, max, "lavapipe has one subgroup size");
+        assert_eq!(geometry, ConvGeometry::subgroup(min));
+        let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
+        assert_eq!(min, if wide { 16 } else { 8 });
+    }
+    if geometry.row_loads == RowLoads::Subgroup {
+        let err = gpu()
+            .unwrap()
+            .with_conv_geometry(ConvGeometry::subgroup(geometry.lanes * 2))
+            .err()
+            .expect("a subgroup width the device does not have");
+        assert!(matches!(err, Error::InvalidInput { .. }), "{err}");
+    }
+    let forced = gpu()
+        .unwrap()
+        .with_conv_geometry(ConvGeometry::PER_LANE)
+        .unwrap();
+    assert_eq!(forced.conv_geometry(), ConvGeometry::PER_LANE);
 }

@@ -178,7 +178,7 @@ fn memory_report_matches_the_allocator() {
                 if name == "dec.head0" {
                     (t.weight.len()) as u64 * 4
                 } else {
-                    let lane = lane_channels(t.c_out);
+                    let lane = lane_channels(t.c_out, ctx.conv_geometry().lanes);
                     let padded = u64::from(t.c_out.div_ceil(lane) * lane);
                     (padded * u64::from(t.c_in * t.k * t.k) + padded) * 4
                 }

@@ -196,3 +196,50 @@ fn uniform_layouts_match_their_rust_structs() {
         );
     }
 }
+
+/// The conv kernel on every workgroup geometry a device can get (per-lane loads on 8 lanes,
+/// subgroup loads on one subgroup of 8, 16, 32 or 64 lanes) validates, for the stem, a
+/// strided 3x3 with a residual, an upsampling conv with a skip and dropout, and a narrow
+/// layer whose row is shorter than the subgroup.
+#[test]
+fn conv2d_validates_on_every_subgroup_width() {
+    let specs = [
+        Conv2dSpec::plain(7, 2, 3, 3, 64, 32, 48),
+        Conv2dSpec {
+            residual: true,
+            ..Conv2dSpec::plain(3, 2, 1, 16, 40, 12, 20)
+        },
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            upsample: true,
+            c_b: 5,
+            dropout: Some(Dropout {
+                site: 20,
+                p: 0.2,
+                mode: DropoutMode::Channel,
+            }),
+            ..Conv2dSpec::plain(3, 1, 1, 6, 16, 16, 24)
+        },
+        Conv2dSpec::plain(1, 1, 0, 8, 8, 4, 4),
+    ];
+    let geometries = [
+        bayesdepth::ConvGeometry::PER_LANE,
+        bayesdepth::ConvGeometry::subgroup(8),
+        bayesdepth::ConvGeometry::subgroup(16),
+        bayesdepth::ConvGeometry::subgroup(32),
+        bayesdepth::ConvGeometry::subgroup(64),
+    ];
+    for geometry in geometries {
+        for spec in specs {
+            spec.validate().unwrap();
+            let source = spec.source(geometry).unwrap();
+            let name = format!("conv2d {geometry:?} {spec:?}");
+            match geometry.row_loads {
+                RowLoads::PerLane => validate(&name, &source),
+                RowLoads::Subgroup => {
+                    validate_with(&name, &source, naga::valid::Capabilities::SUBGROUP)
+                }
+            }
+        }
+    }
+}

@@ -1,19 +1,27 @@
-//! `bayesdepth info`: the adapter in use, its limits and features.
+//! `bayesdepth info`: the adapter in use, its limits and features, the device profile the
+//! kernels' geometry is chosen from, and the geometry each conv of a model gets.
 
 use anyhow::{Context, Result};
-use bayesdepth::GpuContext;
+use bayesdepth::Predictor;
+
+use super::common::{self, ModelArgs};
 
 #[derive(clap::Args)]
 pub struct Args {
+    /// The model whose convs' geometry is listed (default: the shipped demo model).
+    #[command(flatten)]
+    model: ModelArgs,
     /// Write the same facts as JSON to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let ctx = GpuContext::new().context("opening the gpu")?;
+    let ctx = common::gpu()?;
     let info = ctx.adapter_info();
     let limits = ctx.limits();
+    let profile = ctx.profile();
+    let geometry = ctx.conv_geometry();
     println!(
         "adapter:   {} ({:?}, {:?})",
         info.name, info.device_type, info.backend
@@ -33,12 +41,45 @@ pub fn run(args: Args) -> Result<()> {
         if ctx.has_timestamps() { "yes" } else { "no" }
     );
     println!(
-        "subgroups: {}-{} lanes; conv row loads {:?}",
-        info.subgroup_min_size,
-        info.subgroup_max_size,
-        ctx.row_loads()
+        "profile:   {}, subgroups {}-{} lanes ({}), {} invocations and {} B of workgroup \
+         storage per workgroup, shader-f16 {}",
+        profile.device_type,
+        profile.subgroup_sizes.0,
+        profile.subgroup_sizes.1,
+        if profile.subgroups {
+            "enabled"
+        } else {
+            "not enabled"
+        },
+        profile.max_invocations,
+        profile.workgroup_storage_bytes,
+        if profile.shader_f16 { "yes" } else { "no" }
     );
+    println!(
+        "subgroups: {}-{} lanes; conv row loads {:?}, {} lanes per workgroup",
+        info.subgroup_min_size, info.subgroup_max_size, geometry.row_loads, geometry.lanes
+    );
+    let models = args.model.load()?;
+    let predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)
+        .context("building the predictor")?;
+    let layouts = predictor.conv_layouts();
+    println!(
+        "convs of {} at {}x{} (tile x rows pixels per workgroup, channels per lane, workgroups):",
+        models[0].path.display(),
+        predictor.meta().height,
+        predictor.meta().width
+    );
+    for (name, l) in &layouts {
+        println!(
+            "  {name:<24} {:>2} x {} px, {} ch/lane, {:?}",
+            l.tile, l.rows, l.channels_per_lane, l.workgroups
+        );
+    }
     if let Some(path) = args.json {
+        let convs: Vec<_> = layouts
+            .iter()
+            .map(|(name, l)| serde_json::json!({ "name": name, "layout": l }))
+            .collect();
         let value = serde_json::json!({
             "adapter": info.name,
             "device_type": format!("{:?}", info.device_type),
@@ -51,6 +92,9 @@ pub fn run(args: Args) -> Result<()> {
             "timestamps": ctx.has_timestamps(),
             "subgroup_sizes": [info.subgroup_min_size, info.subgroup_max_size],
             "row_loads": format!("{:?}", ctx.row_loads()),
+            "profile": profile,
+            "conv_geometry": geometry,
+            "convs": convs,
         });
         std::fs::write(&path, serde_json::to_string_pretty(&value)?)
             .with_context(|| format!("writing `{}`", path.display()))?;
