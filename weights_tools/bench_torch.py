@@ -1,10 +1,12 @@
-"""Times the reference PyTorch model on the CPU, for a side-by-side ratio with
-`bayesdepth bench` (DESIGN section 11). Random weights (timing does not depend on them).
+"""Times the reference PyTorch model, for a side-by-side ratio with `bayesdepth bench`
+(DESIGN section 11). Random weights (timing does not depend on them).
 
     python weights_tools/bench_torch.py --widths paper --size 192x256 --runs 5 [--threads 2]
+    python weights_tools/bench_torch.py --device cuda --batch 32 --variant CDec
 
-Prints and (with --json) writes the median, min and max latency of one forward pass in
-inference mode, dropout active at the CEnc sites with torch's RNG (what an MC pass costs).
+Prints and (with --json) writes the median, min and max latency of one forward pass of a
+batch in inference mode, dropout active at the variant's sites with torch's RNG (what a batch
+of MC passes costs). On CUDA: fp32, cudnn.benchmark on, timed with CUDA events after warm-up.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ def main():
     ap.add_argument("--variant", default="CEnc")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda")
+    ap.add_argument("--batch", type=int, default=1, help="samples per forward pass")
     ap.add_argument("--json")
     args = ap.parse_args()
     if args.threads:
@@ -35,20 +39,37 @@ def main():
     h, w = (int(v) for v in args.size.split("x"))
     enc, dec = WIDTHS[args.widths]
     cfg = Config.with_variant(args.variant, 0.3, enc=enc, dec=dec, height=h, width=w)
-    model = DepthNet(cfg).eval()
-    x = torch.randn(1, 3, h, w)
+    device = torch.device(args.device)
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True
+        torch.backends.cuda.matmul.allow_tf32 = False
+        torch.backends.cudnn.allow_tf32 = False
+    model = DepthNet(cfg).eval().to(device)
+    x = torch.randn(args.batch, 3, h, w, device=device)
     dropper = TorchDropper() if cfg.sites else None
     with torch.inference_mode():
-        model(x, dropper)
+        for _ in range(3 if device.type == "cuda" else 1):
+            model(x, dropper)
         times = []
         for _ in range(args.runs):
-            t = time.perf_counter()
-            model(x, dropper)
-            times.append(time.perf_counter() - t)
+            if device.type == "cuda":
+                start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+                start.record()
+                model(x, dropper)
+                end.record()
+                torch.cuda.synchronize()
+                times.append(start.elapsed_time(end) / 1e3)
+            else:
+                t = time.perf_counter()
+                model(x, dropper)
+                times.append(time.perf_counter() - t)
     times.sort()
-    out = {"framework": f"pytorch {torch.__version__} cpu", "threads": torch.get_num_threads(), "widths": args.widths,
+    where = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+    out = {"framework": f"pytorch {torch.__version__} {where}", "device": args.device, "threads": torch.get_num_threads(),
+           "widths": args.widths, "variant": args.variant, "batch": args.batch,
            "height": h, "width": w, "median_s": times[len(times) // 2], "min_s": times[0], "max_s": times[-1]}
-    print(f"pytorch {torch.__version__} on the CPU ({out['threads']} threads), {args.widths} widths, {h}x{w}: "
+    on = f"on {where}" if device.type == "cuda" else f"on the CPU ({out['threads']} threads)"
+    print(f"pytorch {torch.__version__} {on}, {args.widths} widths, {h}x{w}, batch {args.batch}, {args.variant}: "
           f"median {out['median_s'] * 1e3:.1f} ms, min {out['min_s'] * 1e3:.1f}, max {out['max_s'] * 1e3:.1f}")
     if args.json:
         with open(args.json, "w") as f:
