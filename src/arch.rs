@@ -207,23 +207,30 @@ impl Network {
     }
 }
 
+/// The site names in id order, read once off the network (they do not depend on widths).
+fn site_names() -> &'static [String] {
+    static NAMES: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    NAMES.get_or_init(|| {
+        Network::new(&Widths::PAPER)
+            .sites()
+            .iter()
+            .map(|c| c.name.clone())
+            .collect()
+    })
+}
+
 /// The name of site `id` (DESIGN section 3), e.g. 1 -> `enc.layer1.0.conv1`.
 pub fn site_name(id: u32) -> Option<String> {
-    let net = Network::new(&Widths::PAPER);
-    net.sites()
-        .into_iter()
-        .find(|c| c.site == Some(id))
-        .map(|c| c.name.clone())
+    site_names().get(id as usize).cloned()
 }
 
 /// The sites of a named variant (DESIGN section 3), or None for an unknown name.
 pub fn variant_sites(variant: &str) -> Option<Vec<u32>> {
-    let net = Network::new(&Widths::PAPER);
     let ids = |prefix: &str| -> Vec<u32> {
-        net.sites()
-            .iter()
-            .filter(|c| c.name.starts_with(prefix))
-            .filter_map(|c| c.site)
+        (0..)
+            .zip(site_names())
+            .filter(|(_, name)| name.starts_with(prefix))
+            .map(|(id, _)| id)
             .collect()
     };
     let (enc, dec) = (ids("enc."), ids("dec."));

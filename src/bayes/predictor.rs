@@ -469,6 +469,15 @@ impl Predictor {
         io.finalize.set_passes(&ctx, samples);
         match input {
             Input::Host(image) => {
+                // The fields are public: a caller may have changed the bytes after `new`.
+                let want = elements(&[w, h, 3]);
+                if image.data.len() != want {
+                    return Err(Error::shape(
+                        "rgb image",
+                        format!("{w}x{h}x3 = {want} bytes"),
+                        format!("{} bytes", image.data.len()),
+                    ));
+                }
                 if io.host.is_none() {
                     let words = (w as usize * h as usize * 3).div_ceil(4);
                     let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
@@ -479,7 +488,8 @@ impl Predictor {
                     .host
                     .as_ref()
                     .ok_or_else(|| Error::internal("predictor", "no upload buffer"))?;
-                host.preprocess.set_source_size(&ctx, &host.rgb, h, w)?;
+                // The upload buffer and its step were made for this size: only the bytes
+                // change from one image to the next.
                 ctx.queue.write_buffer(
                     &host.rgb.buffer,
                     0,

@@ -69,9 +69,6 @@ pub struct Preprocess {
     bind_group: wgpu::BindGroup,
     params: wgpu::Buffer,
     dispatch: Dispatch,
-    h_out: u32,
-    w_out: u32,
-    norm: Normalization,
 }
 
 impl Preprocess {
@@ -126,9 +123,6 @@ impl Preprocess {
             bind_group,
             params,
             dispatch: Dispatch::on(ctx, "preprocess", h_out * w_out)?,
-            h_out,
-            w_out,
-            norm,
         })
     }
 
@@ -141,21 +135,6 @@ impl Preprocess {
             mean: [n.mean[0], n.mean[1], n.mean[2], 0.0],
             stdev: [n.std[0], n.std[1], n.std[2], 1.0],
         }
-    }
-
-    /// Points the step at a new image size in the same buffer (the buffer must hold it).
-    pub fn set_source_size(
-        &self,
-        ctx: &GpuContext,
-        rgb: &StorageBuffer,
-        h_src: u32,
-        w_src: u32,
-    ) -> Result<()> {
-        check_source(rgb, h_src, w_src)?;
-        let p = Self::params(h_src, w_src, self.h_out, self.w_out, self.norm);
-        ctx.queue
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
-        Ok(())
     }
 
     /// Bytes of its parameter uniform (memory accounting).

@@ -416,3 +416,17 @@ fn alternating_image_sizes_reuse_their_buffers() {
     assert_eq!(bayesdepth::IMAGE_SIZES_CACHED, 4);
     assert_eq!(p.memory().staging, want);
 }
+
+/// An image whose public bytes were changed after it was checked is refused by name, not
+/// written past its upload buffer.
+#[test]
+fn an_image_with_the_wrong_byte_count_is_refused() {
+    let Some(ctx) = ctx() else { return };
+    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut img = image();
+    img.data.truncate(img.data.len() - 3);
+    let err = p.predict(&img, RunOptions::new(1)).unwrap_err();
+    assert!(matches!(err, bayesdepth::Error::Shape { .. }), "{err}");
+    // The predictor goes on working.
+    p.predict(&image(), RunOptions::new(1)).unwrap();
+}
