@@ -62,30 +62,7 @@ fn channel(v: W, i: u32) -> f32 {
     return {{ channel }};
 }
 
-struct Params {
-    c_a: u32,
-    c_in: u32,
-    h_in: u32,
-    w_in: u32,
-    h_a: u32,
-    w_a: u32,
-    c_out: u32,
-    groups: u32,
-    h_out: u32,
-    w_out: u32,
-    tiles_x: u32,
-    // 0 none, 1 relu, 2 elu
-    act: u32,
-    // 0 none, 1 element, 2 channel
-    dropout: u32,
-    residual: u32,
-    site: u32,
-    threshold: u32,
-    scale: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
+{{ conv_common }}
 
 {{ pass_info }}
 
@@ -102,18 +79,6 @@ struct Params {
 //@else
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
 //@end
-
-// Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).
-fn fold(i: i32, n: i32) -> i32 {
-    if (REFLECT == 1u) {
-        var r = abs(i);
-        if (r >= n) {
-            r = 2 * (n - 1) - r;
-        }
-        return r;
-    }
-    return i;
-}
 
 @compute @workgroup_size(WG, 1, 1)
 fn main(
@@ -294,30 +259,8 @@ fn epilogue(co: u32, oy: u32, ox: u32) {
     }
     let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
     //@if quads_out
-    var v = dst[e / 4u][e % 4u];
+    dst[e / 4u][e % 4u] = fused(e, co, dst[e / 4u][e % 4u]);
     //@else
-    var v = dst[e];
-    //@end
-    if (params.residual == 1u) {
-        v = v + residual[e];
-    }
-    if (params.act == 1u) {
-        v = max(v, 0.0);
-    } else if (params.act == 2u) {
-        v = select(exp(v) - 1.0, v, v > 0.0);
-    }
-    if (DROPOUT == 1u && params.dropout != 0u) {
-        let element = select(e, co, params.dropout == 2u);
-        let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
-        if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {
-            v = v * params.scale;
-        } else {
-            v = 0.0;
-        }
-    }
-    //@if quads_out
-    dst[e / 4u][e % 4u] = v;
-    //@else
-    dst[e] = v;
+    dst[e] = fused(e, co, dst[e]);
     //@end
 }

@@ -52,7 +52,7 @@ pub use bayes::{
     IMAGE_SIZES_CACHED,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
-pub use gpu::{ConvGeometry, DeviceProfile, GpuContext, RowLoads, StorageBuffer};
+pub use gpu::{ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV};
 pub use image::RgbImage;
 pub use kernels::conv2d::{ConvLayout, DropoutMode};
 pub use model::{site_name, variant_sites, DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};

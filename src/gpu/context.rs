@@ -15,7 +15,7 @@ use crate::{Error, GpuErrorKind, Result};
 /// no optional feature and works within [`wgpu::Limits::default`]; it uses
 /// [`wgpu::Features::TIMESTAMP_QUERY`] for `bench --profile` only where the device has it, and
 /// [`wgpu::Features::SUBGROUP`] for faster loads only where subgroups are 8 lanes wide (see
-/// [`RowLoads`]).
+/// [`ConvPath`]).
 /// Every resource bayesdepth creates is created inside an error scope, so validation errors
 /// come back as [`Error::Gpu`] on the calling thread.
 pub struct GpuContext {
@@ -29,20 +29,53 @@ pub struct GpuContext {
     dummy: OnceLock<StorageBuffer>,
 }
 
-/// How the conv kernel loads the input rows that all lanes of a workgroup share.
+/// Which conv kernel a device runs, and how it loads the inputs that a workgroup shares.
 ///
 /// Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a time, even where every lane
 /// reads the same address, so a row that all lanes need costs one scalar load per lane and
 /// column. Where a workgroup is exactly one subgroup (a fixed subgroup size) each lane loads
 /// every n-th column and `subgroupBroadcast` hands the columns round: 3x3 convs ran 1.8x
-/// faster on lavapipe's subgroups of 8.
+/// faster on lavapipe's subgroups of 8. GPUs get an implicit GEMM that stages its inputs in
+/// workgroup memory instead.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
-pub enum RowLoads {
-    /// Every lane loads the whole row itself: any device.
+pub enum ConvPath {
+    /// shaders/conv2d.wgsl, every lane loading the whole row itself: any device.
     PerLane,
-    /// Each lane loads its share of the row and broadcasts it: devices with
-    /// [`wgpu::Features::SUBGROUP`] enabled and a fixed subgroup size of 8 to 64 lanes.
+    /// shaders/conv2d.wgsl, each lane loading its share of the row and broadcasting it:
+    /// devices with [`wgpu::Features::SUBGROUP`] enabled and a fixed subgroup size of 8 to 64
+    /// lanes.
     Subgroup,
+    /// shaders/conv2d_tiled.wgsl: an implicit GEMM on workgroups of 64-256 invocations with
+    /// the input patches and weights staged through `var<workgroup>` tiles. The default for
+    /// discrete and integrated GPUs; any device with 64 invocations and 8 KiB of workgroup
+    /// storage per workgroup (WebGPU's defaults are 256 and 16 KiB) can be made to run it.
+    Tiled,
+}
+
+impl ConvPath {
+    /// The names `BAYESDEPTH_CONV_PATH` takes.
+    pub const NAMES: [(&'static str, ConvPath); 3] = [
+        ("per-lane", ConvPath::PerLane),
+        ("subgroup", ConvPath::Subgroup),
+        ("tiled", ConvPath::Tiled),
+    ];
+
+    /// The path named `name` (one of [`ConvPath::NAMES`]).
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::NAMES
+            .iter()
+            .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
+            .map(|&(_, path)| path)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "conv path",
+                    format!(
+                        "`{name}` is none of {}",
+                        Self::NAMES.map(|(n, _)| n).join(", ")
+                    ),
+                )
+            })
+    }
 }
 
 /// The facts of a device that the kernels' geometry is chosen from (`bayesdepth info` prints
@@ -83,49 +116,89 @@ impl DeviceProfile {
         }
     }
 
-    /// The conv kernels' geometry on this device: subgroup row loads with a workgroup of one
-    /// subgroup where the subgroup size is fixed (min = max) at 8, 16, 32 or 64 lanes and
-    /// fits a workgroup, else per-lane loads on workgroups of 8.
+    /// The conv kernels' geometry on this device: the tiled path on discrete and integrated
+    /// GPUs that can run it; else subgroup row loads with a workgroup of one subgroup where
+    /// the subgroup size is fixed (min = max) at 8, 16, 32 or 64 lanes and fits a workgroup;
+    /// else per-lane loads on workgroups of 8.
     pub fn conv_geometry(&self) -> ConvGeometry {
+        let gpu = self.device_type == "DiscreteGpu" || self.device_type == "IntegratedGpu";
+        if gpu {
+            if let Some(tiled) = self.geometry_of(ConvPath::Tiled) {
+                return tiled;
+            }
+        }
+        self.geometry_of(ConvPath::Subgroup)
+            .unwrap_or(ConvGeometry::PER_LANE)
+    }
+
+    /// The geometry `path` gets on this device, or None where the device cannot run it.
+    pub fn geometry_of(&self, path: ConvPath) -> Option<ConvGeometry> {
         let (min, max) = self.subgroup_sizes;
-        if self.subgroups && min == max && [8, 16, 32, 64].contains(&min) && min <= self.max_invocations {
-            ConvGeometry::subgroup(min)
-        } else {
-            ConvGeometry::PER_LANE
+        match path {
+            ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations)
+                .then_some(ConvGeometry::PER_LANE),
+            ConvPath::Subgroup => (self.subgroups
+                && min == max
+                && [8, 16, 32, 64].contains(&min)
+                && min <= self.max_invocations)
+                .then(|| ConvGeometry::subgroup(min)),
+            ConvPath::Tiled => {
+                let lanes = [256, 128, 64]
+                    .into_iter()
+                    .find(|&n| n <= self.max_invocations)?;
+                (self.workgroup_storage_bytes >= TILED_WORKGROUP_BYTES)
+                    .then_some(ConvGeometry::tiled(lanes))
+            }
         }
     }
 }
 
-/// How the conv kernels are laid over a device: how the input rows are loaded and how many
-/// lanes (invocations, one per group of output channels) a workgroup has.
+/// The environment variable that forces a [`ConvPath`] (`per-lane`, `subgroup`, `tiled`).
+pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
+
+/// Workgroup storage the tiled conv needs at most (16 x 64 patch entries and 16 x 64 weights).
+pub const TILED_WORKGROUP_BYTES: u32 = 8192;
+
+/// How the conv kernels are laid over a device: the kernel ([`ConvPath`]) and how many lanes
+/// a workgroup has (per-lane and subgroup loads: one per group of output channels, the same
+/// for every layer; tiled: the most a layer's workgroup gets, 64-256).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct ConvGeometry {
-    pub row_loads: RowLoads,
+    pub path: ConvPath,
     pub lanes: u32,
 }
 
 impl ConvGeometry {
     /// Per-lane loads on workgroups of 8 (lavapipe's 256-bit SIMD width): any device.
     pub const PER_LANE: ConvGeometry = ConvGeometry {
-        row_loads: RowLoads::PerLane,
+        path: ConvPath::PerLane,
         lanes: 8,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
     pub const fn subgroup(lanes: u32) -> ConvGeometry {
         ConvGeometry {
-            row_loads: RowLoads::Subgroup,
+            path: ConvPath::Subgroup,
+            lanes,
+        }
+    }
+
+    /// The tiled implicit GEMM on workgroups of at most `lanes` invocations (64, 128 or 256).
+    pub const fn tiled(lanes: u32) -> ConvGeometry {
+        ConvGeometry {
+            path: ConvPath::Tiled,
             lanes,
         }
     }
 }
 
-/// Today's meaning of a bare [`RowLoads`]: workgroups of 8 lanes.
-impl From<RowLoads> for ConvGeometry {
-    fn from(loads: RowLoads) -> Self {
-        ConvGeometry {
-            row_loads: loads,
-            lanes: 8,
+/// A bare [`ConvPath`]: per-lane and subgroup loads on workgroups of 8 lanes, the tiled path
+/// on workgroups of up to 256.
+impl From<ConvPath> for ConvGeometry {
+    fn from(path: ConvPath) -> Self {
+        match path {
+            ConvPath::Tiled => ConvGeometry::tiled(256),
+            path => ConvGeometry { path, lanes: 8 },
         }
     }
 }
@@ -206,14 +279,26 @@ impl GpuContext {
         device.on_uncaptured_error(Arc::new(|e| {
             log::error!("bayesdepth: uncaptured wgpu error: {e}");
         }));
-        Ok(Self::wrap(device, queue, info))
+        let mut ctx = Self::wrap(device, queue, info);
+        if let Some(conv) = ctx.conv_from_env()? {
+            ctx.conv = conv;
+        }
+        Ok(ctx)
     }
 
     /// Borrows a host application's device and queue (wgpu handles are reference counted:
     /// cloning them shares the device). The host keeps its own uncaptured-error handler:
     /// bayesdepth captures the errors of its own calls with error scopes.
+    /// `BAYESDEPTH_CONV_PATH` applies here too; a value that names no path, or one the device
+    /// cannot run, is logged and the device's own choice kept.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
-        Self::wrap(device, queue, info)
+        let mut ctx = Self::wrap(device, queue, info);
+        match ctx.conv_from_env() {
+            Ok(Some(conv)) => ctx.conv = conv,
+            Ok(None) => {}
+            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv path"),
+        }
+        ctx
     }
 
     fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
@@ -252,9 +337,9 @@ impl GpuContext {
         &self.limits
     }
 
-    /// How the conv kernels load their shared input rows on this device.
-    pub fn row_loads(&self) -> RowLoads {
-        self.conv.row_loads
+    /// Which conv kernel this device runs.
+    pub fn conv_path(&self) -> ConvPath {
+        self.conv.path
     }
 
     /// The device's facts the kernels' geometry comes from.
@@ -263,9 +348,28 @@ impl GpuContext {
     }
 
     /// The conv kernels' geometry on this device (from [`DeviceProfile::conv_geometry`]
-    /// unless forced).
+    /// unless forced by [`GpuContext::with_conv_path`] or `BAYESDEPTH_CONV_PATH`).
     pub fn conv_geometry(&self) -> ConvGeometry {
         self.conv
+    }
+
+    /// The same device running the conv path `path` in every predictor built on it from now
+    /// on, where the device can (its geometry from [`DeviceProfile::geometry_of`]): to compare
+    /// the paths on one device, or to force the tiled GPU path on lavapipe to test it.
+    /// Setting `BAYESDEPTH_CONV_PATH` to `per-lane`, `subgroup` or `tiled` does the same for
+    /// every context. Weights are packed for the path they were loaded on: build predictors
+    /// after choosing it.
+    pub fn with_conv_path(self, path: ConvPath) -> Result<Self> {
+        match self.profile.geometry_of(path) {
+            Some(conv) => Ok(Self { conv, ..self }),
+            None => Err(Error::invalid(
+                "conv path",
+                format!(
+                    "{path:?} cannot run on {} (profile {:?})",
+                    self.info.name, self.profile
+                ),
+            )),
+        }
     }
 
     /// The same device with [`ConvGeometry::PER_LANE`] for every pipeline created from now on
@@ -279,13 +383,19 @@ impl GpuContext {
     }
 
     /// The same device with the conv geometry `conv` for every pipeline created from now on,
-    /// where the device can run it (subgroup loads need a fixed subgroup size of `lanes`).
+    /// where the device can run it (subgroup loads need a fixed subgroup size of `lanes`; the
+    /// tiled path 64, 128 or 256 lanes and its workgroup storage).
     #[cfg(feature = "internals")]
     pub fn with_conv_geometry(self, conv: ConvGeometry) -> Result<Self> {
         let (min, max) = self.profile.subgroup_sizes;
-        let fits = match conv.row_loads {
-            RowLoads::PerLane => conv.lanes >= 1 && conv.lanes <= self.profile.max_invocations,
-            RowLoads::Subgroup => self.profile.subgroups && min == max && min == conv.lanes,
+        let fits = match conv.path {
+            ConvPath::PerLane => conv.lanes >= 1 && conv.lanes <= self.profile.max_invocations,
+            ConvPath::Subgroup => self.profile.subgroups && min == max && min == conv.lanes,
+            ConvPath::Tiled => {
+                [64, 128, 256].contains(&conv.lanes)
+                    && conv.lanes <= self.profile.max_invocations
+                    && self.profile.workgroup_storage_bytes >= TILED_WORKGROUP_BYTES
+            }
         };
         if !fits {
             return Err(Error::invalid(
@@ -294,6 +404,27 @@ impl GpuContext {
             ));
         }
         Ok(Self { conv, ..self })
+    }
+
+    /// The geometry `BAYESDEPTH_CONV_PATH` asks for, where it is set.
+    fn conv_from_env(&self) -> Result<Option<ConvGeometry>> {
+        let Ok(name) = std::env::var(CONV_PATH_ENV) else {
+            return Ok(None);
+        };
+        if name.trim().is_empty() {
+            return Ok(None);
+        }
+        let names = ConvPath::NAMES.map(|(n, _)| n).join(", ");
+        let path = ConvPath::from_name(&name).map_err(|_| {
+            Error::invalid(CONV_PATH_ENV, format!("`{name}` is none of {names}"))
+        })?;
+        match self.profile.geometry_of(path) {
+            Some(conv) => Ok(Some(conv)),
+            None => Err(Error::invalid(
+                CONV_PATH_ENV,
+                format!("the {path:?} conv path cannot run on {}", self.info.name),
+            )),
+        }
     }
 
     /// Whether GPU timestamps can be taken (`bench --profile`).
@@ -686,5 +817,45 @@ mod tests {
         assert_eq!(profile(true, 4, 4).conv_geometry(), ConvGeometry::PER_LANE);
         assert_eq!(profile(true, 128, 128).conv_geometry(), ConvGeometry::PER_LANE);
         assert_eq!(profile(false, 32, 32).conv_geometry(), ConvGeometry::PER_LANE);
+    }
+
+    #[test]
+    fn gpus_get_the_tiled_path_where_it_fits() {
+        let gpu = |device_type: &str| DeviceProfile {
+            device_type: device_type.into(),
+            ..profile(true, 32, 32)
+        };
+        assert_eq!(gpu("DiscreteGpu").conv_geometry(), ConvGeometry::tiled(256));
+        assert_eq!(gpu("IntegratedGpu").conv_geometry(), ConvGeometry::tiled(256));
+        // Not a GPU: the tiled path only where forced.
+        assert_eq!(gpu("Cpu").conv_geometry(), ConvGeometry::subgroup(32));
+        assert_eq!(gpu("VirtualGpu").conv_geometry(), ConvGeometry::subgroup(32));
+        // Fewer invocations: narrower tiles; too little workgroup storage: no tiles.
+        let small = DeviceProfile {
+            max_invocations: 128,
+            ..gpu("DiscreteGpu")
+        };
+        assert_eq!(small.conv_geometry(), ConvGeometry::tiled(128));
+        let no_room = DeviceProfile {
+            workgroup_storage_bytes: TILED_WORKGROUP_BYTES - 4,
+            ..gpu("DiscreteGpu")
+        };
+        assert_eq!(no_room.conv_geometry(), ConvGeometry::subgroup(32));
+        assert_eq!(no_room.geometry_of(ConvPath::Tiled), None);
+        let tiny = DeviceProfile {
+            max_invocations: 32,
+            ..gpu("IntegratedGpu")
+        };
+        assert_eq!(tiny.geometry_of(ConvPath::Tiled), None);
+    }
+
+    #[test]
+    fn conv_paths_are_named() {
+        for (name, path) in ConvPath::NAMES {
+            assert_eq!(ConvPath::from_name(name).unwrap(), path);
+        }
+        assert_eq!(ConvPath::from_name(" Tiled ").unwrap(), ConvPath::Tiled);
+        let err = ConvPath::from_name("fast").unwrap_err().to_string();
+        assert!(err.contains("`fast` is none of per-lane, subgroup, tiled"), "{err}");
     }
 }

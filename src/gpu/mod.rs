@@ -5,4 +5,6 @@
 
 mod context;
 
-pub use context::{ConvGeometry, DeviceProfile, GpuContext, RowLoads, StorageBuffer};
+pub use context::{
+    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV,
+};

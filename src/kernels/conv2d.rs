@@ -2,9 +2,13 @@
 //! input through an optional nearest 2x upsample and an optional channel concatenation (see
 //! `shaders/conv2d.wgsl` for the work split).
 
-use crate::gpu::{ConvGeometry, GpuContext, RowLoads, StorageBuffer};
+use crate::gpu::{ConvGeometry, GpuContext, ConvPath, StorageBuffer};
 use crate::kernels::philox::{drop_threshold, keep, keep_scale};
 use crate::kernels::template::{fill, u, PHILOX_WGSL};
+
+/// shaders/common/conv.wgsl: the parameters, padding fold and fused epilogue both conv
+/// kernels share.
+const CONV_COMMON_WGSL: &str = include_str!("../../shaders/common/conv.wgsl");
 use crate::kernels::{check_len, elements, PassInfo, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
@@ -194,8 +198,23 @@ impl Conv2dSpec {
     pub fn layout(&self, geometry: ConvGeometry) -> ConvLayout {
         let (h_out, w_out) = self.out_size();
         let lanes = geometry.lanes;
+        if geometry.path == ConvPath::Tiled {
+            let bn = tiled_channels(self.c_out, lanes);
+            return ConvLayout {
+                path: geometry.path,
+                lanes: 4 * bn,
+                channels_per_lane: 4,
+                tile: TILED_PIXELS,
+                rows: 1,
+                workgroups: [
+                    (h_out * w_out).div_ceil(TILED_PIXELS),
+                    self.c_out.div_ceil(bn),
+                    1,
+                ],
+            };
+        }
         ConvLayout {
-            row_loads: geometry.row_loads,
+            path: geometry.path,
             lanes,
             channels_per_lane: lane_channels(self.c_out, lanes),
             tile: self.tile(),
@@ -209,7 +228,7 @@ impl Conv2dSpec {
     }
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
-    /// compiles, and what the naga test validates). A bare [`RowLoads`] means workgroups of 8
+    /// compiles, and what the naga test validates). A bare [`ConvPath`] means workgroups of 8
     /// lanes. Lanes per workgroup are the same for every layer of a device: on lavapipe at 256
     /// bits, its 8 SIMD lanes (rounding the groups up to 16-64 lanes there ran no faster and
     /// gave each channel count a pipeline of its own: 25 instead of 16 for the paper's
@@ -217,6 +236,9 @@ impl Conv2dSpec {
     /// subgroup loads, one subgroup.
     pub fn source(&self, geometry: impl Into<ConvGeometry>) -> Result<String> {
         let geometry: ConvGeometry = geometry.into();
+        if geometry.path == ConvPath::Tiled {
+            return self.tiled_source(geometry.lanes);
+        }
         let lanes = geometry.lanes;
         let tile = self.tile();
         let lane_ch = lane_channels(self.c_out, lanes);
@@ -231,6 +253,7 @@ impl Conv2dSpec {
             &[
                 ("philox", PHILOX_WGSL.to_string()),
                 ("pass_info", PASS_INFO_WGSL.to_string()),
+                ("conv_common", CONV_COMMON_WGSL.to_string()),
                 ("k", u(self.k)),
                 ("stride", u(self.stride)),
                 ("pad", u(self.pad)),
@@ -243,7 +266,7 @@ impl Conv2dSpec {
                     "chunks",
                     u(((tile - 1) * self.stride + self.k).div_ceil(lanes)),
                 ),
-                ("subgroups", flag(geometry.row_loads == RowLoads::Subgroup)),
+                ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("upsample", flag(self.upsample)),
                 ("reflect", flag(self.padding == Padding::Reflect)),
                 ("workgroup", u(lanes)),
@@ -255,6 +278,29 @@ impl Conv2dSpec {
             ],
         )
     }
+
+    /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on workgroups of at most
+    /// `lanes` invocations.
+    fn tiled_source(&self, lanes: u32) -> Result<String> {
+        let flag = |b: bool| u(b as u32);
+        fill(
+            "conv2d_tiled.wgsl",
+            include_str!("../../shaders/conv2d_tiled.wgsl"),
+            &[
+                ("philox", PHILOX_WGSL.to_string()),
+                ("pass_info", PASS_INFO_WGSL.to_string()),
+                ("conv_common", CONV_COMMON_WGSL.to_string()),
+                ("k", u(self.k)),
+                ("stride", u(self.stride)),
+                ("pad", u(self.pad)),
+                ("upsample", flag(self.upsample)),
+                ("reflect", flag(self.padding == Padding::Reflect)),
+                ("skip", flag(self.c_b > 0)),
+                ("dropout", flag(self.dropout.is_some())),
+                ("bn", u(tiled_channels(self.c_out, lanes))),
+            ],
+        )
+    }
 }
 
 /// One conv's geometry on a device (`bayesdepth info` prints it per layer): each workgroup
@@ -263,7 +309,7 @@ impl Conv2dSpec {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[non_exhaustive]
 pub struct ConvLayout {
-    pub row_loads: RowLoads,
+    pub path: ConvPath,
     pub lanes: u32,
     pub channels_per_lane: u32,
     pub tile: u32,
@@ -279,8 +325,8 @@ pub struct Conv2dWeights {
     pub c_out: u32,
     pub c_in: u32,
     pub k: u32,
-    /// The workgroup lanes the weights were packed for.
-    pub lanes: u32,
+    /// The geometry the weights were packed for.
+    pub geometry: ConvGeometry,
 }
 
 /// Output channels per lane on workgroups of `lanes`: 4 (one vec4) where that leaves a group
@@ -301,24 +347,61 @@ fn groups(c_out: u32, lanes: u32) -> u32 {
     c_out.div_ceil(lane_channels(c_out, lanes))
 }
 
-/// Repacks OIHW weights into the kernel's layout `[ci][ky][kx][group][lane_channels]` for
-/// workgroups of `lanes`, zero-padding the output channels to a whole number of groups.
-pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32, lanes: u32) -> Vec<f32> {
-    let padded = (groups(c_out, lanes) * lane_channels(c_out, lanes)) as usize;
-    let (c_out, c_in, k) = (c_out as usize, c_in as usize, k as usize);
-    let mut out = vec![0.0; c_in * k * k * padded];
-    for co in 0..c_out {
-        for ci in 0..c_in {
-            for t in 0..k * k {
-                out[(ci * k * k + t) * padded + co] = oihw[(co * c_in + ci) * k * k + t];
-            }
+/// Output pixels of one workgroup of the tiled path (BM in shaders/conv2d_tiled.wgsl).
+pub const TILED_PIXELS: u32 = 64;
+/// Rows of the K dimension (input channels x taps) the tiled path stages per step (BK).
+pub const TILED_DEPTH: u32 = 16;
+
+/// Output channels of one workgroup of the tiled path (BN): 16, 32 or 64, the least that
+/// covers `c_out` (so that narrow layers do not compute zero channels), within `lanes / 4`
+/// (a workgroup has 4 x BN invocations).
+pub fn tiled_channels(c_out: u32, lanes: u32) -> u32 {
+    let widest = [64, 32, 16]
+        .into_iter()
+        .find(|&n| 4 * n <= lanes)
+        .unwrap_or(16);
+    [16, 32, 64]
+        .into_iter()
+        .find(|&n| n >= c_out)
+        .unwrap_or(64)
+        .min(widest)
+}
+
+/// The packed weight matrix of a conv on `geometry`: (rows, columns) of f32, rows = input
+/// channels x taps, columns = output channels, each zero-padded. Per-lane and subgroup
+/// loads: `c_in k k` rows of whole groups of [`lane_channels`]; tiled: rows to a multiple of
+/// [`TILED_DEPTH`], columns to one of [`tiled_channels`].
+pub fn packed_shape(c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> (u32, u32) {
+    let rows = c_in * k * k;
+    match geometry.path {
+        ConvPath::Tiled => (
+            rows.next_multiple_of(TILED_DEPTH),
+            c_out.next_multiple_of(tiled_channels(c_out, geometry.lanes)),
+        ),
+        _ => (
+            rows,
+            groups(c_out, geometry.lanes) * lane_channels(c_out, geometry.lanes),
+        ),
+    }
+}
+
+/// Repacks OIHW weights into the kernels' layout `[ci][ky][kx][co]` of
+/// [`packed_shape`] for `geometry` (per-lane and subgroup loads read a row as groups of
+/// [`lane_channels`], the tiled path as vec4s), zero-padded.
+pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> Vec<f32> {
+    let (rows, columns) = packed_shape(c_out, c_in, k, geometry);
+    let (columns, taps) = (columns as usize, (c_in * k * k) as usize);
+    let mut out = vec![0.0; rows as usize * columns];
+    for co in 0..c_out as usize {
+        for t in 0..taps {
+            out[t * columns + co] = oihw[co * taps + t];
         }
     }
     out
 }
 
 impl Conv2dWeights {
-    /// Uploads OIHW weights and a bias (`c_out` values).
+    /// Uploads OIHW weights and a bias (`c_out` values), packed for the context's geometry.
     pub fn new(
         ctx: &GpuContext,
         label: &str,
@@ -334,17 +417,18 @@ impl Conv2dWeights {
             elements(&[c_out, c_in, k, k]),
         )?;
         check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
-        let lanes = ctx.conv_geometry().lanes;
+        let geometry = ctx.conv_geometry();
+        let (_, columns) = packed_shape(c_out, c_in, k, geometry);
         let mut padded_bias = bias.to_vec();
-        padded_bias.resize((groups(c_out, lanes) * lane_channels(c_out, lanes)) as usize, 0.0);
-        let packed = repack(oihw, c_out, c_in, k, lanes);
+        padded_bias.resize(columns as usize, 0.0);
+        let packed = repack(oihw, c_out, c_in, k, geometry);
         Ok(Self {
             weights: ctx.storage_from(&format!("{label}.weight"), &packed)?,
             bias: ctx.storage_from(&format!("{label}.bias"), &padded_bias)?,
             c_out,
             c_in,
             k,
-            lanes,
+            geometry,
         })
     }
 
@@ -447,23 +531,23 @@ impl Conv2d {
         check_len(&format!("`{label}` output"), io.dst.len, spec.out_len())?;
 
         let geometry = ctx.conv_geometry();
-        if weights.lanes != geometry.lanes {
+        if weights.geometry != geometry {
             return Err(Error::internal(
                 format!("`{label}`"),
                 format!(
-                    "weights packed for {} lanes, the device's convs have {}",
-                    weights.lanes, geometry.lanes
+                    "weights packed for {:?}, the device's convs run {geometry:?}",
+                    weights.geometry
                 ),
             ));
         }
-        let tile = spec.tile();
-        let groups = groups(spec.c_out, geometry.lanes);
-        let tiles_x = w_out.div_ceil(tile);
-        let dispatch = [
-            tiles_x,
-            h_out.div_ceil(spec.rows()),
-            groups.div_ceil(geometry.lanes),
-        ];
+        let layout = spec.layout(geometry);
+        let dispatch = layout.workgroups;
+        let tiles_x = dispatch[0];
+        // The packed weights' row: groups of lane channels, or vec4s for the tiled path.
+        let groups = match geometry.path {
+            ConvPath::Tiled => packed_shape(spec.c_out, spec.c_in(), spec.k, geometry).1 / 4,
+            _ => groups(spec.c_out, geometry.lanes),
+        };
         let max = ctx.limits().max_compute_workgroups_per_dimension;
         if let Some(&d) = dispatch.iter().find(|&&d| d > max) {
             return Err(Error::DeviceLimit {

@@ -9,7 +9,7 @@ use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActi
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvGeometry, Error, RowLoads};
+use bayesdepth::{ConvGeometry, ConvPath, Error};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -168,14 +168,22 @@ fn conv2d_matches_reference() {
             ..Conv2dSpec::plain(3, 1, 1, 9, 300, 4, 6)
         },
     ];
-    // Both ways of loading the input rows (see RowLoads). Lavapipe has subgroups of exactly 8
-    // lanes, so there the fast one must be what the device gets by default.
+    // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
+    // the subgroup one must be what the device gets by default. The tiled path runs at its
+    // widest workgroups (256: 16-, 32- and 64-channel tiles) and its narrowest (64: every
+    // layer in 16-channel tiles).
     if ctx.adapter_info().name.contains("llvmpipe") {
-        assert_eq!(ctx.row_loads(), RowLoads::Subgroup);
+        assert_eq!(ctx.conv_path(), ConvPath::Subgroup);
     }
     let per_lane = gpu().unwrap().without_subgroup_loads();
-    assert_eq!(per_lane.row_loads(), RowLoads::PerLane);
-    for ctx in [&ctx, &per_lane] {
+    assert_eq!(per_lane.conv_path(), ConvPath::PerLane);
+    let tiled = gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap();
+    assert_eq!(tiled.conv_geometry(), ConvGeometry::tiled(256));
+    let tiled_64 = gpu()
+        .unwrap()
+        .with_conv_geometry(ConvGeometry::tiled(64))
+        .unwrap();
+    for ctx in [&ctx, &per_lane, &tiled, &tiled_64] {
         for (i, spec) in cases.into_iter().enumerate() {
             run_conv(
                 ctx,
@@ -529,7 +537,7 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });
     }
-    if geometry.row_loads == RowLoads::Subgroup {
+    if geometry.path == ConvPath::Subgroup {
         let err = gpu()
             .unwrap()
             .with_conv_geometry(ConvGeometry::subgroup(geometry.lanes * 2))

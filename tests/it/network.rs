@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use bayesdepth::kernels::conv2d::lane_channels;
-use bayesdepth::RgbImage;
+use bayesdepth::{ConvPath, RgbImage};
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
@@ -72,9 +72,14 @@ fn check_plane(what: &str, got: &[f32], want: &[f32]) {
     );
 }
 
-/// Runs every single-pass case of a fixture folder against its expected (d, b).
-fn check_fixture_cases(dir: &Path, prefix: &str) {
+/// Runs every single-pass case of a fixture folder against its expected (d, b), on the
+/// device's own conv path or on `path`.
+fn check_fixture_cases(dir: &Path, prefix: &str, path: Option<ConvPath>) {
     let Some(ctx) = gpu() else { return };
+    let ctx = match path {
+        Some(path) => ctx.with_conv_path(path).unwrap(),
+        None => ctx,
+    };
     let ctx = Arc::new(ctx);
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{prefix}.json"))).unwrap())
@@ -113,13 +118,19 @@ fn check_fixture_cases(dir: &Path, prefix: &str) {
 
 #[test]
 fn tiny_model_matches_pytorch_fixtures() {
-    check_fixture_cases(&fixtures(), "tiny");
+    check_fixture_cases(&fixtures(), "tiny", None);
+}
+
+/// The same through the GPU path (the tiled implicit GEMM), forced on whatever device runs
+/// the tests.
+#[test]
+fn tiny_model_matches_pytorch_fixtures_on_the_tiled_path() {
+    check_fixture_cases(&fixtures(), "tiny", Some(ConvPath::Tiled));
 }
 
 /// The paper's widths at 192x256. `scripts/test.sh` writes the fixture before the tests and
 /// sets BAYESDEPTH_REQUIRE_FULL_FIXTURE=1, so in CI a missing fixture fails.
-#[test]
-fn full_width_model_matches_pytorch_fixtures() {
+fn full_fixture() -> Option<PathBuf> {
     let dir = fixtures().join("full");
     if !dir.join("full.safetensors").exists() {
         if std::env::var("BAYESDEPTH_REQUIRE_FULL_FIXTURE").as_deref() == Ok("1") {
@@ -129,9 +140,23 @@ fn full_width_model_matches_pytorch_fixtures() {
             );
         }
         eprintln!("!!! FULL-WIDTH FIXTURE TEST SKIPPED: run `weights_tools/.venv/bin/python weights_tools/make_fixtures.py --full --out tests/fixtures/full`");
-        return;
+        return None;
     }
-    check_fixture_cases(&dir, "full");
+    Some(dir)
+}
+
+#[test]
+fn full_width_model_matches_pytorch_fixtures() {
+    if let Some(dir) = full_fixture() {
+        check_fixture_cases(&dir, "full", None);
+    }
+}
+
+#[test]
+fn full_width_model_matches_pytorch_fixtures_on_the_tiled_path() {
+    if let Some(dir) = full_fixture() {
+        check_fixture_cases(&dir, "full", Some(ConvPath::Tiled));
+    }
 }
 
 #[test]

@@ -3,7 +3,7 @@
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
 use bayesdepth::kernels::philox::{self, dropout_mask_source, MaskDispatch};
 use bayesdepth::kernels::{finalize, head, maxpool, preprocess, welford_update};
-use bayesdepth::RowLoads;
+use bayesdepth::ConvPath;
 
 fn validate(name: &str, source: &str) {
     validate_with(name, source, naga::valid::Capabilities::empty());
@@ -36,11 +36,11 @@ fn every_fixed_shader_validates() {
 }
 
 /// The conv2d specializations: every combination of what changes the template's structure
-/// (row loads, the skip input with its upsample, dropout, 1, 2 or 4 channels per lane, vec4 or
-/// scalar stores), each with two of twelve geometries that between them give every kernel
-/// size, stride, padding, tile width (4 to 32) and row count (1, 2, 4). Each in the row-load
-/// variant it names: the per-lane one must need no capability at all, the subgroup one only
-/// subgroups. (The full product of all of these took 5 minutes in a debug build.) Residual,
+/// (the conv path, the skip input with its upsample, dropout, 1, 2 or 4 channels per lane or
+/// 16- and 64-channel tiles, vec4 or scalar stores), each with two of twelve geometries that
+/// between them give every kernel size, stride, padding, tile width (4 to 32) and row count
+/// (1, 2, 4). Each in the path it names: the per-lane and tiled ones must need no capability
+/// at all, the subgroup one only subgroups. (The full product of all of these took 5 minutes in a debug build.) Residual,
 /// activation and the dropout mode are runtime parameters: the last checks show they leave
 /// the source unchanged.
 #[test]
@@ -62,7 +62,7 @@ fn every_conv2d_specialization_validates() {
         (3, 1, 1, Padding::Zero, 12, 16),
     ];
     let mut count = 0;
-    for loads in [RowLoads::PerLane, RowLoads::Subgroup] {
+    for loads in [ConvPath::PerLane, ConvPath::Subgroup, ConvPath::Tiled] {
         for (upsample, c_b) in [(false, 0), (true, 2)] {
             for dropout in [None, Some(DropoutMode::Element)] {
                 for c_out in [5, 16, 40] {
@@ -88,8 +88,8 @@ fn every_conv2d_specialization_validates() {
                         let name = format!("conv2d {loads:?} {spec:?}");
                         let source = spec.source(loads).unwrap();
                         match loads {
-                            RowLoads::PerLane => validate(&name, &source),
-                            RowLoads::Subgroup => {
+                            ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),
+                            ConvPath::Subgroup => {
                                 validate_with(&name, &source, naga::valid::Capabilities::SUBGROUP)
                             }
                         }
@@ -99,8 +99,8 @@ fn every_conv2d_specialization_validates() {
             }
         }
     }
-    assert_eq!(count, 2 * 2 * 2 * 3);
-    for loads in [RowLoads::PerLane, RowLoads::Subgroup] {
+    assert_eq!(count, 3 * 2 * 2 * 3);
+    for loads in [ConvPath::PerLane, ConvPath::Subgroup, ConvPath::Tiled] {
         let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
         let fused = Conv2dSpec {
             act: Activation::Elu,
@@ -142,7 +142,7 @@ fn uniform_layouts_match_their_rust_structs() {
                     }),
                     ..Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16)
                 };
-                spec.source(RowLoads::PerLane).unwrap()
+                spec.source(ConvPath::PerLane).unwrap()
             }
             "finalize" => finalize::source().unwrap(),
             "head" => head::source().unwrap(),
@@ -198,7 +198,8 @@ fn uniform_layouts_match_their_rust_structs() {
 }
 
 /// The conv kernel on every workgroup geometry a device can get (per-lane loads on 8 lanes,
-/// subgroup loads on one subgroup of 8, 16, 32 or 64 lanes) validates, for the stem, a
+/// subgroup loads on one subgroup of 8, 16, 32 or 64 lanes, tiles on at most 64, 128 or 256)
+/// validates, for the stem, a
 /// strided 3x3 with a residual, an upsampling conv with a skip and dropout, and a narrow
 /// layer whose row is shorter than the subgroup.
 #[test]
@@ -228,15 +229,18 @@ fn conv2d_validates_on_every_subgroup_width() {
         bayesdepth::ConvGeometry::subgroup(16),
         bayesdepth::ConvGeometry::subgroup(32),
         bayesdepth::ConvGeometry::subgroup(64),
+        bayesdepth::ConvGeometry::tiled(64),
+        bayesdepth::ConvGeometry::tiled(128),
+        bayesdepth::ConvGeometry::tiled(256),
     ];
     for geometry in geometries {
         for spec in specs {
             spec.validate().unwrap();
             let source = spec.source(geometry).unwrap();
             let name = format!("conv2d {geometry:?} {spec:?}");
-            match geometry.row_loads {
-                RowLoads::PerLane => validate(&name, &source),
-                RowLoads::Subgroup => {
+            match geometry.path {
+                ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),
+                ConvPath::Subgroup => {
                     validate_with(&name, &source, naga::valid::Capabilities::SUBGROUP)
                 }
             }

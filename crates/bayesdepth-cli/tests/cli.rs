@@ -278,3 +278,53 @@ fn a_closed_stdout_ends_quietly_without_a_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `BAYESDEPTH_CONV_PATH` forces a conv path on the device the binary creates (`info` lists
+/// the path every conv of the shipped model gets), and a name that is no path is an error
+/// that names the variable and the choices.
+#[test]
+fn the_conv_path_can_be_forced_from_the_environment() {
+    let dir = temp_dir("conv-path");
+    let json = dir.join("info.json");
+    let out = bin()
+        .env("BAYESDEPTH_CONV_PATH", "tiled")
+        .args(["info", "--json", json.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success()
+        && err.contains("no gpu adapter")
+        && std::env::var("BAYESDEPTH_REQUIRE_GPU").as_deref() != Ok("1")
+    {
+        eprintln!("!!! GPU TEST SKIPPED: {err}");
+        return;
+    }
+    assert_success(&out);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(info["conv_path"], "Tiled");
+    let convs = info["convs"].as_array().unwrap();
+    assert!(convs.len() >= 20, "{info}");
+    for conv in convs {
+        let layout = &conv["layout"];
+        assert_eq!(layout["path"], "Tiled", "{conv}");
+        let lanes = layout["lanes"].as_u64().unwrap();
+        assert!([64, 128, 256].contains(&lanes), "{conv}");
+    }
+
+    let out = bin()
+        .env("BAYESDEPTH_CONV_PATH", "sideways")
+        .arg("info")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "BAYESDEPTH_CONV_PATH",
+        "sideways",
+        "per-lane, subgroup, tiled",
+    ] {
+        assert!(err.contains(want), "`{want}` missing from: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

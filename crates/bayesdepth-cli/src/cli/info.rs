@@ -56,23 +56,31 @@ pub fn run(args: Args) -> Result<()> {
         if profile.shader_f16 { "yes" } else { "no" }
     );
     println!(
-        "subgroups: {}-{} lanes; conv row loads {:?}, {} lanes per workgroup",
-        info.subgroup_min_size, info.subgroup_max_size, geometry.row_loads, geometry.lanes
+        "convs:     {:?} path, {} lanes per workgroup{} (force one with {}=per-lane|subgroup|tiled)",
+        geometry.path,
+        geometry.lanes,
+        if geometry.path == bayesdepth::ConvPath::Tiled {
+            " at most"
+        } else {
+            ""
+        },
+        bayesdepth::CONV_PATH_ENV
     );
     let models = args.model.load()?;
     let predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)
         .context("building the predictor")?;
     let layouts = predictor.conv_layouts();
     println!(
-        "convs of {} at {}x{} (tile x rows pixels per workgroup, channels per lane, workgroups):",
+        "convs of {} at {}x{} (lanes, tile x rows pixels per workgroup, channels per lane, \
+         workgroups):",
         models[0].path.display(),
         predictor.meta().height,
         predictor.meta().width
     );
     for (name, l) in &layouts {
         println!(
-            "  {name:<24} {:>2} x {} px, {} ch/lane, {:?}",
-            l.tile, l.rows, l.channels_per_lane, l.workgroups
+            "  {name:<24} {:>3} lanes, {:>2} x {} px, {} ch/lane, {:?}",
+            l.lanes, l.tile, l.rows, l.channels_per_lane, l.workgroups
         );
     }
     if let Some(path) = args.json {
@@ -91,7 +99,7 @@ pub fn run(args: Args) -> Result<()> {
             "max_buffer_size": limits.max_buffer_size,
             "timestamps": ctx.has_timestamps(),
             "subgroup_sizes": [info.subgroup_min_size, info.subgroup_max_size],
-            "row_loads": format!("{:?}", ctx.row_loads()),
+            "conv_path": format!("{:?}", ctx.conv_path()),
             "profile": profile,
             "conv_geometry": geometry,
             "convs": convs,

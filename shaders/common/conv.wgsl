@@ -1,0 +1,68 @@
+// What both conv kernels (conv2d.wgsl, conv2d_tiled.wgsl) share: their parameters (`Params`
+// in src/kernels/conv2d.rs), the padding fold and the fused epilogue. The kernel including
+// it declares the bindings `params`, `pass_info` and `residual` and the constants REFLECT and
+// DROPOUT.
+
+struct Params {
+    c_a: u32,
+    c_in: u32,
+    h_in: u32,
+    w_in: u32,
+    h_a: u32,
+    w_a: u32,
+    c_out: u32,
+    // conv2d: groups of LANE_CH output channels; tiled: vec4s of one packed weight row.
+    groups: u32,
+    h_out: u32,
+    w_out: u32,
+    // Workgroups along x.
+    tiles_x: u32,
+    // 0 none, 1 relu, 2 elu
+    act: u32,
+    // 0 none, 1 element, 2 channel
+    dropout: u32,
+    residual: u32,
+    site: u32,
+    threshold: u32,
+    scale: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).
+fn fold(i: i32, n: i32) -> i32 {
+    if (REFLECT == 1u) {
+        var r = abs(i);
+        if (r >= n) {
+            r = 2 * (n - 1) - r;
+        }
+        return r;
+    }
+    return i;
+}
+
+// Residual, activation and dropout of output element `e` (the flat NCHW index) of channel
+// `co`, whose conv sum plus bias is `x`. Dropout follows DESIGN section 4: element index = e
+// (channel mode: co), counter (element, site, pass, 0).
+fn fused(e: u32, co: u32, x: f32) -> f32 {
+    var v = x;
+    if (params.residual == 1u) {
+        v = v + residual[e];
+    }
+    if (params.act == 1u) {
+        v = max(v, 0.0);
+    } else if (params.act == 2u) {
+        v = select(exp(v) - 1.0, v, v > 0.0);
+    }
+    if (DROPOUT == 1u && params.dropout != 0u) {
+        let element = select(e, co, params.dropout == 2u);
+        let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
+        if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {
+            v = v * params.scale;
+        } else {
+            v = 0.0;
+        }
+    }
+    return v;
+}

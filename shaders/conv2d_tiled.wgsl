@@ -1,0 +1,138 @@
+// conv2d_tiled: the same convolution as conv2d.wgsl (same parameters, bindings and fused
+// epilogue), computed as an implicit GEMM for GPUs:
+//
+//   out[co, m] = sum_kk w[kk, co] * patch[kk, m],   m = oy * w_out + ox (M = h_out * w_out),
+//   kk = (ci * K + ky) * K + kx (c_in * K * K of them), patch[kk, m] = in[ci, iy, ix]
+//
+// with iy, ix, the padding, the nearest 2x upsample of `src_a` and the concatenated skip
+// `src_b` exactly as in conv2d.wgsl; neither the patches nor the upsampled input are stored.
+//
+// Work split: a workgroup computes BM = 64 output pixels (flat over rows, so narrow layers
+// fill it too) of BN output channels (16, 32 or 64, from the layer's width): PX x CH
+// invocations, invocation (x, y) holding TM = 4 pixels (4x..4x+3) of 4 channels (4y..4y+3)
+// as 4 vec4 accumulators. The K dimension is walked BK = 16 at a time: the workgroup stages
+// the BK x BM patch tile (as vec4s of 4 pixels) and the BK x BN weight tile (vec4s of 4
+// channels) in workgroup memory (8 KiB at most, within WebGPU's 16 KiB), one barrier, then per
+// row of the tiles one vec4 of each and 4 vec4 FMAs per invocation, another barrier. Each invocation fills the same pixel column of the patch tile on
+// every step (so its pixel's coordinates are computed once) and one vec4 of the weight tile.
+// Neighbouring invocations read neighbouring pixels of a plane and store neighbouring pixels of
+// an output plane (coalesced); those of one y read the same weights (a broadcast).
+//
+// Weights are packed [kk][co] as vec4s of 4 channels, kk padded with zeros to a multiple of BK
+// and co to a multiple of BN (`groups` vec4s per row), so that the tile loads need no bounds.
+// Workgroup (PX, CH, 1); dispatch (ceil(M / BM), c_out padded / BN, 1).
+
+{{ philox }}
+
+const K: u32 = {{ k }};
+const KK: u32 = K * K;
+const STRIDE: u32 = {{ stride }};
+const PAD: u32 = {{ pad }};
+const UPSAMPLE: u32 = {{ upsample }};
+const REFLECT: u32 = {{ reflect }};
+// 1 where the conv reads a concatenated skip from src_b.
+const SKIP: u32 = {{ skip }};
+// 1 where the layer drops out: only then is the Philox code compiled in.
+const DROPOUT: u32 = {{ dropout }};
+const BM: u32 = 64u;
+const BN: u32 = {{ bn }};
+const BK: u32 = 16u;
+const TM: u32 = 4u;
+const PX: u32 = BM / TM;
+const CH: u32 = BN / 4u;
+const THREADS: u32 = PX * CH;
+// Patch tile entries each invocation loads per step, and the rows between them.
+const A_LOADS: u32 = BK * BM / THREADS;
+const A_STEP: u32 = THREADS / BM;
+
+{{ conv_common }}
+
+{{ pass_info }}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<uniform> pass_info: PassInfo;
+@group(0) @binding(2) var<storage, read> src_a: array<f32>;
+@group(0) @binding(3) var<storage, read> src_b: array<f32>;
+@group(0) @binding(4) var<storage, read> weights: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> residual: array<f32>;
+@group(0) @binding(7) var<storage, read_write> dst: array<f32>;
+
+// [kk][pixel quad] and [kk][channel quad].
+var<workgroup> patch_tile: array<vec4<f32>, BK * PX>;
+var<workgroup> weight_tile: array<vec4<f32>, BK * CH>;
+
+// The patch entry of row `kk` for the output pixel whose top-left tap is (iy0, ix0); 0 past
+// the last row, in the zero padding, and for a pixel past the output (`valid` 0).
+fn patch_entry(kk: u32, iy0: i32, ix0: i32, valid: bool) -> f32 {
+    let ci = min(kk / KK, params.c_in - 1u);
+    let tap = kk % KK;
+    let h_in = i32(params.h_in);
+    let w_in = i32(params.w_in);
+    let iy = fold(iy0 + i32(tap / K), h_in);
+    let ix = fold(ix0 + i32(tap % K), w_in);
+    let inside = valid && kk < params.c_in * KK && iy >= 0 && iy < h_in && ix >= 0 && ix < w_in;
+    let y = u32(clamp(iy, 0, h_in - 1));
+    let x = u32(clamp(ix, 0, w_in - 1));
+    var v: f32;
+    if (SKIP == 1u && ci >= params.c_a) {
+        v = src_b[(ci - params.c_a) * params.h_in * params.w_in + y * params.w_in + x];
+    } else {
+        v = src_a[ci * params.h_a * params.w_a + (y >> UPSAMPLE) * params.w_a + (x >> UPSAMPLE)];
+    }
+    return select(0.0, v, inside);
+}
+
+@compute @workgroup_size(PX, CH, 1)
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let m_total = params.h_out * params.w_out;
+    let m0 = wid.x * BM;
+    let quad = wid.y * CH + lid.y;
+
+    // The pixel column of the patch tile this invocation fills on every step.
+    let col = li % BM;
+    let m = m0 + col;
+    let mc = min(m, m_total - 1u);
+    let iy0 = i32((mc / params.w_out) * STRIDE) - i32(PAD);
+    let ix0 = i32((mc % params.w_out) * STRIDE) - i32(PAD);
+    let valid = m < m_total;
+
+    let b = bias[quad];
+    var acc: array<vec4<f32>, TM>;
+    for (var i = 0u; i < TM; i = i + 1u) {
+        acc[i] = b;
+    }
+    let k_total = params.c_in * KK;
+    for (var k0 = 0u; k0 < k_total; k0 = k0 + BK) {
+        for (var i = 0u; i < A_LOADS; i = i + 1u) {
+            let r = li / BM + i * A_STEP;
+            patch_tile[r * PX + col / 4u][col % 4u] = patch_entry(k0 + r, iy0, ix0, valid);
+        }
+        // One vec4 each: BK x CH = THREADS.
+        weight_tile[li] = weights[(k0 + li / CH) * params.groups + wid.y * CH + li % CH];
+        workgroupBarrier();
+        for (var kk = 0u; kk < BK; kk = kk + 1u) {
+            let w = weight_tile[kk * CH + lid.y];
+            let a = patch_tile[kk * PX + lid.x];
+            for (var i = 0u; i < TM; i = i + 1u) {
+                acc[i] = fma(vec4<f32>(a[i]), w, acc[i]);
+            }
+        }
+        workgroupBarrier();
+    }
+
+    for (var i = 0u; i < TM; i = i + 1u) {
+        let p = m0 + lid.x * TM + i;
+        for (var j = 0u; j < 4u; j = j + 1u) {
+            let co = quad * 4u + j;
+            if (p < m_total && co < params.c_out) {
+                let e = co * m_total + p;
+                dst[e] = fused(e, co, acc[i][j]);
+            }
+        }
+    }
+}
