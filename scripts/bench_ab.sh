@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # A/B in one sitting: builds revision BASE (default: the first parent of HEAD) in a worktree
-# under $TMPDIR (sharing target/ for the registry crates), keeps its binary in target/ab/, then
+# under $TMPDIR with a target directory of its own (target/ab-build: sharing target/ made cargo
+# record the worktree's sources as the workspace's, so the work tree's own build then counted as
+# fresh and kept the base binary: both sides ran the same code), keeps its binary in target/ab/, then
 # runs `bayesdepth bench` alternately with the base binary and the
 # working tree's, ROUNDS times (default 2), on the full-width synthetic network at 192x256
 # (M = 1 and 8) and on the demo model at 96x128 (M = 1 and 16). Prints the median lines of
@@ -17,11 +19,15 @@ if [ ! -d "$tree" ]; then
   git worktree add --detach -q "$tree" "$rev"
 fi
 top="$PWD"
-(cd "$tree" && CARGO_TARGET_DIR="$top/target" cargo build --release --quiet --bin bayesdepth)
+(cd "$tree" && CARGO_TARGET_DIR="$top/target/ab-build" cargo build --release --quiet --bin bayesdepth)
 old="target/ab/bayesdepth-$rev"
-cp target/release/bayesdepth "$old"
+cp target/ab-build/release/bayesdepth "$old"
 cargo build --release --quiet
 new="target/release/bayesdepth"
+if cmp -s "$old" "$new"; then
+  echo "bench_ab: the base and work-tree binaries are identical; nothing to compare" >&2
+  exit 1
+fi
 for r in $(seq "$rounds"); do
   for side in base new; do
     if [ "$side" = base ]; then bd="$old"; label="$rev"; else bd="$new"; label="work tree"; fi
