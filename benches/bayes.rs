@@ -1,6 +1,9 @@
 //! MC dropout and ensembles at full width (encoder 64-512, decoder 16-256) and 192x256 on the
 //! adapter `GpuContext::new` picks, with synthetic weights. Prints:
-//! - the speedup of prefix reuse for CDec at M = 8 and 32 (reuse vs recompute every pass);
+//! - the speedup of prefix reuse for CDec at M = 8 and 32 (reuse vs recompute every pass,
+//!   one sample per dispatch);
+//! - batched MC samples (B per dispatch): CEnc M = 8 against one pass, CDec M = 32 against 32
+//!   full unbatched passes, and activation memory by B and M;
 //! - GPU memory by class for MC dropout at M = 1..24 and for ensembles of N = 1..24 members.
 //!
 //! Run: `cargo bench --bench bayes` (a few minutes on lavapipe). BAYESDEPTH_BENCH_QUICK=1 runs
@@ -43,16 +46,12 @@ fn main() {
         "M", "reuse [s]", "recompute [s]", "speedup"
     );
     let cdec = Model::synthetic(Widths::PAPER, H, W, dropout("CDec", 0.5), 1);
-    let mut reuse = Predictor::new(
-        ctx.clone(),
-        std::slice::from_ref(&cdec),
-        PredictorConfig::default(),
-    )
-    .unwrap();
+    let one = PredictorConfig::default().with_batch(Some(1));
+    let mut reuse = Predictor::new(ctx.clone(), std::slice::from_ref(&cdec), one.clone()).unwrap();
     let mut full = Predictor::new(
         ctx.clone(),
         std::slice::from_ref(&cdec),
-        PredictorConfig::default().with_reuse_prefix(false),
+        one.clone().with_reuse_prefix(false),
     )
     .unwrap();
     let (flops, prefix) = reuse.plan().flops();
@@ -61,19 +60,71 @@ fn main() {
         flops as f64 / 1e9,
         prefix as f64 / 1e9
     );
+    let mut full_32 = 0.0;
     for m in if quick { vec![8] } else { vec![8, 32] } {
         let a = median_secs(&mut reuse, &img, m, 3);
         let b = median_secs(&mut full, &img, m, 3);
         println!("{m:>4} {a:>12.3} {b:>12.3} {:>7.2}x", b / a);
+        full_32 = b * 32.0 / f64::from(m);
     }
     drop((reuse, full));
+
+    let batches: Vec<u32> = if quick { vec![1, 4] } else { vec![1, 2, 4, 8] };
+    println!("\nbatched MC samples, full width, {H}x{W} (median of 3 after warm-up):");
+    let cenc = Model::synthetic(Widths::PAPER, H, W, dropout("CEnc", 0.3), 2);
+    let mut single = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), one.clone()).unwrap();
+    let pass = median_secs(&mut single, &img, 1, 3);
+    drop(single);
+    println!("CEnc p = 0.3, one pass (B = 1): {:.3} s", pass);
+    println!("{:>3} {:>14} {:>12}", "B", "M = 8 [s]", "/ one pass");
+    for &b in &batches {
+        let config = PredictorConfig::default().with_batch(Some(b));
+        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
+        let t = median_secs(&mut p, &img, 8, 3);
+        println!("{b:>3} {t:>14.3} {:>11.2}x", t / pass);
+    }
+    let m = if quick { 8 } else { 32 };
+    println!(
+        "CDec p = 0.5, M = {m} (prefix reused) against {m} full unbatched passes ({:.3} s, from \
+         the recompute column above):",
+        full_32 * f64::from(m) / 32.0
+    );
+    println!(
+        "{:>3} {:>14} {:>12}",
+        "B",
+        format!("M = {m} [s]"),
+        "speedup"
+    );
+    for &b in &batches {
+        let config = PredictorConfig::default().with_batch(Some(b));
+        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cdec), config).unwrap();
+        let t = median_secs(&mut p, &img, m, 3);
+        println!(
+            "{b:>3} {t:>14.3} {:>11.2}x",
+            full_32 * f64::from(m) / 32.0 / t
+        );
+    }
+    println!("activation memory [MiB] by B (CEnc; the same at M = 1 and M = 64):");
+    println!("{:>3} {:>11} {:>8}", "B", "activations", "total");
+    for &b in &batches {
+        let config = PredictorConfig::default().with_batch(Some(b));
+        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
+        p.predict(&img, RunOptions::new(1).with_seed(0)).unwrap();
+        let r1 = p.memory();
+        p.predict(&img, RunOptions::new(64).with_seed(0)).unwrap();
+        assert_eq!(r1, p.memory(), "memory grew with M at B = {b}");
+        println!(
+            "{b:>3} {:>11.2} {:>8.2}",
+            mib(r1.activations),
+            mib(r1.total())
+        );
+    }
 
     println!("\nGPU memory [MiB], MC dropout (CEnc p = 0.3), one model, by passes M:");
     println!(
         "{:>4} {:>8} {:>11} {:>12} {:>8} {:>8} {:>8}",
         "M", "weights", "activations", "accumulators", "staging", "uniforms", "total"
     );
-    let cenc = Model::synthetic(Widths::PAPER, H, W, dropout("CEnc", 0.3), 2);
     let mut mc = Predictor::new(
         ctx.clone(),
         std::slice::from_ref(&cenc),

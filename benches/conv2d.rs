@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use bayesdepth::kernels::conv2d::{
-    Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, Dropout, DropoutMode,
+    Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, ConvBatch, Dropout, DropoutMode,
 };
 use bayesdepth::kernels::PassInfo;
 use bayesdepth::GpuContext;
@@ -97,6 +97,7 @@ fn bench(c: &mut Criterion) {
                 residual: s.residual.then_some(&dst_residual),
                 dst: &dst,
                 pass_info: &pass_info,
+                batch: ConvBatch::ONE,
             },
         )
         .unwrap();

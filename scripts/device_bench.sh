@@ -4,7 +4,8 @@
 # with PyTorch (CUDA) installed, and builds nothing. Everything it writes goes under OUT:
 #   info.txt/json            the adapter, its profile and every conv's geometry
 #   bd_SIZE_m1.{txt,json}    `bayesdepth bench --synthetic paper` at SIZE, M = 1, --profile
-#   bd_SIZE_VARIANT_mM.*     the same for CEnc and CDec at M = 32
+#   bd_SIZE_VARIANT_mM.*     the same for CEnc and CDec at M = 32, at the batch (MC samples per
+#                            dispatch) the device picks
 #   torch_SIZE_bB_VARIANT.*  weights_tools/bench_torch.py --device cuda, batch 1 and 32
 #   summary.json, table.txt  all of it in one file and one table
 #   bash scripts/device_bench.sh OUT [DEB_DIR]
@@ -82,7 +83,7 @@ for size in sizes:
         entry[f"bayesdepth_{variant}_m{mc}"] = m
         entry[f"torch_{variant}_b{mc}"] = t
         pred = next(p for p in m["predictions"] if p["passes"] == int(mc))
-        rows.append((size, f"bayesdepth {variant}, M = {mc}", pred["median_s"]))
+        rows.append((size, f"bayesdepth {variant}, M = {mc}, batch {m.get('batch', 1)}", pred["median_s"]))
         rows.append((size, f"{t['framework']} {variant}, batch {mc}", t["median_s"]))
     summary["sizes"][size] = entry
 json.dump(summary, open(f"{out}/summary.json", "w"), indent=1)

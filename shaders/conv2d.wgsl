@@ -27,7 +27,11 @@
 // Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed, rewritten before
 // every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
 // c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
-// Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), ceil(groups / WG)). Lanes past
+// Batches of MC samples: sample s reads src_a, src_b and residual at s * a_sample, ... (0 for a
+// tensor of the deterministic prefix that all samples share), writes dst at s * c_out * h_out
+// * w_out, and draws the masks of pass pass_info.index + s.
+// Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x samples), zblocks =
+// ceil(groups / WG). Lanes past
 // groups compute a clamped channel group and store nothing (no early return before the
 // stores: the subgroup broadcasts need every lane). Rows past h_out and pixels past w_out are
 // computed from clamped addresses and not stored.
@@ -88,7 +92,11 @@ fn main(
     @builtin(subgroup_invocation_id) sid: u32,
     //@end
 ) {
-    let lane_group = wid.z * WG + lid.x;
+    // Batch sample `sample` (workgroup_id z: zblocks blocks of channel groups per sample).
+    let sample = wid.z / params.zblocks;
+    let lane_group = (wid.z % params.zblocks) * WG + lid.x;
+    let a_off = sample * params.a_sample;
+    let b_off = sample * params.b_sample;
     let group = min(lane_group, params.groups - 1u);
     let oy0 = wid.y * ROWS;
     let ox0 = wid.x * TILE;
@@ -164,9 +172,9 @@ fn main(
                 var mine: array<f32, CHUNKS>;
                 //@unroll t < chunks
                 if (part == 0u) {
-                    mine[t] = src_a[ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
+                    mine[t] = src_a[a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
                 } else {
-                    mine[t] = src_b[(ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
+                    mine[t] = src_b[b_off + (ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
                 }
                 //@end
                 //@unroll j < row
@@ -174,12 +182,12 @@ fn main(
                 //@end
                 //@else
                 if (part == 0u) {
-                    let base = ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
+                    let base = a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
                     //@unroll j < row
                     row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * (xm[j] * ym);
                     //@end
                 } else {
-                    let base = (ci - params.c_a) * plane_b + iy * params.w_in;
+                    let base = b_off + (ci - params.c_a) * plane_b + iy * params.w_in;
                     //@unroll j < row
                     row[j] = src_b[base + xi[j]] * (xm[j] * ym);
                     //@end
@@ -213,10 +221,10 @@ fn main(
         let v@c = channel(acc@r@q@c, i);
         //@end
         //@if quads_out
-        store4(group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
+        store4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
         //@else
         //@unroll c < 4
-        store(group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
+        store(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
         //@end
         //@end
     }
@@ -231,7 +239,7 @@ fn main(
     for (var r = 0u; r < ROWS; r = r + 1u) {
         for (var p = 0u; p < TILE; p = p + 1u) {
             for (var i = 0u; i < LANE_CH; i = i + 1u) {
-                epilogue(group * LANE_CH + i, oy0 + r, ox0 + p);
+                epilogue(sample, group * LANE_CH + i, oy0 + r, ox0 + p);
             }
         }
     }
@@ -239,28 +247,31 @@ fn main(
 
 //@if quads_out
 // Four pixels from `ox` (a multiple of 4, as is w_out): all in the row or all past it.
-fn store4(co: u32, oy: u32, ox: u32, v: vec4<f32>) {
+fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
     if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
-        dst[(co * params.h_out * params.w_out + oy * params.w_out + ox) / 4u] = v;
+        let plane = params.h_out * params.w_out;
+        dst[(sample * params.c_out * plane + co * plane + oy * params.w_out + ox) / 4u] = v;
     }
 }
 //@else
-fn store(co: u32, oy: u32, ox: u32, v: f32) {
+fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
-        dst[co * params.h_out * params.w_out + oy * params.w_out + ox] = v;
+        let plane = params.h_out * params.w_out;
+        dst[sample * params.c_out * plane + co * plane + oy * params.w_out + ox] = v;
     }
 }
 //@end
 
 // Residual, activation and dropout of one output element, in place.
-fn epilogue(co: u32, oy: u32, ox: u32) {
+fn epilogue(sample: u32, co: u32, oy: u32, ox: u32) {
     if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
         return;
     }
     let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
+    let d = sample * params.c_out * params.h_out * params.w_out + e;
     //@if quads_out
-    dst[e / 4u][e % 4u] = fused(e, co, dst[e / 4u][e % 4u]);
+    dst[d / 4u][d % 4u] = fused(e, co, sample, dst[d / 4u][d % 4u]);
     //@else
-    dst[e] = fused(e, co, dst[e]);
+    dst[d] = fused(e, co, sample, dst[d]);
     //@end
 }

@@ -20,7 +20,9 @@
 //
 // Weights are packed [kk][co] as vec4s of 4 channels, kk padded with zeros to a multiple of BK
 // and co to a multiple of BN (`groups` vec4s per row), so that the tile loads need no bounds.
-// Workgroup (PX, CH, 1); dispatch (ceil(M / BM), c_out padded / BN, 1).
+// Workgroup (PX, CH, 1); dispatch (ceil(M / BM), c_out padded / BN, samples of the batch).
+// Sample s of a batch reads src_a, src_b and residual at s * a_sample, ... (0 for a tensor
+// all samples share) and writes dst at s * c_out * M.
 
 {{ philox }}
 
@@ -64,7 +66,7 @@ var<workgroup> weight_tile: array<vec4<f32>, BK * CH>;
 
 // The patch entry of row `kk` for the output pixel whose top-left tap is (iy0, ix0); 0 past
 // the last row, in the zero padding, and for a pixel past the output (`valid` 0).
-fn patch_entry(kk: u32, iy0: i32, ix0: i32, valid: bool) -> f32 {
+fn patch_entry(kk: u32, iy0: i32, ix0: i32, valid: bool, a_off: u32, b_off: u32) -> f32 {
     let ci = min(kk / KK, params.c_in - 1u);
     let tap = kk % KK;
     let h_in = i32(params.h_in);
@@ -76,9 +78,9 @@ fn patch_entry(kk: u32, iy0: i32, ix0: i32, valid: bool) -> f32 {
     let x = u32(clamp(ix, 0, w_in - 1));
     var v: f32;
     if (SKIP == 1u && ci >= params.c_a) {
-        v = src_b[(ci - params.c_a) * params.h_in * params.w_in + y * params.w_in + x];
+        v = src_b[b_off + (ci - params.c_a) * params.h_in * params.w_in + y * params.w_in + x];
     } else {
-        v = src_a[ci * params.h_a * params.w_a + (y >> UPSAMPLE) * params.w_a + (x >> UPSAMPLE)];
+        v = src_a[a_off + ci * params.h_a * params.w_a + (y >> UPSAMPLE) * params.w_a + (x >> UPSAMPLE)];
     }
     return select(0.0, v, inside);
 }
@@ -90,6 +92,10 @@ fn main(
     @builtin(local_invocation_index) li: u32,
 ) {
     let m_total = params.h_out * params.w_out;
+    // Batch sample `sample` (workgroup_id z).
+    let sample = wid.z;
+    let a_off = sample * params.a_sample;
+    let b_off = sample * params.b_sample;
     let m0 = wid.x * BM;
     let quad = wid.y * CH + lid.y;
 
@@ -110,7 +116,7 @@ fn main(
     for (var k0 = 0u; k0 < k_total; k0 = k0 + BK) {
         for (var i = 0u; i < A_LOADS; i = i + 1u) {
             let r = li / BM + i * A_STEP;
-            patch_tile[r * PX + col / 4u][col % 4u] = patch_entry(k0 + r, iy0, ix0, valid);
+            patch_tile[r * PX + col / 4u][col % 4u] = patch_entry(k0 + r, iy0, ix0, valid, a_off, b_off);
         }
         // One vec4 each: BK x CH = THREADS.
         weight_tile[li] = weights[(k0 + li / CH) * params.groups + wid.y * CH + li % CH];
@@ -131,7 +137,7 @@ fn main(
             let co = quad * 4u + j;
             if (p < m_total && co < params.c_out) {
                 let e = co * m_total + p;
-                dst[e] = fused(e, co, acc[i][j]);
+                dst[sample * params.c_out * m_total + e] = fused(e, co, sample, acc[i][j]);
             }
         }
     }

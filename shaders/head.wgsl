@@ -4,6 +4,8 @@
 // place. Nothing else is written.
 // depth_act: 0 identity, 1 softplus, 2 exp, 3 sigmoid_range(lo, hi) = lo + (hi - lo) * sigmoid.
 // scale_act: 0 exp, 1 softplus. softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
+// A batch of MC samples: src holds pass_info.samples tensors of c_in planes, folded in order
+// as passes count, count + 1, ...
 // Bindings: 0 params, 1 pass_info (count k = 1-based pass), 2 src (c_in planes of h * w),
 // 3 weights ([ci][ky][kx] vec2: out channel 0, 1), 4 acc (3 planes of h * w).
 // Workgroup WG (WORKGROUP_1D); an invocation computes P consecutive pixels of one row (lanes over
@@ -27,7 +29,9 @@ struct Params {
     range_lo: f32,
     range_hi: f32,
     aleatoric_c: f32,
-    _pad0: u32,
+    // Elements between two samples of src: c_in * h * w, or 0 where every sample reads one
+    // tensor (dropout off: the head is the only repeated op).
+    src_sample: u32,
     _pad1: u32,
 }
 
@@ -75,13 +79,17 @@ fn main(
     //@unroll k < 3
     let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
     //@end
+    // The real samples of a batch, in pass order: each pixel's Welford update sees them as
+    // consecutive passes.
+    for (var s = 0u; s < pass_info.samples; s = s + 1u) {
+    let src_off = s * params.src_sample;
     // The taps and the pixels are unrolled, leaving one loop (over input channels): lavapipe
     // pays mask bookkeeping on every trip of every loop level.
     //@unroll p < pixels
     var o@p = vec2<f32>(params.bias0, params.bias1);
     //@end
     for (var ci = 0u; ci < params.c_in; ci = ci + 1u) {
-        let base = ci * plane;
+        let base = src_off + ci * plane;
         //@unroll ky < 3
         {
             var v: array<f32, COLS>;
@@ -101,13 +109,14 @@ fn main(
     }
     //@unroll p < pixels
     if (x0 + p < params.w) {
-        finish(y * params.w + x0 + p, plane, o@p);
+        finish(y * params.w + x0 + p, plane, pass_info.count + s, o@p);
     }
     //@end
+    }
 }
 
 // The activations of pixel i's two outputs and its Welford update.
-fn finish(i: u32, plane: u32, o: vec2<f32>) {
+fn finish(i: u32, plane: u32, count: u32, o: vec2<f32>) {
     var d = o.x;
     if (params.depth_act == 1u) {
         d = softplus(o.x);
@@ -120,5 +129,5 @@ fn finish(i: u32, plane: u32, o: vec2<f32>) {
     if (params.scale_act == 1u) {
         b = softplus(o.y);
     }
-    welford_update(i, plane, pass_info.count, d, params.aleatoric_c * b * b);
+    welford_update(i, plane, count, d, params.aleatoric_c * b * b);
 }

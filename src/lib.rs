@@ -48,8 +48,8 @@ mod image;
 
 pub use arch::VARIANTS;
 pub use bayes::{
-    GpuImage, KernelTime, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions, Timing,
-    IMAGE_SIZES_CACHED,
+    auto_batch, GpuImage, KernelTime, MemoryReport, Prediction, Predictor, PredictorConfig,
+    RunOptions, Timing, AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
 pub use gpu::{ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV};

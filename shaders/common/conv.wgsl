@@ -25,6 +25,13 @@ struct Params {
     site: u32,
     threshold: u32,
     scale: f32,
+    // Elements between two samples of src_a, src_b and residual: 0 where all samples of a
+    // batch read one tensor (of the deterministic prefix).
+    a_sample: u32,
+    b_sample: u32,
+    r_sample: u32,
+    // Workgroups along z per sample (conv2d: blocks of channel groups; tiled: 1).
+    zblocks: u32,
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
@@ -42,13 +49,14 @@ fn fold(i: i32, n: i32) -> i32 {
     return i;
 }
 
-// Residual, activation and dropout of output element `e` (the flat NCHW index) of channel
-// `co`, whose conv sum plus bias is `x`. Dropout follows DESIGN section 4: element index = e
-// (channel mode: co), counter (element, site, pass, 0).
-fn fused(e: u32, co: u32, x: f32) -> f32 {
+// Residual, activation and dropout of output element `e` (the flat NCHW index within one
+// sample) of channel `co` of batch sample `sample`, whose conv sum plus bias is `x`. Dropout
+// follows DESIGN section 4: element index = e (channel mode: co), counter (element, site,
+// pass, 0), the sample's pass being pass_info.index + sample.
+fn fused(e: u32, co: u32, sample: u32, x: f32) -> f32 {
     var v = x;
     if (params.residual == 1u) {
-        v = v + residual[e];
+        v = v + residual[sample * params.r_sample + e];
     }
     if (params.act == 1u) {
         v = max(v, 0.0);
@@ -58,7 +66,7 @@ fn fused(e: u32, co: u32, x: f32) -> f32 {
     if (DROPOUT == 1u && params.dropout != 0u) {
         let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
-        if (philox_keep(element, params.site, pass_info.index, key, params.threshold)) {
+        if (philox_keep(element, params.site, pass_info.index + sample, key, params.threshold)) {
             v = v * params.scale;
         } else {
             v = 0.0;

@@ -6,4 +6,9 @@ struct PassInfo {
     count: u32,
     seed_lo: u32,
     seed_hi: u32,
+    // Real passes in this batch: sample s is pass index + s, Welford count count + s.
+    samples: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }

@@ -7,6 +7,7 @@ pub(crate) mod predictor;
 mod profile;
 
 pub use predictor::{
-    GpuImage, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions, IMAGE_SIZES_CACHED,
+    auto_batch, GpuImage, MemoryReport, Prediction, Predictor, PredictorConfig, RunOptions,
+    AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,
 };
 pub use profile::{KernelTime, Timing};

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use crate::gpu::{GpuContext, StorageBuffer};
+use crate::gpu::{DeviceProfile, GpuContext, StorageBuffer};
 use crate::graph::{MemberNet, OpKind, Plan, Workspace};
 use crate::kernels::conv2d::ConvLayout;
 use crate::RgbImage;
@@ -34,6 +34,10 @@ pub struct PredictorConfig {
     /// image and reuse it in every pass (default). Off recomputes the whole network each
     /// pass: the same result, slower; it exists to measure and test the reuse.
     pub reuse_prefix: bool,
+    /// MC samples per dispatch of the repeated ops (None: chosen from the device, see
+    /// [`auto_batch`]). GPU memory grows with it, never with M. Ensembles run one member per
+    /// dispatch whatever it says.
+    pub batch: Option<u32>,
 }
 
 impl Default for PredictorConfig {
@@ -43,8 +47,34 @@ impl Default for PredictorConfig {
             dropout_p: None,
             dropout_sites: None,
             reuse_prefix: true,
+            batch: None,
         }
     }
+}
+
+/// Activation memory the automatic batch may take, in bytes.
+pub const AUTO_BATCH_BUDGET_BYTES: u64 = 256 << 20;
+
+/// The batch [`PredictorConfig::batch`] = None picks on a device of `profile`: 8 samples per
+/// dispatch on discrete and integrated GPUs, where one sample of the deep layers cannot fill
+/// the device; 4 elsewhere (on lavapipe 4 and 8 ran M = 8 equally fast, 13-15% faster than
+/// 1, docs/performance.md); then halved until the activations of a plan of that batch
+/// (`activation_bytes(b)` gives their total and largest slot in bytes) fit
+/// [`AUTO_BATCH_BUDGET_BYTES`] and the binding limit.
+pub fn auto_batch(
+    profile: &DeviceProfile,
+    activation_bytes: impl Fn(u32) -> Result<(u64, u64)>,
+) -> Result<u32> {
+    let gpu = profile.device_type == "DiscreteGpu" || profile.device_type == "IntegratedGpu";
+    let mut batch: u32 = if gpu { 8 } else { 4 };
+    while batch > 1 {
+        let (total, largest) = activation_bytes(batch)?;
+        if total <= AUTO_BATCH_BUDGET_BYTES && largest <= profile.max_storage_binding_bytes {
+            break;
+        }
+        batch /= 2;
+    }
+    Ok(batch)
 }
 
 impl PredictorConfig {
@@ -69,6 +99,12 @@ impl PredictorConfig {
     /// Whether the deterministic prefix is computed once per image (default true).
     pub fn with_reuse_prefix(mut self, reuse: bool) -> Self {
         self.reuse_prefix = reuse;
+        self
+    }
+
+    /// MC samples per dispatch (None: from the device; Some(0) is refused).
+    pub fn with_batch(mut self, batch: Option<u32>) -> Self {
+        self.batch = batch;
         self
     }
 }
@@ -287,13 +323,33 @@ impl Predictor {
         let weights: Vec<_> = models.iter().flat_map(|m| m.members.iter()).collect();
         let ensemble = weights.len() > 1;
         let meta = first.meta.clone();
-        let plan = Plan::new(
-            &first.widths,
-            meta.height,
-            meta.width,
-            &dropout,
-            ensemble || !config.reuse_prefix,
-        )?;
+        let repeat_all = ensemble || !config.reuse_prefix;
+        let plan_of = |batch| {
+            Plan::batched(
+                &first.widths,
+                meta.height,
+                meta.width,
+                &dropout,
+                repeat_all,
+                batch,
+            )
+        };
+        let batch = match (ensemble, config.batch) {
+            (_, Some(0)) => {
+                return Err(Error::invalid(
+                    "batch",
+                    "expected at least 1 MC sample per dispatch, got 0",
+                ))
+            }
+            (true, _) => 1,
+            (false, Some(b)) => b,
+            (false, None) => auto_batch(ctx.profile(), |b| {
+                let plan = plan_of(b)?;
+                let largest = plan.slot_len.iter().max().copied().unwrap_or(0) as u64 * 4;
+                Ok((plan.slot_bytes(), largest))
+            })?,
+        };
+        let plan = plan_of(batch)?;
         let ws = Workspace::new(&ctx, plan)?;
         let head = HeadSpec {
             c_in: first.widths.dec[0],
@@ -330,6 +386,12 @@ impl Predictor {
     /// The device this predictor runs on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// MC samples per dispatch of the repeated ops ([`PredictorConfig::batch`], or the
+    /// device's choice).
+    pub fn batch(&self) -> u32 {
+        self.ws.plan.batch
     }
 
     /// The plan of one pass (ops, tensors, buffer reuse).
@@ -594,13 +656,21 @@ impl Predictor {
 
         let n_ops = self.ws.plan.ops.len();
         let repeat_from = self.ws.plan.repeat_from;
+        // MC samples per dispatch (an ensemble's plan has 1: one member per dispatch).
+        let batch = self.ws.plan.batch;
         let mut q = 0u32;
         while q < samples {
-            let chunk_end = (q + PASSES_PER_SUBMISSION).min(samples);
-            let table: Vec<PassInfo> = (q..chunk_end)
-                .map(|s| PassInfo {
+            // Up to PASSES_PER_SUBMISSION batches, each starting at a pass of its own.
+            let chunk_end = q
+                .saturating_add(PASSES_PER_SUBMISSION.saturating_mul(batch))
+                .min(samples);
+            let starts: Vec<u32> = (q..chunk_end).step_by(batch as usize).collect();
+            let table: Vec<PassInfo> = starts
+                .iter()
+                .map(|&s| PassInfo {
                     index: opts.first_pass + s % opts.passes,
                     count: s + 1,
+                    samples: batch.min(chunk_end - s),
                     ..PassInfo::new(0, opts.seed)
                 })
                 .collect();
@@ -612,9 +682,9 @@ impl Predictor {
                     .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                         label: Some("prediction"),
                     });
-                for s in q..chunk_end {
+                for (i, (&s, info)) in starts.iter().zip(&table).enumerate() {
                     let member = (s / opts.passes) as usize;
-                    let entry = u64::from(s - q) * PASS_INFO_BYTES;
+                    let entry = i as u64 * PASS_INFO_BYTES;
                     enc.copy_buffer_to_buffer(
                         &self.table,
                         entry,
@@ -628,9 +698,9 @@ impl Predictor {
                     });
                     if s == 0 {
                         preprocess.encode(&mut pass);
-                        self.members[0].encode(&mut pass, 0..repeat_from);
+                        self.members[0].encode(&mut pass, 0..repeat_from, 1);
                     }
-                    self.members[member].encode(&mut pass, repeat_from..n_ops);
+                    self.members[member].encode(&mut pass, repeat_from..n_ops, info.samples);
                 }
                 if chunk_end == samples {
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {

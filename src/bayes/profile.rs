@@ -63,7 +63,9 @@ impl Predictor {
         })
     }
 
-    /// Times every kernel of one full pass of member 0 (preprocess, every op, finalize).
+    /// Times every kernel of one full pass of member 0 (preprocess, every op, finalize); with
+    /// a batch of B samples per dispatch, of one batch (the repeated ops compute B samples,
+    /// their FLOPs counted B times).
     pub fn profile(&mut self, image: &RgbImage, seed: u64) -> Result<Vec<KernelTime>> {
         if !self.ctx.has_timestamps() {
             return Err(Error::invalid(
@@ -79,20 +81,26 @@ impl Predictor {
             .as_ref()
             .map(|host| &host.preprocess)
             .ok_or_else(|| Error::internal("predictor", "no upload buffer"))?;
+        let batch = self.ws.plan.batch;
+        let repeat_from = self.ws.plan.repeat_from;
         ctx.queue.write_buffer(
             &self.ws.pass_info,
             0,
-            bytemuck::bytes_of(&PassInfo::new(0, seed)),
+            bytemuck::bytes_of(&PassInfo {
+                samples: batch,
+                ..PassInfo::new(0, seed)
+            }),
         );
         let ops = &self.ws.plan.ops;
         let mut labels: Vec<(String, u64)> = vec![("preprocess".into(), 0)];
-        labels.extend(ops.iter().map(|op| {
+        labels.extend(ops.iter().enumerate().map(|(i, op)| {
             let label = match &op.kind {
                 OpKind::Conv { weights, .. } => weights.clone(),
                 OpKind::MaxPool { .. } => "enc.maxpool".into(),
                 OpKind::Head { .. } => "dec.head0 + welford".into(),
             };
-            (label, op.flops())
+            let samples = if i >= repeat_from { batch } else { 1 };
+            (label, op.flops() * u64::from(samples))
         }));
         labels.push(("finalize".into(), 0));
         let count = 2 * labels.len() as u32;
@@ -127,7 +135,7 @@ impl Predictor {
                 } else if k == labels.len() - 1 {
                     io.finalize.encode(&mut pass);
                 } else {
-                    self.members[0].encode(&mut pass, k - 1..k);
+                    self.members[0].encode(&mut pass, k - 1..k, batch);
                 }
             }
             enc.resolve_query_set(&set, 0..count, &resolve, 0);

@@ -6,7 +6,7 @@ use std::ops::Range;
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::graph::plan::{OpKind, Plan, TensorId};
-use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights};
+use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch};
 use crate::kernels::head::{self, Head, HeadSpec};
 use crate::kernels::maxpool::MaxPool;
 use crate::kernels::PASS_INFO_BYTES;
@@ -110,15 +110,20 @@ impl MemberNet {
         let mut steps = Vec::with_capacity(ws.plan.ops.len());
         let mut weight_bytes = 0;
         let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
-        for op in &ws.plan.ops {
+        let plan = &ws.plan;
+        for (i, op) in plan.ops.iter().enumerate() {
+            // The repeated ops compute a batch of samples per dispatch, the prefix one.
+            let samples = if i >= plan.repeat_from { plan.batch } else { 1 };
+            let per_sample = |t: TensorId| plan.tensors[t].per_sample;
             let step = match &op.kind {
                 OpKind::Conv {
                     weights: name,
                     spec,
-                    a,
-                    b,
-                    residual,
+                    a: a_id,
+                    b: b_id,
+                    residual: residual_id,
                 } => {
+                    let (a, b, residual) = (a_id, b_id, residual_id);
                     let t = weights.conv(name).ok_or_else(|| missing(name))?;
                     let w =
                         Conv2dWeights::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k)?;
@@ -135,12 +140,32 @@ impl MemberNet {
                         residual: residual.as_ref(),
                         dst: &dst,
                         pass_info: &ws.pass_info,
+                        batch: ConvBatch {
+                            samples,
+                            a: per_sample(*a_id),
+                            b: b_id.is_some_and(per_sample),
+                            residual: residual_id.is_some_and(per_sample),
+                        },
                     };
                     Step::Conv(Conv2d::new(ctx, name, *spec, &w, io)?)
                 }
                 OpKind::MaxPool { src, c, h, w } => {
                     let dst = ws.tensor(op.out.ok_or_else(|| missing("maxpool output"))?);
-                    Step::Pool(MaxPool::new(ctx, &ws.tensor(*src), &dst, *c, *h, *w)?)
+                    if samples > 1 && !per_sample(*src) {
+                        return Err(Error::internal(
+                            "network",
+                            "a batched maxpool reads a tensor of the prefix",
+                        ));
+                    }
+                    Step::Pool(MaxPool::batched(
+                        ctx,
+                        &ws.tensor(*src),
+                        &dst,
+                        samples,
+                        *c,
+                        *h,
+                        *w,
+                    )?)
                 }
                 OpKind::Head { src, c_in } => {
                     let t = weights
@@ -157,6 +182,7 @@ impl MemberNet {
                         ctx,
                         spec,
                         &ws.tensor(*src),
+                        if per_sample(*src) { samples } else { 1 },
                         &w,
                         [t.bias[0], t.bias[1]],
                         &ws.acc,
@@ -181,12 +207,13 @@ impl MemberNet {
         })
     }
 
-    /// Records ops `range` of the plan into `pass`.
-    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>, range: Range<usize>) {
+    /// Records ops `range` of the plan into `pass`, the repeated ones for the first `samples`
+    /// samples of their batch (the head folds as many as the pass info says).
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>, range: Range<usize>, samples: u32) {
         for step in &self.steps[range] {
             match step {
-                Step::Conv(c) => c.encode(pass),
-                Step::Pool(p) => p.encode(pass),
+                Step::Conv(c) => c.encode_samples(pass, samples),
+                Step::Pool(p) => p.encode_samples(pass, samples),
                 Step::Head(h) => h.encode(pass),
             }
         }

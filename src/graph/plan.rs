@@ -14,11 +14,15 @@ use crate::{Error, Result};
 /// Index of a tensor in [`Plan::tensors`]. Tensor 0 is the network input.
 pub type TensorId = usize;
 
-/// A tensor: its name and size in f32 elements.
+/// A tensor: its name and size in f32 elements (of all its samples).
 #[derive(Clone, Debug)]
 pub struct Tensor {
     pub name: String,
     pub len: usize,
+    /// Whether it holds one tensor per MC sample of a batch ([`Plan::batch`] of them): what
+    /// the repeated suffix writes. The prefix's tensors are computed once and read by every
+    /// sample.
+    pub per_sample: bool,
 }
 
 /// What an op computes.
@@ -88,6 +92,8 @@ pub struct Plan {
     /// by every pass; the rest (at least the head) is repeated. 0 for ensembles, whose members
     /// each run in full.
     pub repeat_from: usize,
+    /// MC samples per dispatch of the repeated ops (1: one pass at a time).
+    pub batch: u32,
     /// The slot each tensor lives in.
     pub slot_of: Vec<usize>,
     /// Size of each slot in f32 elements (the largest tensor it holds).
@@ -104,6 +110,25 @@ impl Plan {
         dropout: &DropoutSettings,
         ensemble: bool,
     ) -> Result<Self> {
+        Self::batched(w, height, width, dropout, ensemble, 1)
+    }
+
+    /// [`Plan::new`] with `batch` MC samples per dispatch of the repeated ops: every tensor
+    /// they write holds `batch` samples.
+    pub fn batched(
+        w: &Widths,
+        height: u32,
+        width: u32,
+        dropout: &DropoutSettings,
+        ensemble: bool,
+        batch: u32,
+    ) -> Result<Self> {
+        if batch == 0 {
+            return Err(Error::invalid(
+                "batch",
+                "expected at least 1 MC sample per dispatch, got 0",
+            ));
+        }
         if height < 64 || width < 64 || !height.is_multiple_of(32) || !width.is_multiple_of(32) {
             return Err(Error::invalid(
                 "input size",
@@ -175,14 +200,22 @@ impl Plan {
         } else {
             first_stochastic.min(head)
         };
-        let (slot_of, slot_len) = assign_slots(&b.tensors, &b.ops, repeat_from);
+        let mut tensors = b.tensors;
+        for op in &b.ops[repeat_from..] {
+            if let Some(t) = op.out {
+                tensors[t].per_sample = true;
+                tensors[t].len *= batch as usize;
+            }
+        }
+        let (slot_of, slot_len) = assign_slots(&tensors, &b.ops, repeat_from);
         Ok(Self {
             height,
             width,
-            tensors: b.tensors,
+            tensors,
             ops: b.ops,
             first_stochastic,
             repeat_from,
+            batch,
             slot_of,
             slot_len,
         })
@@ -217,6 +250,7 @@ impl Builder<'_> {
         self.tensors.push(Tensor {
             name: name.to_string(),
             len: c as usize * h as usize * w as usize,
+            per_sample: false,
         });
         self.tensors.len() - 1
     }

@@ -445,6 +445,47 @@ pub struct Conv2dIo<'a> {
     pub dst: &'a StorageBuffer,
     /// The uniform [`PassInfo`] buffer.
     pub pass_info: &'a wgpu::Buffer,
+    pub batch: ConvBatch,
+}
+
+/// The MC samples one dispatch computes, and which inputs hold one tensor per sample (the
+/// others, of the deterministic prefix, are read by every sample). The output always holds
+/// `samples` tensors, sample s at `s x out_len`, each drawing the masks of pass
+/// `PassInfo::index + s`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvBatch {
+    pub samples: u32,
+    pub a: bool,
+    pub b: bool,
+    pub residual: bool,
+}
+
+impl ConvBatch {
+    /// One sample: every tensor single.
+    pub const ONE: ConvBatch = ConvBatch {
+        samples: 1,
+        a: false,
+        b: false,
+        residual: false,
+    };
+
+    /// Tensors of `len` elements per sample, `samples` of them where `per_sample`.
+    fn len(&self, per_sample: bool, len: usize) -> usize {
+        if per_sample {
+            len * self.samples as usize
+        } else {
+            len
+        }
+    }
+
+    /// The element stride between samples of a tensor of `len` elements per sample.
+    fn stride(&self, per_sample: bool, len: usize) -> u32 {
+        if per_sample {
+            len as u32
+        } else {
+            0
+        }
+    }
 }
 
 uniform_struct! {
@@ -466,6 +507,10 @@ uniform_struct! {
         site: u32,
         threshold: u32,
         scale: f32,
+        a_sample: u32,
+        b_sample: u32,
+        r_sample: u32,
+        zblocks: u32,
         _pad: [u32; 3],
     }
 }
@@ -476,6 +521,9 @@ pub struct Conv2d {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     dispatch: [u32; 3],
+    /// Workgroups along z per sample, and the samples of its batch.
+    zblocks: u32,
+    samples: u32,
     uniform_bytes: u64,
 }
 
@@ -497,17 +545,23 @@ impl Conv2d {
         }
         let (h_a, w_a) = spec.a_size();
         let (h_out, w_out) = spec.out_size();
+        let batch = io.batch;
+        if batch.samples == 0 {
+            return Err(Error::invalid(format!("`{label}` batch"), "0 samples"));
+        }
+        let a_len = elements(&[spec.c_a, h_a, w_a]);
+        let b_len = elements(&[spec.c_b, spec.h_in, spec.w_in]);
         check_len(
             &format!("`{label}` input a"),
             io.a.len,
-            elements(&[spec.c_a, h_a, w_a]),
+            batch.len(batch.a, a_len),
         )?;
         match (io.b, spec.c_b) {
             (None, 0) => {}
             (Some(b), c_b) if c_b > 0 => check_len(
                 &format!("`{label}` input b"),
                 b.len,
-                elements(&[c_b, spec.h_in, spec.w_in]),
+                batch.len(batch.b, b_len),
             )?,
             (b, c_b) => {
                 return Err(Error::shape(
@@ -518,7 +572,11 @@ impl Conv2d {
             }
         }
         match (io.residual, spec.residual) {
-            (Some(r), true) => check_len(&format!("`{label}` residual"), r.len, spec.out_len())?,
+            (Some(r), true) => check_len(
+                &format!("`{label}` residual"),
+                r.len,
+                batch.len(batch.residual, spec.out_len()),
+            )?,
             (None, false) => {}
             (r, _) => {
                 return Err(Error::shape(
@@ -528,7 +586,11 @@ impl Conv2d {
                 ))
             }
         }
-        check_len(&format!("`{label}` output"), io.dst.len, spec.out_len())?;
+        check_len(
+            &format!("`{label}` output"),
+            io.dst.len,
+            batch.len(true, spec.out_len()),
+        )?;
 
         let geometry = ctx.conv_geometry();
         if weights.geometry != geometry {
@@ -541,7 +603,9 @@ impl Conv2d {
             ));
         }
         let layout = spec.layout(geometry);
-        let dispatch = layout.workgroups;
+        let zblocks = layout.workgroups[2];
+        let samples_z = zblocks.saturating_mul(batch.samples);
+        let dispatch = [layout.workgroups[0], layout.workgroups[1], samples_z];
         let tiles_x = dispatch[0];
         // The packed weights' row: groups of lane channels, or vec4s for the tiled path.
         let groups = match geometry.path {
@@ -588,6 +652,10 @@ impl Conv2d {
             site,
             threshold,
             scale,
+            a_sample: batch.stride(batch.a, a_len),
+            b_sample: batch.stride(batch.b, b_len),
+            r_sample: batch.stride(batch.residual, spec.out_len()),
+            zblocks,
             _pad: [0; 3],
         };
         let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
@@ -612,6 +680,8 @@ impl Conv2d {
             pipeline,
             bind_group,
             dispatch,
+            zblocks,
+            samples: batch.samples,
             uniform_bytes: params.size(),
         })
     }
@@ -621,10 +691,18 @@ impl Conv2d {
         self.uniform_bytes
     }
 
+    /// Records every sample of its batch.
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        self.encode_samples(pass, u32::MAX);
+    }
+
+    /// Records the first `n` samples of its batch (all of them where `n` is larger): the
+    /// last batch of a prediction may be partial.
+    pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        let n = n.clamp(1, self.samples);
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.dispatch[2]);
+        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * n);
     }
 }
 

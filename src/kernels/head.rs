@@ -76,7 +76,8 @@ uniform_struct! {
         range_lo: f32,
         range_hi: f32,
         aleatoric_c: f32,
-        _pad: [u32; 2],
+        src_sample: u32,
+        _pad: u32,
     }
 }
 
@@ -119,10 +120,16 @@ pub struct Head {
 }
 
 impl Head {
+    /// The head over `src`, which holds `src_samples` tensors of `c_in x h x w`: a batch of
+    /// MC samples, of which each dispatch folds the first
+    /// [`PassInfo::samples`](crate::kernels::PassInfo) into `acc`, in order; or 1, which every
+    /// sample of a batch reads (dropout off).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
         spec: HeadSpec,
         src: &StorageBuffer,
+        src_samples: u32,
         weights: &StorageBuffer,
         bias: [f32; 2],
         acc: &StorageBuffer,
@@ -135,7 +142,14 @@ impl Head {
             ));
         }
         let plane = elements(&[spec.h, spec.w]);
-        check_len("head input", src.len, spec.c_in as usize * plane)?;
+        if src_samples == 0 {
+            return Err(Error::invalid("head batch", "0 samples"));
+        }
+        check_len(
+            "head input",
+            src.len,
+            spec.c_in as usize * plane * src_samples as usize,
+        )?;
         check_len("head weights", weights.len, spec.c_in as usize * 18)?;
         check_len("head accumulators", acc.len, 3 * plane)?;
         let (depth_act, lo, hi) = match spec.depth {
@@ -158,7 +172,12 @@ impl Head {
             range_lo: lo,
             range_hi: hi,
             aleatoric_c: spec.aleatoric_c,
-            _pad: [0; 2],
+            src_sample: if src_samples > 1 {
+                spec.c_in * spec.h * spec.w
+            } else {
+                0
+            },
+            _pad: 0,
         };
         let pipeline = ctx.pipeline("head", &source()?)?;
         let params = ctx.uniform("head params", &params)?;

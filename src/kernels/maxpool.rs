@@ -33,7 +33,8 @@ pub fn source() -> Result<String> {
 pub struct MaxPool {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
-    dispatch: Dispatch,
+    /// The dispatch of the first n + 1 samples' planes.
+    dispatches: Vec<Dispatch>,
     uniform_bytes: u64,
 }
 
@@ -47,6 +48,24 @@ impl MaxPool {
         h: u32,
         w: u32,
     ) -> Result<Self> {
+        Self::batched(ctx, src, dst, 1, c, h, w)
+    }
+
+    /// Pools `samples` tensors of c x h x w, one after the other in `src`, into as many in
+    /// `dst` ([`MaxPool::encode_samples`] pools the first n).
+    pub fn batched(
+        ctx: &GpuContext,
+        src: &StorageBuffer,
+        dst: &StorageBuffer,
+        samples: u32,
+        c: u32,
+        h: u32,
+        w: u32,
+    ) -> Result<Self> {
+        let planes = c
+            .checked_mul(samples)
+            .filter(|&p| p > 0)
+            .ok_or_else(|| Error::invalid("maxpool", format!("{samples} samples of {c} planes")))?;
         if h < 2 || w < 2 {
             return Err(Error::invalid(
                 "maxpool",
@@ -54,10 +73,11 @@ impl MaxPool {
             ));
         }
         let (h_out, w_out) = (out_size(h), out_size(w));
-        check_len("maxpool input", src.len, elements(&[c, h, w]))?;
-        check_len("maxpool output", dst.len, elements(&[c, h_out, w_out]))?;
-        let work = c * h_out * w_out;
-        let dispatch = Dispatch::on(ctx, "maxpool", work)?;
+        check_len("maxpool input", src.len, elements(&[planes, h, w]))?;
+        check_len("maxpool output", dst.len, elements(&[planes, h_out, w_out]))?;
+        let dispatches = (1..=samples)
+            .map(|n| Dispatch::on(ctx, "maxpool", n * c * h_out * w_out))
+            .collect::<Result<Vec<_>>>()?;
         let pipeline = ctx.pipeline("maxpool", &source()?)?;
         let params = ctx.uniform(
             "maxpool params",
@@ -66,7 +86,7 @@ impl MaxPool {
                 w_in: w,
                 h_out,
                 w_out,
-                work,
+                work: planes * h_out * w_out,
                 _pad: [0; 3],
             },
         )?;
@@ -82,7 +102,7 @@ impl MaxPool {
         Ok(Self {
             pipeline,
             bind_group,
-            dispatch,
+            dispatches,
             uniform_bytes: params.size(),
         })
     }
@@ -93,9 +113,15 @@ impl MaxPool {
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        self.encode_samples(pass, u32::MAX);
+    }
+
+    /// Pools the first `n` samples (all of them where `n` is larger).
+    pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        let n = (n as usize).clamp(1, self.dispatches.len());
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        self.dispatch.encode(pass);
+        self.dispatches[n - 1].encode(pass);
     }
 }
 

@@ -52,15 +52,20 @@ pub mod welford_update;
 
 uniform_struct! {
     /// The per-pass uniform every stochastic kernel reads (WGSL `PassInfo`): the pass index used
-    /// by the RNG, the 1-based count k used by Welford, and the seed. Before each MC pass the
-    /// executor copies the next entry of a table of these into the one bound buffer, so bind
-    /// groups never change and all M passes go into one submission.
+    /// by the RNG, the 1-based count k used by Welford, and the seed, all of the first sample of
+    /// a batch, and how many samples of the batch are real passes (the last batch of a
+    /// prediction may be partial). Sample s of a batch is pass `index + s`, Welford count
+    /// `count + s`. Before each batch the executor copies the next entry of a table of these
+    /// into the one bound buffer, so bind groups never change and all M passes go into one
+    /// submission.
     #[derive(Debug, Default, PartialEq, Eq)]
     pub struct PassInfo {
         pub index: u32,
         pub count: u32,
         pub seed_lo: u32,
         pub seed_hi: u32,
+        pub samples: u32,
+        pub _pad: [u32; 3],
     }
 }
 
@@ -73,6 +78,8 @@ impl PassInfo {
             count: index + 1,
             seed_lo: key[0],
             seed_hi: key[1],
+            samples: 1,
+            _pad: [0; 3],
         }
     }
 }

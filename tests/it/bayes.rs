@@ -5,7 +5,9 @@ use std::sync::Arc;
 
 use bayesdepth::kernels::welford_update::Accumulators;
 use bayesdepth::RgbImage;
-use bayesdepth::{GpuContext, GpuImage, Model, Prediction, Predictor, PredictorConfig, RunOptions};
+use bayesdepth::{
+    DropoutMode, GpuContext, GpuImage, Model, Prediction, Predictor, PredictorConfig, RunOptions,
+};
 use bayesdepth_eval::io::npy;
 
 use crate::common::{assert_close, gpu};
@@ -407,7 +409,7 @@ fn alternating_image_sizes_reuse_their_buffers() {
         p.predict(&frame(w, 48), opts).unwrap();
     }
     let bytes = |w: u64, h: u64| (w * h * 3).div_ceil(4) * 4 + 2 * 16 * w * h;
-    let table = 256 * 16;
+    let table = 256 * bayesdepth::kernels::PASS_INFO_BYTES;
     let want: u64 = [64u64, 128, 192, 224]
         .iter()
         .map(|&w| bytes(w, 48))
@@ -429,4 +431,122 @@ fn an_image_with_the_wrong_byte_count_is_refused() {
     assert!(matches!(err, bayesdepth::Error::Shape { .. }), "{err}");
     // The predictor goes on working.
     p.predict(&image(), RunOptions::new(1)).unwrap();
+}
+
+/// A batch of B MC samples per dispatch gives the bits of one pass per dispatch: every
+/// sample draws the masks of its own pass and the head folds them in pass order. CEnc (the
+/// whole network repeated) and CDec (the encoder reused as a shared prefix), element and
+/// channel dropout, M a multiple of B or not (the last batch partial), B = 1, B > M, and on
+/// every conv path (the tiled one reads its samples through workgroup z too).
+#[test]
+fn batched_samples_give_the_unbatched_bits() {
+    let Some(ctx) = ctx() else { return };
+    let tiled = Arc::new(
+        gpu()
+            .unwrap()
+            .with_conv_path(bayesdepth::ConvPath::Tiled)
+            .unwrap(),
+    );
+    let cenc: Vec<u32> = (0..17).collect();
+    let cdec: Vec<u32> = (17..27).collect();
+    // Dropout off: the head is the only repeated op and reads one tensor for every sample.
+    let none: Vec<u32> = vec![];
+    let cases = [
+        (&ctx, &none, DropoutMode::Element, 5, 4),
+        (&ctx, &cenc, DropoutMode::Element, 7, 4),
+        (&ctx, &cenc, DropoutMode::Channel, 8, 8),
+        (&ctx, &cdec, DropoutMode::Element, 7, 4),
+        (&ctx, &cdec, DropoutMode::Channel, 6, 2),
+        (&ctx, &cdec, DropoutMode::Element, 3, 1),
+        (&ctx, &cenc, DropoutMode::Element, 2, 5),
+        (&tiled, &cenc, DropoutMode::Element, 7, 4),
+        (&tiled, &cdec, DropoutMode::Channel, 5, 3),
+    ];
+    for (ctx, sites, mode, passes, batch) in cases {
+        let mut model = tiny();
+        model.meta.dropout.mode = mode;
+        let config = PredictorConfig::default()
+            .with_dropout_p(Some(0.3))
+            .with_dropout_sites(Some(sites.clone()));
+        let mut one = predictor(
+            ctx,
+            std::slice::from_ref(&model),
+            config.clone().with_batch(Some(1)),
+        );
+        let mut many = predictor(ctx, &[model], config.with_batch(Some(batch)));
+        assert_eq!((one.batch(), many.batch()), (1, batch));
+        let what = format!(
+            "{:?} sites {:?}.., {mode:?}, M = {passes}, B = {batch}",
+            ctx.conv_path(),
+            sites.first()
+        );
+        let opts = RunOptions::new(passes).with_seed(5).with_first_pass(2);
+        let a = one.predict(&image(), opts).unwrap();
+        let b = many.predict(&image(), opts).unwrap();
+        assert_eq!(b.samples, passes, "{what}");
+        assert!(a == b, "{what}: batching changed the result");
+        assert_eq!(
+            a.epistemic.iter().any(|&e| e > 0.0),
+            !sites.is_empty(),
+            "{what}: passes differ exactly where there is dropout"
+        );
+    }
+}
+
+/// GPU memory grows with the batch, never with M: activations by class for B = 1, 2, 4, 8 are
+/// the plan's slots (which hold B samples of every repeated tensor), weights and accumulators
+/// do not change, and M = 64 at B = 8 holds the bytes of M = 8.
+#[test]
+fn memory_grows_with_the_batch_not_with_passes() {
+    let Some(ctx) = ctx() else { return };
+    let mut reports = vec![];
+    for batch in [1, 2, 4, 8] {
+        let config = PredictorConfig::default().with_batch(Some(batch));
+        let mut p = predictor(&ctx, &[tiny()], config);
+        p.predict(&image(), RunOptions::new(8).with_seed(0))
+            .unwrap();
+        let m8 = p.memory();
+        p.predict(&image(), RunOptions::new(64).with_seed(0))
+            .unwrap();
+        assert_eq!(
+            m8,
+            p.memory(),
+            "B = {batch}: M = 64 must hold the bytes of M = 8"
+        );
+        assert_eq!(m8.activations, p.plan().slot_bytes(), "B = {batch}");
+        let repeated: u64 = p
+            .plan()
+            .tensors
+            .iter()
+            .filter(|t| t.per_sample)
+            .map(|t| t.len as u64 * 4)
+            .sum();
+        let single: u64 = p
+            .plan()
+            .tensors
+            .iter()
+            .filter(|t| !t.per_sample)
+            .map(|t| t.len as u64 * 4)
+            .sum();
+        eprintln!("B = {batch}: {m8:?} (repeated tensors {repeated} B, single {single} B)");
+        reports.push((batch, m8, repeated, single));
+    }
+    let (_, first, rep1, single1) = reports[0];
+    for &(batch, m, rep, single) in &reports[1..] {
+        assert_eq!(m.weights, first.weights, "B = {batch}: weights");
+        assert_eq!(
+            m.accumulators, first.accumulators,
+            "B = {batch}: accumulators"
+        );
+        assert_eq!(
+            rep,
+            rep1 * u64::from(batch),
+            "B = {batch}: repeated tensors"
+        );
+        assert_eq!(single, single1, "B = {batch}: prefix tensors");
+        assert!(
+            m.activations > first.activations,
+            "B = {batch}: activations grow"
+        );
+    }
 }

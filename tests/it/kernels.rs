@@ -3,7 +3,8 @@
 
 use bayesdepth::gpu::{GpuContext, StorageBuffer};
 use bayesdepth::kernels::conv2d::{
-    self, Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, Dropout, DropoutMode, Padding,
+    self, Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, ConvBatch, Dropout, DropoutMode,
+    Padding,
 };
 use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActivation};
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
@@ -71,6 +72,7 @@ fn run_conv(ctx: &GpuContext, case: &ConvCase) {
             residual: spec.residual.then_some(&r_buf),
             dst: &dst,
             pass_info: &pass_buf,
+            batch: ConvBatch::ONE,
         },
     )
     .unwrap();
@@ -196,6 +198,139 @@ fn conv2d_matches_reference() {
     }
 }
 
+/// B = 3 samples in one dispatch: sample s equals the unbatched reference of pass index + s,
+/// with each input either one per sample or shared by all (a tensor of the prefix), and a
+/// dispatch of only the first 2 samples leaves the third untouched.
+fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed: u64) {
+    const B: u32 = 3;
+    let mut rng = Rng(seed);
+    let (h_a, w_a) = spec.a_size();
+    let a_len = (spec.c_a * h_a * w_a) as usize;
+    let b_len = (spec.c_b * spec.h_in * spec.w_in) as usize;
+    let n_a = if per_sample_a { B as usize } else { 1 };
+    let a = rng.vec(a_len * n_a, -1.0, 1.0);
+    // The skip is always shared (CDec reads the encoder's features), the residual per sample.
+    let b = rng.vec(b_len, -1.0, 1.0);
+    let residual = rng.vec(spec.out_len() * B as usize, -1.0, 1.0);
+    let w = rng.vec(
+        (spec.c_out * spec.c_in() * spec.k * spec.k) as usize,
+        -1.0,
+        1.0,
+    );
+    let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
+    let info = PassInfo::new(5, 0x1234_5678_9abc_def0);
+    let sentinel = 7.5f32;
+    let a_buf = ctx.storage_from("a", &a).unwrap();
+    let b_buf = ctx.storage_from("b", &b).unwrap();
+    let r_buf = ctx.storage_from("residual", &residual).unwrap();
+    let dst = ctx
+        .storage_from("dst", &vec![sentinel; spec.out_len() * B as usize])
+        .unwrap();
+    let weights = Conv2dWeights::new(ctx, "w", &w, &bias, spec.c_out, spec.c_in(), spec.k).unwrap();
+    let pass_buf = pass_info(ctx, info);
+    let conv = Conv2d::new(
+        ctx,
+        "conv",
+        spec,
+        &weights,
+        Conv2dIo {
+            a: &a_buf,
+            b: (spec.c_b > 0).then_some(&b_buf),
+            residual: spec.residual.then_some(&r_buf),
+            dst: &dst,
+            pass_info: &pass_buf,
+            batch: ConvBatch {
+                samples: B,
+                a: per_sample_a,
+                b: false,
+                residual: true,
+            },
+        },
+    )
+    .unwrap();
+    run(ctx, |p| conv.encode_samples(p, B - 1));
+    let got = ctx.read_f32(&dst).unwrap();
+    let n = spec.out_len();
+    for s in 0..B as usize {
+        let what = format!("{:?} conv2d {spec:?}, sample {s} of {B}", ctx.conv_path());
+        let out = &got[s * n..(s + 1) * n];
+        if s == B as usize - 1 {
+            assert!(
+                out.iter().all(|&v| v == sentinel),
+                "{what}: not dispatched, yet written"
+            );
+            continue;
+        }
+        let a_s = if per_sample_a {
+            &a[s * a_len..(s + 1) * a_len]
+        } else {
+            &a[..]
+        };
+        let r_s = &residual[s * n..(s + 1) * n];
+        let pass = PassInfo::new(info.index + s as u32, 0x1234_5678_9abc_def0);
+        let want = conv2d::reference(&spec, a_s, &b, &w, &bias, r_s, pass).unwrap();
+        assert_close(&what, out, &want, CONV_TOL);
+        if spec.dropout.is_some() {
+            for (i, (g, r)) in out.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    *g == 0.0,
+                    *r == 0.0,
+                    "{what}: dropout decision differs at {i}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn batched_conv2d_matches_reference_per_sample() {
+    let Some(ctx) = gpu() else { return };
+    let dropout = |site, mode| Some(Dropout { site, p: 0.4, mode });
+    let cases = [
+        // The stem reading the shared input (CEnc: every sample from one image).
+        (
+            Conv2dSpec {
+                act: Activation::Relu,
+                dropout: dropout(0, DropoutMode::Element),
+                ..Conv2dSpec::plain(7, 2, 3, 3, 8, 18, 22)
+            },
+            false,
+        ),
+        // A residual block conv with per-sample input and residual, channel dropout.
+        (
+            Conv2dSpec {
+                act: Activation::Relu,
+                residual: true,
+                dropout: dropout(3, DropoutMode::Channel),
+                ..Conv2dSpec::plain(3, 1, 1, 5, 12, 7, 9)
+            },
+            true,
+        ),
+        // A decoder iconv: per-sample upsampled input, shared skip (the CDec case).
+        (
+            Conv2dSpec {
+                padding: Padding::Reflect,
+                act: Activation::Elu,
+                upsample: true,
+                c_b: 4,
+                dropout: dropout(20, DropoutMode::Element),
+                ..Conv2dSpec::plain(3, 1, 1, 6, 10, 8, 12)
+            },
+            true,
+        ),
+    ];
+    let per_lane = gpu().unwrap().without_subgroup_loads();
+    let tiled = gpu()
+        .unwrap()
+        .with_conv_path(bayesdepth::ConvPath::Tiled)
+        .unwrap();
+    for ctx in [&ctx, &per_lane, &tiled] {
+        for (i, (spec, per_sample_a)) in cases.into_iter().enumerate() {
+            run_conv_batched(ctx, spec, per_sample_a, 300 + i as u64);
+        }
+    }
+}
+
 #[test]
 fn maxpool_matches_reference() {
     let Some(ctx) = gpu() else { return };
@@ -305,7 +440,7 @@ fn head_matches_reference_over_passes() {
         let w_buf = ctx.storage_from("w", &head::repack(&oihw, c_in)).unwrap();
         let acc_buf = ctx.storage_zeroed("acc", 3 * plane).unwrap();
         let pass_buf = pass_info(&ctx, PassInfo::new(0, 1));
-        let head_k = Head::new(&ctx, spec, &src_buf, &w_buf, bias, &acc_buf, &pass_buf).unwrap();
+        let head_k = Head::new(&ctx, spec, &src_buf, 1, &w_buf, bias, &acc_buf, &pass_buf).unwrap();
         let mut acc = Accumulators::new(plane);
         for m in 0..5 {
             let src = rng.vec(c_in as usize * plane, -1.0, 1.0);
@@ -431,6 +566,7 @@ fn mismatched_shapes_are_errors() {
         residual: None,
         dst: &dst,
         pass_info: &pass_buf,
+        batch: ConvBatch::ONE,
     };
     let err = Conv2d::new(&ctx, "conv", spec, &weights, io(&wrong_input))
         .err()

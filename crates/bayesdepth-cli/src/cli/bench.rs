@@ -99,7 +99,7 @@ pub fn run(args: Args) -> Result<()> {
     let gflops = flops as f64 / pass.median_s / 1e9;
 
     println!("adapter:      {adapter}");
-    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites", super::eval::model_name(&models), predictor.member_count(), predictor.widths().enc, predictor.widths().dec, predictor.dropout().variant, predictor.dropout().sites.len());
+    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.member_count(), predictor.widths().enc, predictor.widths().dec, predictor.dropout().variant, predictor.dropout().sites.len(), predictor.batch());
     println!(
         "one pass:     {:.2} GFLOP (deterministic prefix {:.2} GFLOP, computed once per image)",
         flops as f64 / 1e9,
@@ -134,7 +134,12 @@ pub fn run(args: Args) -> Result<()> {
         let times = predictor.profile(&img, 0)?;
         let total: f64 = times.iter().map(|t| t.seconds).sum();
         println!(
-            "\nprofile of one pass (GPU timestamps), total {:.1} ms:",
+            "\nprofile of one {} (GPU timestamps), total {:.1} ms:",
+            if predictor.batch() > 1 {
+                format!("batch of {} samples", predictor.batch())
+            } else {
+                "pass".to_string()
+            },
             total * 1e3
         );
         println!(
@@ -163,7 +168,7 @@ pub fn run(args: Args) -> Result<()> {
         let doc = serde_json::json!({
             "adapter": adapter, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
             "cold_start_s": cold_s, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
-            "predictions": predictions, "memory": memory, "profile": profile,
+            "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.batch(),
         });
         common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;
     }

@@ -27,6 +27,10 @@ pub struct ModelArgs {
     /// Aleatoric variance factor c in v = c b^2 (2: Laplace variance; 1: the paper's formula).
     #[arg(long, default_value_t = 2.0)]
     pub aleatoric_c: f32,
+    /// MC samples per dispatch (default: chosen from the device: 8 on GPUs, 4 on CPUs); GPU
+    /// memory grows with it, not with the passes. Ensembles run one member per dispatch.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub batch: Option<u32>,
 }
 
 impl ModelArgs {
@@ -52,7 +56,8 @@ impl ModelArgs {
             .with_aleatoric_c(self.aleatoric_c)
             .with_dropout_p(self.dropout_p)
             .with_dropout_sites(sites)
-            .with_reuse_prefix(true))
+            .with_reuse_prefix(true)
+            .with_batch(self.batch))
     }
 }
 
