@@ -57,8 +57,9 @@ pub const AUTO_BATCH_BUDGET_BYTES: u64 = 256 << 20;
 
 /// The batch [`PredictorConfig::batch`] = None picks on a device of `profile`: 8 samples per
 /// dispatch on discrete and integrated GPUs, where one sample of the deep layers cannot fill
-/// the device; 4 elsewhere (on lavapipe 4 and 8 ran M = 8 equally fast, 13-15% faster than
-/// 1, docs/performance.md); then halved until the activations of a plan of that batch
+/// the device; 4 elsewhere (on lavapipe, medians of 3 rounds, 4 and 8 ran M = 8 equally
+/// fast and 12-13% faster than 1, docs/performance.md, and 4 holds half the activations of
+/// 8); then halved until the activations of a plan of that batch
 /// (`activation_bytes(b)` gives their total and largest slot in bytes) fit
 /// [`AUTO_BATCH_BUDGET_BYTES`] and the binding limit.
 pub fn auto_batch(

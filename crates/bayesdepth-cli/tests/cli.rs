@@ -328,3 +328,15 @@ fn the_conv_path_can_be_forced_from_the_environment() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--batch 0` is refused before anything runs, naming the flag.
+#[test]
+fn a_batch_of_zero_is_refused() {
+    let out = bin()
+        .args(["predict", "--batch", "0", "--passes", "4", "x.png"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--batch") && err.contains('0'), "{err}");
+}
