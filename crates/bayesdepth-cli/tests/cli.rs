@@ -137,35 +137,260 @@ fn predict_writes_every_output_with_the_shipped_model() {
         .ends_with(".partial")));
 }
 
+/// The `error:` lines of a run (Mesa's XDG_RUNTIME_DIR complaint on lavapipe aside).
+fn error_lines(stderr: &[u8]) -> Vec<String> {
+    String::from_utf8_lossy(stderr)
+        .lines()
+        .filter(|l| l.starts_with("error:") && !l.contains("XDG_RUNTIME_DIR"))
+        .map(str::to_string)
+        .collect()
+}
+
+/// Like a batch tool: a corrupt file between two good ones costs only itself. The good ones
+/// are written, the bad one gets one line on stderr (its cause said once) and an entry in the
+/// JSON summary, and the exit status is non-zero. A run where no image can be read writes
+/// nothing at all.
 #[test]
-fn predict_refuses_an_unreadable_image_and_writes_nothing() {
+fn a_corrupt_file_in_a_batch_fails_alone() {
     let out_dir = temp_dir("predict-bad");
     let bad = out_dir.join("broken.png");
     std::fs::write(&bad, b"not a png").unwrap();
-    let good = format!("{}/rgb/000000.png", dataset());
+    let good = |n: u32| format!("{}/rgb/{n:06}.png", dataset());
     let target = out_dir.join("out");
+    let json = out_dir.join("summary.json");
+    let Some(out) = run_gpu(&[
+        "predict",
+        &good(0),
+        bad.to_str().unwrap(),
+        &good(2),
+        "--passes",
+        "2",
+        "--out",
+        target.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert!(!out.status.success(), "a failed image must fail the run");
+    let errors = error_lines(&out.stderr);
+    assert_eq!(errors.len(), 2, "{errors:?}");
+    assert!(errors[0].contains("broken.png"), "{errors:?}");
+    assert_eq!(
+        errors[0].matches("Invalid PNG signature").count(),
+        1,
+        "the cause once: {errors:?}"
+    );
+    assert!(errors[1].contains("1 of 3 image(s) failed"), "{errors:?}");
+    for stem in ["000000", "000002"] {
+        assert!(
+            target.join(format!("{stem}_depth.npy")).exists(),
+            "{stem} missing"
+        );
+    }
+    assert!(!std::fs::read_dir(&target).unwrap().any(|e| e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .starts_with("broken")));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(summary["images"].as_array().unwrap().len(), 2);
+    let failures = summary["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1);
+    assert!(failures[0]["image"]
+        .as_str()
+        .unwrap()
+        .ends_with("broken.png"));
+
+    let nothing = out_dir.join("nothing");
     let out = bin()
         .args([
             "predict",
-            &good,
             bad.to_str().unwrap(),
             "--out",
-            target.to_str().unwrap(),
+            nothing.to_str().unwrap(),
         ])
         .output()
         .unwrap();
     assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("broken.png"), "{err}");
     assert!(
-        !target.exists(),
-        "nothing may be written when an input is unreadable"
+        !nothing.exists(),
+        "nothing may be written when no image can be read"
     );
     let out = bin()
-        .args(["predict", &good, "--passes", "0"])
+        .args(["predict", &good(0), "--passes", "0"])
         .output()
         .unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("got 0"));
+    std::fs::remove_dir_all(&out_dir).unwrap();
+}
+
+/// Writes a 40x24 JPEG stored landscape, red on its left half and blue on its right, whose
+/// EXIF orientation (6) says to turn it 90 degrees clockwise for viewing: an APP1 Exif
+/// segment with a one-entry TIFF IFD, inserted after the start-of-image marker of the JPEG the
+/// image crate encodes. Upright it is 24x40, red on top.
+fn write_exif_rotated_jpeg(path: &std::path::Path) {
+    let stored = image::RgbImage::from_fn(40, 24, |x, _| {
+        if x < 20 {
+            image::Rgb([230, 20, 20])
+        } else {
+            image::Rgb([20, 20, 230])
+        }
+    });
+    let mut jpeg = Vec::new();
+    image::DynamicImage::ImageRgb8(stored)
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    // TIFF, little endian: header, IFD at 8 with 1 entry (0x0112 Orientation, SHORT, 1, 6).
+    let mut tiff = b"II*\0".to_vec();
+    tiff.extend_from_slice(&8u32.to_le_bytes());
+    tiff.extend_from_slice(&1u16.to_le_bytes());
+    tiff.extend_from_slice(&0x0112u16.to_le_bytes());
+    tiff.extend_from_slice(&3u16.to_le_bytes());
+    tiff.extend_from_slice(&1u32.to_le_bytes());
+    tiff.extend_from_slice(&6u16.to_le_bytes());
+    tiff.extend_from_slice(&[0, 0]);
+    tiff.extend_from_slice(&0u32.to_le_bytes());
+    let payload = [b"Exif\0\0".as_slice(), &tiff].concat();
+    let mut app1 = vec![0xFF, 0xE1];
+    app1.extend_from_slice(&((payload.len() + 2) as u16).to_be_bytes());
+    app1.extend_from_slice(&payload);
+    assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
+    let file = [&jpeg[..2], app1.as_slice(), &jpeg[2..]].concat();
+    std::fs::write(path, file).unwrap();
+}
+
+/// A phone photo's EXIF rotation is applied when decoding: the image is read upright and its
+/// outputs have the upright size.
+#[test]
+fn an_exif_rotated_jpeg_is_predicted_upright() {
+    let dir = temp_dir("exif");
+    let path = dir.join("portrait.jpg");
+    write_exif_rotated_jpeg(&path);
+    let img = bayesdepth_eval::io::read_rgb(&path).unwrap();
+    assert_eq!((img.width, img.height), (24, 40), "upright size");
+    let at = |x: u32, y: u32| {
+        let i = 3 * (y * img.width + x) as usize;
+        [img.data[i], img.data[i + 1], img.data[i + 2]]
+    };
+    let (top, bottom) = (at(12, 5), at(12, 34));
+    assert!(top[0] > 150 && top[2] < 100, "top must be red, got {top:?}");
+    assert!(
+        bottom[2] > 150 && bottom[0] < 100,
+        "bottom must be blue, got {bottom:?}"
+    );
+    let out_dir = dir.join("out");
+    let Some(out) = run_gpu(&[
+        "predict",
+        path.to_str().unwrap(),
+        "--passes",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert_success(&out);
+    let depth = bayesdepth_eval::io::npy::read_f32(out_dir.join("portrait_depth.npy")).unwrap();
+    assert_eq!(
+        depth.shape,
+        vec![40, 24],
+        "outputs at the upright size (rows, columns)"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The vertices of a bayesdepth PLY: (xyz, rgb, total variance).
+fn read_ply(path: &std::path::Path) -> Vec<([f32; 3], [u8; 3], f32)> {
+    let bytes = std::fs::read(path).unwrap();
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .expect("a PLY header")
+        + 11;
+    let header = String::from_utf8_lossy(&bytes[..end]);
+    for want in [
+        "property uchar red",
+        "property uchar green",
+        "property uchar blue",
+    ] {
+        assert!(header.contains(want), "`{want}` missing from:\n{header}");
+    }
+    let count: usize = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let body = &bytes[end..];
+    assert_eq!(body.len(), count * 19, "19 bytes per vertex");
+    body.chunks(19)
+        .map(|r| {
+            let f = |i: usize| f32::from_le_bytes(r[i..i + 4].try_into().unwrap());
+            ([f(0), f(4), f(8)], [r[12], r[13], r[14]], f(15))
+        })
+        .collect()
+}
+
+/// `--ply` writes each point with its input pixel's colour, and `--ply-keep 0.9` keeps the
+/// 90% of the points with the lowest total variance.
+#[test]
+fn the_point_cloud_has_colours_and_keeps_the_least_uncertain() {
+    let out_dir = temp_dir("ply");
+    let img_path = format!("{}/rgb/000001.png", dataset());
+    let run = |keep: &str, dir: &str| {
+        run_gpu(&[
+            "predict",
+            &img_path,
+            "--passes",
+            "3",
+            "--ply",
+            "--ply-keep",
+            keep,
+            "--out",
+            out_dir.join(dir).to_str().unwrap(),
+        ])
+    };
+    let Some(out) = run("1", "all") else { return };
+    assert_success(&out);
+    let input = bayesdepth_eval::io::read_rgb(&img_path).unwrap();
+    let all = read_ply(&out_dir.join("all/000001.ply"));
+    assert_eq!(all.len(), 160 * 120, "every pixel has a valid depth here");
+    for i in [0usize, 7777, 19199] {
+        assert_eq!(
+            all[i].1,
+            [
+                input.data[3 * i],
+                input.data[3 * i + 1],
+                input.data[3 * i + 2]
+            ],
+            "pixel {i}"
+        );
+    }
+    let out = run("0.9", "kept").unwrap();
+    assert_success(&out);
+    let kept = read_ply(&out_dir.join("kept/000001.ply"));
+    assert_eq!(kept.len(), 17280, "90% of 19200 points");
+    let mut variances: Vec<f32> =
+        bayesdepth_eval::io::npy::read_f32(out_dir.join("kept/000001_total.npy"))
+            .unwrap()
+            .data;
+    variances.sort_by(f32::total_cmp);
+    let threshold = variances[17279];
+    assert!(
+        kept.iter().all(|p| p.2 <= threshold),
+        "a kept point is more uncertain than a dropped one"
+    );
+    let out = bin()
+        .args(["predict", &img_path, "--ply", "--ply-keep", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("0 < q <= 1"));
+    std::fs::remove_dir_all(&out_dir).unwrap();
 }
 
 #[test]

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{Prediction, Predictor, RunOptions};
-use bayesdepth_eval::io::ply::{encode_ply, Intrinsics, DEFAULT_FOV_X_DEG};
+use bayesdepth_eval::io::ply::{encode_ply, Intrinsics, PlyPoint, DEFAULT_FOV_X_DEG};
 use bayesdepth_eval::io::{npy, png};
 
 use super::common::{self, ModelArgs};
@@ -25,9 +25,14 @@ pub struct Args {
     /// Output folder (created if missing).
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// Also write STEM.ply: points in the camera frame with their total variance.
+    /// Also write STEM.ply: points in the camera frame with the input pixel's colour (red,
+    /// green, blue) and their total variance.
     #[arg(long)]
     ply: bool,
+    /// With --ply: keep only the fraction q (0 < q <= 1) of the valid points with the lowest
+    /// total variance, as the paper's Fig. 6 does.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_fraction)]
+    ply_keep: f64,
     /// Pinhole intrinsics for --ply (intrinsics.json of DESIGN section 9; scaled to each
     /// image's size). Default: a centred camera with a 60 degree horizontal field of view.
     #[arg(long)]
@@ -41,11 +46,6 @@ pub fn run(args: Args) -> Result<()> {
     if args.passes == 0 {
         bail!("`--passes` must be at least 1, got 0");
     }
-    // Every image must be readable before anything is written.
-    for img in &args.images {
-        image::image_dimensions(img)
-            .with_context(|| format!("reading image `{}`", img.display()))?;
-    }
     let stems = stems(&args.images)?;
     let intrinsics = args
         .intrinsics
@@ -56,47 +56,103 @@ pub fn run(args: Args) -> Result<()> {
     let ctx = common::gpu()?;
     let mut predictor =
         Predictor::new(ctx, &models, args.model.config()?).context("building the predictor")?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating `{}`", args.out.display()))?;
     let bar = common::progress(args.images.len() as u64, "predict");
     let mut summary = Vec::new();
+    let mut failures = Vec::new();
+    // Like a batch tool: every image that can be predicted is, each failure is one line on
+    // stderr (and an entry of the JSON summary), and the exit status says whether any failed.
     for (path, stem) in args.images.iter().zip(&stems) {
-        let image = bayesdepth_eval::io::read_rgb(path)
-            .with_context(|| format!("reading image `{}`", path.display()))?;
-        let start = std::time::Instant::now();
-        let pred = predictor
-            .predict(&image, RunOptions::new(args.passes).with_seed(args.seed))
-            .with_context(|| format!("predicting `{}`", path.display()))?;
-        let seconds = start.elapsed().as_secs_f64();
-        let k = intrinsics.map_or_else(
-            || Intrinsics::from_fov(pred.width, pred.height, DEFAULT_FOV_X_DEG),
-            |k| k.scaled_to(pred.width, pred.height),
-        );
-        let files = outputs(&args.out, stem, &pred, args.ply.then_some(&k))?;
-        common::write_all_or_nothing(&files)?;
-        summary.push(serde_json::json!({
-            "image": path,
-            "width": pred.width,
-            "height": pred.height,
-            "samples": pred.samples,
-            "seconds": seconds,
-            "mean_depth_m": mean(&pred.depth),
-            "mean_total_std_m": mean(&pred.total.iter().map(|v| v.sqrt()).collect::<Vec<_>>()),
-            "files": files.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
-        }));
+        match predict_one(&mut predictor, &args, intrinsics, path, stem) {
+            Ok(entry) => summary.push(entry),
+            Err(e) => {
+                bar.suspend(|| eprintln!("error: {e:#}"));
+                failures.push(serde_json::json!({"image": path, "error": format!("{e:#}")}));
+            }
+        }
         bar.inc(1);
     }
     bar.finish_and_clear();
     if let Some(json) = &args.json {
-        let doc = serde_json::json!({"model": models.iter().map(|m| m.path.clone()).collect::<Vec<_>>(), "passes": args.passes, "seed": args.seed, "images": summary});
+        let doc = serde_json::json!({"model": models.iter().map(|m| m.path.clone()).collect::<Vec<_>>(), "passes": args.passes, "seed": args.seed, "images": summary, "failures": failures});
         common::write_all_or_nothing(&[(json.clone(), serde_json::to_vec_pretty(&doc)?)])?;
     }
-    println!(
-        "wrote {} image(s) to {}",
-        args.images.len(),
-        args.out.display()
-    );
+    if !summary.is_empty() {
+        println!("wrote {} image(s) to {}", summary.len(), args.out.display());
+    }
+    if !failures.is_empty() {
+        bail!(
+            "{} of {} image(s) failed (listed above)",
+            failures.len(),
+            args.images.len()
+        );
+    }
     Ok(())
+}
+
+/// Reads, predicts and writes one image; returns its entry of the JSON summary.
+fn predict_one(
+    predictor: &mut Predictor,
+    args: &Args,
+    intrinsics: Option<Intrinsics>,
+    path: &Path,
+    stem: &str,
+) -> Result<serde_json::Value> {
+    let image = bayesdepth_eval::io::read_rgb(path)
+        .with_context(|| format!("reading image `{}`", path.display()))?;
+    let start = std::time::Instant::now();
+    let pred = predictor
+        .predict(&image, RunOptions::new(args.passes).with_seed(args.seed))
+        .with_context(|| format!("predicting `{}`", path.display()))?;
+    let seconds = start.elapsed().as_secs_f64();
+    if (pred.width, pred.height) != (image.width, image.height) {
+        bail!(
+            "`{}`: the prediction is {}x{}, the image {}x{}",
+            path.display(),
+            pred.width,
+            pred.height,
+            image.width,
+            image.height
+        );
+    }
+    let k = intrinsics.map_or_else(
+        || Intrinsics::from_fov(pred.width, pred.height, DEFAULT_FOV_X_DEG),
+        |k| k.scaled_to(pred.width, pred.height),
+    );
+    let ply = args.ply.then_some(Ply {
+        intrinsics: &k,
+        rgb: &image.data,
+        keep: args.ply_keep,
+    });
+    let files = outputs(&args.out, stem, &pred, ply)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating `{}`", args.out.display()))?;
+    common::write_all_or_nothing(&files)?;
+    Ok(serde_json::json!({
+        "image": path,
+        "width": pred.width,
+        "height": pred.height,
+        "samples": pred.samples,
+        "seconds": seconds,
+        "mean_depth_m": mean(&pred.depth),
+        "mean_total_std_m": mean(&pred.total.iter().map(|v| v.sqrt()).collect::<Vec<_>>()),
+        "files": files.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+    }))
+}
+
+/// What the point cloud of one image is made of.
+struct Ply<'a> {
+    intrinsics: &'a Intrinsics,
+    /// The input's RGB bytes, at the prediction's size.
+    rgb: &'a [u8],
+    /// Fraction of the valid points kept, lowest total variance first.
+    keep: f64,
+}
+
+fn parse_fraction(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(q) if q > 0.0 && q <= 1.0 => Ok(q),
+        _ => Err(format!("expected a fraction 0 < q <= 1, got `{text}`")),
+    }
 }
 
 fn mean(v: &[f32]) -> f64 {
@@ -130,7 +186,7 @@ fn outputs(
     dir: &Path,
     stem: &str,
     p: &Prediction,
-    ply: Option<&Intrinsics>,
+    ply: Option<Ply<'_>>,
 ) -> Result<Vec<(PathBuf, Vec<u8>)>> {
     let (w, h) = (p.width, p.height);
     let shape = [h as usize, w as usize];
@@ -158,17 +214,30 @@ fn outputs(
             &range_text("total standard deviation", "m", lo, hi),
         )?,
     ));
-    if let Some(k) = ply {
-        let mut points = Vec::with_capacity(p.depth.len());
-        for v in 0..h {
-            for u in 0..w {
-                points.push(k.back_project(u, v, f64::from(p.depth[(v * w + u) as usize])));
-            }
+    if let Some(ply) = ply {
+        // Valid points (finite, positive depth and a finite variance), in pixel order; with
+        // --ply-keep the fraction kept is the lowest variance first (ties in pixel order).
+        let mut pixels: Vec<usize> = (0..p.depth.len())
+            .filter(|&i| p.depth[i].is_finite() && p.depth[i] > 0.0 && p.total[i].is_finite())
+            .collect();
+        if ply.keep < 1.0 {
+            let kept = ((ply.keep * pixels.len() as f64).round() as usize).min(pixels.len());
+            pixels.sort_by(|&a, &b| p.total[a].total_cmp(&p.total[b]).then(a.cmp(&b)));
+            pixels.truncate(kept);
+            pixels.sort_unstable();
         }
-        files.push((
-            dir.join(format!("{stem}.ply")),
-            encode_ply(&points, &p.total),
-        ));
+        let points: Vec<PlyPoint> = pixels
+            .iter()
+            .map(|&i| {
+                let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
+                PlyPoint {
+                    xyz: ply.intrinsics.back_project(u, v, f64::from(p.depth[i])),
+                    rgb: [ply.rgb[3 * i], ply.rgb[3 * i + 1], ply.rgb[3 * i + 2]],
+                    variance: p.total[i],
+                }
+            })
+            .collect();
+        files.push((dir.join(format!("{stem}.ply")), encode_ply(&points)));
     }
     Ok(files)
 }

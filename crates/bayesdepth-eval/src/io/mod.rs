@@ -9,16 +9,32 @@ pub mod png;
 use std::path::Path;
 
 use bayesdepth::RgbImage;
+use image::ImageDecoder;
 
 use crate::{Error, Result};
 
-/// Decodes an image file (PNG or JPEG; any colour type is converted to 8-bit RGB).
+/// Decodes an image file (PNG or JPEG; any colour type is converted to 8-bit RGB), turned
+/// upright by its EXIF orientation where it has one (phone photos store portrait shots as
+/// landscape pixels plus a rotation tag).
 pub fn read_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
     let path = path.as_ref();
-    let img = image::open(path).map_err(|e| Error::Image {
+    let bad = |e: image::ImageError| Error::Image {
         path: path.to_path_buf(),
+        // The image crate's message already ends with its cause: keep it once.
         reason: e.to_string(),
-    })?;
+    };
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let reader = image::ImageReader::open(path)
+        .map_err(io)?
+        .with_guessed_format()
+        .map_err(io)?;
+    let mut decoder = reader.into_decoder().map_err(bad)?;
+    let orientation = decoder.orientation().map_err(bad)?;
+    let mut img = image::DynamicImage::from_decoder(decoder).map_err(bad)?;
+    img.apply_orientation(orientation);
     let rgb = img.to_rgb8();
     let (w, h) = rgb.dimensions();
     Ok(RgbImage::new(w, h, rgb.into_raw())?)

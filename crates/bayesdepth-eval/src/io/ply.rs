@@ -94,19 +94,32 @@ impl Intrinsics {
     }
 }
 
-/// Binary little-endian PLY of points with a `total_variance` property.
-pub fn encode_ply(points: &[[f64; 3]], variance: &[f32]) -> Vec<u8> {
+/// One point of a cloud: camera-frame position, the input pixel's colour, total variance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlyPoint {
+    pub xyz: [f64; 3],
+    pub rgb: [u8; 3],
+    pub variance: f32,
+}
+
+/// Binary little-endian PLY: float x, y, z, uchar red, green, blue (the names Open3D and
+/// MeshLab read as colour) and float total_variance per vertex.
+pub fn encode_ply(points: &[PlyPoint]) -> Vec<u8> {
     let header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment bayesdepth: camera frame (x right, y down, z forward), metres\n\
-         element vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float total_variance\nend_header\n",
+         element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\n\
+         property float total_variance\nend_header\n",
         points.len()
     );
     let mut out = header.into_bytes();
-    for (p, v) in points.iter().zip(variance) {
-        for c in p {
-            out.extend_from_slice(&(*c as f32).to_le_bytes());
+    out.reserve(points.len() * 19);
+    for p in points {
+        for c in p.xyz {
+            out.extend_from_slice(&(c as f32).to_le_bytes());
         }
-        out.extend_from_slice(&v.to_le_bytes());
+        out.extend_from_slice(&p.rgb);
+        out.extend_from_slice(&p.variance.to_le_bytes());
     }
     out
 }
