@@ -6,10 +6,11 @@ use crate::gpu::{DeviceProfile, GpuContext, StorageBuffer};
 use crate::graph::{MemberNet, OpKind, Plan, Workspace};
 use crate::kernels::conv2d::ConvLayout;
 use crate::RgbImage;
-use crate::kernels::finalize::Finalize;
+use crate::kernels::finalize::{self, Finalize};
 use crate::kernels::head::HeadSpec;
 use crate::kernels::elements;
-use crate::kernels::preprocess::{pack_rgb, Normalization, Preprocess, Source};
+use crate::kernels::preprocess::{self, pack_rgb, Normalization, Preprocess, Source};
+use crate::kernels::welford_update::Accumulators;
 use crate::kernels::{PassInfo, PASS_INFO_BYTES};
 use crate::model::{DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
 use crate::{Error, Result};
@@ -602,8 +603,13 @@ impl Predictor {
         Ok(&self.current_io()?.out)
     }
 
-    /// Runs a prediction and reads it back.
+    /// Runs a prediction and reads it back. Images whose upload or output planes the device
+    /// cannot hold in one binding (12 MP and more under WebGPU's default limits) are resized
+    /// on the host, within 1e-5 of the GPU's resize; [`Predictor::run`] refuses them.
     pub fn predict(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+        if self.needs_host_io(image.width, image.height) {
+            return self.predict_host_io(image, opts);
+        }
         let samples = self.submit(Input::Host(image), opts, true)?;
         self.read_prediction(samples)
     }
@@ -631,13 +637,13 @@ impl Predictor {
     }
 
     /// Records and submits every pass; returns the number of samples.
-    fn submit(&mut self, input: Input<'_>, opts: RunOptions, readback: bool) -> Result<u32> {
+    /// The samples of a prediction with `opts`: passes x members.
+    fn samples(&self, opts: RunOptions) -> Result<u32> {
         if opts.passes == 0 {
             return Err(Error::invalid("passes", "expected at least 1, got 0"));
         }
         let members = self.members.len() as u32;
-        let samples = opts
-            .passes
+        opts.passes
             .checked_mul(members)
             .filter(|s| opts.first_pass.checked_add(opts.passes).is_some() && *s < u32::MAX)
             .ok_or_else(|| {
@@ -645,15 +651,87 @@ impl Predictor {
                     "passes",
                     format!("{} passes x {members} members is too many", opts.passes),
                 )
-            })?;
-        let gpu_preprocess = self.prepare(input, samples)?;
+            })
+    }
+
+    /// Whether a `w` x `h` host image is too large for the device to hold its upload or its
+    /// output planes in one binding (12 MP and more under WebGPU's default limits).
+    fn needs_host_io(&self, w: u32, h: u32) -> bool {
+        let limits = self.ctx.limits();
+        let most = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        let pixels = u64::from(w) * u64::from(h);
+        16 * pixels > most || (3 * pixels).div_ceil(4) * 4 > most
+    }
+
+    /// A host image too large for the device's bindings: resized to the model's input on the
+    /// host (preprocess.wgsl's definition, `preprocess::reference`), the passes on the GPU as
+    /// always, and the model-size accumulators read back and resized to the image on the host
+    /// (`finalize::reference_planes`). Host memory: the image, the 4 output planes and one f32
+    /// plane of the image during the resize.
+    fn predict_host_io(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+        let samples = self.samples(opts)?;
+        let (w, h) = (image.width, image.height);
+        let want = elements(&[w, h, 3]);
+        if image.data.len() != want {
+            return Err(Error::shape(
+                "rgb image",
+                format!("{w}x{h}x3 = {want} bytes"),
+                format!("{} bytes", image.data.len()),
+            ));
+        }
+        let (mh, mw) = (self.meta.height, self.meta.width);
+        let input = preprocess::reference(&image.data, h, w, mh, mw, self.normalization());
         let ctx = self.ctx.clone();
+        ctx.queue
+            .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
+        self.record_passes(opts, samples, None, false)?;
+        let acc = ctx.read_f32(&self.ws.acc)?;
+        let n = elements(&[mh, mw]);
+        let acc = Accumulators {
+            mean: acc[..n].to_vec(),
+            m2: acc[n..2 * n].to_vec(),
+            alea_mean: acc[2 * n..3 * n].to_vec(),
+            count: samples,
+        };
+        let [depth, epistemic, aleatoric, total] = finalize::reference_planes(&acc, mh, mw, h, w);
+        Ok(Prediction {
+            width: w,
+            height: h,
+            samples,
+            depth,
+            epistemic,
+            aleatoric,
+            total,
+        })
+    }
+
+    fn submit(&mut self, input: Input<'_>, opts: RunOptions, readback: bool) -> Result<u32> {
+        let samples = self.samples(opts)?;
+        let gpu_preprocess = self.prepare(input, samples)?;
         let io = self.current_io()?;
         let preprocess = match (&gpu_preprocess, &io.host) {
             (Some(p), _) => p,
             (None, Some(host)) => &host.preprocess,
             (None, None) => return Err(Error::internal("predictor", "no preprocessing step")),
         };
+        self.record_passes(opts, samples, Some((preprocess, io)), readback)?;
+        Ok(samples)
+    }
+
+    /// Records and submits every pass of a prediction: with `gpu_io`, preprocessing before the
+    /// first pass and the finalize step (and with `readback` the copy to the readback buffer)
+    /// after the last; without, the input tensor must already hold the network input and the
+    /// accumulators are the result.
+    fn record_passes(
+        &self,
+        opts: RunOptions,
+        samples: u32,
+        gpu_io: Option<(&Preprocess, &ImageIo)>,
+        readback: bool,
+    ) -> Result<()> {
+        let ctx = self.ctx.clone();
 
         let n_ops = self.ws.plan.ops.len();
         let repeat_from = self.ws.plan.repeat_from;
@@ -698,12 +776,14 @@ impl Predictor {
                         timestamp_writes: None,
                     });
                     if s == 0 {
-                        preprocess.encode(&mut pass);
+                        if let Some((preprocess, _)) = gpu_io {
+                            preprocess.encode(&mut pass);
+                        }
                         self.members[0].encode(&mut pass, 0..repeat_from, 1);
                     }
                     self.members[member].encode(&mut pass, repeat_from..n_ops, info.samples);
                 }
-                if chunk_end == samples {
+                if let (true, Some((_, io))) = (chunk_end == samples, gpu_io) {
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("finalize"),
                         timestamp_writes: None,
@@ -725,7 +805,7 @@ impl Predictor {
             })?;
             q = chunk_end;
         }
-        Ok(samples)
+        Ok(())
     }
 }
 

@@ -605,8 +605,8 @@ impl GpuContext {
     }
 
     /// Reads a whole f32 storage buffer back.
-    #[cfg(feature = "internals")]
-    pub fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
+    #[cfg_attr(feature = "internals", visibility::make(pub))]
+    pub(crate) fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }

@@ -113,13 +113,23 @@ impl Finalize {
 
 /// The CPU definition: 4 planes (depth, epistemic, aleatoric, total) at h_out x w_out.
 pub fn reference(acc: &Accumulators, h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> Vec<f32> {
+    reference_planes(acc, h_src, w_src, h_out, w_out).concat()
+}
+
+/// [`reference`] as 4 separate planes (what the predictor's host path returns for images
+/// whose planes the device cannot hold).
+pub fn reference_planes(
+    acc: &Accumulators,
+    h_src: u32,
+    w_src: u32,
+    h_out: u32,
+    w_out: u32,
+) -> [Vec<f32>; 4] {
     let m = acc.count as f32;
     let depth = resize_plane(&acc.mean, h_src, w_src, h_out, w_out);
-    let epi: Vec<f32> = resize_plane(&acc.m2, h_src, w_src, h_out, w_out)
-        .into_iter()
-        .map(|v| v / m)
-        .collect();
+    let mut epi = resize_plane(&acc.m2, h_src, w_src, h_out, w_out);
+    epi.iter_mut().for_each(|v| *v /= m);
     let alea = resize_plane(&acc.alea_mean, h_src, w_src, h_out, w_out);
     let total: Vec<f32> = epi.iter().zip(&alea).map(|(e, a)| e + a).collect();
-    [depth, epi, alea, total].concat()
+    [depth, epi, alea, total]
 }

@@ -193,3 +193,69 @@ fn predictors_built_at_once_report_their_own_memory() {
         assert_eq!(m, alone);
     }
 }
+
+/// An image whose upload or output planes do not fit the device's binding limit (12 MP and
+/// more under WebGPU's defaults; here a device limited to 1 MiB per binding and a 320x240
+/// image, 1.2 MB of planes) is predicted through the host path: resized on the host, its
+/// passes on the GPU. It gives the prediction of the same image on a device that holds it,
+/// within the fixtures' bound (the two resizes agree to 1e-5), at the image's size.
+/// `Predictor::run`, which leaves the planes on the GPU, refuses it by the limit's name.
+#[test]
+fn images_past_the_binding_limit_are_predicted_through_the_host() {
+    let Some(full) = gpu() else { return };
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("an adapter (gpu() found one)");
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 1 << 20,
+        ..wgpu::Limits::default()
+    };
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .unwrap();
+    let small = Arc::new(GpuContext::from_device(device, queue, adapter.get_info()));
+    let (w, h) = (320u32, 240u32);
+    let mut rng = Rng(48);
+    let data: Vec<u8> = (0..w * h * 3)
+        .map(|_| (rng.next_u64() & 0xff) as u8)
+        .collect();
+    let image = RgbImage::new(w, h, data).unwrap();
+    let model = || Model::load(fixtures().join("tiny.safetensors")).unwrap();
+    let opts = RunOptions::new(3).with_seed(4);
+    let mut on_small = Predictor::new(small, &[model()], PredictorConfig::default()).unwrap();
+    let got = on_small.predict(&image, opts).unwrap();
+    let mut on_full =
+        Predictor::new(Arc::new(full), &[model()], PredictorConfig::default()).unwrap();
+    let want = on_full.predict(&image, opts).unwrap();
+    assert_eq!((got.width, got.height, got.samples), (w, h, 3));
+    for (name, g, e) in [
+        ("depth", &got.depth, &want.depth),
+        ("epistemic", &got.epistemic, &want.epistemic),
+        ("aleatoric", &got.aleatoric, &want.aleatoric),
+        ("total", &got.total, &want.total),
+    ] {
+        let span =
+            e.iter().cloned().fold(f32::MIN, f32::max) - e.iter().cloned().fold(f32::MAX, f32::min);
+        let err = g
+            .iter()
+            .zip(e)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            err <= 1e-4 * span.max(1e-6),
+            "{name}: max abs error {err}, range {span}"
+        );
+    }
+    let err = on_small
+        .run(&image, opts)
+        .expect_err("run keeps planes on the GPU");
+    assert_eq!(err.kind(), ErrorKind::DeviceLimit, "{err}");
+    assert!(
+        err.to_string().contains("max_storage_buffer_binding_size"),
+        "{err}"
+    );
+}

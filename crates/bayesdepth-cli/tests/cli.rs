@@ -565,3 +565,42 @@ fn a_batch_of_zero_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--batch") && err.contains('0'), "{err}");
 }
+
+/// A 48-megapixel photo (8000x6000 JPEG, made here) predicts with the built-in model and its
+/// outputs have its size: its four output planes (768 MB) pass WebGPU's 128 MiB binding limit,
+/// so the predictor resizes on the host. The slowest CLI test (it writes about 1 GB).
+#[test]
+fn a_48_megapixel_photo_predicts_at_its_size() {
+    let dir = temp_dir("48mp");
+    let path = dir.join("photo.jpg");
+    let photo = image::RgbImage::from_fn(8000, 6000, |x, y| {
+        image::Rgb([
+            (x / 40 % 256) as u8,
+            (y / 30 % 256) as u8,
+            ((x + y) / 70 % 256) as u8,
+        ])
+    });
+    photo.save(&path).unwrap();
+    drop(photo);
+    let out_dir = dir.join("out");
+    let Some(out) = run_gpu(&[
+        "predict",
+        path.to_str().unwrap(),
+        "--passes",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert_success(&out);
+    let depth = image::ImageReader::open(out_dir.join("photo_depth.png"))
+        .unwrap()
+        .into_dimensions()
+        .unwrap();
+    assert_eq!(depth, (8000, 6000));
+    let total = bayesdepth_eval::io::npy::read_f32(out_dir.join("photo_total.npy")).unwrap();
+    assert_eq!(total.shape, vec![6000, 8000]);
+    assert!(total.data.iter().all(|v| v.is_finite() && *v > 0.0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

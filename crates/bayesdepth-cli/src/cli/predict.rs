@@ -123,10 +123,11 @@ fn predict_one(
         rgb: &image.data,
         keep: args.ply_keep,
     });
-    let files = outputs(&args.out, stem, &pred, ply)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating `{}`", args.out.display()))?;
-    common::write_all_or_nothing(&files)?;
+    let mut set = common::AllOrNothing::default();
+    write_outputs(&mut set, &args.out, stem, &pred, ply)?;
+    let files = set.commit()?;
     Ok(serde_json::json!({
         "image": path,
         "width": pred.width,
@@ -135,7 +136,7 @@ fn predict_one(
         "seconds": seconds,
         "mean_depth_m": mean(&pred.depth),
         "mean_total_std_m": mean(&pred.total.iter().map(|v| v.sqrt()).collect::<Vec<_>>()),
-        "files": files.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+        "files": files,
     }))
 }
 
@@ -181,39 +182,48 @@ fn stems(images: &[PathBuf]) -> Result<Vec<String>> {
     Ok(out)
 }
 
-/// Every file of one prediction, encoded.
-fn outputs(
+/// Every file of one prediction, each encoded and handed to `set` in turn (so that only one
+/// encoded file is in memory at a time).
+fn write_outputs(
+    set: &mut common::AllOrNothing,
     dir: &Path,
     stem: &str,
     p: &Prediction,
     ply: Option<Ply<'_>>,
-) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+) -> Result<()> {
     let (w, h) = (p.width, p.height);
     let shape = [h as usize, w as usize];
     let path = |suffix: &str| dir.join(format!("{stem}_{suffix}"));
-    let mut files = vec![
-        (path("depth.png"), png::encode_depth_mm(w, h, &p.depth)?),
-        (path("depth.npy"), npy::encode_f32(&shape, &p.depth)),
-        (path("epistemic.npy"), npy::encode_f32(&shape, &p.epistemic)),
-        (path("aleatoric.npy"), npy::encode_f32(&shape, &p.aleatoric)),
-        (path("total.npy"), npy::encode_f32(&shape, &p.total)),
-    ];
+    set.add(path("depth.png"), &png::encode_depth_mm(w, h, &p.depth)?)?;
+    set.add(path("depth.npy"), &npy::encode_f32(&shape, &p.depth))?;
+    set.add(
+        path("epistemic.npy"),
+        &npy::encode_f32(&shape, &p.epistemic),
+    )?;
+    set.add(
+        path("aleatoric.npy"),
+        &npy::encode_f32(&shape, &p.aleatoric),
+    )?;
+    set.add(path("total.npy"), &npy::encode_f32(&shape, &p.total))?;
     let (rgb, lo, hi) = png::colorize(&p.depth);
-    files.push((
+    set.add(
         path("depth_color.png"),
-        png::encode_rgb(w, h, &rgb, &range_text("depth", "m", lo, hi))?,
-    ));
+        &png::encode_rgb(w, h, &rgb, &range_text("depth", "m", lo, hi))?,
+    )?;
+    drop(rgb);
     let std: Vec<f32> = p.total.iter().map(|v| v.max(0.0).sqrt()).collect();
     let (rgb, lo, hi) = png::colorize(&std);
-    files.push((
+    drop(std);
+    set.add(
         path("uncertainty_color.png"),
-        png::encode_rgb(
+        &png::encode_rgb(
             w,
             h,
             &rgb,
             &range_text("total standard deviation", "m", lo, hi),
         )?,
-    ));
+    )?;
+    drop(rgb);
     if let Some(ply) = ply {
         // Valid points (finite, positive depth and a finite variance), in pixel order; with
         // --ply-keep the fraction kept is the lowest variance first (ties in pixel order).
@@ -237,9 +247,9 @@ fn outputs(
                 }
             })
             .collect();
-        files.push((dir.join(format!("{stem}.ply")), encode_ply(&points)));
+        set.add(dir.join(format!("{stem}.ply")), &encode_ply(&points))?;
     }
-    Ok(files)
+    Ok(())
 }
 
 fn range_text(quantity: &str, unit: &str, lo: f32, hi: f32) -> Vec<(&'static str, String)> {
