@@ -80,6 +80,10 @@ pub enum Error {
     /// state the code should not reach): a bug to report, not something a caller caused.
     #[error("internal error in {what}: {reason}")]
     Internal { what: String, reason: String },
+    /// The caller's progress callback asked to stop ([`crate::Predictor::predict_with_progress`]):
+    /// `done` of `of` samples had run. Nothing of the prediction is returned.
+    #[error("prediction cancelled after {done} of {of} samples")]
+    Cancelled { done: u32, of: u32 },
 }
 
 /// What kind of failure an [`Error`] is, for callers that act on it rather than print it.
@@ -102,6 +106,8 @@ pub enum ErrorKind {
     Io,
     /// A bug in bayesdepth.
     Internal,
+    /// The caller stopped the work.
+    Cancelled,
 }
 
 /// The kind of a wgpu error that was not out-of-memory.
@@ -131,6 +137,7 @@ impl Error {
             Error::Weights { .. } | Error::Tensor { .. } => ErrorKind::InvalidModel,
             Error::Io { .. } => ErrorKind::Io,
             Error::Internal { .. } => ErrorKind::Internal,
+            Error::Cancelled { .. } => ErrorKind::Cancelled,
         }
     }
 

@@ -593,13 +593,13 @@ impl Predictor {
     /// `height x width` f32 (depth, epistemic, aleatoric, total), valid for work submitted
     /// after this call on the same queue, until the next call.
     pub fn run(&mut self, image: &RgbImage, opts: RunOptions) -> Result<&StorageBuffer> {
-        self.submit(Input::Host(image), opts, false)?;
+        self.submit(Input::Host(image), opts, false, None)?;
         Ok(&self.current_io()?.out)
     }
 
     /// [`Predictor::run`] from an image already on the device: nothing crosses to the host.
     pub fn run_gpu(&mut self, image: GpuImage<'_>, opts: RunOptions) -> Result<&StorageBuffer> {
-        self.submit(Input::Gpu(image), opts, false)?;
+        self.submit(Input::Gpu(image), opts, false, None)?;
         Ok(&self.current_io()?.out)
     }
 
@@ -607,16 +607,38 @@ impl Predictor {
     /// cannot hold in one binding (12 MP and more under WebGPU's default limits) are resized
     /// on the host, within 1e-5 of the GPU's resize; [`Predictor::run`] refuses them.
     pub fn predict(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+        self.predict_host(image, opts, None)
+    }
+
+    /// [`Predictor::predict`], calling `progress(done, total)` each time a submission of
+    /// passes has finished on the device (every [`PASSES_PER_SUBMISSION`] batches, and at the
+    /// end): a progress bar, or a way to stop. Returning false stops the prediction after the
+    /// submission that ran, with [`Error::Cancelled`]; the predictor stays usable.
+    pub fn predict_with_progress(
+        &mut self,
+        image: &RgbImage,
+        opts: RunOptions,
+        progress: &mut dyn FnMut(u32, u32) -> bool,
+    ) -> Result<Prediction> {
+        self.predict_host(image, opts, Some(progress))
+    }
+
+    fn predict_host(
+        &mut self,
+        image: &RgbImage,
+        opts: RunOptions,
+        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+    ) -> Result<Prediction> {
         if self.needs_host_io(image.width, image.height) {
-            return self.predict_host_io(image, opts);
+            return self.predict_host_io(image, opts, progress);
         }
-        let samples = self.submit(Input::Host(image), opts, true)?;
+        let samples = self.submit(Input::Host(image), opts, true, progress)?;
         self.read_prediction(samples)
     }
 
     /// [`Predictor::predict`] from an image already on the device.
     pub fn predict_gpu(&mut self, image: GpuImage<'_>, opts: RunOptions) -> Result<Prediction> {
-        let samples = self.submit(Input::Gpu(image), opts, true)?;
+        let samples = self.submit(Input::Gpu(image), opts, true, None)?;
         self.read_prediction(samples)
     }
 
@@ -670,7 +692,12 @@ impl Predictor {
     /// always, and the model-size accumulators read back and resized to the image on the host
     /// (`finalize::reference_planes`). Host memory: the image, the 4 output planes and one f32
     /// plane of the image during the resize.
-    fn predict_host_io(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+    fn predict_host_io(
+        &mut self,
+        image: &RgbImage,
+        opts: RunOptions,
+        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+    ) -> Result<Prediction> {
         let samples = self.samples(opts)?;
         let (w, h) = (image.width, image.height);
         let want = elements(&[w, h, 3]);
@@ -686,7 +713,7 @@ impl Predictor {
         let ctx = self.ctx.clone();
         ctx.queue
             .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
-        self.record_passes(opts, samples, None, false)?;
+        self.record_passes(opts, samples, None, false, progress)?;
         let acc = ctx.read_f32(&self.ws.acc)?;
         let n = elements(&[mh, mw]);
         let acc = Accumulators {
@@ -707,7 +734,13 @@ impl Predictor {
         })
     }
 
-    fn submit(&mut self, input: Input<'_>, opts: RunOptions, readback: bool) -> Result<u32> {
+    fn submit(
+        &mut self,
+        input: Input<'_>,
+        opts: RunOptions,
+        readback: bool,
+        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+    ) -> Result<u32> {
         let samples = self.samples(opts)?;
         let gpu_preprocess = self.prepare(input, samples)?;
         let io = self.current_io()?;
@@ -716,20 +749,22 @@ impl Predictor {
             (None, Some(host)) => &host.preprocess,
             (None, None) => return Err(Error::internal("predictor", "no preprocessing step")),
         };
-        self.record_passes(opts, samples, Some((preprocess, io)), readback)?;
+        self.record_passes(opts, samples, Some((preprocess, io)), readback, progress)?;
         Ok(samples)
     }
 
     /// Records and submits every pass of a prediction: with `gpu_io`, preprocessing before the
     /// first pass and the finalize step (and with `readback` the copy to the readback buffer)
     /// after the last; without, the input tensor must already hold the network input and the
-    /// accumulators are the result.
+    /// accumulators are the result. With `progress`, each submission is waited for and
+    /// reported; a false answer stops before the next.
     fn record_passes(
         &self,
         opts: RunOptions,
         samples: u32,
         gpu_io: Option<(&Preprocess, &ImageIo)>,
         readback: bool,
+        mut progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
     ) -> Result<()> {
         let ctx = self.ctx.clone();
 
@@ -739,10 +774,10 @@ impl Predictor {
         let batch = self.ws.plan.batch;
         let mut q = 0u32;
         while q < samples {
-            // Up to PASSES_PER_SUBMISSION batches, each starting at a pass of its own.
-            let chunk_end = q
-                .saturating_add(PASSES_PER_SUBMISSION.saturating_mul(batch))
-                .min(samples);
+            // About PASSES_PER_SUBMISSION samples (whole batches, each starting at a pass of its
+            // own): the unit of progress reports and of stopping.
+            let per_chunk = (PASSES_PER_SUBMISSION / batch).max(1) * batch;
+            let chunk_end = q.saturating_add(per_chunk).min(samples);
             let starts: Vec<u32> = (q..chunk_end).step_by(batch as usize).collect();
             let table: Vec<PassInfo> = starts
                 .iter()
@@ -803,6 +838,15 @@ impl Predictor {
                 ctx.queue.submit([enc.finish()]);
                 Ok(())
             })?;
+            if let Some(report) = progress.as_mut() {
+                ctx.wait("a submission of passes")?;
+                if !report(chunk_end, samples) && chunk_end < samples {
+                    return Err(Error::Cancelled {
+                        done: chunk_end,
+                        of: samples,
+                    });
+                }
+            }
             q = chunk_end;
         }
         Ok(())

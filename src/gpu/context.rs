@@ -427,6 +427,18 @@ impl GpuContext {
         }
     }
 
+    /// Waits until everything submitted so far has run (`during` names it in the error).
+    pub(crate) fn wait(&self, during: &str) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| Error::Gpu {
+                during: during.to_string(),
+                kind: GpuErrorKind::DeviceLost,
+                message: e.to_string(),
+            })
+    }
+
     /// Whether GPU timestamps can be taken (`bench --profile`).
     pub fn has_timestamps(&self) -> bool {
         self.device
@@ -750,14 +762,7 @@ impl GpuContext {
             self.queue.submit([encoder.finish()]);
             Ok(())
         })?;
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu {
-                during: label.to_string(),
-                kind: GpuErrorKind::DeviceLost,
-                message: e.to_string(),
-            })?;
-        Ok(())
+        self.wait(label)
     }
 }
 

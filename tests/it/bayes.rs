@@ -550,3 +550,34 @@ fn memory_grows_with_the_batch_not_with_passes() {
         );
     }
 }
+
+/// `predict_with_progress` reports each finished submission (256 passes) and the end, and a
+/// false answer stops the prediction with `Error::Cancelled` after the submission that ran;
+/// the predictor then predicts as before.
+#[test]
+fn progress_is_reported_and_a_prediction_can_be_stopped() {
+    let Some(ctx) = ctx() else { return };
+    let config = PredictorConfig::default().with_batch(Some(1));
+    let mut p = predictor(&ctx, &[tiny()], config);
+    let opts = RunOptions::new(600).with_seed(3);
+    let mut seen = vec![];
+    let all = p
+        .predict_with_progress(&image(), opts, &mut |done, total| {
+            seen.push((done, total));
+            true
+        })
+        .unwrap();
+    assert_eq!(seen, vec![(256, 600), (512, 600), (600, 600)]);
+    let err = p
+        .predict_with_progress(&image(), opts, &mut |_, _| false)
+        .expect_err("stopped after the first submission");
+    assert!(
+        matches!(err, bayesdepth::Error::Cancelled { done: 256, of: 600 }),
+        "{err}"
+    );
+    assert_eq!(err.kind(), bayesdepth::ErrorKind::Cancelled);
+    assert!(
+        p.predict(&image(), opts).unwrap() == all,
+        "usable after a stop"
+    );
+}

@@ -604,3 +604,52 @@ fn a_48_megapixel_photo_predicts_at_its_size() {
     assert!(total.data.iter().all(|v| v.is_finite() && *v > 0.0));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Ctrl-C (SIGINT) stops a long prediction after its current submission of passes: the run
+/// ends with an error that says so, and nothing of the unfinished image, not even a
+/// temporary file, is left in the output folder.
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_a_long_prediction_and_writes_nothing() {
+    if run_gpu(&["info"]).is_none() {
+        return;
+    }
+    let dir = temp_dir("ctrl-c");
+    let out_dir = dir.join("out");
+    let img = format!("{}/rgb/000001.png", dataset());
+    let child = bin()
+        .args([
+            "predict",
+            &img,
+            "--passes",
+            "100000",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Long enough for the handler to be installed and passes to be running.
+    std::thread::sleep(std::time::Duration::from_secs(6));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let start = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success(), "an interrupted run must fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("interrupted"), "{err}");
+    assert!(
+        start.elapsed().as_secs() < 60,
+        "it must stop within a submission, took {:?}",
+        start.elapsed()
+    );
+    let left: Vec<_> = std::fs::read_dir(&out_dir)
+        .map(|d| d.map(|e| e.unwrap().file_name()).collect())
+        .unwrap_or_default();
+    assert!(left.is_empty(), "files left behind: {left:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,6 +1,8 @@
 //! `bayesdepth predict IMAGE...`: depth and uncertainty maps per image (DESIGN section 10).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{Prediction, Predictor, RunOptions};
@@ -46,6 +48,14 @@ pub fn run(args: Args) -> Result<()> {
     if args.passes == 0 {
         bail!("`--passes` must be at least 1, got 0");
     }
+    // Ctrl-C only raises a flag: the prediction running stops after its current submission
+    // of passes, nothing of an unfinished image is written, and the run ends with an error.
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
+    }
     let stems = stems(&args.images)?;
     let intrinsics = args
         .intrinsics
@@ -56,14 +66,33 @@ pub fn run(args: Args) -> Result<()> {
     let ctx = common::gpu()?;
     let mut predictor =
         Predictor::new(ctx, &models, args.model.config()?).context("building the predictor")?;
-    let bar = common::progress(args.images.len() as u64, "predict");
+    let bars = indicatif::MultiProgress::new();
+    let bar = bars.add(common::progress(args.images.len() as u64, "predict"));
     let mut summary = Vec::new();
     let mut failures = Vec::new();
+    let mut interrupted = false;
     // Like a batch tool: every image that can be predicted is, each failure is one line on
     // stderr (and an entry of the JSON summary), and the exit status says whether any failed.
     for (path, stem) in args.images.iter().zip(&stems) {
-        match predict_one(&mut predictor, &args, intrinsics, path, stem) {
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let passes = bars.add(common::progress(0, "passes"));
+        let mut report = |done: u32, total: u32| {
+            passes.set_length(u64::from(total));
+            passes.set_position(u64::from(done));
+            !stop.load(Ordering::SeqCst)
+        };
+        let result = predict_one(&mut predictor, &args, intrinsics, path, stem, &mut report);
+        passes.finish_and_clear();
+        bars.remove(&passes);
+        match result {
             Ok(entry) => summary.push(entry),
+            Err(e) if is_cancelled(&e) => {
+                interrupted = true;
+                break;
+            }
             Err(e) => {
                 bar.suspend(|| eprintln!("error: {e:#}"));
                 failures.push(serde_json::json!({"image": path, "error": format!("{e:#}")}));
@@ -79,6 +108,13 @@ pub fn run(args: Args) -> Result<()> {
     if !summary.is_empty() {
         println!("wrote {} image(s) to {}", summary.len(), args.out.display());
     }
+    if interrupted {
+        bail!(
+            "interrupted: {} of {} image(s) written, nothing of the one that was running",
+            summary.len(),
+            args.images.len()
+        );
+    }
     if !failures.is_empty() {
         bail!(
             "{} of {} image(s) failed (listed above)",
@@ -89,19 +125,30 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// Reads, predicts and writes one image; returns its entry of the JSON summary.
+/// Whether `e` is a prediction stopped by Ctrl-C.
+fn is_cancelled(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<bayesdepth::Error>()
+            .is_some_and(|e| e.kind() == bayesdepth::ErrorKind::Cancelled)
+    })
+}
+
+/// Reads, predicts and writes one image, reporting the passes to `progress` (false: stop);
+/// returns its entry of the JSON summary.
 fn predict_one(
     predictor: &mut Predictor,
     args: &Args,
     intrinsics: Option<Intrinsics>,
     path: &Path,
     stem: &str,
+    progress: &mut dyn FnMut(u32, u32) -> bool,
 ) -> Result<serde_json::Value> {
     let image = bayesdepth_eval::io::read_rgb(path)
         .with_context(|| format!("reading image `{}`", path.display()))?;
     let start = std::time::Instant::now();
+    let opts = RunOptions::new(args.passes).with_seed(args.seed);
     let pred = predictor
-        .predict(&image, RunOptions::new(args.passes).with_seed(args.seed))
+        .predict_with_progress(&image, opts, progress)
         .with_context(|| format!("predicting `{}`", path.display()))?;
     let seconds = start.elapsed().as_secs_f64();
     if (pred.width, pred.height) != (image.width, image.height) {
