@@ -247,16 +247,8 @@ impl Conv2dSpec {
             1 => ("f32", "v"),
             n => (if n == 2 { "vec2<f32>" } else { "vec4<f32>" }, "v[i]"),
         };
-        fill(
-            "conv2d.wgsl",
-            include_str!("../../shaders/conv2d.wgsl"),
-            &[
-                ("philox", PHILOX_WGSL.to_string()),
-                ("pass_info", PASS_INFO_WGSL.to_string()),
-                ("conv_common", CONV_COMMON_WGSL.to_string()),
-                ("k", u(self.k)),
-                ("stride", u(self.stride)),
-                ("pad", u(self.pad)),
+        let mut values = self.shared_values();
+        values.extend([
                 ("tile", u(tile)),
                 ("rows", u(self.rows())),
                 ("quads", u(tile / 4)),
@@ -267,38 +259,49 @@ impl Conv2dSpec {
                     u(((tile - 1) * self.stride + self.k).div_ceil(lanes)),
                 ),
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
-                ("upsample", flag(self.upsample)),
-                ("reflect", flag(self.padding == Padding::Reflect)),
                 ("workgroup", u(lanes)),
                 ("lanech", u(lane_ch)),
                 ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
-                ("dropout", flag(self.dropout.is_some())),
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
-            ],
+        ]);
+        fill(
+            "conv2d.wgsl",
+            include_str!("../../shaders/conv2d.wgsl"),
+            &values,
         )
+    }
+
+    /// The holes both conv kernels have: the shared WGSL, the kernel geometry, the input's
+    /// upsample and padding, and whether the Philox code is compiled in.
+    fn shared_values(&self) -> Vec<(&'static str, String)> {
+        let flag = |b: bool| u(b as u32);
+        vec![
+            ("philox", PHILOX_WGSL.to_string()),
+            ("pass_info", PASS_INFO_WGSL.to_string()),
+            ("conv_common", CONV_COMMON_WGSL.to_string()),
+            ("k", u(self.k)),
+            ("stride", u(self.stride)),
+            ("pad", u(self.pad)),
+            ("upsample", flag(self.upsample)),
+            ("reflect", flag(self.padding == Padding::Reflect)),
+            ("dropout", flag(self.dropout.is_some())),
+        ]
     }
 
     /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on workgroups of at most
     /// `lanes` invocations.
     fn tiled_source(&self, lanes: u32) -> Result<String> {
         let flag = |b: bool| u(b as u32);
+        let mut values = self.shared_values();
+        values.extend([
+            ("skip", flag(self.c_b > 0)),
+            ("bn", u(tiled_channels(self.c_out, lanes))),
+        ]);
         fill(
             "conv2d_tiled.wgsl",
             include_str!("../../shaders/conv2d_tiled.wgsl"),
-            &[
-                ("philox", PHILOX_WGSL.to_string()),
-                ("pass_info", PASS_INFO_WGSL.to_string()),
-                ("conv_common", CONV_COMMON_WGSL.to_string()),
-                ("k", u(self.k)),
-                ("stride", u(self.stride)),
-                ("pad", u(self.pad)),
-                ("upsample", flag(self.upsample)),
-                ("reflect", flag(self.padding == Padding::Reflect)),
-                ("skip", flag(self.c_b > 0)),
-                ("dropout", flag(self.dropout.is_some())),
-                ("bn", u(tiled_channels(self.c_out, lanes))),
-            ],
+            &values,
         )
     }
 }

@@ -79,14 +79,19 @@ fn run_conv(ctx: &GpuContext, case: &ConvCase) {
     run(ctx, |p| conv.encode(p));
     let got = ctx.read_f32(&dst).unwrap();
     let want = conv2d::reference(&spec, &a, &b, &w, &bias, &residual, info).unwrap();
-    assert_close(&format!("conv2d {spec:?}"), &got, &want, CONV_TOL);
+    check_conv(&format!("conv2d {spec:?}"), &spec, &got, &want);
+}
+
+/// A conv's output against its reference: within CONV_TOL, and with dropout the same
+/// elements dropped (exact zeros coincide wherever the value was not ~0).
+fn check_conv(what: &str, spec: &Conv2dSpec, got: &[f32], want: &[f32]) {
+    assert_close(what, got, want, CONV_TOL);
     if spec.dropout.is_some() {
-        // The same elements are dropped: exact zeros coincide wherever the value was not ~0.
-        for (i, (g, r)) in got.iter().zip(&want).enumerate() {
+        for (i, (g, r)) in got.iter().zip(want).enumerate() {
             assert_eq!(
                 *g == 0.0,
                 *r == 0.0,
-                "dropout decision differs at element {i}: {g} vs {r}"
+                "{what}: dropout decision differs at element {i}: {g} vs {r}"
             );
         }
     }
@@ -269,16 +274,7 @@ fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed
         let r_s = &residual[s * n..(s + 1) * n];
         let pass = PassInfo::new(info.index + s as u32, 0x1234_5678_9abc_def0);
         let want = conv2d::reference(&spec, a_s, &b, &w, &bias, r_s, pass).unwrap();
-        assert_close(&what, out, &want, CONV_TOL);
-        if spec.dropout.is_some() {
-            for (i, (g, r)) in out.iter().zip(&want).enumerate() {
-                assert_eq!(
-                    *g == 0.0,
-                    *r == 0.0,
-                    "{what}: dropout decision differs at {i}"
-                );
-            }
-        }
+        check_conv(&what, &spec, out, &want);
     }
 }
 
