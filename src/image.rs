@@ -15,18 +15,29 @@ pub struct RgbImage {
 impl RgbImage {
     /// Wraps interleaved RGB bytes, checking their count.
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self> {
-        let want = width as usize * height as usize * 3;
-        if width == 0 || height == 0 || data.len() != want {
-            return Err(Error::shape(
-                "rgb image",
-                format!("{width}x{height}x3 = {want} bytes (non-empty)"),
-                format!("{} bytes", data.len()),
-            ));
-        }
-        Ok(Self {
+        let image = Self {
             width,
             height,
             data,
-        })
+        };
+        image.check()?;
+        Ok(image)
+    }
+
+    /// Checks that the bytes are `width x height x 3` and not empty (the fields are public:
+    /// a caller may have changed them after [`RgbImage::new`]).
+    pub fn check(&self) -> Result<()> {
+        let want = self.width as usize * self.height as usize * 3;
+        if self.width == 0 || self.height == 0 || self.data.len() != want {
+            return Err(Error::shape(
+                "rgb image",
+                format!(
+                    "{}x{}x3 = {want} bytes (non-empty)",
+                    self.width, self.height
+                ),
+                format!("{} bytes", self.data.len()),
+            ));
+        }
+        Ok(())
     }
 }

@@ -533,15 +533,7 @@ impl Predictor {
         io.finalize.set_passes(&ctx, samples);
         match input {
             Input::Host(image) => {
-                // The fields are public: a caller may have changed the bytes after `new`.
-                let want = elements(&[w, h, 3]);
-                if image.data.len() != want {
-                    return Err(Error::shape(
-                        "rgb image",
-                        format!("{w}x{h}x3 = {want} bytes"),
-                        format!("{} bytes", image.data.len()),
-                    ));
-                }
+                image.check()?;
                 if io.host.is_none() {
                     let words = (w as usize * h as usize * 3).div_ceil(4);
                     let rgb = ctx.storage_zeroed(&format!("image {w}x{h}"), words)?;
@@ -699,15 +691,8 @@ impl Predictor {
         progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
     ) -> Result<Prediction> {
         let samples = self.samples(opts)?;
+        image.check()?;
         let (w, h) = (image.width, image.height);
-        let want = elements(&[w, h, 3]);
-        if image.data.len() != want {
-            return Err(Error::shape(
-                "rgb image",
-                format!("{w}x{h}x3 = {want} bytes"),
-                format!("{} bytes", image.data.len()),
-            ));
-        }
         let (mh, mw) = (self.meta.height, self.meta.width);
         let input = preprocess::reference(&image.data, h, w, mh, mw, self.normalization());
         let ctx = self.ctx.clone();

@@ -54,32 +54,61 @@ fn run_conv(ctx: &GpuContext, case: &ConvCase) {
     let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
     let residual = rng.vec(spec.out_len(), -1.0, 1.0);
     let info = PassInfo::new(3, 0xfeed_beef_0000_0042);
-
-    let a_buf = ctx.storage_from("a", &a).unwrap();
-    let b_buf = ctx.storage_from("b", &b).unwrap();
-    let r_buf = ctx.storage_from("residual", &residual).unwrap();
+    let data = ConvData {
+        a: &a,
+        b: &b,
+        w: &w,
+        bias: &bias,
+        residual: &residual,
+    };
     let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
-    let weights = Conv2dWeights::new(ctx, "w", &w, &bias, spec.c_out, spec.c_in(), spec.k).unwrap();
+    let conv = bind_conv(ctx, spec, &data, &dst, info, ConvBatch::ONE);
+    run(ctx, |p| conv.encode(p));
+    let got = ctx.read_f32(&dst).unwrap();
+    let want = conv2d::reference(&spec, &a, &b, &w, &bias, &residual, info).unwrap();
+    check_conv(&format!("conv2d {spec:?}"), &spec, &got, &want);
+}
+
+/// The host data of one conv test.
+struct ConvData<'a> {
+    a: &'a [f32],
+    b: &'a [f32],
+    w: &'a [f32],
+    bias: &'a [f32],
+    residual: &'a [f32],
+}
+
+/// Uploads `d` and binds a conv of `spec` writing `dst` for `batch` at pass `info` (the bind
+/// group keeps the buffers alive).
+fn bind_conv(
+    ctx: &GpuContext,
+    spec: Conv2dSpec,
+    d: &ConvData<'_>,
+    dst: &StorageBuffer,
+    info: PassInfo,
+    batch: ConvBatch,
+) -> Conv2d {
+    let a = ctx.storage_from("a", d.a).unwrap();
+    let b = ctx.storage_from("b", d.b).unwrap();
+    let r = ctx.storage_from("residual", d.residual).unwrap();
+    let weights =
+        Conv2dWeights::new(ctx, "w", d.w, d.bias, spec.c_out, spec.c_in(), spec.k).unwrap();
     let pass_buf = pass_info(ctx, info);
-    let conv = Conv2d::new(
+    Conv2d::new(
         ctx,
         "conv",
         spec,
         &weights,
         Conv2dIo {
-            a: &a_buf,
-            b: (spec.c_b > 0).then_some(&b_buf),
-            residual: spec.residual.then_some(&r_buf),
-            dst: &dst,
+            a: &a,
+            b: (spec.c_b > 0).then_some(&b),
+            residual: spec.residual.then_some(&r),
+            dst,
             pass_info: &pass_buf,
-            batch: ConvBatch::ONE,
+            batch,
         },
     )
-    .unwrap();
-    run(ctx, |p| conv.encode(p));
-    let got = ctx.read_f32(&dst).unwrap();
-    let want = conv2d::reference(&spec, &a, &b, &w, &bias, &residual, info).unwrap();
-    check_conv(&format!("conv2d {spec:?}"), &spec, &got, &want);
+    .unwrap()
 }
 
 /// A conv's output against its reference: within CONV_TOL, and with dropout the same
@@ -225,34 +254,23 @@ fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed
     let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
     let info = PassInfo::new(5, 0x1234_5678_9abc_def0);
     let sentinel = 7.5f32;
-    let a_buf = ctx.storage_from("a", &a).unwrap();
-    let b_buf = ctx.storage_from("b", &b).unwrap();
-    let r_buf = ctx.storage_from("residual", &residual).unwrap();
+    let data = ConvData {
+        a: &a,
+        b: &b,
+        w: &w,
+        bias: &bias,
+        residual: &residual,
+    };
     let dst = ctx
         .storage_from("dst", &vec![sentinel; spec.out_len() * B as usize])
         .unwrap();
-    let weights = Conv2dWeights::new(ctx, "w", &w, &bias, spec.c_out, spec.c_in(), spec.k).unwrap();
-    let pass_buf = pass_info(ctx, info);
-    let conv = Conv2d::new(
-        ctx,
-        "conv",
-        spec,
-        &weights,
-        Conv2dIo {
-            a: &a_buf,
-            b: (spec.c_b > 0).then_some(&b_buf),
-            residual: spec.residual.then_some(&r_buf),
-            dst: &dst,
-            pass_info: &pass_buf,
-            batch: ConvBatch {
-                samples: B,
-                a: per_sample_a,
-                b: false,
-                residual: true,
-            },
-        },
-    )
-    .unwrap();
+    let batch = ConvBatch {
+        samples: B,
+        a: per_sample_a,
+        b: false,
+        residual: true,
+    };
+    let conv = bind_conv(ctx, spec, &data, &dst, info, batch);
     run(ctx, |p| conv.encode_samples(p, B - 1));
     let got = ctx.read_f32(&dst).unwrap();
     let n = spec.out_len();

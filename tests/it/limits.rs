@@ -22,6 +22,22 @@ fn fixtures() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
 }
 
+/// A device of the default adapter with `limits` instead of WebGPU's defaults, shared the way
+/// a host application shares its own.
+fn device_with(limits: wgpu::Limits) -> Arc<GpuContext> {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("an adapter (gpu() found one)");
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .unwrap();
+    Arc::new(GpuContext::from_device(device, queue, adapter.get_info()))
+}
+
 fn tiny_image() -> RgbImage {
     let rgb = npy::read_u8(fixtures().join("tiny_input_rgb.npy")).unwrap();
     RgbImage::new(rgb.shape[1] as u32, rgb.shape[0] as u32, rgb.data).unwrap()
@@ -85,21 +101,10 @@ fn a_device_with_a_small_workgroup_limit_is_respected() {
     if gpu().is_none() {
         return;
     }
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("an adapter (gpu() found one)");
-    let limits = wgpu::Limits {
+    let ctx = device_with(wgpu::Limits {
         max_compute_workgroups_per_dimension: 8,
         ..wgpu::Limits::default()
-    };
-    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        required_limits: limits,
-        ..Default::default()
-    }))
-    .unwrap();
-    let ctx = Arc::new(GpuContext::from_device(device, queue, adapter.get_info()));
+    });
     assert_eq!(ctx.limits().max_compute_workgroups_per_dimension, 8);
 
     // 3 rows of 8 workgroups and a partial fourth.
@@ -203,21 +208,10 @@ fn predictors_built_at_once_report_their_own_memory() {
 #[test]
 fn images_past_the_binding_limit_are_predicted_through_the_host() {
     let Some(full) = gpu() else { return };
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("an adapter (gpu() found one)");
-    let limits = wgpu::Limits {
+    let small = device_with(wgpu::Limits {
         max_storage_buffer_binding_size: 1 << 20,
         ..wgpu::Limits::default()
-    };
-    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        required_limits: limits,
-        ..Default::default()
-    }))
-    .unwrap();
-    let small = Arc::new(GpuContext::from_device(device, queue, adapter.get_info()));
+    });
     let (w, h) = (320u32, 240u32);
     let mut rng = Rng(48);
     let data: Vec<u8> = (0..w * h * 3)

@@ -264,6 +264,21 @@ fn write_exif_rotated_jpeg(path: &std::path::Path) {
     std::fs::write(path, file).unwrap();
 }
 
+/// `predict PATH --passes 2 --out OUT_DIR` (None where there is no adapter, as `run_gpu`).
+fn predict_two_passes(
+    path: &std::path::Path,
+    out_dir: &std::path::Path,
+) -> Option<std::process::Output> {
+    run_gpu(&[
+        "predict",
+        path.to_str().unwrap(),
+        "--passes",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ])
+}
+
 /// A phone photo's EXIF rotation is applied when decoding: the image is read upright and its
 /// outputs have the upright size.
 #[test]
@@ -284,14 +299,7 @@ fn an_exif_rotated_jpeg_is_predicted_upright() {
         "bottom must be blue, got {bottom:?}"
     );
     let out_dir = dir.join("out");
-    let Some(out) = run_gpu(&[
-        "predict",
-        path.to_str().unwrap(),
-        "--passes",
-        "2",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]) else {
+    let Some(out) = predict_two_passes(&path, &out_dir) else {
         return;
     };
     assert_success(&out);
@@ -583,14 +591,7 @@ fn a_48_megapixel_photo_predicts_at_its_size() {
     photo.save(&path).unwrap();
     drop(photo);
     let out_dir = dir.join("out");
-    let Some(out) = run_gpu(&[
-        "predict",
-        path.to_str().unwrap(),
-        "--passes",
-        "2",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]) else {
+    let Some(out) = predict_two_passes(&path, &out_dir) else {
         return;
     };
     assert_success(&out);
