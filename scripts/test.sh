@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: system packages, the Python environment of weights_tools, its pytest
-# suite, the generated full-width fixtures, then every Rust test (cargo nextest).
+# suite, the generated full-width fixtures, every Rust test (cargo nextest), then the Python
+# package's tests.
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
@@ -20,5 +21,10 @@ cargo nextest run --no-fail-fast
 # driver ignores the variable).
 LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
+# The Python package (python/): a wheel built with maturin, installed into the same
+# environment, tested against the CLI's npy files (the CLI binary the tests above built).
+bash scripts/python.sh > /dev/null
+cargo build --quiet -p bayesdepth-cli
+"$python" -m pytest -q python/tests
 # The host-application example: its own device, bayesdepth's output consumed on the GPU.
 cargo run --quiet --example host_app -- tests/fixtures/tiny.safetensors target/host_app_uncertainty.png

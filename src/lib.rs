@@ -56,3 +56,5 @@ pub use gpu::{ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, 
 pub use image::RgbImage;
 pub use kernels::conv2d::{ConvLayout, DropoutMode};
 pub use model::{site_name, variant_sites, DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
+#[cfg(feature = "demo-model")]
+pub use model::{DEMO_MODEL, DEMO_MODEL_NAME};

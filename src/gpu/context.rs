@@ -235,10 +235,17 @@ impl GpuContext {
     /// backends in `WGPU_BACKEND`, default all), a discrete GPU before an integrated one before
     /// a virtual one before a CPU rasterizer such as lavapipe ("llvmpipe").
     pub fn new() -> Result<Self> {
-        pollster::block_on(Self::new_async())
+        pollster::block_on(Self::new_async(None))
     }
 
-    async fn new_async() -> Result<Self> {
+    /// Creates a device of bayesdepth's own on the first adapter whose name contains `name`
+    /// (case-insensitive; `WGPU_ADAPTER_NAME` is not read); an error lists the adapters there
+    /// are.
+    pub fn with_adapter(name: &str) -> Result<Self> {
+        pollster::block_on(Self::new_async(Some(name)))
+    }
+
+    async fn new_async(adapter_name: Option<&str>) -> Result<Self> {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         // The validation layers are slow and print to stderr; keep only wgpu's own validation.
         desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
@@ -252,7 +259,13 @@ impl GpuContext {
                     .into(),
             ));
         }
-        let adapter = pick_adapter(adapters)?;
+        let wanted = match adapter_name {
+            Some(name) => Some((name.to_string(), "the adapter asked for")),
+            None => std::env::var("WGPU_ADAPTER_NAME")
+                .ok()
+                .map(|name| (name, "`WGPU_ADAPTER_NAME`")),
+        };
+        let adapter = pick_adapter(adapters, wanted)?;
         let info = adapter.get_info();
         let mut features = wgpu::Features::empty();
         if adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
@@ -766,17 +779,20 @@ impl GpuContext {
     }
 }
 
-fn pick_adapter(adapters: Vec<wgpu::Adapter>) -> Result<wgpu::Adapter> {
+/// The adapter whose name contains `wanted`'s name (which says where the name came from, for
+/// the error), else the best by device type.
+fn pick_adapter(
+    adapters: Vec<wgpu::Adapter>,
+    wanted: Option<(String, &str)>,
+) -> Result<wgpu::Adapter> {
     let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
-    if let Ok(wanted) = std::env::var("WGPU_ADAPTER_NAME") {
+    if let Some((wanted, from)) = wanted {
         let wanted_lc = wanted.to_lowercase();
         return adapters
             .into_iter()
             .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
             .ok_or_else(|| {
-                Error::NoAdapter(format!(
-                    "`WGPU_ADAPTER_NAME` is `{wanted}` but the adapters are {names:?}"
-                ))
+                Error::NoAdapter(format!("{from} is `{wanted}` but the adapters are {names:?}"))
             });
     }
     let rank = |t: wgpu::DeviceType| match t {

@@ -28,6 +28,14 @@ impl NetWeights {
     }
 }
 
+/// The bytes of models/demo_cenc.safetensors ([`Model::demo`]).
+#[cfg(feature = "demo-model")]
+pub const DEMO_MODEL: &[u8] = include_bytes!("../../models/demo_cenc.safetensors");
+
+/// The name [`Model::demo`] gives the built-in model in messages and reports.
+#[cfg(feature = "demo-model")]
+pub const DEMO_MODEL_NAME: &str = "models/demo_cenc.safetensors (built in)";
+
 /// A loaded, validated model file: metadata, widths and one weight set per member.
 #[derive(Clone, Debug)]
 #[non_exhaustive]
@@ -51,6 +59,14 @@ impl Model {
             source,
         })?;
         Self::from_bytes(&bytes, path)
+    }
+
+    /// The shipped demo model (models/demo_cenc.safetensors: MC dropout, CEnc, the demo
+    /// widths), built into the library with the `demo-model` feature so that it needs no file
+    /// system (the CLI, the Python package and the browser build use it).
+    #[cfg(feature = "demo-model")]
+    pub fn demo() -> Result<Self> {
+        Self::from_bytes(DEMO_MODEL, std::path::Path::new(DEMO_MODEL_NAME))
     }
 
     /// Validates a weight file held in memory; `path` only names it in errors.

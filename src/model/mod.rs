@@ -7,6 +7,8 @@ mod meta;
 mod synthetic;
 
 pub use load::{conv_layout, Model, NetWeights};
+#[cfg(feature = "demo-model")]
+pub use load::{DEMO_MODEL, DEMO_MODEL_NAME};
 pub use meta::{DropoutSettings, ModelMeta};
 
 use crate::kernels::conv2d::DropoutMode;

@@ -1,15 +1,10 @@
 //! What the subcommands share: opening the device, choosing the model(s), atomic file output.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{GpuContext, Model};
-
-/// The shipped demo model (MC dropout, CEnc), built into the binary so that every command
-/// works without `--model` from any directory. See models/demo_cenc.md.
-const DEMO_MODEL: &[u8] = include_bytes!("../../../../models/demo_cenc.safetensors");
-pub const DEMO_MODEL_NAME: &str = "models/demo_cenc.safetensors (built in)";
 
 /// Model selection shared by every command that runs a network.
 #[derive(clap::Args, Clone, Debug)]
@@ -34,12 +29,12 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
+    /// The models named, or the shipped demo model, built into the binary ([`Model::demo`])
+    /// so that every command works without `--model` from any directory
+    /// (models/demo_cenc.md).
     pub fn load(&self) -> Result<Vec<Model>> {
         if self.models.is_empty() {
-            return Ok(vec![Model::from_bytes(
-                DEMO_MODEL,
-                Path::new(DEMO_MODEL_NAME),
-            )?]);
+            return Ok(vec![Model::demo()?]);
         }
         self.models
             .iter()

@@ -1,0 +1,111 @@
+"""Bayesian single-view depth on the GPU (wgpu): MC dropout or a deep ensemble over a
+ResNet18 U-Net, with epistemic and aleatoric uncertainty. numpy in, numpy out.
+
+    import bayesdepth, numpy as np
+    with bayesdepth.Predictor() as p:            # the built-in demo model
+        r = p.predict(image_u8_hxwx3, passes=16, seed=0)
+        r.depth                                  # float32 (H, W), metres
+        r.epistemic, r.aleatoric, r.total        # float32 (H, W) variances, m^2
+
+The same runtime as the `bayesdepth` CLI: for the same image, model, passes and seed the
+arrays equal the CLI's npy files bit for bit. The GIL is released while files load and while
+the GPU works.
+"""
+
+import os
+from typing import Any, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ModelArg = Union[str, os.PathLike[str], bytes]
+ImageArg = Union[npt.NDArray[np.uint8], str, os.PathLike[str]]
+
+class BayesDepthError(Exception):
+    """An error of the bayesdepth runtime (the base of ModelError and DeviceError)."""
+
+class ModelError(BayesDepthError):
+    """A weight file that is malformed or does not fit the architecture."""
+
+class DeviceError(BayesDepthError):
+    """No adapter, out of GPU memory, a device limit, or another device failure."""
+
+class Prediction:
+    """Depth and uncertainty of one image (all float32 arrays of the image's (H, W))."""
+
+    depth: npt.NDArray[np.float32]
+    """Mean depth over the samples, metres."""
+    epistemic: npt.NDArray[np.float32]
+    """Population variance of the samples' depths (model uncertainty), m^2."""
+    aleatoric: npt.NDArray[np.float32]
+    """Mean of the samples' predicted variance c b^2 (data uncertainty), m^2."""
+    total: npt.NDArray[np.float32]
+    """epistemic + aleatoric, m^2 (np.sqrt gives the total standard deviation)."""
+    samples: int
+    """Samples averaged: passes (MC dropout) or members x passes (an ensemble)."""
+    timings: dict[str, float]
+    """Wall-clock `seconds` of the call and `seconds_per_sample`."""
+
+class Predictor:
+    """MC dropout over one model, or a deep ensemble over several, on a GPU device of its
+    own. A context manager: leaving the `with` block frees the GPU memory (as close() does).
+    """
+
+    def __init__(
+        self,
+        models: Union[ModelArg, Sequence[ModelArg], None] = None,
+        *,
+        dropout_p: float | None = None,
+        dropout_sites: Union[str, Sequence[int], None] = None,
+        aleatoric_c: float = 2.0,
+        adapter: str | None = None,
+        batch: int | None = None,
+    ) -> None:
+        """Loads the weights and builds every GPU pipeline.
+
+        models: a safetensors path or its bytes (MC dropout; a file with several members is
+            an ensemble), a list of them (a deep ensemble), or None for the built-in demo
+            model (models/demo_cenc.safetensors).
+        dropout_p: replaces the file's dropout probability.
+        dropout_sites: replaces the file's dropout sites: a variant name ("CEnc", "CDec",
+            ...), "none", or a list of site ids (DESIGN section 3).
+        aleatoric_c: c in the aleatoric variance c b^2 (2: the Laplace variance).
+        adapter: the first adapter whose name contains this (e.g. "llvmpipe"); None: the
+            best there is (a discrete GPU first), or WGPU_ADAPTER_NAME where it is set.
+        batch: MC samples per dispatch (None: chosen from the device).
+
+        Raises ModelError for a bad weight file, OSError for an unreadable one, DeviceError
+        when there is no adapter, ValueError and TypeError for bad arguments.
+        """
+
+    def predict(self, image: ImageArg, *, passes: int = 16, seed: int = 0) -> Prediction:
+        """Depth and uncertainty of `image`: a uint8 array of shape (H, W, 3), RGB, or a path
+        to a PNG or JPEG (decoded as the CLI decodes it, EXIF orientation applied).
+
+        passes: MC dropout passes M (an ensemble: passes per member, usually 1).
+        seed: seed of the dropout masks (the same seed gives the same result).
+
+        Raises TypeError for an array that is not uint8, ValueError for a wrong shape or
+        zero passes, DeviceError for a size the device cannot hold.
+        """
+
+    def info(self) -> dict[str, Any]:
+        """The adapter (name, backend, device type, driver), its profile (limits,
+        subgroups), the conv kernels' geometry, the models, dropout, members and batch."""
+
+    def memory(self) -> dict[str, int]:
+        """GPU bytes held: weights, activations, accumulators, staging, uniforms, total."""
+
+    def close(self) -> None:
+        """Frees the GPU resources; the predictor refuses work afterwards."""
+
+    def __enter__(self) -> "Predictor": ...
+    def __exit__(self, *exc: object) -> bool: ...
+
+class Model:
+    @staticmethod
+    def inspect(model: ModelArg | None = None) -> dict[str, Any]:
+        """What a weight file holds (a path or bytes; None: the built-in demo model):
+        members, widths, input size, normalization, heads, dropout, parameter count."""
