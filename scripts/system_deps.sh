@@ -1,12 +1,21 @@
 #!/usr/bin/env bash
 # Installs what bayesdepth needs from Debian on a machine without a GPU: Mesa's lavapipe
-# (Vulkan on the CPU). Does nothing when it is already there; needs root (or sudo) otherwise.
+# (Vulkan on the CPU); with `web`, also Chromium (WebGPU on SwiftShader, for
+# scripts/test_web.sh) and Node.js with npm where there is no `node`. Installs only what is
+# missing; needs root (or sudo) then.
 set -euo pipefail
-if dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
+want=()
+dpkg -s mesa-vulkan-drivers > /dev/null 2>&1 || want+=(mesa-vulkan-drivers)
+if [ "${1:-}" = web ]; then
+  command -v chromium > /dev/null || want+=(chromium)
+  command -v node > /dev/null || want+=(nodejs)
+  command -v npm > /dev/null || want+=(npm)
+fi
+if [ "${#want[@]}" = 0 ]; then
   exit 0
 fi
 sudo=""
 if [ "$(id -u)" != 0 ]; then sudo="sudo"; fi
 export DEBIAN_FRONTEND=noninteractive
 $sudo apt-get update -qq
-$sudo apt-get install -y -qq mesa-vulkan-drivers >/dev/null
+$sudo apt-get install -y -qq "${want[@]}" > /dev/null

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: system packages, the Python environment of weights_tools, its pytest
-# suite, the generated full-width fixtures, every Rust test (cargo nextest), then the Python
-# package's tests.
+# suite, the generated full-width fixtures, every Rust test (cargo nextest), the Python package's
+# tests, then the browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
@@ -26,5 +26,8 @@ LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
 bash scripts/python.sh > /dev/null
 cargo build --quiet -p bayesdepth-cli
 "$python" -m pytest -q python/tests
+# The browser build: web/index.html in headless Chromium (WebGPU on SwiftShader) against
+# the native CLI's npy files.
+bash scripts/test_web.sh
 # The host-application example: its own device, bayesdepth's output consumed on the GPU.
 cargo run --quiet --example host_app -- tests/fixtures/tiny.safetensors target/host_app_uncertainty.png

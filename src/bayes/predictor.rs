@@ -275,9 +275,22 @@ pub struct Predictor {
 }
 
 impl Predictor {
+    /// [`Predictor::new`], then awaits the device's verdict on everything it created. On the
+    /// web, where error scopes answer later, the way to build one: an error of any step
+    /// surfaces here.
+    pub async fn new_async(
+        ctx: Arc<GpuContext>,
+        models: &[Model],
+        config: PredictorConfig,
+    ) -> Result<Self> {
+        let predictor = Self::new(ctx, models, config)?;
+        predictor.ctx.settle().await?;
+        Ok(predictor)
+    }
+
     /// Builds a predictor: one model is MC dropout (a file with several members, or several
     /// models, is a deep ensemble). Uploads the weights and creates every pipeline and bind
-    /// group.
+    /// group. On the web, use [`Predictor::new_async`], which also awaits the device's errors.
     pub fn new(ctx: Arc<GpuContext>, models: &[Model], config: PredictorConfig) -> Result<Self> {
         let first = models
             .first()
@@ -598,46 +611,59 @@ impl Predictor {
     /// Runs a prediction and reads it back. Images whose upload or output planes the device
     /// cannot hold in one binding (12 MP and more under WebGPU's default limits) are resized
     /// on the host, within 1e-5 of the GPU's resize; [`Predictor::run`] refuses them.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn predict(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
-        self.predict_host(image, opts, None)
+        pollster::block_on(self.predict_host(image, opts, None))
+    }
+
+    /// [`Predictor::predict`] without blocking: the same passes and the same bits, awaiting
+    /// the device instead of waiting on it (the only way on the web).
+    pub async fn predict_async(&mut self, image: &RgbImage, opts: RunOptions) -> Result<Prediction> {
+        self.predict_host(image, opts, None).await
     }
 
     /// [`Predictor::predict`], calling `progress(done, total)` each time a submission of
     /// passes has finished on the device (every [`PASSES_PER_SUBMISSION`] batches, and at the
     /// end): a progress bar, or a way to stop. Returning false stops the prediction after the
     /// submission that ran, with [`Error::Cancelled`]; the predictor stays usable.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn predict_with_progress(
         &mut self,
         image: &RgbImage,
         opts: RunOptions,
         progress: &mut dyn FnMut(u32, u32) -> bool,
     ) -> Result<Prediction> {
-        self.predict_host(image, opts, Some(progress))
+        pollster::block_on(self.predict_host(image, opts, Some(progress)))
     }
 
-    fn predict_host(
+    async fn predict_host(
         &mut self,
         image: &RgbImage,
         opts: RunOptions,
         progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
     ) -> Result<Prediction> {
         if self.needs_host_io(image.width, image.height) {
-            return self.predict_host_io(image, opts, progress);
+            return self.predict_host_io(image, opts, progress).await;
         }
         let samples = self.submit(Input::Host(image), opts, true, progress)?;
-        self.read_prediction(samples)
+        self.read_prediction(samples).await
     }
 
     /// [`Predictor::predict`] from an image already on the device.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn predict_gpu(&mut self, image: GpuImage<'_>, opts: RunOptions) -> Result<Prediction> {
         let samples = self.submit(Input::Gpu(image), opts, true, None)?;
-        self.read_prediction(samples)
+        pollster::block_on(self.read_prediction(samples))
     }
 
-    fn read_prediction(&self, samples: u32) -> Result<Prediction> {
+    async fn read_prediction(&self, samples: u32) -> Result<Prediction> {
         let io = self.current_io()?;
-        let planes: Vec<f32> =
-            bytemuck::pod_collect_to_vec(&self.ctx.map_read(&io.readback, "prediction readback")?);
+        let planes: Vec<f32> = bytemuck::pod_collect_to_vec(
+            &self
+                .ctx
+                .map_read_async(&io.readback, "prediction readback")
+                .await?,
+        );
         let n = io.width as usize * io.height as usize;
         Ok(Prediction {
             width: io.width,
@@ -684,7 +710,7 @@ impl Predictor {
     /// always, and the model-size accumulators read back and resized to the image on the host
     /// (`finalize::reference_planes`). Host memory: the image, the 4 output planes and one f32
     /// plane of the image during the resize.
-    fn predict_host_io(
+    async fn predict_host_io(
         &mut self,
         image: &RgbImage,
         opts: RunOptions,
@@ -699,7 +725,7 @@ impl Predictor {
         ctx.queue
             .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
         self.record_passes(opts, samples, None, false, progress)?;
-        let acc = ctx.read_f32(&self.ws.acc)?;
+        let acc = ctx.read_f32_async(&self.ws.acc).await?;
         let n = elements(&[mh, mw]);
         let acc = Accumulators {
             mean: acc[..n].to_vec(),

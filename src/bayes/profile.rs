@@ -2,14 +2,16 @@
 //! predictions, and per-kernel GPU times of one pass (`--profile`) from timestamp queries, each
 //! kernel in its own compute pass with begin and end timestamps.
 
-use std::time::Instant;
-
-use crate::bayes::predictor::Input;
-use crate::bayes::{Predictor, RunOptions};
-use crate::graph::OpKind;
-use crate::RgbImage;
-use crate::kernels::PassInfo;
-use crate::{Error, Result};
+#[cfg(not(target_arch = "wasm32"))]
+use {
+    crate::bayes::predictor::Input,
+    crate::bayes::{Predictor, RunOptions},
+    crate::graph::OpKind,
+    crate::kernels::PassInfo,
+    crate::RgbImage,
+    crate::{Error, Result},
+    std::time::Instant,
+};
 
 /// Wall-clock latency of `predict` with a given number of passes, over several runs.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -30,6 +32,8 @@ pub struct KernelTime {
     pub seconds: f64,
 }
 
+// Timing waits on the device between runs: native only.
+#[cfg(not(target_arch = "wasm32"))]
 impl Predictor {
     /// Times `runs` predictions of `passes` passes (seeds 1..=runs) after one warm-up
     /// prediction (seed 0), including upload, finalize and readback.

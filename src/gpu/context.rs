@@ -1,7 +1,6 @@
 //! [`GpuContext`]: a wgpu device and queue, created by bayesdepth or borrowed from a host.
 
 use std::collections::HashMap;
-use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use wgpu::util::DeviceExt;
@@ -27,7 +26,15 @@ pub struct GpuContext {
     conv: ConvGeometry,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
+    /// On the web, the error scopes of the calls since the last [`GpuContext::settle`]: their
+    /// pops are promises, awaited together at the end of a step.
+    #[cfg(target_arch = "wasm32")]
+    deferred: std::cell::RefCell<Vec<(String, ScopePops)>>,
 }
+
+/// The pending pops of one call's validation and out-of-memory scopes (the web only).
+#[cfg(target_arch = "wasm32")]
+type ScopePops = std::pin::Pin<Box<dyn std::future::Future<Output = Option<wgpu::Error>>>>;
 
 /// Which conv kernel a device runs, and how it loads the inputs that a workgroup shares.
 ///
@@ -234,18 +241,31 @@ impl GpuContext {
     /// (case-insensitive), else an error; otherwise the best of those wgpu enumerates (for the
     /// backends in `WGPU_BACKEND`, default all), a discrete GPU before an integrated one before
     /// a virtual one before a CPU rasterizer such as lavapipe ("llvmpipe").
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn new() -> Result<Self> {
-        pollster::block_on(Self::new_async(None))
+        pollster::block_on(Self::create(None))
     }
 
     /// Creates a device of bayesdepth's own on the first adapter whose name contains `name`
     /// (case-insensitive; `WGPU_ADAPTER_NAME` is not read); an error lists the adapters there
     /// are.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn with_adapter(name: &str) -> Result<Self> {
-        pollster::block_on(Self::new_async(Some(name)))
+        pollster::block_on(Self::create(Some(name)))
     }
 
-    async fn new_async(adapter_name: Option<&str>) -> Result<Self> {
+    /// [`GpuContext::new`] without blocking: the only way on the web, where the browser's
+    /// WebGPU offers one adapter (`navigator.gpu.requestAdapter()`).
+    pub async fn new_async() -> Result<Self> {
+        Self::create(None).await
+    }
+
+    /// [`GpuContext::with_adapter`] without blocking.
+    pub async fn with_adapter_async(name: &str) -> Result<Self> {
+        Self::create(Some(name)).await
+    }
+
+    async fn create(adapter_name: Option<&str>) -> Result<Self> {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         // The validation layers are slow and print to stderr; keep only wgpu's own validation.
         desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
@@ -253,11 +273,14 @@ impl GpuContext {
         let instance = wgpu::Instance::new(desc);
         let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
         if adapters.is_empty() {
-            return Err(Error::NoAdapter(
+            let why = if cfg!(target_arch = "wasm32") {
+                "this browser offers no WebGPU adapter (navigator.gpu is missing, or \
+                 requestAdapter() answered null: WebGPU may be switched off or unsupported)"
+            } else {
                 "wgpu enumerated no adapter (on a machine without a gpu install Mesa's lavapipe: \
                  `apt-get install mesa-vulkan-drivers`)"
-                    .into(),
-            ));
+            };
+            return Err(Error::NoAdapter(why.into()));
         }
         let wanted = match adapter_name {
             Some(name) => Some((name.to_string(), "the adapter asked for")),
@@ -327,6 +350,8 @@ impl GpuContext {
             conv,
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
+            #[cfg(target_arch = "wasm32")]
+            deferred: Default::default(),
         }
     }
 
@@ -461,17 +486,48 @@ impl GpuContext {
 
     /// Runs `f` inside validation and out-of-memory error scopes and turns whatever they caught
     /// into [`Error::OutOfMemory`] or [`Error::Gpu`] naming `during`.
+    ///
+    /// On the web the scopes' pops are promises that the browser answers later: they are kept
+    /// and [`GpuContext::settle`] awaits them, at the end of each async step
+    /// (`Predictor::new_async`, `predict_async`).
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     pub(crate) fn scoped<T>(&self, during: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
-        let validation = pollster::block_on(validation.pop());
-        let oom = pollster::block_on(oom.pop());
-        if let Some(e) = validation.or(oom) {
+        // Popped innermost first, here and now; only the answers may come later.
+        let validation = validation.pop();
+        let oom = oom.pop();
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Some(e) = pollster::block_on(validation).or(pollster::block_on(oom)) {
             return Err(Error::from_wgpu(during, &e));
         }
+        #[cfg(target_arch = "wasm32")]
+        self.deferred.borrow_mut().push((
+            during.to_string(),
+            Box::pin(async move { validation.await.or(oom.await) }),
+        ));
         out
+    }
+
+    /// Awaits the error scopes left pending since the last call and returns the first error
+    /// they caught. Native scopes are checked as each call returns, so there it has nothing
+    /// to wait for; on the web, a step's calls report their errors here.
+    pub async fn settle(&self) -> Result<()> {
+        #[cfg(target_arch = "wasm32")]
+        {
+            let pending = std::mem::take(&mut *self.deferred.borrow_mut());
+            let mut first = None;
+            for (during, pops) in pending {
+                if let Some(e) = pops.await {
+                    first.get_or_insert_with(|| Error::from_wgpu(&during, &e));
+                }
+            }
+            if let Some(e) = first {
+                return Err(e);
+            }
+        }
+        Ok(())
     }
 
     /// Checks that a storage binding of `len_bytes` fits the device's limits.
@@ -573,8 +629,19 @@ impl GpuContext {
     }
 
     /// Copies `len_bytes` of `buffer` from `offset` to the CPU, waiting for all work before it.
+    #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     pub(crate) fn read_bytes(
+        &self,
+        buffer: &wgpu::Buffer,
+        offset: u64,
+        len_bytes: u64,
+    ) -> Result<Vec<u8>> {
+        pollster::block_on(self.read_bytes_async(buffer, offset, len_bytes))
+    }
+
+    /// [`GpuContext::read_bytes`] without blocking.
+    pub(crate) async fn read_bytes_async(
         &self,
         buffer: &wgpu::Buffer,
         offset: u64,
@@ -598,26 +665,35 @@ impl GpuContext {
             self.queue.submit([encoder.finish()]);
             Ok(staging)
         })?;
-        self.map_read(&staging, label)
+        self.map_read_async(&staging, label).await
     }
 
     /// Maps a whole MAP_READ buffer once all submitted work is done, copies it out and unmaps
     /// it; `what` names it in errors.
+    #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
+    // The tests read buffers back through it (the library itself reads asynchronously).
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub(crate) fn map_read(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
+        pollster::block_on(self.map_read_async(buffer, what))
+    }
+
+    /// [`GpuContext::map_read`] without blocking: natively the poll waits and the answer is
+    /// there at once; on the web the browser maps the buffer and the future waits for it.
+    pub(crate) async fn map_read_async(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
         let fail = |reason: String| Error::Readback {
             buffer: what.to_string(),
             reason,
         };
-        let (tx, rx) = std::sync::mpsc::channel();
-        buffer.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
+        // Errors of the calls before this one (the web's pending scopes) come first.
+        self.settle().await?;
+        let (tx, rx) = super::handoff::handoff();
+        buffer.map_async(wgpu::MapMode::Read, .., move |r| tx.send(r));
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| fail(e.to_string()))?;
-        rx.recv()
-            .map_err(|e| fail(e.to_string()))?
+        rx.await
+            .ok_or_else(|| fail("the mapping callback was dropped unanswered".into()))?
             .map_err(|e| fail(e.to_string()))?;
         // The buffer is mapped from here on: unmap it whatever happens next, or every later
         // readback through it fails.
@@ -630,13 +706,24 @@ impl GpuContext {
     }
 
     /// Reads a whole f32 storage buffer back.
+    #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
+    // The tests read buffers back through it (the library itself reads asynchronously).
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub(crate) fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
-        let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
+        pollster::block_on(self.read_f32_async(buffer))
+    }
+
+    /// [`GpuContext::read_f32`] without blocking.
+    pub(crate) async fn read_f32_async(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
+        let bytes = self
+            .read_bytes_async(&buffer.buffer, 0, buffer.len as u64 * 4)
+            .await?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
     /// Reads a whole u32 storage buffer back.
+    #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     pub(crate) fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
@@ -657,12 +744,24 @@ impl GpuContext {
         }
         // Created outside the lock, so that `prepare_pipelines` can build several at once; if
         // two threads race for one source, the first to finish is kept.
+        // The browser's WGSL compiler wants subgroup builtins declared; naga 30 refuses the
+        // directive (unimplemented there) and needs none. (Only conv2d.wgsl's subgroup variant
+        // takes a subgroup builtin.)
+        let web_source;
+        let text = if self.info.backend == wgpu::Backend::BrowserWebGpu
+            && source.contains("@builtin(subgroup_")
+        {
+            web_source = format!("enable subgroups;\n{source}");
+            &web_source
+        } else {
+            source
+        };
         let pipeline = Arc::new(self.scoped(&format!("creating pipeline `{label}`"), || {
             let module = self
                 .device
                 .create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(label),
-                    source: wgpu::ShaderSource::Wgsl(source.into()),
+                    source: wgpu::ShaderSource::Wgsl(text.into()),
                 });
             Ok(self
                 .device
@@ -693,35 +792,44 @@ impl GpuContext {
                 todo.push(entry);
             }
         }
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .min(todo.len());
-        if threads <= 1 {
-            return todo
-                .iter()
-                .try_for_each(|(label, source)| self.pipeline(label, source).map(drop));
-        }
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..threads)
-                .map(|_| {
-                    scope.spawn(|| -> Result<()> {
-                        loop {
-                            let Some((label, source)) =
-                                todo.get(next.fetch_add(1, Ordering::Relaxed))
-                            else {
-                                return Ok(());
-                            };
-                            self.pipeline(label, source)?;
-                        }
+        let one_by_one = |todo: &[&(&str, String)]| {
+            todo.iter()
+                .try_for_each(|(label, source)| self.pipeline(label, source).map(drop))
+        };
+        // The web has no threads: one pipeline after another there.
+        #[cfg(target_arch = "wasm32")]
+        return one_by_one(&todo);
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let threads = std::thread::available_parallelism()
+                .map_or(1, |n| n.get())
+                .min(todo.len());
+            if threads <= 1 {
+                return one_by_one(&todo);
+            }
+            let next = std::sync::atomic::AtomicUsize::new(0);
+            std::thread::scope(|scope| {
+                let workers: Vec<_> = (0..threads)
+                    .map(|_| {
+                        scope.spawn(|| -> Result<()> {
+                            loop {
+                                let Some((label, source)) =
+                                    todo.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+                                else {
+                                    return Ok(());
+                                };
+                                self.pipeline(label, source)?;
+                            }
+                        })
                     })
+                    .collect();
+                workers.into_iter().try_for_each(|w| {
+                    w.join().map_err(|_| {
+                        Error::internal("pipeline creation", "a worker thread panicked")
+                    })?
                 })
-                .collect();
-            workers.into_iter().try_for_each(|w| {
-                w.join()
-                    .map_err(|_| Error::internal("pipeline creation", "a worker thread panicked"))?
             })
-        })
+        }
     }
 
     fn pipeline_cache(
@@ -765,6 +873,7 @@ impl GpuContext {
 
     /// Records `f` into a fresh encoder, submits it and waits for the device, inside error
     /// scopes.
+    #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     pub(crate) fn run(&self, label: &str, f: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<()> {
         self.scoped(label, || {

@@ -4,6 +4,7 @@
 //! [`Error`](crate::Error) and no default handler can panic in a user's process.
 
 mod context;
+mod handoff;
 
 pub use context::{
     ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV,

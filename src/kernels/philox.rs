@@ -3,6 +3,7 @@
 //! The WGSL generator lives in `shaders/common/philox.wgsl` and is pasted into every kernel
 //! that applies dropout.
 
+#[cfg(not(target_arch = "wasm32"))]
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::template::{fill, u, PHILOX_WGSL};
 use crate::{Error, Result};
@@ -96,6 +97,7 @@ pub fn fill_source() -> Result<String> {
 }
 
 /// Runs the WGSL generator on `counters` (the `philox_fill` kernel).
+#[cfg(not(target_arch = "wasm32"))]
 pub fn philox_fill_gpu(
     ctx: &GpuContext,
     counters: &[[u32; 4]],
@@ -172,6 +174,7 @@ pub fn dropout_mask_source(shape: MaskDispatch) -> Result<String> {
 }
 
 /// Keep bits (1 kept, 0 dropped) of elements 0..n of (site, pass), drawn on the GPU.
+#[cfg(not(target_arch = "wasm32"))]
 pub fn dropout_mask_gpu(
     ctx: &GpuContext,
     n: usize,

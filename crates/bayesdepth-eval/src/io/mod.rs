@@ -18,19 +18,34 @@ use crate::{Error, Result};
 /// landscape pixels plus a rotation tag).
 pub fn read_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
     let path = path.as_ref();
-    let bad = |e: image::ImageError| Error::Image {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
+        source,
+    })?;
+    decode_rgb(&bytes, path)
+}
+
+/// [`read_rgb`] of a file's bytes already in memory (the browser build gets them from the
+/// page); `name` names the image in errors.
+pub fn decode_rgb(bytes: &[u8], name: &Path) -> Result<RgbImage> {
+    let bad = |e: image::ImageError| Error::Image {
+        path: name.to_path_buf(),
         // The image crate's message already ends with its cause: keep it once.
         reason: e.to_string(),
     };
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let reader = image::ImageReader::open(path)
-        .map_err(io)?
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(io)?;
+        .map_err(|source| Error::Io {
+            path: name.to_path_buf(),
+            source,
+        })?;
+    // Bytes of no known format: the name's extension picks the decoder, whose error says
+    // what is wrong (a `.png` that is not one: "Invalid PNG signature").
+    if reader.format().is_none() {
+        if let Ok(format) = image::ImageFormat::from_path(name) {
+            reader.set_format(format);
+        }
+    }
     let mut decoder = reader.into_decoder().map_err(bad)?;
     let orientation = decoder.orientation().map_err(bad)?;
     let mut img = image::DynamicImage::from_decoder(decoder).map_err(bad)?;

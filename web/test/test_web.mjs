@@ -1,0 +1,180 @@
+// Drives web/index.html in headless Chromium (WebGPU on SwiftShader) and compares the page's
+// four planes with the native CLI's npy files for the same image, passes and seed.
+//
+//   node web/test/test_web.mjs --native DIR --image NAME --passes M --seed S [--screenshot PNG]
+//
+// Serves web/ itself on a free port of 127.0.0.1. Exits non-zero on any failure: no WebGPU
+// adapter, an error on the page, a plane of the wrong size, a difference over 1e-4 of the
+// native plane's range.
+import { readFileSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { createServer } from "node:http";
+import { extname, join, normalize, resolve, dirname } from "node:path";
+import { fileURLToPath } from "node:url";
+import puppeteer from "puppeteer-core";
+
+const TOLERANCE = 1e-4;
+const PLANES = ["depth", "epistemic", "aleatoric", "total"];
+const webRoot = resolve(dirname(fileURLToPath(import.meta.url)), "..");
+
+function args() {
+  const a = process.argv.slice(2);
+  const get = (name) => {
+    const i = a.indexOf(name);
+    return i >= 0 ? a[i + 1] : undefined;
+  };
+  const out = {
+    native: get("--native"),
+    image: get("--image"),
+    passes: Number(get("--passes")),
+    seed: Number(get("--seed")),
+    screenshot: get("--screenshot"),
+  };
+  if (!out.native || !out.image || !Number.isInteger(out.passes) || !Number.isInteger(out.seed)) {
+    throw new Error("usage: test_web.mjs --native DIR --image NAME --passes M --seed S [--screenshot PNG]");
+  }
+  return out;
+}
+
+// A little-endian float32 npy file: {shape, data}.
+function readNpy(path) {
+  const buf = readFileSync(path);
+  if (buf.toString("latin1", 1, 6) !== "NUMPY") throw new Error(`${path}: not an npy file`);
+  const major = buf[6];
+  const headerLen = major === 1 ? buf.readUInt16LE(8) : buf.readUInt32LE(8);
+  const start = (major === 1 ? 10 : 12) + headerLen;
+  const header = buf.toString("latin1", major === 1 ? 10 : 12, start);
+  if (!header.includes("'<f4'")) throw new Error(`${path}: expected <f4, header ${header}`);
+  const shape = header.match(/'shape': \(([^)]*)\)/)[1].split(",").filter((s) => s.trim()).map(Number);
+  const bytes = buf.subarray(start);
+  const data = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.length));
+  return { shape, data };
+}
+
+const TYPES = {
+  ".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".json": "application/json",
+  ".wasm": "application/wasm", ".png": "image/png", ".jpg": "image/jpeg",
+};
+
+function serve() {
+  const server = createServer((req, res) => {
+    const path = normalize(decodeURIComponent(new URL(req.url, "http://x").pathname));
+    const file = join(webRoot, path.endsWith("/") ? join(path, "index.html") : path);
+    if (!file.startsWith(webRoot)) {
+      res.writeHead(403).end();
+      return;
+    }
+    try {
+      const body = readFileSync(file);
+      res.writeHead(200, { "content-type": TYPES[extname(file)] ?? "application/octet-stream" });
+      res.end(body);
+    } catch {
+      res.writeHead(404).end();
+    }
+  });
+  return new Promise((ok) => server.listen(0, "127.0.0.1", () => ok(server)));
+}
+
+async function main() {
+  const opt = args();
+  const server = await serve();
+  const url = `http://127.0.0.1:${server.address().port}/`;
+  const browser = await puppeteer.launch({
+    executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium",
+    headless: true,
+    args: [
+      "--no-sandbox",
+      "--enable-unsafe-webgpu",
+      "--enable-unsafe-swiftshader",
+      "--use-webgpu-adapter=swiftshader",
+    ],
+  });
+  const logs = [];
+  try {
+    const page = await browser.newPage();
+    await page.setViewport({ width: 1360, height: 560 });
+    page.on("console", (m) => logs.push(`console.${m.type()}: ${m.text()}`));
+    page.on("pageerror", (e) => logs.push(`page error: ${e.message}`));
+    await page.goto(url);
+    const state = () => page.$eval("body", (b) => b.dataset.state);
+    const errorText = () => page.$eval("#error", (e) => e.textContent);
+    await page.waitForFunction(() => ["ready", "error"].includes(document.body.dataset.state), { timeout: 180_000 });
+    if ((await state()) === "error") throw new Error(`the page did not start: ${await errorText()}`);
+    const info = await page.evaluate(() => window.bayesdepthPage.info);
+    await page.select("#example", opt.image);
+    await page.select("#passes", String(opt.passes));
+    await page.$eval("#seed", (e, s) => { e.value = s; }, String(opt.seed));
+    await page.click("#run");
+    await page.waitForFunction(() => ["done", "error"].includes(document.body.dataset.state), { timeout: 300_000 });
+    if ((await state()) === "error") throw new Error(`the prediction failed: ${await errorText()}`);
+    const got = await page.evaluate((planes) => {
+      const r = window.bayesdepthPage.last;
+      const b64 = (a) => {
+        const b = new Uint8Array(a.buffer, a.byteOffset, a.byteLength);
+        let s = "";
+        for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode(...b.subarray(i, i + 0x8000));
+        return btoa(s);
+      };
+      const out = { width: r.width, height: r.height, samples: r.samples, planes: {} };
+      for (const p of planes) out.planes[p] = b64(r[p]);
+      return out;
+    }, PLANES);
+    const stem = opt.image.replace(/\.[^.]+$/, "");
+    const worst = {};
+    for (const p of PLANES) {
+      const ref = readNpy(join(opt.native, `${stem}_${p}.npy`));
+      const bytes = Buffer.from(got.planes[p], "base64");
+      const mine = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.length));
+      if (ref.shape[0] !== got.height || ref.shape[1] !== got.width || mine.length !== ref.data.length) {
+        throw new Error(`${p}: the page gave ${got.height}x${got.width} (${mine.length}), the CLI ${ref.shape.join("x")}`);
+      }
+      let lo = Infinity, hi = -Infinity, diff = 0;
+      for (let i = 0; i < mine.length; i++) {
+        lo = Math.min(lo, ref.data[i]);
+        hi = Math.max(hi, ref.data[i]);
+        const d = Math.abs(mine[i] - ref.data[i]);
+        if (!(d <= diff)) diff = Number.isNaN(d) ? Infinity : Math.max(diff, d);
+      }
+      worst[p] = { abs: diff, rel: diff / (hi - lo || 1) };
+    }
+    if (opt.screenshot) {
+      await page.screenshot({ path: opt.screenshot, fullPage: true });
+    }
+    // An unreadable file is refused on the page, in words, and the page stays usable.
+    const junk = join(tmpdir(), "bayesdepth-not-an-image.png");
+    writeFileSync(junk, "these bytes are no PNG");
+    const input = await page.$("#file");
+    await input.uploadFile(junk);
+    await page.click("#run");
+    await page.waitForFunction(() => ["done", "error"].includes(document.body.dataset.state) && !document.querySelector("#run").disabled, { timeout: 60_000 });
+    const refusal = await errorText();
+    if ((await state()) !== "error" || !refusal.includes("bayesdepth-not-an-image.png")) {
+      throw new Error(`a file that is no image was not refused by name on the page (state ${await state()}, message "${refusal}")`);
+    }
+    const bad = PLANES.filter((p) => !(worst[p].rel <= TOLERANCE));
+    const detail = PLANES.map((p) => `${p} ${worst[p].rel.toExponential(1)}`).join(", ");
+    const largest = Math.max(...PLANES.map((p) => worst[p].rel));
+    const adapter = `${info.adapter || "unnamed adapter"} (${info.device_type}, conv ${info.conv.path}/${info.conv.lanes})`;
+    if (bad.length) {
+      throw new Error(`planes off the native CLI's by more than ${TOLERANCE} of their range: ${detail}`);
+    }
+    console.log(
+      `web: ${opt.image}, M = ${opt.passes}, seed ${opt.seed} in headless Chromium on ${adapter}: ` +
+      `the 4 planes (${got.width}x${got.height}, ${got.samples} samples) match the native CLI's npy files, ` +
+      `largest difference ${largest.toExponential(2)} of a plane's range (${detail}; tolerance ${TOLERANCE})` +
+      `; a file that is no image was refused on the page: "${refusal}"` +
+      (opt.screenshot ? `; screenshot ${opt.screenshot}` : ""),
+    );
+  } catch (e) {
+    for (const l of logs.slice(-40)) console.error(l);
+    throw e;
+  } finally {
+    await browser.close();
+    server.close();
+  }
+}
+
+main().catch((e) => {
+  console.error(`test_web: FAILED: ${e.message}`);
+  process.exit(1);
+});
