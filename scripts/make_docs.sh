@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates the committed results under docs/: the paper's comparison in miniature on the
-# synthetic test split (eval tables, plots, metrics against M) and the ICP tables, with the
-# shipped models, and checks the demo model against issue 6's targets (docs/eval/targets.txt).
+# synthetic test split (eval tables, plots, metrics against M), the ICP tables and the
+# out-of-distribution test (docs/eval/ood.*), with the shipped models, and checks the demo
+# model against issue 6's targets (docs/eval/targets.txt).
 # Needs data/synth-test and data/synth-train (weights_tools/synthetic.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +23,12 @@ $bd eval --data data/synth-test --model models/cdec.safetensors --name CDec --pa
 $bd icp --data data/synth-test --model models/demo_cenc.safetensors --passes 16 --json docs/icp/demo_cenc.json | tee docs/icp/demo_cenc.txt
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --json docs/icp/ensemble.json | tee docs/icp/ensemble.txt
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --oracle --json docs/icp/oracle.json | tee docs/icp/oracle.txt
+# Out of distribution (the paper's Fig. 3): unfamiliar objects against the same frames
+# without them (weights_tools/synthetic.py --split ood).
+[ -d data/synth-ood ] || "$python" weights_tools/synthetic.py --out data/synth-ood --split ood
+"$python" weights_tools/ood_report.py --data data/synth-ood --bayesdepth $bd --out docs/eval/ood --figure CEnc \
+  --model CEnc=models/demo_cenc.safetensors@32 --model CDec=models/cdec.safetensors@32 \
+  --model Ensemble=models/ensemble.safetensors@1
 
 # Issue 6's targets for the demo model: Abs Rel at most half the constant predictor's, and
 # Spearman(|error|, sigma) above 0.3 (exit status 1 when either is missed).

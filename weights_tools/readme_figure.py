@@ -1,5 +1,6 @@
 """The README picture: input, colormapped depth and colormapped total standard deviation, one
-row per image, from the outputs of `bayesdepth predict`.
+row per image, from the outputs of `bayesdepth predict`, with column titles and a colour bar
+with its range (read from the PNGs' text chunks) under each map.
 
     python weights_tools/readme_figure.py --pred out/demo --out docs/demo.png \\
         examples/images/room_000003.png examples/images/room_000100.png
@@ -13,6 +14,8 @@ import os
 import numpy as np
 from PIL import Image
 
+import figure
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -24,11 +27,15 @@ def main():
     rows = []
     for path in args.images:
         stem = os.path.splitext(os.path.basename(path))[0]
-        tiles = [Image.open(path).convert("RGB")]
-        tiles += [Image.open(os.path.join(args.pred, f"{stem}_{k}.png")).convert("RGB") for k in ("depth_color", "uncertainty_color")]
-        rows.append(np.concatenate([np.asarray(t) for t in tiles], axis=1))
-    fig = Image.fromarray(np.concatenate(rows, axis=0))
-    fig = fig.resize((fig.width * args.scale, fig.height * args.scale), Image.NEAREST)
+        row = [figure.Panel(np.asarray(Image.open(path).convert("RGB")))]
+        for kind in ("depth_color", "uncertainty_color"):
+            png = Image.open(os.path.join(args.pred, f"{stem}_{kind}.png"))
+            # The CLI writes the range its colours span into the PNG's text chunks.
+            lo, hi = float(png.text["bayesdepth.min"]), float(png.text["bayesdepth.max"])
+            row.append(figure.Panel(np.asarray(png.convert("RGB")), lo, hi, "m"))
+        rows.append(row)
+    fig = figure.grid(rows, ["Input", "Depth", "Total standard deviation"], scale=args.scale,
+                      row_labels=[os.path.splitext(os.path.basename(p))[0] for p in args.images])
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     fig.save(args.out)
 

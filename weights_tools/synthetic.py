@@ -4,6 +4,7 @@ seeds.
 
     python weights_tools/synthetic.py --out data/synth-train --split train
     python weights_tools/synthetic.py --out data/synth-test --split test
+    python weights_tools/synthetic.py --out data/synth-ood --split ood
 
 A scene is a room of random size (textured walls, floor and ceiling) with furniture-like
 boxes (rotated about the vertical axis) and spheres, each with its own procedural texture
@@ -11,6 +12,13 @@ boxes (rotated about the vertical axis) and spheres, each with its own procedura
 Lambertian shading and hard shadows, plus ambient light. A short camera trajectory moves
 through the room; every frame is rendered by ray casting, one ray per pixel centre for colour
 and z-depth alike. Consecutive frames of a trajectory form the ICP pairs.
+
+The `ood` split tests the paper's Fig. 3 claim (epistemic uncertainty rises on what training
+never showed): rooms like the test split's, each frame rendered twice, `with/` holding one or
+two unfamiliar objects in view and `without/` the same frame without them (the same camera,
+lights and sensor noise). The objects are upright capped cylinders (training has only boxes
+and spheres) textured with polka dots (no training texture has dots); with/mask/NNNNNN.png is
+255 on their pixels. Both folders have the dataset layout below.
 
 Files: intrinsics.json, rgb/NNNNNN.png (8-bit RGB), depth/NNNNNN.png (16-bit, millimetres),
 poses.txt ("index tx ty tz qx qy qz qw", camera-to-world, OpenCV camera axes: x right, y
@@ -32,7 +40,7 @@ WIDTH, HEIGHT = 160, 120
 FOV_X_DEG = 60.0
 # first seed, scenes, frames per scene. Many rooms with few frames each: 120 rooms of 16 frames
 # (the first models' data, still `--scenes 120 --frames 16`) let a network learn the rooms.
-SPLITS = {"train": (0, 1500, 4), "test": (100_000, 30, 8)}
+SPLITS = {"train": (0, 1500, 4), "test": (100_000, 30, 8), "ood": (200_000, 30, 3)}
 
 
 def intrinsics(w=WIDTH, h=HEIGHT, fov_x=FOV_X_DEG):
@@ -60,6 +68,9 @@ def texture(kind, params, u, v):
         f = params["freqs"]
         t = sum(np.sin(fx * ru + fy * rv + p) for fx, fy, p in f) / len(f)
         t = (0.5 + 0.5 * t)[..., None]
+    elif kind == "dots":  # the out-of-distribution family: never drawn by random_material
+        fu, fv = (ru / s) % 1.0 - 0.5, (rv / s) % 1.0 - 0.5
+        t = ((fu * fu + fv * fv) < 0.09).astype(np.float64)[..., None]
     else:  # plain with slight variation
         t = (0.5 + 0.1 * np.sin(ru * 7 + ph) * np.sin(rv * 5))[..., None]
     return c1 * (1 - t) + c2 * t
@@ -81,6 +92,14 @@ def random_material(rng):
 
 
 # ---------------------------------------------------------------------------- scene
+def unfamiliar_material(rng):
+    """Polka dots in two saturated, opposed colours: a texture family absent from training."""
+    hue = rng.uniform(0, 1)
+    c1 = np.array([0.5 + 0.45 * np.cos(2 * np.pi * (hue + k / 3)) for k in range(3)])
+    return {"kind": "dots", "c1": c1, "c2": 1.0 - c1, "scale": rng.uniform(0.08, 0.2),
+            "angle": rng.uniform(0, np.pi), "phase": 0.0, "freqs": []}
+
+
 class Scene:
     def __init__(self, seed: int):
         rng = np.random.default_rng(seed)
@@ -101,6 +120,8 @@ class Scene:
             else:
                 c = np.array([rng.uniform(r, self.size[0] - r), r, rng.uniform(r, self.size[2] - r)])
             self.spheres.append({"c": c, "r": r, "mat": random_material(rng)})
+        # Unfamiliar objects (the ood split only): upright capped cylinders.
+        self.cylinders = []
         self.light = np.array([rng.uniform(0.3, 0.7) * self.size[0], self.size[1] - 0.2, rng.uniform(0.3, 0.7) * self.size[2]])
         self.light_power = rng.uniform(5.0, 12.0)
         self.ambient = rng.uniform(0.15, 0.35)
@@ -110,7 +131,9 @@ class Scene:
             q = _to_box(p[None], b)[0]
             if np.all(np.abs(q) < b["h"] + margin):
                 return True
-        return any(np.linalg.norm(p - s["c"]) < s["r"] + margin for s in self.spheres)
+        if any(np.linalg.norm(p - s["c"]) < s["r"] + margin for s in self.spheres):
+            return True
+        return any(np.hypot(*(p - c["c"])[[0, 2]]) < c["r"] + margin and p[1] < c["height"] + margin for c in self.cylinders)
 
 
 def _rot_y(theta):
@@ -192,6 +215,35 @@ def intersect(scene: Scene, o, d, objects_only=False):
         obj[hit] = 6 + len(scene.boxes) + i
         uv[hit, 0] = (np.arctan2(nrm[hit, 2], nrm[hit, 0]) * s["r"])
         uv[hit, 1] = (np.arcsin(np.clip(nrm[hit, 1], -1, 1)) * s["r"])
+    first_cylinder = 6 + len(scene.boxes) + len(scene.spheres)
+    for i, c in enumerate(scene.cylinders):
+        # Side: |(o + t d - c)_xz| = r with 0 <= y <= height; cap: y = height within r.
+        oc = o - c["c"]
+        a = d[:, 0] ** 2 + d[:, 2] ** 2
+        b = oc[:, 0] * d[:, 0] + oc[:, 2] * d[:, 2]
+        q = oc[:, 0] ** 2 + oc[:, 2] ** 2 - c["r"] ** 2
+        disc = b * b - a * q
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t_side = (-b - np.sqrt(disc)) / a
+        y = oc[:, 1] + t_side * d[:, 1]
+        side = (disc > 0) & (a > 1e-12) & (t_side > eps) & (y >= 0) & (y <= c["height"])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t_cap = (c["height"] - oc[:, 1]) / d[:, 1]
+        pc = oc + t_cap[:, None] * d
+        cap = (np.abs(d[:, 1]) > 1e-12) & (t_cap > eps) & (pc[:, 0] ** 2 + pc[:, 2] ** 2 <= c["r"] ** 2)
+        t_c = np.where(side & (~cap | (t_side < t_cap)), t_side, np.where(cap, t_cap, np.inf))
+        hit = np.isfinite(t_c) & (t_c < t_best)
+        if not hit.any():
+            continue
+        t_best = np.where(hit, t_c, t_best)
+        p = oc + t_c[:, None] * d
+        on_cap = hit & cap & (t_c == t_cap)
+        nrm = np.stack([p[:, 0] / c["r"], np.zeros(n), p[:, 2] / c["r"]], axis=1)
+        nrm[on_cap] = [0.0, 1.0, 0.0]
+        normal[hit] = nrm[hit]
+        obj[hit] = first_cylinder + i
+        uv[hit, 0] = np.where(on_cap, p[:, 0], np.arctan2(p[:, 2], p[:, 0]) * c["r"])[hit]
+        uv[hit, 1] = np.where(on_cap, p[:, 2], p[:, 1])[hit]
     return t_best, normal, obj, uv
 
 
@@ -200,6 +252,7 @@ def shade(scene: Scene, o, d):
     t, normal, obj, uv = intersect(scene, o, d)
     p = np.broadcast_to(o, d.shape) + t[:, None] * d
     mats = scene.room_mats + [b["mat"] for b in scene.boxes] + [s["mat"] for s in scene.spheres]
+    mats += [c["mat"] for c in scene.cylinders]
     albedo = np.zeros((d.shape[0], 3))
     for i, m in enumerate(mats):
         sel = obj == i
@@ -216,7 +269,8 @@ def shade(scene: Scene, o, d):
     lit = ts > dist
     irr = scene.light_power * lambert * lit / (1.0 + dist * dist)
     color = albedo * (scene.ambient + irr[:, None])
-    return color, t
+    unfamiliar = obj >= 6 + len(scene.boxes) + len(scene.spheres)
+    return color, t, unfamiliar
 
 
 def camera_rays(R, w, h, K, supersample=1):
@@ -286,23 +340,97 @@ def _open_view(scene: Scene, R, pos, min_median_m=1.3):
     return np.median(t) > min_median_m
 
 
-def render(scene: Scene, R, t, K):
-    """(u8 RGB, z-depth in metres) of the camera at rotation R, position t: one ray per pixel
-    centre, the same rays for colour and depth."""
+def render(scene: Scene, R, t, K, noise=None):
+    """(u8 RGB, z-depth in metres, mask of the unfamiliar objects' pixels) of the camera at
+    rotation R, position t: one ray per pixel centre, the same rays for colour and depth.
+    Sensor noise from `noise` (default: the scene's generator, as the train and test splits
+    were drawn)."""
     w, h = K["width"], K["height"]
     d, d_cam = camera_rays(R, w, h, K)
-    color, tt = shade(scene, t, d)
+    color, tt, unfamiliar = shade(scene, t, d)
     rgb = np.clip(color.reshape(h, w, 3), 0, 1) ** (1 / 2.2)
-    rgb = rgb + scene.rng.normal(0, 0.01, rgb.shape)
+    rgb = rgb + (scene.rng if noise is None else noise).normal(0, 0.01, rgb.shape)
     z = (tt * d_cam[:, 2]).reshape(h, w)  # z-depth: t along a ray whose camera z is 1
-    return np.clip(np.round(rgb * 255), 0, 255).astype(np.uint8), z
+    return np.clip(np.round(rgb * 255), 0, 255).astype(np.uint8), z, unfamiliar.reshape(h, w)
 
 
 def render_scene(seed: int, n_frames: int):
     """[(rgb, z, R, t)] of one scene's trajectory; depends only on the seed and frame count."""
     scene = Scene(seed)
     K = intrinsics()
-    return [(*render(scene, R, t, K), R, t) for R, t in trajectory(scene, n_frames)]
+    return [(*render(scene, R, t, K)[:2], R, t) for R, t in trajectory(scene, n_frames)]
+
+
+def place_unfamiliar(scene: Scene, R, pos, rng):
+    """One or two cylinders standing on the floor 1.4-3 m ahead of the camera, in view."""
+    fwd = R[:, 2] * np.array([1.0, 0.0, 1.0])
+    fwd /= np.linalg.norm(fwd)
+    right = np.array([fwd[2], 0.0, -fwd[0]])
+    for _ in range(rng.integers(1, 3)):
+        for _attempt in range(50):
+            r = rng.uniform(0.15, 0.35)
+            c = pos + fwd * rng.uniform(1.4, 3.0) + right * rng.uniform(-0.6, 0.6)
+            c[1] = 0.0
+            inside = np.all(c[[0, 2]] > r + 0.05) and np.all(c[[0, 2]] < scene.size[[0, 2]] - r - 0.05)
+            if inside and not any(np.hypot(*(c - o["c"])[[0, 2]]) < r + o["r"] for o in scene.cylinders):
+                scene.cylinders.append({"c": c, "r": r, "height": rng.uniform(0.5, 1.4), "mat": unfamiliar_material(rng)})
+                break
+
+
+def render_ood_scene(seed: int, n_frames: int):
+    """[(rgb with, rgb without, z with, z without, mask, R, t)]: each frame of a test-like
+    scene with its own unfamiliar objects and without them, with the same sensor noise."""
+    scene = Scene(seed)
+    K = intrinsics()
+    out = []
+    for f, (R, t) in enumerate(trajectory(scene, n_frames)):
+        rng = np.random.default_rng([seed, f, 1])
+        scene.cylinders = []
+        rgb0, z0, _ = render(scene, R, t, K, noise=np.random.default_rng([seed, f, 0]))
+        place_unfamiliar(scene, R, t, rng)
+        rgb1, z1, mask = render(scene, R, t, K, noise=np.random.default_rng([seed, f, 0]))
+        out.append((rgb1, rgb0, z1, z0, mask, R, t))
+    return out
+
+
+def write_ood(out: str, scenes: int | None = None, frames: int | None = None, jobs: int = 1):
+    """The ood split: out/with (unfamiliar objects and with/mask/) and out/without."""
+    first, n_scenes, n_frames = SPLITS["ood"]
+    n_scenes = scenes or n_scenes
+    n_frames = frames or n_frames
+    K = intrinsics()
+    dirs = {k: os.path.join(out, k) for k in ("with", "without")}
+    for d in dirs.values():
+        for sub in ("rgb", "depth"):
+            os.makedirs(os.path.join(d, sub), exist_ok=True)
+        with open(os.path.join(d, "intrinsics.json"), "w") as f:
+            json.dump(K, f, indent=1)
+            f.write("\n")
+    os.makedirs(os.path.join(dirs["with"], "mask"), exist_ok=True)
+    seeds = [first + s for s in range(n_scenes)]
+    pool = multiprocessing.Pool(jobs) if jobs > 1 else None
+    work = functools.partial(render_ood_scene, n_frames=n_frames)
+    rendered = pool.imap(work, seeds) if pool else (work(s) for s in seeds)
+    lines = {"poses": [], "scenes": [], "pairs": []}
+    idx = 0
+    for seed, frames_of_scene in zip(seeds, rendered):
+        for rgb1, rgb0, z1, z0, mask, R, t in frames_of_scene:
+            name = f"{idx:06d}.png"
+            for key, rgb, z in (("with", rgb1, z1), ("without", rgb0, z0)):
+                Image.fromarray(rgb).save(os.path.join(dirs[key], "rgb", name))
+                mm = np.clip(np.round(z * 1000), 0, 65535).astype(np.uint16)
+                Image.fromarray(mm).save(os.path.join(dirs[key], "depth", name))
+            Image.fromarray((mask * 255).astype(np.uint8)).save(os.path.join(dirs["with"], "mask", name))
+            q = quaternion(R)
+            lines["poses"].append(f"{idx} {t[0]:.9f} {t[1]:.9f} {t[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}")
+            lines["scenes"].append(f"{idx} {seed}")
+            idx += 1
+    if pool:
+        pool.close()
+    for d in dirs.values():
+        for name in ("poses", "scenes", "pairs"):
+            with open(os.path.join(d, f"{name}.txt"), "w") as f:
+                f.write("\n".join(lines[name]) + ("\n" if lines[name] else ""))
 
 
 def write_split(out: str, split: str, scenes: int | None = None, frames: int | None = None, jobs: int = 1):
@@ -347,7 +475,10 @@ def main():
     ap.add_argument("--frames", type=int, help="frames per scene (default: the split's)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="rendering processes (the output does not depend on it)")
     args = ap.parse_args()
-    write_split(args.out, args.split, args.scenes, args.frames, args.jobs)
+    if args.split == "ood":
+        write_ood(args.out, args.scenes, args.frames, args.jobs)
+    else:
+        write_split(args.out, args.split, args.scenes, args.frames, args.jobs)
 
 
 if __name__ == "__main__":
