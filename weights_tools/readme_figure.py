@@ -34,7 +34,7 @@ def main():
             lo, hi = float(png.text["bayesdepth.min"]), float(png.text["bayesdepth.max"])
             row.append(figure.Panel(np.asarray(png.convert("RGB")), lo, hi, "m"))
         rows.append(row)
-    fig = figure.grid(rows, ["Input", "Depth", "Total standard deviation"], scale=args.scale,
+    fig = figure.grid(rows, ["Input", "Depth [m]", "Total std [m]"], scale=args.scale,
                       row_labels=[os.path.splitext(os.path.basename(p))[0] for p in args.images])
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     fig.save(args.out)

@@ -1,74 +1,20 @@
-//! Small PNG line charts for `eval --plots` and `icp --plots`: axes, ticks, a legend and a
-//! built-in 5x7 pixel font, so no font file or plotting library is needed.
+//! PNG line charts for `eval --plots`, drawn with plotters (bitmap backend) in DejaVu Sans,
+//! which the `dejavu` crate builds into the binary: no font file is looked up at run time.
+//! Ticks carry as many decimals as their spacing needs, axes are titled with their units,
+//! and every series, the ideal curves included, is named in a legend.
 
 use std::path::Path;
+use std::sync::OnceLock;
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, Context, Result};
 use bayesdepth_eval::io::png;
+use plotters::prelude::*;
 
 use super::common;
 use super::eval::Row;
 
-/// 5x7 glyphs, one byte per row (top first), bit 4 is the leftmost pixel.
-fn glyph(c: char) -> [u8; 7] {
-    match c.to_ascii_uppercase() {
-        '0' => [14, 17, 19, 21, 25, 17, 14],
-        '1' => [4, 12, 4, 4, 4, 4, 14],
-        '2' => [14, 17, 1, 2, 4, 8, 31],
-        '3' => [31, 2, 4, 2, 1, 17, 14],
-        '4' => [2, 6, 10, 18, 31, 2, 2],
-        '5' => [31, 16, 30, 1, 1, 17, 14],
-        '6' => [6, 8, 16, 30, 17, 17, 14],
-        '7' => [31, 1, 2, 4, 8, 8, 8],
-        '8' => [14, 17, 17, 14, 17, 17, 14],
-        '9' => [14, 17, 17, 15, 1, 2, 12],
-        'A' => [14, 17, 17, 31, 17, 17, 17],
-        'B' => [30, 17, 17, 30, 17, 17, 30],
-        'C' => [14, 17, 16, 16, 16, 17, 14],
-        'D' => [28, 18, 17, 17, 17, 18, 28],
-        'E' => [31, 16, 16, 30, 16, 16, 31],
-        'F' => [31, 16, 16, 30, 16, 16, 16],
-        'G' => [14, 17, 16, 23, 17, 17, 15],
-        'H' => [17, 17, 17, 31, 17, 17, 17],
-        'I' => [14, 4, 4, 4, 4, 4, 14],
-        'J' => [7, 2, 2, 2, 2, 18, 12],
-        'K' => [17, 18, 20, 24, 20, 18, 17],
-        'L' => [16, 16, 16, 16, 16, 16, 31],
-        'M' => [17, 27, 21, 21, 17, 17, 17],
-        'N' => [17, 17, 25, 21, 19, 17, 17],
-        'O' => [14, 17, 17, 17, 17, 17, 14],
-        'P' => [30, 17, 17, 30, 16, 16, 16],
-        'Q' => [14, 17, 17, 17, 21, 18, 13],
-        'R' => [30, 17, 17, 30, 20, 18, 17],
-        'S' => [15, 16, 16, 14, 1, 1, 30],
-        'T' => [31, 4, 4, 4, 4, 4, 4],
-        'U' => [17, 17, 17, 17, 17, 17, 14],
-        'V' => [17, 17, 17, 17, 17, 10, 4],
-        'W' => [17, 17, 17, 21, 21, 21, 10],
-        'X' => [17, 17, 10, 4, 10, 17, 17],
-        'Y' => [17, 17, 10, 4, 4, 4, 4],
-        'Z' => [31, 1, 2, 4, 8, 16, 31],
-        '.' => [0, 0, 0, 0, 0, 12, 12],
-        ',' => [0, 0, 0, 0, 12, 4, 8],
-        '-' => [0, 0, 0, 31, 0, 0, 0],
-        '+' => [0, 4, 4, 31, 4, 4, 0],
-        '=' => [0, 0, 31, 0, 31, 0, 0],
-        '(' => [2, 4, 8, 8, 8, 4, 2],
-        ')' => [8, 4, 2, 2, 2, 4, 8],
-        '<' => [2, 4, 8, 16, 8, 4, 2],
-        '>' => [8, 4, 2, 1, 2, 4, 8],
-        '^' => [4, 10, 17, 0, 0, 0, 0],
-        '/' => [1, 1, 2, 4, 8, 16, 16],
-        ':' => [0, 12, 12, 0, 12, 12, 0],
-        '[' => [14, 8, 8, 8, 8, 8, 14],
-        ']' => [14, 2, 2, 2, 2, 2, 14],
-        '%' => [24, 25, 2, 4, 8, 19, 3],
-        _ => [0; 7],
-    }
-}
-
-pub type Color = [u8; 3];
-pub const PALETTE: [Color; 6] = [
+pub type Rgb = [u8; 3];
+pub const PALETTE: [Rgb; 6] = [
     [31, 119, 180],
     [214, 39, 40],
     [44, 160, 44],
@@ -76,68 +22,12 @@ pub const PALETTE: [Color; 6] = [
     [255, 127, 14],
     [23, 190, 207],
 ];
-const BLACK: Color = [20, 20, 20];
-const GREY: Color = [170, 170, 170];
-
-struct Canvas {
-    w: i64,
-    h: i64,
-    rgb: Vec<u8>,
-}
-
-impl Canvas {
-    fn new(w: u32, h: u32) -> Self {
-        Self {
-            w: i64::from(w),
-            h: i64::from(h),
-            rgb: vec![255; (w * h * 3) as usize],
-        }
-    }
-
-    fn dot(&mut self, x: i64, y: i64, c: Color) {
-        if (0..self.w).contains(&x) && (0..self.h).contains(&y) {
-            let i = ((y * self.w + x) * 3) as usize;
-            self.rgb[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Color, thick: i64) {
-        let steps = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as i64).max(1);
-        for s in 0..=steps {
-            let t = s as f64 / steps as f64;
-            let (x, y) = (
-                (x0 + t * (x1 - x0)).round() as i64,
-                (y0 + t * (y1 - y0)).round() as i64,
-            );
-            for dx in 0..thick {
-                for dy in 0..thick {
-                    self.dot(x + dx - thick / 2, y + dy - thick / 2, c);
-                }
-            }
-        }
-    }
-
-    fn text(&mut self, x: i64, y: i64, s: &str, c: Color) {
-        for (k, ch) in s.chars().enumerate() {
-            for (row, bits) in glyph(ch).iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (16 >> col) != 0 {
-                        self.dot(x + k as i64 * 6 + col, y + row as i64, c);
-                    }
-                }
-            }
-        }
-    }
-
-    fn text_width(s: &str) -> i64 {
-        s.chars().count() as i64 * 6
-    }
-}
+const GREY: Rgb = [140, 140, 140];
 
 /// One curve of a chart.
 pub struct Series {
     pub name: String,
-    pub color: Color,
+    pub color: Rgb,
     pub points: Vec<(f64, f64)>,
     pub dashed: bool,
 }
@@ -150,119 +40,121 @@ pub struct Chart {
     pub x: (f64, f64),
     pub y: (f64, f64),
     pub series: Vec<Series>,
+    /// Where the legend goes (where the curves leave room).
+    pub legend: SeriesLabelPosition,
 }
 
-fn tick_text(v: f64) -> String {
-    if v.abs() >= 100.0 || v == v.round() {
-        format!("{v:.0}")
-    } else if v.abs() >= 1.0 {
-        format!("{v:.1}")
+/// Registers DejaVu Sans as plotters' "sans-serif" once.
+fn font() -> Result<()> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .is_ok()
+    });
+    if ok {
+        Ok(())
     } else {
-        format!("{v:.2}")
+        Err(anyhow!("the built-in DejaVu Sans font did not load"))
     }
+}
+
+/// Decimals that tell ticks `step` apart (0.005 apart: 3).
+fn decimals(step: f64) -> usize {
+    if !(step.is_finite() && step > 0.0) {
+        return 2;
+    }
+    (-step.log10()).ceil().clamp(0.0, 8.0) as usize
+}
+
+fn rgb(c: Rgb) -> RGBColor {
+    RGBColor(c[0], c[1], c[2])
 }
 
 impl Chart {
-    fn draw(&self, cv: &mut Canvas, ox: i64, oy: i64, w: i64, h: i64) {
-        let (left, right, top, bottom) = (ox + 48, ox + w - 12, oy + 24, oy + h - 34);
-        let sx =
-            |x: f64| left as f64 + (x - self.x.0) / (self.x.1 - self.x.0) * (right - left) as f64;
-        let sy =
-            |y: f64| bottom as f64 - (y - self.y.0) / (self.y.1 - self.y.0) * (bottom - top) as f64;
-        cv.text(
-            ox + (w - Canvas::text_width(&self.title)) / 2,
-            oy + 6,
-            &self.title,
-            BLACK,
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, plotters::coord::Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing `{}`: {e}", self.title);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&self.title, ("sans-serif", 17))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(self.x.0..self.x.1, self.y.0..self.y.1)
+            .map_err(e)?;
+        // About 6 ticks per axis; plotters picks round values, the decimals follow their step.
+        let (xd, yd) = (
+            decimals((self.x.1 - self.x.0) / 6.0),
+            decimals((self.y.1 - self.y.0) / 6.0),
         );
-        for k in 0..=4 {
-            let fx = self.x.0 + (self.x.1 - self.x.0) * f64::from(k) / 4.0;
-            let fy = self.y.0 + (self.y.1 - self.y.0) * f64::from(k) / 4.0;
-            cv.line(
-                (sx(fx), top as f64),
-                (sx(fx), bottom as f64),
-                [235, 235, 235],
-                1,
-            );
-            cv.line(
-                (left as f64, sy(fy)),
-                (right as f64, sy(fy)),
-                [235, 235, 235],
-                1,
-            );
-            let t = tick_text(fx);
-            cv.text(
-                sx(fx) as i64 - Canvas::text_width(&t) / 2,
-                bottom + 5,
-                &t,
-                BLACK,
-            );
-            let t = tick_text(fy);
-            cv.text(
-                left - 4 - Canvas::text_width(&t),
-                sy(fy) as i64 - 3,
-                &t,
-                BLACK,
-            );
-        }
-        cv.line(
-            (left as f64, top as f64),
-            (left as f64, bottom as f64),
-            BLACK,
-            1,
-        );
-        cv.line(
-            (left as f64, bottom as f64),
-            (right as f64, bottom as f64),
-            BLACK,
-            1,
-        );
-        cv.text(
-            left + (right - left - Canvas::text_width(&self.x_label)) / 2,
-            bottom + 18,
-            &self.x_label,
-            BLACK,
-        );
-        cv.text(ox + 4, top - 14, &self.y_label, BLACK);
-        for (k, s) in self.series.iter().enumerate() {
-            for (n, pair) in s.points.windows(2).enumerate() {
-                if s.dashed && n % 2 == 1 {
-                    continue;
-                }
-                cv.line(
-                    (sx(pair[0].0), sy(pair[0].1)),
-                    (sx(pair[1].0), sy(pair[1].1)),
-                    s.color,
-                    2,
-                );
+        chart
+            .configure_mesh()
+            .x_labels(7)
+            .y_labels(7)
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .x_label_formatter(&|v| format!("{v:.xd$}"))
+            .y_label_formatter(&|v| format!("{v:.yd$}"))
+            .label_style(("sans-serif", 13))
+            .axis_desc_style(("sans-serif", 14))
+            .light_line_style(RGBColor(238, 238, 238))
+            .bold_line_style(RGBColor(215, 215, 215))
+            .draw()
+            .map_err(e)?;
+        for s in &self.series {
+            let color = rgb(s.color);
+            let style = color.stroke_width(2);
+            let drawn = if s.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(s.points.iter().copied(), 7, 5, style))
+                    .map_err(e)?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), style))
+                    .map_err(e)?
+            };
+            drawn.label(&s.name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
+            });
+            // A short series (values against M) gets its points marked too.
+            if s.points.len() <= 16 {
+                chart
+                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                    .map_err(e)?;
             }
-            if s.points.len() == 1 {
-                let (x, y) = (sx(s.points[0].0), sy(s.points[0].1));
-                cv.line((x - 2.0, y), (x + 2.0, y), s.color, 3);
-            }
-            let ly = top + 4 + k as i64 * 11;
-            cv.line(
-                ((right - 110) as f64, (ly + 3) as f64),
-                ((right - 96) as f64, (ly + 3) as f64),
-                s.color,
-                2,
-            );
-            cv.text(right - 92, ly, &s.name, BLACK);
         }
+        chart
+            .configure_series_labels()
+            .position(self.legend.clone())
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(190, 190, 190))
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+        Ok(())
     }
 }
 
-/// Renders charts side by side into one PNG.
+/// Renders charts side by side into one PNG (all or nothing).
 pub fn save(path: &Path, charts: &[Chart]) -> Result<()> {
-    let (cw, ch) = (420i64, 320i64);
-    let mut cv = Canvas::new((cw * charts.len() as i64) as u32, ch as u32);
-    for (k, c) in charts.iter().enumerate() {
-        c.draw(&mut cv, k as i64 * cw, 0, cw, ch);
+    font()?;
+    let (cw, ch) = (480u32, 380u32);
+    let (w, h) = (cw * charts.len() as u32, ch);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let areas = root.split_evenly((1, charts.len()));
+        for (area, chart) in areas.iter().zip(charts) {
+            chart.draw(area)?;
+        }
+        root.present()
+            .map_err(|e| anyhow!("drawing `{}`: {e}", path.display()))?;
     }
     let bytes = png::encode_rgb(
-        cv.w as u32,
-        cv.h as u32,
-        &cv.rgb,
+        w,
+        h,
+        &buf,
         &[(
             "bayesdepth.plot",
             charts
@@ -290,7 +182,7 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
     let color = |k: usize| PALETTE[k % PALETTE.len()];
     let mut calib = vec![Series {
-        name: "ideal".into(),
+        name: "ideal (observed = expected)".into(),
         color: GREY,
         points: vec![(0.0, 0.0), (1.0, 1.0)],
         dashed: true,
@@ -298,7 +190,7 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
     for (k, r) in rows.iter().enumerate() {
         let u = &r.uncertainty;
         calib.push(Series {
-            name: format!("M={}", r.samples),
+            name: format!("M = {}", r.samples),
             color: color(k),
             points: u
                 .alphas
@@ -313,18 +205,19 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
     save(
         &dir.join("calibration.png"),
         &[Chart {
-            title: format!("CALIBRATION, {name}"),
-            x_label: "EXPECTED COVERAGE 1-ALPHA".into(),
-            y_label: "OBSERVED".into(),
+            title: format!("Calibration, {name}"),
+            x_label: "expected coverage of the central interval, 1 - alpha".into(),
+            y_label: "observed coverage (fraction of pixels)".into(),
             x: (0.0, 1.0),
             y: (0.0, 1.0),
             series: calib,
+            legend: SeriesLabelPosition::LowerRight,
         }],
     )?;
     let last = rows.last().map(|r| &r.uncertainty).context("no rows")?;
     let spars = vec![
         Series {
-            name: "SIGMA".into(),
+            name: "removing the largest predicted sigma first".into(),
             color: color(0),
             points: last
                 .fractions
@@ -335,7 +228,7 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
             dashed: false,
         },
         Series {
-            name: "ORACLE".into(),
+            name: "oracle: the largest true error first".into(),
             color: color(1),
             points: last
                 .fractions
@@ -351,25 +244,26 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
         &dir.join("sparsification.png"),
         &[Chart {
             title: format!(
-                "SPARSIFICATION, {name}, M={}",
+                "Sparsification, {name}, M = {}",
                 rows.last().map_or(0, |r| r.samples)
             ),
-            x_label: "FRACTION REMOVED".into(),
-            y_label: "RMSE / FULL RMSE".into(),
+            x_label: "fraction of pixels removed".into(),
+            y_label: "RMSE of the rest / RMSE of all pixels".into(),
             x: (0.0, 1.0),
             y: (0.0, y.1.max(1.0)),
             series: spars,
+            legend: SeriesLabelPosition::LowerLeft,
         }],
     )?;
     if rows.len() > 1 {
         let xs: Vec<f64> = rows.iter().map(|r| f64::from(r.samples)).collect();
-        let chart = |title: &str, f: &dyn Fn(&Row) -> f64| {
+        let chart = |title: &str, y_label: &str, f: &dyn Fn(&Row) -> f64| {
             let pts: Vec<(f64, f64)> = rows.iter().map(|r| (f64::from(r.samples), f(r))).collect();
             Chart {
-                title: title.into(),
-                x_label: "M".into(),
-                y_label: String::new(),
-                x: (0.0, xs.iter().cloned().fold(1.0, f64::max)),
+                title: format!("{title} against M, {name}"),
+                x_label: "passes M".into(),
+                y_label: y_label.into(),
+                x: (0.0, xs.iter().cloned().fold(1.0, f64::max) * 1.04),
                 y: bounds(pts.iter().map(|p| p.1)),
                 series: vec![Series {
                     name: name.clone(),
@@ -377,14 +271,19 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
                     points: pts,
                     dashed: false,
                 }],
+                legend: SeriesLabelPosition::UpperRight,
             }
         };
         save(
             &dir.join("metrics_vs_m.png"),
             &[
-                chart("ABS REL", &|r| r.depth.abs_rel),
-                chart("AUCE", &|r| r.uncertainty.auce),
-                chart("AUSE", &|r| r.uncertainty.ause_rmse),
+                chart("Abs Rel", "Abs Rel (mean |d - gt| / gt)", &|r| {
+                    r.depth.abs_rel
+                }),
+                chart("AUCE", "AUCE (area, calibration error)", &|r| {
+                    r.uncertainty.auce
+                }),
+                chart("AUSE", "AUSE of RMSE", &|r| r.uncertainty.ause_rmse),
             ],
         )?;
     }
