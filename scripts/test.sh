@@ -1,14 +1,19 @@
 #!/usr/bin/env bash
-# The whole test suite: system packages, the Python environment of weights_tools, its pytest
-# suite, the generated full-width fixtures, every Rust test (cargo nextest), the Python package's
-# tests, then the browser build's (scripts/test_web.sh).
+# The whole test suite: system packages, the Python environment of weights_tools, the CLI,
+# the weights_tools pytest suite (Open3D reads the CLI's point clouds), the generated
+# full-width fixtures, every Rust test (cargo nextest), the Python package's tests, then the
+# browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/system_deps.sh
+# Debian packages, Chromium and Node.js for the browser test included.
+bash scripts/system_deps.sh web
 python="$(bash weights_tools/setup_venv.sh | tail -n 1)"
 export BAYESDEPTH_PYTHON="$python"
+# The CLI first: weights_tools/tests reads its point clouds with Open3D.
+cargo build --quiet -p bayesdepth-cli
+export BAYESDEPTH_CLI="$PWD/target/debug/bayesdepth"
 if [ -d weights_tools/tests ]; then
   "$python" -m pytest -q weights_tools/tests
 fi
@@ -22,9 +27,8 @@ cargo nextest run --no-fail-fast
 LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
 # The Python package (python/): a wheel built with maturin, installed into the same
-# environment, tested against the CLI's npy files (the CLI binary the tests above built).
+# environment, tested against the CLI's npy files (the CLI built at the start).
 bash scripts/python.sh > /dev/null
-cargo build --quiet -p bayesdepth-cli
 "$python" -m pytest -q python/tests
 # The browser build: web/index.html in headless Chromium (WebGPU on SwiftShader) against
 # the native CLI's npy files.
