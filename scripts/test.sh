@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite: system packages, the Python environment of weights_tools, the CLI,
-# the weights_tools pytest suite (Open3D reads the CLI's point clouds), the generated
-# full-width fixtures, every Rust test (cargo nextest), the Python package's tests, then the
-# browser build's (scripts/test_web.sh).
+# The whole test suite: system packages, the Python environment of weights_tools, the
+# generated full-width fixtures, every Rust test (cargo nextest), the weights_tools pytest
+# suite (Open3D reads the CLI's point clouds), the Python package's tests, then the browser
+# build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
@@ -11,23 +11,24 @@ cd "$(dirname "$0")/.."
 bash scripts/system_deps.sh web
 python="$(bash weights_tools/setup_venv.sh | tail -n 1)"
 export BAYESDEPTH_PYTHON="$python"
-# The CLI first: weights_tools/tests reads its point clouds with Open3D.
-cargo build --quiet -p bayesdepth-cli
-export BAYESDEPTH_CLI="$PWD/target/debug/bayesdepth"
-if [ -d weights_tools/tests ]; then
-  "$python" -m pytest -q weights_tools/tests
-fi
 # The full-width fixture (57 MB, not committed); its Rust test fails if it is missing.
 "$python" weights_tools/make_fixtures.py --full --out tests/fixtures/full
 export BAYESDEPTH_REQUIRE_FULL_FIXTURE=1
 cargo nextest run --no-fail-fast
+# The CLI that the CLI tests built serves the Python-side tests below (building it again with
+# another feature set would compile three crates twice).
+export BAYESDEPTH_CLI="$PWD/target/debug/bayesdepth"
+# weights_tools' pytest suite (Open3D reads the CLI's point clouds there).
+if [ -d weights_tools/tests ]; then
+  "$python" -m pytest -q weights_tools/tests
+fi
 # The conv kernels, the PyTorch fixture and the predictor on a second SIMD geometry: lavapipe
 # at 512 bits has subgroups of 16, so the convs run on workgroups of 16 lanes there (a GPU
 # driver ignores the variable).
 LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
 # The Python package (python/): a wheel built with maturin, installed into the same
-# environment, tested against the CLI's npy files (the CLI built at the start).
+# environment, tested against the CLI's npy files.
 bash scripts/python.sh > /dev/null
 "$python" -m pytest -q python/tests
 # The browser build: web/index.html in headless Chromium (WebGPU on SwiftShader) against

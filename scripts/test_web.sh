@@ -17,9 +17,15 @@ esac
 bash scripts/system_deps.sh web
 bash scripts/web.sh --build-only
 (cd web/test && npm ci --silent --no-audit --no-fund)
-cargo build --quiet -p bayesdepth-cli
+# The native side: the CLI named by BAYESDEPTH_CLI (scripts/test.sh passes the one its tests
+# built), else a fresh build.
+cli="${BAYESDEPTH_CLI:-}"
+if [ -z "$cli" ]; then
+  cargo build --quiet -p bayesdepth-cli
+  cli=target/debug/bayesdepth
+fi
 image=room_000003.png passes=4 seed=7
 native=target/web-test/native
 rm -rf "$native"
-target/debug/bayesdepth predict "examples/images/$image" --passes $passes --seed $seed --out "$native" > /dev/null 2>&1
+"$cli" predict "examples/images/$image" --passes $passes --seed $seed --out "$native" > /dev/null 2>&1
 node web/test/test_web.mjs --native "$native" --image "$image" --passes $passes --seed $seed "${shot[@]}"

@@ -24,7 +24,10 @@ want="$(awk '/^name = "wasm-bindgen"$/ { getline; gsub(/[^0-9.]/, ""); print; ex
 have="$(wasm-bindgen --version 2> /dev/null | awk '{ print $2 }' || true)"
 if [ "$have" != "$want" ]; then
   echo "installing wasm-bindgen-cli $want (have: ${have:-none})" >&2
-  cargo install --quiet wasm-bindgen-cli --version "$want" >&2
+  # Unoptimized: it runs once per build on a 3 MB module (under a second either way), and
+  # compiles in 93 s instead of 236 s on the 2-core development machine.
+  CARGO_PROFILE_RELEASE_OPT_LEVEL=0 CARGO_PROFILE_RELEASE_DEBUG=false \
+    cargo install --quiet wasm-bindgen-cli --version "$want" --bin wasm-bindgen >&2
 fi
 cargo build --quiet -p bayesdepth-web --lib --release --target wasm32-unknown-unknown
 rm -rf web/pkg
