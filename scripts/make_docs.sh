@@ -23,6 +23,19 @@ $bd eval --data data/synth-test --model models/cdec.safetensors --name CDec --pa
 $bd icp --data data/synth-test --model models/demo_cenc.safetensors --passes 16 --json docs/icp/demo_cenc.json | tee docs/icp/demo_cenc.txt
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --json docs/icp/ensemble.json | tee docs/icp/ensemble.txt
 $bd icp --data data/synth-test --model models/ensemble.safetensors --passes 1 --oracle --json docs/icp/oracle.json | tee docs/icp/oracle.txt
+# Seed spread: CEnc and CDec trained with seeds 1 and 2 as well (models/comparison/, by
+# scripts/train_models.sh comparison) beside the shipped seed 0.
+mkdir -p docs/eval/seeds
+for v in cenc cdec; do
+  for s in 1 2; do
+    $bd eval --data data/synth-test --model models/comparison/${v}_seed$s.safetensors --passes 32 \
+      --json docs/eval/seeds/${v}_seed$s.json > docs/eval/seeds/${v}_seed$s.txt
+  done
+done
+"$python" weights_tools/seed_spread.py --out docs/eval/seed_spread.txt \
+  CEnc=docs/eval/cenc.json,docs/eval/seeds/cenc_seed1.json,docs/eval/seeds/cenc_seed2.json \
+  CDec=docs/eval/cdec.json,docs/eval/seeds/cdec_seed1.json,docs/eval/seeds/cdec_seed2.json
+
 # Out of distribution (the paper's Fig. 3): unfamiliar objects against the same frames
 # without them (weights_tools/synthetic.py --split ood).
 [ -d data/synth-ood ] || "$python" weights_tools/synthetic.py --out data/synth-ood --split ood
