@@ -41,7 +41,11 @@ done
 [ -d data/synth-ood ] || "$python" weights_tools/synthetic.py --out data/synth-ood --split ood
 "$python" weights_tools/ood_report.py --data data/synth-ood --bayesdepth $bd --out docs/eval/ood --figure CEnc \
   --model CEnc=models/demo_cenc.safetensors@32 --model CDec=models/cdec.safetensors@32 \
-  --model Ensemble=models/ensemble.safetensors@1
+  --model Ensemble=models/ensemble.safetensors@1 \
+  --model CEnc-s1=models/comparison/cenc_seed1.safetensors@32 \
+  --model CEnc-s2=models/comparison/cenc_seed2.safetensors@32 \
+  --model CDec-s1=models/comparison/cdec_seed1.safetensors@32 \
+  --model CDec-s2=models/comparison/cdec_seed2.safetensors@32
 
 # Issue 6's targets for the demo model: Abs Rel at most half the constant predictor's, and
 # Spearman(|error|, sigma) above 0.3 (exit status 1 when either is missed).
