@@ -11,7 +11,9 @@
 #                                             with seeds 1 and 2, ensemble members 3 and 4
 #
 # Each model writes NAME.train.json beside itself with the command that trained it.
-# BAYESDEPTH_TRAIN_JOBS sets how many train at once (default 2, one per core).
+# BAYESDEPTH_TRAIN_JOBS sets how many train at once (default 2, one per core). A model whose
+# NAME.safetensors and NAME.train.json both exist is kept, not retrained (an interrupted run
+# resumes where it stopped); BAYESDEPTH_TRAIN_AGAIN=1 retrains everything.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what="${1:-all}"
@@ -26,6 +28,13 @@ running=()
 # train LOG ARGS...: starts one training in the background, at most $jobs_max at a time.
 train() {
   local log="$1"; shift
+  local out="" prev=""
+  for arg in "$@"; do [ "$prev" = --out ] && out="$arg"; prev="$arg"; done
+  if [ "${BAYESDEPTH_TRAIN_AGAIN:-0}" != 1 ] && [ -n "$out" ] && [ -f "$out" ] \
+    && [ -f "${out%.safetensors}.train.json" ]; then
+    echo "kept: $out (trained already)"
+    return
+  fi
   while [ "$(jobs -rp | wc -l)" -ge "$jobs_max" ]; do wait -n; done
   "$python" -u weights_tools/train.py "${common[@]}" "$@" > "data/logs/$log.log" 2>&1 &
   running+=($!)

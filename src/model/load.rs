@@ -157,6 +157,22 @@ impl Model {
         self.members.len()
     }
 
+    /// Keeps the first `n` members and drops the rest, so that an ensemble of 1 to N members
+    /// can be run from one file of N. `n` must be between 1 and [`Model::member_count`].
+    pub fn keep_members(&mut self, n: usize) -> Result<()> {
+        if n == 0 || n > self.members.len() {
+            return Err(Error::invalid(
+                format!("keeping {n} member(s) of `{}`", self.path.display()),
+                format!(
+                    "the file holds {} member(s); keep between 1 and that many",
+                    self.members.len()
+                ),
+            ));
+        }
+        self.members.truncate(n);
+        Ok(())
+    }
+
     /// Every member's weights (tests and benchmarks).
     #[cfg(feature = "internals")]
     pub fn members(&self) -> &[NetWeights] {

@@ -396,3 +396,27 @@ fn a_missing_file_is_an_io_error_naming_it() {
         "{err}"
     );
 }
+
+#[test]
+fn the_first_members_of_an_ensemble_can_be_kept() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ensemble.safetensors");
+    let all = Model::load(&path).unwrap();
+    assert_eq!(all.member_count(), 3);
+    let mut two = all.clone();
+    two.keep_members(2).unwrap();
+    assert_eq!(two.member_count(), 2);
+    for (kept, original) in two.members().iter().zip(all.members()) {
+        for (name, conv) in &kept.convs {
+            assert_eq!(conv.weight, original.convs[name].weight, "{name}");
+            assert_eq!(conv.bias, original.convs[name].bias, "{name}");
+        }
+    }
+    // The members differ, so the zip above compared the first two, not any two.
+    let (first, second) = (&all.members()[0].convs, &all.members()[1].convs);
+    assert_ne!(first["dec.head0"].weight, second["dec.head0"].weight);
+    for n in [0, 4] {
+        let err = all.clone().keep_members(n).unwrap_err();
+        assert!(matches!(err, Error::InvalidInput { .. }), "{n}: {err}");
+        assert!(err.to_string().contains("3 member(s)"), "{n}: {err}");
+    }
+}

@@ -444,6 +444,42 @@ fn eval_prints_the_table_and_writes_json_and_plots() {
 }
 
 #[test]
+fn an_ensemble_can_be_cut_to_its_first_members() {
+    let ensemble = format!(
+        "{}/../../models/ensemble.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let eval = |members: &str| {
+        run_gpu(&[
+            "eval",
+            "--data",
+            &dataset(),
+            "--model",
+            &ensemble,
+            "--members",
+            members,
+            "--passes",
+            "1",
+        ])
+    };
+    let Some(two) = eval("2") else {
+        return;
+    };
+    assert_success(&two);
+    let table = String::from_utf8(two.stdout).unwrap();
+    let row = table.lines().nth(1).unwrap_or_default();
+    let cells: Vec<&str> = row.split_whitespace().collect();
+    assert_eq!(cells[..2], ["ensemble(2)", "2"], "{table}");
+    let four = eval("4").unwrap();
+    assert!(!four.status.success());
+    let err = String::from_utf8_lossy(&four.stderr);
+    assert!(
+        err.contains("`--members 4`") && err.contains("3 member(s)"),
+        "{err}"
+    );
+}
+
+#[test]
 fn icp_reports_every_percentile() {
     let dir = temp_dir("icp");
     let json = dir.join("icp.json");

@@ -68,7 +68,10 @@ pub fn run(args: Args) -> Result<()> {
                 other => bail!("`--synthetic` must be `paper` or `demo`, got `{other}`"),
             };
             let dropout = DropoutSettings::variant(&args.variant, 0.3, DropoutMode::Element)?;
-            vec![Model::synthetic(widths, 192, 256, dropout, 1)]
+            let members = args.model.members.unwrap_or(1);
+            (0..members)
+                .map(|seed| Model::synthetic(widths, 192, 256, dropout.clone(), 1 + seed as u64))
+                .collect()
         }
     };
     if let Some(size) = &args.size {

@@ -26,6 +26,11 @@ pub struct ModelArgs {
     /// memory grows with it, not with the passes. Ensembles run one member per dispatch.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub batch: Option<u32>,
+    /// Use only the first N ensemble members, counted over the `--model` files in order (an
+    /// ensemble of 1 to 5 from one file of 3 and two of 1, say). With `bench --synthetic`:
+    /// an ensemble of N synthetic members.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub members: Option<u32>,
 }
 
 impl ModelArgs {
@@ -33,13 +38,18 @@ impl ModelArgs {
     /// so that every command works without `--model` from any directory
     /// (models/demo_cenc.md).
     pub fn load(&self) -> Result<Vec<Model>> {
-        if self.models.is_empty() {
-            return Ok(vec![Model::demo()?]);
+        let models = if self.models.is_empty() {
+            vec![Model::demo()?]
+        } else {
+            self.models
+                .iter()
+                .map(|p| Model::load(p).with_context(|| format!("loading `{}`", p.display())))
+                .collect::<Result<Vec<_>>>()?
+        };
+        match self.members {
+            None => Ok(models),
+            Some(n) => first_members(models, n as usize),
         }
-        self.models
-            .iter()
-            .map(|p| Model::load(p).with_context(|| format!("loading `{}`", p.display())))
-            .collect()
     }
 
     pub fn config(&self) -> Result<bayesdepth::PredictorConfig> {
@@ -54,6 +64,26 @@ impl ModelArgs {
             .with_reuse_prefix(true)
             .with_batch(self.batch))
     }
+}
+
+/// The first `n` members of `models`, counted over the files in order.
+fn first_members(models: Vec<Model>, n: usize) -> Result<Vec<Model>> {
+    let total: usize = models.iter().map(Model::member_count).sum();
+    if n > total {
+        bail!("`--members {n}`: the model file(s) hold {total} member(s) in all");
+    }
+    let mut left = n;
+    let mut kept = Vec::new();
+    for mut model in models {
+        if left == 0 {
+            break;
+        }
+        let take = left.min(model.member_count());
+        model.keep_members(take)?;
+        left -= take;
+        kept.push(model);
+    }
+    Ok(kept)
 }
 
 fn parse_sites(text: &str) -> Result<Vec<u32>> {

@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod common;
+mod compare;
 mod eval;
 mod icp;
 mod info;
@@ -38,6 +39,8 @@ enum Command {
     Icp(icp::Args),
     /// Latency, GFLOP/s and GPU memory; --profile times every kernel.
     Bench(bench::Args),
+    /// Abs Rel, AUCE and AUSE against M (or N) for several `eval --json` results, as a PNG.
+    Compare(compare::Args),
 }
 
 pub fn run() -> Result<()> {
@@ -49,5 +52,6 @@ pub fn run() -> Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Icp(args) => icp::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Compare(args) => compare::run(args),
     }
 }

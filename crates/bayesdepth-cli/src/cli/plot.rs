@@ -256,36 +256,75 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
         }],
     )?;
     if rows.len() > 1 {
-        let xs: Vec<f64> = rows.iter().map(|r| f64::from(r.samples)).collect();
-        let chart = |title: &str, y_label: &str, f: &dyn Fn(&Row) -> f64| {
-            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (f64::from(r.samples), f(r))).collect();
-            Chart {
-                title: format!("{title} against M, {name}"),
-                x_label: "passes M".into(),
-                y_label: y_label.into(),
-                x: (0.0, xs.iter().cloned().fold(1.0, f64::max) * 1.04),
-                y: bounds(pts.iter().map(|p| p.1)),
-                series: vec![Series {
-                    name: name.clone(),
-                    color: color(0),
-                    points: pts,
-                    dashed: false,
-                }],
-                legend: SeriesLabelPosition::UpperRight,
-            }
-        };
+        let points = rows.iter().map(MetricsAt::of_row).collect();
         save(
             &dir.join("metrics_vs_m.png"),
-            &[
-                chart("Abs Rel", "Abs Rel (mean |d - gt| / gt)", &|r| {
-                    r.depth.abs_rel
-                }),
-                chart("AUCE", "AUCE (area, calibration error)", &|r| {
-                    r.uncertainty.auce
-                }),
-                chart("AUSE", "AUSE of RMSE", &|r| r.uncertainty.ause_rmse),
-            ],
+            &against_samples(
+                ("passes M", "M"),
+                &format!(", {name}"),
+                &[(name.clone(), points)],
+            ),
         )?;
     }
     Ok(())
+}
+
+/// The metrics that the charts against M (or N) show, at one number of samples.
+#[derive(Clone, Copy, Debug)]
+pub struct MetricsAt {
+    pub samples: f64,
+    pub abs_rel: f64,
+    pub auce: f64,
+    pub ause: f64,
+}
+
+impl MetricsAt {
+    fn of_row(r: &Row) -> Self {
+        Self {
+            samples: f64::from(r.samples),
+            abs_rel: r.depth.abs_rel,
+            auce: r.uncertainty.auce,
+            ause: r.uncertainty.ause_rmse,
+        }
+    }
+}
+
+/// Abs Rel, AUCE and AUSE against the number of samples, one series per named model. `x` is
+/// the axis title and the symbol the chart titles use (`("passes M", "M")`).
+pub fn against_samples(
+    x: (&str, &str),
+    title_suffix: &str,
+    models: &[(String, Vec<MetricsAt>)],
+) -> Vec<Chart> {
+    let (x_label, x_symbol) = x;
+    let x_max = models
+        .iter()
+        .flat_map(|(_, pts)| pts.iter().map(|p| p.samples))
+        .fold(1.0, f64::max);
+    let chart = |title: &str, y_label: &str, f: fn(&MetricsAt) -> f64| {
+        let series: Vec<Series> = models
+            .iter()
+            .enumerate()
+            .map(|(k, (name, pts))| Series {
+                name: name.clone(),
+                color: PALETTE[k % PALETTE.len()],
+                points: pts.iter().map(|p| (p.samples, f(p))).collect(),
+                dashed: k >= PALETTE.len(),
+            })
+            .collect();
+        Chart {
+            title: format!("{title} against {x_symbol}{title_suffix}"),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            x: (0.0, x_max * 1.04),
+            y: bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.1))),
+            series,
+            legend: SeriesLabelPosition::UpperRight,
+        }
+    };
+    vec![
+        chart("Abs Rel", "Abs Rel (mean |d - gt| / gt)", |p| p.abs_rel),
+        chart("AUCE", "AUCE (area, calibration error)", |p| p.auce),
+        chart("AUSE", "AUSE of RMSE", |p| p.ause),
+    ]
 }
