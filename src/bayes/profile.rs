@@ -101,6 +101,7 @@ impl Predictor {
             let label = match &op.kind {
                 OpKind::Conv { weights, .. } => weights.clone(),
                 OpKind::MaxPool { .. } => "enc.maxpool".into(),
+                OpKind::Dropout { dropout, .. } => format!("dropout (site {})", dropout.site),
                 OpKind::Head { .. } => "dec.head0 + welford".into(),
             };
             let samples = if i >= repeat_from { batch } else { 1 };

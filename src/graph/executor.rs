@@ -7,6 +7,7 @@ use std::ops::Range;
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::graph::plan::{OpKind, Plan, TensorId};
 use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch};
+use crate::kernels::dropout::DropoutOp;
 use crate::kernels::head::{self, Head, HeadSpec};
 use crate::kernels::maxpool::MaxPool;
 use crate::kernels::PASS_INFO_BYTES;
@@ -75,6 +76,7 @@ impl Workspace {
 enum Step {
     Conv(Conv2d),
     Pool(MaxPool),
+    Dropout(DropoutOp),
     Head(Head),
 }
 
@@ -167,6 +169,23 @@ impl MemberNet {
                         *w,
                     )?)
                 }
+                OpKind::Dropout {
+                    src,
+                    dropout,
+                    c,
+                    plane,
+                } => {
+                    let dst = ws.tensor(op.out.ok_or_else(|| missing("dropout output"))?);
+                    Step::Dropout(DropoutOp::new(
+                        ctx,
+                        *dropout,
+                        &ws.tensor(*src),
+                        &dst,
+                        &ws.pass_info,
+                        samples,
+                        (*c, *plane),
+                    )?)
+                }
                 OpKind::Head { src, c_in } => {
                     let t = weights
                         .conv("dec.head0")
@@ -197,6 +216,7 @@ impl MemberNet {
             .map(|step| match step {
                 Step::Conv(c) => c.uniform_bytes(),
                 Step::Pool(p) => p.uniform_bytes(),
+                Step::Dropout(d) => d.uniform_bytes(),
                 Step::Head(h) => h.uniform_bytes(),
             })
             .sum();
@@ -214,6 +234,7 @@ impl MemberNet {
             match step {
                 Step::Conv(c) => c.encode_samples(pass, samples),
                 Step::Pool(p) => p.encode_samples(pass, samples),
+                Step::Dropout(d) => d.encode_samples(pass, samples),
                 Step::Head(h) => h.encode(pass),
             }
         }

@@ -42,6 +42,15 @@ pub enum OpKind {
         h: u32,
         w: u32,
     },
+    /// The masks of one dropout site drawn over `src` (c planes of `plane` elements), a
+    /// tensor of the deterministic prefix, once per sample: the first site split off its conv
+    /// ([`Plan::batched`]).
+    Dropout {
+        src: TensorId,
+        dropout: Dropout,
+        c: u32,
+        plane: u32,
+    },
     /// The full-resolution head: reads `src`, writes the accumulators.
     Head { src: TensorId, c_in: u32 },
 }
@@ -60,12 +69,18 @@ impl Op {
             OpKind::Conv { a, b, residual, .. } => {
                 [Some(*a), *b, *residual].into_iter().flatten().collect()
             }
-            OpKind::MaxPool { src, .. } | OpKind::Head { src, .. } => vec![*src],
+            OpKind::MaxPool { src, .. }
+            | OpKind::Dropout { src, .. }
+            | OpKind::Head { src, .. } => vec![*src],
         }
     }
 
     pub fn is_stochastic(&self) -> bool {
-        matches!(&self.kind, OpKind::Conv { spec, .. } if spec.dropout.is_some())
+        match &self.kind {
+            OpKind::Conv { spec, .. } => spec.dropout.is_some(),
+            OpKind::Dropout { .. } => true,
+            OpKind::MaxPool { .. } | OpKind::Head { .. } => false,
+        }
     }
 
     pub fn flops(&self) -> u64 {
@@ -74,7 +89,7 @@ impl Op {
             OpKind::MaxPool { c, h, w, .. } => {
                 9 * crate::kernels::elements(&[*c, maxpool::out_size(*h), maxpool::out_size(*w)]) as u64
             }
-            OpKind::Head { .. } => 0,
+            OpKind::Dropout { .. } | OpKind::Head { .. } => 0,
         }
     }
 }
@@ -189,11 +204,15 @@ impl Plan {
             out: None,
         });
 
-        let first_stochastic = b
+        let mut first_stochastic = b
             .ops
             .iter()
             .position(Op::is_stochastic)
             .unwrap_or(b.ops.len());
+        let head = b.ops.len() - 1;
+        if !ensemble && first_stochastic < head && b.split_dropout(first_stochastic) {
+            first_stochastic += 1;
+        }
         let head = b.ops.len() - 1;
         let repeat_from = if ensemble {
             0
@@ -293,6 +312,41 @@ impl Builder<'_> {
             out: Some(out),
         });
         out
+    }
+}
+
+impl Builder<'_> {
+    /// Splits the dropout off conv `i`, which reads only the deterministic prefix (nothing
+    /// before the first stochastic op drops out): the conv writes its output without dropout
+    /// into a new tensor of the prefix, computed once per image, and a [`OpKind::Dropout`]
+    /// after it draws each sample's masks into the conv's old output. Every reader sees the
+    /// same values as before, bit for bit (the same decision and product as the epilogue).
+    /// False (nothing changed) where op `i` is not a conv with dropout.
+    fn split_dropout(&mut self, i: usize) -> bool {
+        let op = &mut self.ops[i];
+        let (OpKind::Conv { spec, .. }, Some(out)) = (&mut op.kind, op.out) else {
+            return false;
+        };
+        let Some(dropout) = spec.dropout.take() else {
+            return false;
+        };
+        let (h, w) = spec.out_size();
+        let c = spec.c_out;
+        let before = self.tensor(&format!("{} before dropout", self.tensors[out].name), c, h, w);
+        self.ops[i].out = Some(before);
+        self.ops.insert(
+            i + 1,
+            Op {
+                kind: OpKind::Dropout {
+                    src: before,
+                    dropout,
+                    c,
+                    plane: h * w,
+                },
+                out: Some(out),
+            },
+        );
+        true
     }
 }
 
@@ -421,8 +475,30 @@ mod tests {
             false,
         )
         .unwrap();
-        assert_eq!(cenc.first_stochastic, 0);
-        assert_eq!(cenc.repeat_from, 0);
+        // The stem reads only the input: it runs once without its dropout, and the dropout op
+        // after it is the first of the repeated ops.
+        assert!(matches!(&cenc.ops[0].kind, OpKind::Conv { spec, .. } if spec.dropout.is_none()));
+        assert!(matches!(
+            &cenc.ops[1].kind,
+            OpKind::Dropout { dropout, src, .. } if dropout.site == 0 && Some(*src) == cenc.ops[0].out
+        ));
+        assert_eq!(cenc.first_stochastic, 1);
+        assert_eq!(cenc.repeat_from, 1);
+        let stem_out = cenc.ops[1].out.unwrap();
+        assert_eq!(cenc.tensors[stem_out].name, "enc.conv1");
+        assert!(cenc.tensors[stem_out].per_sample);
+        assert!(!cenc.tensors[cenc.ops[0].out.unwrap()].per_sample);
+        // An ensemble runs every op per member: nothing is split.
+        let whole = Plan::new(
+            &Widths::PAPER,
+            192,
+            256,
+            &settings(&(0..17).collect::<Vec<_>>()),
+            true,
+        )
+        .unwrap();
+        assert_eq!((whole.first_stochastic, whole.repeat_from), (0, 0));
+        assert!(!whole.ops.iter().any(|o| matches!(o.kind, OpKind::Dropout { .. })));
         let cdec = Plan::new(
             &Widths::PAPER,
             192,
@@ -431,10 +507,11 @@ mod tests {
             false,
         )
         .unwrap();
-        let OpKind::Conv { weights, .. } = &cdec.ops[cdec.first_stochastic].kind else {
+        let OpKind::Conv { weights, .. } = &cdec.ops[cdec.first_stochastic - 1].kind else {
             panic!()
         };
         assert_eq!(weights, "dec.upconv4");
+        assert!(matches!(cdec.ops[cdec.first_stochastic].kind, OpKind::Dropout { .. }));
     }
 
     #[test]

@@ -42,6 +42,7 @@ macro_rules! uniform_struct {
 }
 
 pub mod conv2d;
+pub mod dropout;
 pub mod finalize;
 pub mod head;
 pub mod maxpool;
@@ -101,6 +102,8 @@ pub fn uniform_layouts() -> Vec<(&'static str, &'static str, HostLayout)> {
         ("head", "Params", head::Params::host_layout()),
         ("head", "PassInfo", PassInfo::host_layout()),
         ("maxpool", "Params", maxpool::Params::host_layout()),
+        ("dropout", "Params", dropout::Params::host_layout()),
+        ("dropout", "PassInfo", PassInfo::host_layout()),
         ("preprocess", "Params", preprocess::Params::host_layout()),
         ("welford_update", "Params", welford_update::Params::host_layout()),
         ("welford_update", "PassInfo", PassInfo::host_layout()),
@@ -112,8 +115,8 @@ pub fn uniform_layouts() -> Vec<(&'static str, &'static str, HostLayout)> {
 /// Size of one [`PassInfo`] in bytes (a multiple of the copy alignment).
 pub const PASS_INFO_BYTES: u64 = std::mem::size_of::<PassInfo>() as u64;
 
-/// Invocations per workgroup of every 1-D kernel (preprocess, maxpool, head, finalize,
-/// welford_update, philox_fill): filled into shaders/common/grid.wgsl as `WG`.
+/// Invocations per workgroup of every 1-D kernel (preprocess, maxpool, dropout, head,
+/// finalize, welford_update, philox_fill): filled into shaders/common/grid.wgsl as `WG`.
 pub const WORKGROUP_1D: u32 = 64;
 
 /// shaders/common/pass_info.wgsl: the WGSL twin of [`PassInfo`], pasted into every shader that

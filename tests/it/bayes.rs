@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use bayesdepth::graph::plan::OpKind;
 use bayesdepth::kernels::welford_update::Accumulators;
 use bayesdepth::RgbImage;
 use bayesdepth::{
@@ -75,20 +76,43 @@ fn tiny_moments_over_8_passes_match_pytorch() {
     }
 }
 
+/// Reusing the deterministic prefix changes no bit. With reuse, the first dropout site is
+/// also split off its conv (the conv runs once, a dropout op draws each sample's masks); the
+/// full recompute keeps dropout fused into every conv's epilogue. CEnc's first site is the
+/// stem's (site 0), CDec's the decoder's first conv; element and channel masks.
 #[test]
 fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     let Some(ctx) = ctx() else { return };
     let opts = RunOptions::new(6).with_seed(42);
-    for sites in [(17..27).collect::<Vec<u32>>(), vec![16], vec![26]] {
+    let cases = [
+        ((17..27).collect::<Vec<u32>>(), DropoutMode::Element),
+        (vec![16], DropoutMode::Element),
+        (vec![26], DropoutMode::Element),
+        ((0..17).collect(), DropoutMode::Element),
+        ((0..17).collect(), DropoutMode::Channel),
+        (vec![0, 20], DropoutMode::Channel),
+        (vec![5], DropoutMode::Element),
+    ];
+    for (sites, mode) in cases {
+        let mut model = tiny();
+        model.meta.dropout.mode = mode;
         let config = PredictorConfig::default()
             .with_dropout_p(Some(0.4))
             .with_dropout_sites(Some(sites.clone()));
-        let mut reuse = predictor(&ctx, &[tiny()], config.clone());
-        let mut full = predictor(&ctx, &[tiny()], config.with_reuse_prefix(false));
+        let mut reuse = predictor(&ctx, std::slice::from_ref(&model), config.clone());
+        let mut full = predictor(&ctx, &[model], config.with_reuse_prefix(false));
         assert!(reuse.plan().repeat_from > 0 && full.plan().repeat_from == 0);
+        let split = reuse.plan().ops[reuse.plan().first_stochastic].kind.clone();
+        assert!(
+            matches!(split, OpKind::Dropout { dropout, .. } if dropout.site == sites[0]),
+            "sites {sites:?}: the first site is split off its conv"
+        );
         let a = reuse.predict(&image(), opts).unwrap();
         let b = full.predict(&image(), opts).unwrap();
-        assert!(a == b, "sites {sites:?}: prefix reuse changed the result");
+        assert!(
+            a == b,
+            "sites {sites:?} {mode:?}: prefix reuse changed the result"
+        );
         assert!(
             a.epistemic.iter().any(|&e| e > 0.0),
             "dropout must make passes differ"

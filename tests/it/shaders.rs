@@ -2,7 +2,7 @@
 
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
 use bayesdepth::kernels::philox::{self, dropout_mask_source, MaskDispatch};
-use bayesdepth::kernels::{finalize, head, maxpool, preprocess, welford_update};
+use bayesdepth::kernels::{dropout, finalize, head, maxpool, preprocess, welford_update};
 use bayesdepth::ConvPath;
 
 fn validate(name: &str, source: &str) {
@@ -21,6 +21,7 @@ fn validate_with(name: &str, source: &str, caps: naga::valid::Capabilities) {
 #[test]
 fn every_fixed_shader_validates() {
     validate("maxpool", &maxpool::source().unwrap());
+    validate("dropout", &dropout::source().unwrap());
     validate("preprocess", &preprocess::source().unwrap());
     validate("head", &head::source().unwrap());
     validate("finalize", &finalize::source().unwrap());
@@ -147,6 +148,7 @@ fn uniform_layouts_match_their_rust_structs() {
             "finalize" => finalize::source().unwrap(),
             "head" => head::source().unwrap(),
             "maxpool" => maxpool::source().unwrap(),
+            "dropout" => dropout::source().unwrap(),
             "preprocess" => preprocess::source().unwrap(),
             "welford_update" => welford_update::source().unwrap(),
             "philox_fill" => philox::fill_source().unwrap(),

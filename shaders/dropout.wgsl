@@ -1,0 +1,56 @@
+// dropout: the masks of DESIGN section 4 applied to a tensor of the deterministic prefix, once
+// per MC sample of a batch. It splits the first dropout site off its conv: that conv reads only
+// the prefix, so its output before dropout is the same for every pass and is computed once per
+// image; only the mask differs.
+//   dst[s][e] = keep(element, site, pass_info.index + s) ? src[e] * scale : 0
+// element = e, the flat NCHW index within one sample (channel mode: its channel, e / plane):
+// the same decision and the same product as the conv epilogue (shaders/common/conv.wgsl
+// `fused`), so the bits equal those of dropout fused into the conv.
+// Bindings: 0 params (uniform), 1 pass_info (uniform), 2 src (one tensor of n), 3 dst
+// (samples x n). One element of one sample per invocation, g = flat_index(...) over
+// samples * n; a dispatch covers the first samples of the batch.
+
+{{ grid }}
+
+{{ philox }}
+
+{{ pass_info }}
+
+struct Params {
+    n: u32,
+    // Elements of one channel (h * w), for channel mode.
+    plane: u32,
+    site: u32,
+    threshold: u32,
+    scale: f32,
+    // 1 element, 2 channel
+    mode: u32,
+    // Samples dst holds.
+    batch: u32,
+    _pad0: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<uniform> pass_info: PassInfo;
+@group(0) @binding(2) var<storage, read> src: array<f32>;
+@group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
+    let g = flat_index(gid, grid);
+    let sample = g / params.n;
+    if (sample >= min(pass_info.samples, params.batch)) {
+        return;
+    }
+    let e = g % params.n;
+    let element = select(e, e / params.plane, params.mode == 2u);
+    let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
+    var v = 0.0;
+    if (philox_keep(element, params.site, pass_info.index + sample, key, params.threshold)) {
+        v = src[e] * params.scale;
+    }
+    dst[g] = v;
+}
