@@ -56,9 +56,10 @@ for n in 1 2 3 4 5; do
     --json docs/eval/ensemble_n/n$n.json > docs/eval/ensemble_n/n$n.txt
 done
 $bd compare --out docs/eval/variants_vs_m.png CEnc=docs/eval/cenc_vs_m.json CDec=docs/eval/cdec_vs_m.json \
-  $(for v in "${variants[@]}"; do f="$(echo "$v" | tr '[:upper:]' '[:lower:]')"; echo "$v=docs/eval/vs_m/$f.json"; done)
+  $(for v in "${variants[@]}"; do f="$(echo "$v" | tr '[:upper:]' '[:lower:]')"; echo "$v=docs/eval/vs_m/$f.json"; done) \
+  | tee docs/eval/variants_vs_m.txt
 $bd compare --against members --out docs/eval/ensemble_vs_n.png \
-  Ensemble="$(echo docs/eval/ensemble_n/n{1,2,3,4,5}.json | tr ' ' ',')"
+  Ensemble="$(echo docs/eval/ensemble_n/n{1,2,3,4,5}.json | tr ' ' ',')" | tee docs/eval/ensemble_vs_n.txt
 # GPU memory at the paper's widths (192x256, one sample per dispatch), from synthetic weights of
 # each variant; the ensemble holds 5 members. data/memory/ keeps bench's whole output.
 for v in CEnc "${variants[@]}" CDec; do

@@ -21,16 +21,10 @@ import json
 
 import numpy as np
 
-# (column, value of an eval row, which direction is better)
-METRICS = [
-    ("Abs Rel", lambda r: r["depth"]["abs_rel"], "lower"),
-    ("Sq Rel", lambda r: r["depth"]["sq_rel"], "lower"),
-    ("RMSE", lambda r: r["depth"]["rmse"], "lower"),
-    ("d<1.25", lambda r: r["depth"]["a1"], "higher"),
-    ("AUCE", lambda r: r["uncertainty"]["auce"], "lower"),
-    ("AUSE", lambda r: r["uncertainty"]["ause_rmse"], "lower"),
-    ("Spearman", lambda r: r["uncertainty"]["spearman_error_sigma"], "higher"),
-]
+from seed_spread import METRICS as SEED_METRICS
+
+# (column, value of an eval row, which direction is better): seed_spread.py's, with Sq Rel.
+METRICS = SEED_METRICS[:1] + [("Sq Rel", lambda r: r["depth"]["sq_rel"], "lower")] + SEED_METRICS[1:]
 
 
 def read_row(path):

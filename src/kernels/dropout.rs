@@ -8,7 +8,7 @@ use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::conv2d::{Dropout, DropoutMode};
 use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::PHILOX_WGSL;
-use crate::kernels::{check_len, grid_wgsl, Dispatch, PASS_INFO_WGSL};
+use crate::kernels::{check_len, grid_wgsl, BatchedKernel, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
 uniform_struct! {
@@ -38,13 +38,7 @@ pub fn source() -> Result<String> {
 }
 
 /// Dropout of one tensor of c planes of `plane` elements, bound to its buffers.
-pub struct DropoutOp {
-    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
-    bind_group: wgpu::BindGroup,
-    /// The dispatch of the first n + 1 samples.
-    dispatches: Vec<Dispatch>,
-    uniform_bytes: u64,
-}
+pub struct DropoutOp(BatchedKernel);
 
 impl DropoutOp {
     /// Masks `src` (one tensor of `c` planes of `plane` elements) into `samples` tensors in
@@ -66,9 +60,6 @@ impl DropoutOp {
             })?;
         check_len("dropout input", src.len, n as usize)?;
         check_len("dropout output", dst.len, (n * samples) as usize)?;
-        let dispatches = (1..=samples)
-            .map(|s| Dispatch::on(ctx, "dropout", s * n))
-            .collect::<Result<Vec<_>>>()?;
         let pipeline = ctx.pipeline("dropout", &source()?)?;
         let params = ctx.uniform(
             "dropout params",
@@ -96,24 +87,16 @@ impl DropoutOp {
                 dst.buffer.as_entire_binding(),
             ],
         )?;
-        Ok(Self {
-            pipeline,
-            bind_group,
-            dispatches,
-            uniform_bytes: params.size(),
-        })
+        BatchedKernel::new(ctx, "dropout", pipeline, bind_group, &params, samples, n).map(Self)
     }
 
     /// Bytes of its parameter uniform (memory accounting).
     pub fn uniform_bytes(&self) -> u64 {
-        self.uniform_bytes
+        self.0.uniform_bytes()
     }
 
     /// Masks for the first `n` samples (all of them where `n` is larger).
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        let n = (n as usize).clamp(1, self.dispatches.len());
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, &self.bind_group, &[]);
-        self.dispatches[n - 1].encode(pass);
+        self.0.encode_samples(pass, n);
     }
 }

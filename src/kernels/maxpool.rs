@@ -1,7 +1,7 @@
 //! `maxpool`: 3x3 max pooling, stride 2, padding 1 (the ResNet stem).
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::{check_len, elements, Dispatch};
+use crate::kernels::{check_len, elements, BatchedKernel};
 use crate::{Error, Result};
 
 uniform_struct! {
@@ -30,13 +30,7 @@ pub fn source() -> Result<String> {
 }
 
 /// One pooling, bound to its buffers.
-pub struct MaxPool {
-    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
-    bind_group: wgpu::BindGroup,
-    /// The dispatch of the first n + 1 samples' planes.
-    dispatches: Vec<Dispatch>,
-    uniform_bytes: u64,
-}
+pub struct MaxPool(BatchedKernel);
 
 impl MaxPool {
     /// Pools `src` (c x h x w) into `dst` (c x out_size(h) x out_size(w)).
@@ -75,9 +69,6 @@ impl MaxPool {
         let (h_out, w_out) = (out_size(h), out_size(w));
         check_len("maxpool input", src.len, elements(&[planes, h, w]))?;
         check_len("maxpool output", dst.len, elements(&[planes, h_out, w_out]))?;
-        let dispatches = (1..=samples)
-            .map(|n| Dispatch::on(ctx, "maxpool", n * c * h_out * w_out))
-            .collect::<Result<Vec<_>>>()?;
         let pipeline = ctx.pipeline("maxpool", &source()?)?;
         let params = ctx.uniform(
             "maxpool params",
@@ -99,17 +90,14 @@ impl MaxPool {
                 dst.buffer.as_entire_binding(),
             ],
         )?;
-        Ok(Self {
-            pipeline,
-            bind_group,
-            dispatches,
-            uniform_bytes: params.size(),
-        })
+        let per_sample = c * h_out * w_out;
+        BatchedKernel::new(ctx, "maxpool", pipeline, bind_group, &params, samples, per_sample)
+            .map(Self)
     }
 
     /// Bytes of its parameter uniform (memory accounting).
     pub fn uniform_bytes(&self) -> u64 {
-        self.uniform_bytes
+        self.0.uniform_bytes()
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
@@ -118,10 +106,7 @@ impl MaxPool {
 
     /// Pools the first `n` samples (all of them where `n` is larger).
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        let n = (n as usize).clamp(1, self.dispatches.len());
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, &self.bind_group, &[]);
-        self.dispatches[n - 1].encode(pass);
+        self.0.encode_samples(pass, n);
     }
 }
 

@@ -173,6 +173,52 @@ impl Dispatch {
     }
 }
 
+/// A 1-D kernel over a batch of samples (maxpool, dropout): its pipeline, bind group and the
+/// dispatch of the first n + 1 samples' work, so that a partial batch computes only its
+/// samples.
+pub(crate) struct BatchedKernel {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    dispatches: Vec<Dispatch>,
+    uniform_bytes: u64,
+}
+
+impl BatchedKernel {
+    /// `kernel` with `per_sample` invocations for each of up to `samples` samples; `params`
+    /// is its parameter uniform (counted in [`BatchedKernel::uniform_bytes`]).
+    pub(crate) fn new(
+        ctx: &crate::GpuContext,
+        kernel: &str,
+        pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+        bind_group: wgpu::BindGroup,
+        params: &wgpu::Buffer,
+        samples: u32,
+        per_sample: u32,
+    ) -> crate::Result<Self> {
+        let dispatches = (1..=samples)
+            .map(|n| Dispatch::on(ctx, kernel, n * per_sample))
+            .collect::<crate::Result<Vec<_>>>()?;
+        Ok(Self {
+            pipeline,
+            bind_group,
+            dispatches,
+            uniform_bytes: params.size(),
+        })
+    }
+
+    pub(crate) fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes
+    }
+
+    /// Records the work of the first `n` samples (all of them where `n` is larger).
+    pub(crate) fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        let n = (n as usize).clamp(1, self.dispatches.len());
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        self.dispatches[n - 1].encode(pass);
+    }
+}
+
 /// The number of elements of a tensor of `dims`, computed in usize (u32 products overflow at
 /// the widths and sizes the loader accepts); saturates, so a check against it fails cleanly.
 pub fn elements(dims: &[u32]) -> usize {

@@ -1,5 +1,6 @@
 //! `bayesdepth compare`: one chart per metric with a curve per model, from the JSON files
-//! of `eval --json` (docs/results.md: the variants against M, the ensemble against N).
+//! of `eval --json` (docs/results.md: the variants against M, the ensemble against N), and
+//! the charted values as a table on stdout.
 
 use std::path::PathBuf;
 
@@ -47,6 +48,18 @@ pub fn run(args: Args) -> Result<()> {
         }
         points.sort_by(|a, b| a.samples.total_cmp(&b.samples));
         models.push((name.to_string(), points));
+    }
+    println!(
+        "{:<10} {:>3} {:>8} {:>8} {:>8}",
+        "Model", x.1, "Abs Rel", "AUCE", "AUSE"
+    );
+    for (name, points) in &models {
+        for p in points {
+            println!(
+                "{name:<10} {:>3} {:>8.4} {:>8.4} {:>8.4}",
+                p.samples, p.abs_rel, p.auce, p.ause
+            );
+        }
     }
     plot::save(&args.out, &plot::against_samples(x, "", &models))
 }

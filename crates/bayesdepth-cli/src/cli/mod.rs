@@ -39,7 +39,8 @@ enum Command {
     Icp(icp::Args),
     /// Latency, GFLOP/s and GPU memory; --profile times every kernel.
     Bench(bench::Args),
-    /// Abs Rel, AUCE and AUSE against M (or N) for several `eval --json` results, as a PNG.
+    /// Abs Rel, AUCE and AUSE against M (or N) for several `eval --json` results: a PNG and a
+    /// table.
     Compare(compare::Args),
 }
 

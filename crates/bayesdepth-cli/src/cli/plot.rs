@@ -14,13 +14,15 @@ use super::common;
 use super::eval::Row;
 
 pub type Rgb = [u8; 3];
-pub const PALETTE: [Rgb; 6] = [
+pub const PALETTE: [Rgb; 8] = [
     [31, 119, 180],
     [214, 39, 40],
     [44, 160, 44],
     [148, 103, 189],
     [255, 127, 14],
     [23, 190, 207],
+    [140, 86, 75],
+    [227, 119, 194],
 ];
 const GREY: Rgb = [140, 140, 140];
 
@@ -316,7 +318,8 @@ pub fn against_samples(
             title: format!("{title} against {x_symbol}{title_suffix}"),
             x_label: x_label.into(),
             y_label: y_label.into(),
-            x: (0.0, x_max * 1.04),
+            // Several curves: room on the right for their legend, clear of the curves.
+            x: (0.0, x_max * if models.len() > 2 { 1.5 } else { 1.04 }),
             y: bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.1))),
             series,
             legend: SeriesLabelPosition::UpperRight,
