@@ -83,10 +83,12 @@ def main():
     lines.append(line + f" {'-':>9}")
     sizes = {(m["memory_size"], m["memory_batch"]) for m in models.values()}
     frames = sorted({f for m in models.values() for f in m["frames"]})
+    frames_text = ", ".join(str(f) for f in frames)
+    sizes_text = "; ".join(f"input {size}, {b} sample(s) per dispatch" for size, b in sorted(sizes))
     lines.append(
         f"constant: {baseline['depth_m']:.3f} m everywhere (the training split's mean). "
-        f"{frames} test frames. Cells over several seeds: mean±std. GPU MiB: `bayesdepth bench` "
-        f"at the paper's widths, input and batch {sorted(sizes)}."
+        f"{frames_text} test frames. Cells over several seeds: mean±std. GPU MiB: `bayesdepth "
+        f"bench --synthetic paper` (the paper's widths), {sizes_text}."
     )
     text = "\n".join(lines) + "\n"
     print(text, end="")
