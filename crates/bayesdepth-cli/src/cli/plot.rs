@@ -44,6 +44,8 @@ pub struct Chart {
     pub series: Vec<Series>,
     /// Where the legend goes (where the curves leave room).
     pub legend: SeriesLabelPosition,
+    /// The x values are counts (M, N): ticks without decimals.
+    pub x_counts: bool,
 }
 
 /// Registers DejaVu Sans as plotters' "sans-serif" once.
@@ -87,12 +89,22 @@ impl Chart {
             .map_err(e)?;
         // About 6 ticks per axis; plotters picks round values, the decimals follow their step.
         let (xd, yd) = (
-            decimals((self.x.1 - self.x.0) / 6.0),
+            if self.x_counts {
+                0
+            } else {
+                decimals((self.x.1 - self.x.0) / 6.0)
+            },
             decimals((self.y.1 - self.y.0) / 6.0),
         );
+        // Counts get at most one tick per unit, so that no two ticks round to one label.
+        let x_ticks = if self.x_counts {
+            ((self.x.1 - self.x.0).floor() as usize + 1).clamp(2, 7)
+        } else {
+            7
+        };
         chart
             .configure_mesh()
-            .x_labels(7)
+            .x_labels(x_ticks)
             .y_labels(7)
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
@@ -214,6 +226,7 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
             y: (0.0, 1.0),
             series: calib,
             legend: SeriesLabelPosition::LowerRight,
+            x_counts: false,
         }],
     )?;
     let last = rows.last().map(|r| &r.uncertainty).context("no rows")?;
@@ -255,6 +268,7 @@ pub fn write_eval_plots(dir: &Path, rows: &[Row]) -> Result<()> {
             y: (0.0, y.1.max(1.0)),
             series: spars,
             legend: SeriesLabelPosition::LowerLeft,
+            x_counts: false,
         }],
     )?;
     if rows.len() > 1 {
@@ -318,11 +332,12 @@ pub fn against_samples(
             title: format!("{title} against {x_symbol}{title_suffix}"),
             x_label: x_label.into(),
             y_label: y_label.into(),
-            // Several curves: room on the right for their legend, clear of the curves.
-            x: (0.0, x_max * if models.len() > 2 { 1.5 } else { 1.04 }),
+            // Room on the right for the legend, clear of the curves.
+            x: (0.0, x_max * 1.5),
             y: bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.1))),
             series,
             legend: SeriesLabelPosition::UpperRight,
+            x_counts: true,
         }
     };
     vec![
