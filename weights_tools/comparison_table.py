@@ -21,7 +21,7 @@ import json
 
 import numpy as np
 
-from seed_spread import METRICS as SEED_METRICS
+from seed_spread import METRICS as SEED_METRICS, emit
 
 # (column, value of an eval row, which direction is better): seed_spread.py's, with Sq Rel.
 METRICS = SEED_METRICS[:1] + [("Sq Rel", lambda r: r["depth"]["sq_rel"], "lower")] + SEED_METRICS[1:]
@@ -90,10 +90,7 @@ def main():
         f"{frames_text} test frames. Cells over several seeds: mean±std. GPU MiB: `bayesdepth "
         f"bench --synthetic paper` (the paper's widths), {sizes_text}."
     )
-    text = "\n".join(lines) + "\n"
-    print(text, end="")
-    with open(args.out, "w") as f:
-        f.write(text)
+    emit(lines, args.out)
 
     if args.verdicts:
         ref = models[args.reference]
@@ -115,10 +112,7 @@ def main():
                 who = args.reference if ref_wins else name
                 size = "larger than the noise" if abs(diff) > noise[k] else "within the noise"
                 out.append(f"  {k:<9} {diff:+.4f} ({who} better, {size})")
-        text = "\n".join(out) + "\n"
-        print(text, end="")
-        with open(args.verdicts, "w") as f:
-            f.write(text)
+        emit(out, args.verdicts)
 
 
 if __name__ == "__main__":

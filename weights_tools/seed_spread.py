@@ -26,6 +26,14 @@ METRICS = [
 ]
 
 
+def emit(lines: list[str], path: str):
+    """Prints the lines and writes them to `path`."""
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    with open(path, "w") as f:
+        f.write(text)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("variants", nargs="+", help="NAME=seed0.json,seed1.json,...")
@@ -62,10 +70,7 @@ def main():
             separated = va.max() < vb.min() or vb.max() < va.min()
             lines.append(f"  {metric:<9} {diff:+.4f} ({who} better; larger range {spread:.4f}; "
                          f"{'the seeds do not overlap' if separated else 'the seeds overlap'})")
-    text = "\n".join(lines) + "\n"
-    print(text, end="")
-    with open(args.out, "w") as f:
-        f.write(text)
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -209,8 +209,7 @@ impl Plan {
             .iter()
             .position(Op::is_stochastic)
             .unwrap_or(b.ops.len());
-        let head = b.ops.len() - 1;
-        if !ensemble && first_stochastic < head && b.split_dropout(first_stochastic) {
+        if !ensemble && first_stochastic < b.ops.len() - 1 && b.split_dropout(first_stochastic) {
             first_stochastic += 1;
         }
         let head = b.ops.len() - 1;
@@ -313,9 +312,7 @@ impl Builder<'_> {
         });
         out
     }
-}
 
-impl Builder<'_> {
     /// Splits the dropout off conv `i`, which reads only the deterministic prefix (nothing
     /// before the first stochastic op drops out): the conv writes its output without dropout
     /// into a new tensor of the prefix, computed once per image, and a [`OpKind::Dropout`]
