@@ -193,9 +193,13 @@ fn main(
                     //@end
                 }
                 //@end
-                //@unroll kx < k
+                // The K taps of one pixel back to back, pixel after pixel: one load and
+                // one store of each (spilled) accumulator per row instead of K (kx outside
+                // the pixels ran the network 17% slower on lavapipe, docs/performance.md).
+                // Every accumulator still adds its taps in the order ci, ky, kx.
                 //@unroll q < quads
                 //@unroll c < 4
+                //@unroll kx < k
                 acc@r@q@c = fma(W(row[(q * 4u + c) * STRIDE + kx]), w@kx, acc@r@q@c);
                 //@end
                 //@end

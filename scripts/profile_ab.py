@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""Per-kernel A/B in one sitting: runs `bayesdepth bench --profile` with each binary in turn,
+ROUNDS times, and prints every kernel's fastest GPU time over the rounds, side by side.
+
+The minimum, not the median: on a shared VM a neighbour's load only ever adds time, so the
+fastest of several interleaved rounds is the steadiest estimate of what a kernel costs. The
+totals of every round are printed too, so that the spread stays visible.
+
+    python3 scripts/profile_ab.py [--rounds 4] [--batch 4] [--size 192x256] BIN [BIN ...]
+        [-- extra bench arguments, e.g. --variant CDec]
+
+Build the binaries to compare first (scripts/bench_ab.sh leaves the base's in target/ab/).
+Only the standard library: it runs outside the weights_tools environment.
+"""
+
+import argparse
+import re
+import subprocess
+import sys
+
+TOTAL = re.compile(r"total ([\d.]+) ms")
+
+
+def profile(binary, batch, size, extra):
+    """{kernel: ms} and the total of one `bench --profile` run."""
+    cmd = [binary, "bench", "--synthetic", "paper", "--size", size, "--passes", "1",
+           "--runs", "2", "--batch", str(batch), "--profile", *extra]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    kernels, total, inside = {}, None, False
+    for line in out.splitlines():
+        found = TOTAL.search(line)
+        if found:
+            total, inside = float(found.group(1)), True
+            continue
+        if not inside or not line.strip() or line.startswith("kernel"):
+            continue
+        # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s.
+        *name, ms, _, _ = line.split()
+        kernels[" ".join(name)] = float(ms)
+    if total is None:
+        sys.exit(f"profile_ab: no profile in the output of {' '.join(cmd)}")
+    return kernels, total
+
+
+def main():
+    args = sys.argv[1:]
+    extra = []
+    if "--" in args:
+        extra = args[args.index("--") + 1:]
+        args = args[:args.index("--")]
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--batch", type=int, default=4)
+    parser.add_argument("--size", default="192x256")
+    parser.add_argument("binaries", nargs="+")
+    opts = parser.parse_args(args)
+
+    fastest = [dict() for _ in opts.binaries]
+    totals = [[] for _ in opts.binaries]
+    order = []
+    for _ in range(opts.rounds):
+        for i, binary in enumerate(opts.binaries):
+            kernels, total = profile(binary, opts.batch, opts.size, extra)
+            totals[i].append(total)
+            for name, ms in kernels.items():
+                if name not in order:
+                    order.append(name)
+                fastest[i][name] = min(ms, fastest[i].get(name, float("inf")))
+
+    print(f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds, one batch "
+          f"of {opts.batch}, {opts.size} ({' '.join(extra) or 'CEnc'}), ms")
+    labels = [f"[{i + 1}]" for i in range(len(opts.binaries))]
+    for label, binary in zip(labels, opts.binaries):
+        print(f"  {label} {binary}")
+    print(f"{'kernel':<28}" + "".join(f"{label:>10}" for label in labels))
+    for name in order:
+        print(f"{name:<28}" + "".join(
+            f"{f.get(name, float('nan')):>10.2f}" for f in fastest))
+    print(f"{'sum of the fastest':<28}" + "".join(f"{sum(f.values()):>10.1f}" for f in fastest))
+    for label, t in zip(labels, totals):
+        print(f"totals {label}: " + ", ".join(f"{x:.1f}" for x in t))
+
+
+if __name__ == "__main__":
+    main()
