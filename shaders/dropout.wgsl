@@ -7,8 +7,12 @@
 // the same decision and the same product as the conv epilogue (shaders/common/conv.wgsl
 // `fused`), so the bits equal those of dropout fused into the conv.
 // Bindings: 0 params (uniform), 1 pass_info (uniform), 2 src (one tensor of n), 3 dst
-// (samples x n). One element of one sample per invocation, g = flat_index(...) over
-// samples * n; a dispatch covers the first samples of the batch.
+// (samples x n). QUAD (the flag `quads`) = 4 consecutive elements of one sample per invocation where a plane is a
+// whole number of vec4s (so that the 4 share a channel), else 1; g = flat_index(...) over
+// samples * n / QUAD, and a dispatch covers the first samples of the batch. Four elements per
+// invocation load and store one vec4 (lavapipe turns every storage access into a loop over the
+// lanes) and divide once: on lavapipe this kernel took 8.6 ms a sample at 192x256 with one
+// element per invocation (docs/performance.md).
 
 {{ grid }}
 
@@ -17,7 +21,8 @@
 {{ pass_info }}
 
 struct Params {
-    n: u32,
+    // Invocations per sample: n / 4 with `quads`, else n.
+    units: u32,
     // Elements of one channel (h * w), for channel mode.
     plane: u32,
     site: u32,
@@ -32,8 +37,24 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
+//@if quads
+@group(0) @binding(2) var<storage, read> src: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> dst: array<vec4<f32>>;
+//@else
 @group(0) @binding(2) var<storage, read> src: array<f32>;
 @group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+//@end
+
+// The sample's value of element e, whose value before dropout is x.
+fn masked(x: f32, e: u32, pass_index: u32) -> f32 {
+    let element = select(e, e / params.plane, params.mode == 2u);
+    let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
+    var v = 0.0;
+    if (philox_keep(element, params.site, pass_index, key, params.threshold)) {
+        v = x * params.scale;
+    }
+    return v;
+}
 
 @compute @workgroup_size(WG, 1, 1)
 fn main(
@@ -41,16 +62,20 @@ fn main(
     @builtin(num_workgroups) grid: vec3<u32>,
 ) {
     let g = flat_index(gid, grid);
-    let sample = g / params.n;
+    let sample = g / params.units;
     if (sample >= min(pass_info.samples, params.batch)) {
         return;
     }
-    let e = g % params.n;
-    let element = select(e, e / params.plane, params.mode == 2u);
-    let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
-    var v = 0.0;
-    if (philox_keep(element, params.site, pass_info.index + sample, key, params.threshold)) {
-        v = src[e] * params.scale;
-    }
+    let unit = g - sample * params.units;
+    let pass_index = pass_info.index + sample;
+    let x = src[unit];
+    //@if quads
+    var v: vec4<f32>;
+    //@unroll i < 4
+    v[i] = masked(x[i], unit * 4u + i, pass_index);
+    //@end
     dst[g] = v;
+    //@else
+    dst[g] = masked(x, unit, pass_index);
+    //@end
 }

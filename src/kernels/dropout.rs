@@ -13,7 +13,7 @@ use crate::{Error, Result};
 
 uniform_struct! {
     pub(crate) struct Params {
-        n: u32,
+        units: u32,
         plane: u32,
         site: u32,
         threshold: u32,
@@ -24,8 +24,9 @@ uniform_struct! {
     }
 }
 
-/// The composed WGSL.
-pub fn source() -> Result<String> {
+/// The composed WGSL: four elements per invocation with `quads` (planes of a whole number
+/// of vec4s), else one.
+pub fn source(quads: bool) -> Result<String> {
     crate::kernels::template::fill(
         "dropout.wgsl",
         include_str!("../../shaders/dropout.wgsl"),
@@ -33,6 +34,7 @@ pub fn source() -> Result<String> {
             ("grid", grid_wgsl()?),
             ("philox", PHILOX_WGSL.to_string()),
             ("pass_info", PASS_INFO_WGSL.to_string()),
+            ("quads", u32::from(quads).to_string()),
         ],
     )
 }
@@ -60,11 +62,14 @@ impl DropoutOp {
             })?;
         check_len("dropout input", src.len, n as usize)?;
         check_len("dropout output", dst.len, (n * samples) as usize)?;
-        let pipeline = ctx.pipeline("dropout", &source()?)?;
+        // Four elements of one channel per invocation where every plane is whole vec4s.
+        let quads = plane.is_multiple_of(4);
+        let units = if quads { n / 4 } else { n };
+        let pipeline = ctx.pipeline("dropout", &source(quads)?)?;
         let params = ctx.uniform(
             "dropout params",
             &Params {
-                n,
+                units,
                 plane,
                 site: dropout.site,
                 threshold: drop_threshold(dropout.p)?,
@@ -87,7 +92,8 @@ impl DropoutOp {
                 dst.buffer.as_entire_binding(),
             ],
         )?;
-        BatchedKernel::new(ctx, "dropout", pipeline, bind_group, &params, samples, n).map(Self)
+        BatchedKernel::new(ctx, "dropout", pipeline, bind_group, &params, samples, units)
+            .map(Self)
     }
 
     /// Bytes of its parameter uniform (memory accounting).

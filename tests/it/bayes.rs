@@ -84,6 +84,8 @@ fn tiny_moments_over_8_passes_match_pytorch() {
 fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     let Some(ctx) = ctx() else { return };
     let opts = RunOptions::new(6).with_seed(42);
+    // The dropout kernel takes 4 elements per invocation where a plane is whole vec4s (site 0,
+    // 5, 26 here) and 1 otherwise: the tiny model's deepest planes are 2x3 (sites 16, 17).
     let cases = [
         ((17..27).collect::<Vec<u32>>(), DropoutMode::Element),
         (vec![16], DropoutMode::Element),
