@@ -124,27 +124,32 @@ impl Predictor {
             });
             Ok((set, resolve))
         })?;
-        ctx.run("profiled pass", |enc| {
-            for k in 0..labels.len() as u32 {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("profiled kernel"),
-                    timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                        query_set: &set,
-                        beginning_of_pass_write_index: Some(2 * k),
-                        end_of_pass_write_index: Some(2 * k + 1),
-                    }),
-                });
-                let k = k as usize;
-                if k == 0 {
-                    preprocess.encode(&mut pass);
-                } else if k == labels.len() - 1 {
-                    io.finalize.encode(&mut pass);
-                } else {
-                    self.members[0].encode(&mut pass, k - 1..k, batch);
+        // The pass runs twice and the second is timed: lavapipe compiles a pipeline at its
+        // first dispatch, so a kernel that the timed predictions before never dispatched
+        // would otherwise be timed with its compile.
+        for _ in 0..2 {
+            ctx.run("profiled pass", |enc| {
+                for k in 0..labels.len() as u32 {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("profiled kernel"),
+                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                            query_set: &set,
+                            beginning_of_pass_write_index: Some(2 * k),
+                            end_of_pass_write_index: Some(2 * k + 1),
+                        }),
+                    });
+                    let k = k as usize;
+                    if k == 0 {
+                        preprocess.encode(&mut pass);
+                    } else if k == labels.len() - 1 {
+                        io.finalize.encode(&mut pass);
+                    } else {
+                        self.members[0].encode(&mut pass, k - 1..k, batch);
+                    }
                 }
-            }
-            enc.resolve_query_set(&set, 0..count, &resolve, 0);
-        })?;
+                enc.resolve_query_set(&set, 0..count, &resolve, 0);
+            })?;
+        }
         let bytes = ctx.read_bytes(&resolve, 0, u64::from(count) * 8)?;
         let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
         let period_ns = f64::from(ctx.queue.get_timestamp_period());

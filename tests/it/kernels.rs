@@ -232,11 +232,14 @@ fn conv2d_matches_reference() {
     }
 }
 
-/// B = 3 samples in one dispatch: sample s equals the unbatched reference of pass index + s,
-/// with each input either one per sample or shared by all (a tensor of the prefix), and a
-/// dispatch of only the first 2 samples leaves the third untouched.
+/// A batch of B = 4 samples, of which the first n = 1..4 are dispatched: sample s equals the
+/// unbatched reference of pass index + s, with each input either one per sample or shared by
+/// all (a tensor of the prefix), and a sample past n stays untouched. With per-sample inputs
+/// the direct kernel takes two samples per invocation: n = 3 is a pair and an odd one out,
+/// whose partner (sample 3) is in the buffer and must not be written; n = 1 is the one-sample
+/// kernel.
 fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed: u64) {
-    const B: u32 = 3;
+    const B: u32 = 4;
     let mut rng = Rng(seed);
     let (h_a, w_a) = spec.a_size();
     let a_len = (spec.c_a * h_a * w_a) as usize;
@@ -252,7 +255,6 @@ fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed
         1.0,
     );
     let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
-    let info = PassInfo::new(5, 0x1234_5678_9abc_def0);
     let sentinel = 7.5f32;
     let data = ConvData {
         a: &a,
@@ -261,38 +263,48 @@ fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed
         bias: &bias,
         residual: &residual,
     };
-    let dst = ctx
-        .storage_from("dst", &vec![sentinel; spec.out_len() * B as usize])
-        .unwrap();
     let batch = ConvBatch {
         samples: B,
         a: per_sample_a,
         b: false,
         residual: true,
     };
-    let conv = bind_conv(ctx, spec, &data, &dst, info, batch);
-    run(ctx, |p| conv.encode_samples(p, B - 1));
-    let got = ctx.read_f32(&dst).unwrap();
     let n = spec.out_len();
-    for s in 0..B as usize {
-        let what = format!("{:?} conv2d {spec:?}, sample {s} of {B}", ctx.conv_path());
-        let out = &got[s * n..(s + 1) * n];
-        if s == B as usize - 1 {
-            assert!(
-                out.iter().all(|&v| v == sentinel),
-                "{what}: not dispatched, yet written"
-            );
-            continue;
-        }
-        let a_s = if per_sample_a {
-            &a[s * a_len..(s + 1) * a_len]
-        } else {
-            &a[..]
+    for dispatched in 1..=B {
+        // As the executor writes it: the real samples of this batch.
+        let info = PassInfo {
+            samples: dispatched,
+            ..PassInfo::new(5, 0x1234_5678_9abc_def0)
         };
-        let r_s = &residual[s * n..(s + 1) * n];
-        let pass = PassInfo::new(info.index + s as u32, 0x1234_5678_9abc_def0);
-        let want = conv2d::reference(&spec, a_s, &b, &w, &bias, r_s, pass).unwrap();
-        check_conv(&what, &spec, out, &want);
+        let dst = ctx
+            .storage_from("dst", &vec![sentinel; n * B as usize])
+            .unwrap();
+        let conv = bind_conv(ctx, spec, &data, &dst, info, batch);
+        run(ctx, |p| conv.encode_samples(p, dispatched));
+        let got = ctx.read_f32(&dst).unwrap();
+        for s in 0..B as usize {
+            let what = format!(
+                "{:?} conv2d {spec:?}, sample {s} of {B}, {dispatched} dispatched",
+                ctx.conv_path()
+            );
+            let out = &got[s * n..(s + 1) * n];
+            if s >= dispatched as usize {
+                assert!(
+                    out.iter().all(|&v| v == sentinel),
+                    "{what}: not dispatched, yet written"
+                );
+                continue;
+            }
+            let a_s = if per_sample_a {
+                &a[s * a_len..(s + 1) * a_len]
+            } else {
+                &a[..]
+            };
+            let r_s = &residual[s * n..(s + 1) * n];
+            let pass = PassInfo::new(info.index + s as u32, 0x1234_5678_9abc_def0);
+            let want = conv2d::reference(&spec, a_s, &b, &w, &bias, r_s, pass).unwrap();
+            check_conv(&what, &spec, out, &want);
+        }
     }
 }
 
