@@ -29,13 +29,12 @@
 // c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
 // Batches of MC samples: sample s reads src_a, src_b and residual at s * a_sample, ... (0 for a
 // tensor of the deterministic prefix that all samples share), writes dst at s * c_out * h_out
-// * w_out, and draws the masks of pass pass_info.index + s. With SPI = 2 an invocation
-// computes two samples of the same pixels and channels, so every weight it loads serves both
-// (layers of the repeated suffix in batches of 2 or more, src/kernels/conv2d.rs).
-// Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x ceil(samples / SPI)),
-// zblocks = ceil(groups / WG). Lanes past groups compute a clamped channel group and store
-// nothing (no early return before the stores: the subgroup broadcasts need every lane). Rows
-// past h_out and pixels past w_out are computed from clamped addresses and not stored.
+// * w_out, and draws the masks of pass pass_info.index + s.
+// Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x samples), zblocks =
+// ceil(groups / WG). Lanes past
+// groups compute a clamped channel group and store nothing (no early return before the
+// stores: the subgroup broadcasts need every lane). Rows past h_out and pixels past w_out are
+// computed from clamped addresses and not stored.
 // Lavapipe (Mesa 22.3) runs both sides of every branch under a lane mask, uniform or not, so
 // the kernel keeps branches out of its hot loop: the skip input gets a loop of its own (`parts`)
 // and the Philox code is compiled in only where the layer drops out (DROPOUT). Residual,
@@ -57,8 +56,6 @@ const REFLECT: u32 = {{ reflect }};
 const WG: u32 = {{ workgroup }};
 const CHUNKS: u32 = {{ chunks }};
 const LANE_CH: u32 = {{ lanech }};
-// MC samples per invocation (1 or 2): two share every weight load.
-const SPI: u32 = {{ spi }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
 // The channels of one lane: vec4<f32>, vec2<f32> or f32.
@@ -95,18 +92,11 @@ fn main(
     @builtin(subgroup_invocation_id) sid: u32,
     //@end
 ) {
-    // Batch samples `sample@sp` = first + sp, sp < SPI (workgroup_id z: zblocks blocks of
-    // channel groups per SPI samples). With SPI = 2 and an odd number of samples in the
-    // batch, the last invocations' second sample reads the first one's inputs and stores
-    // nothing (`here` = the samples this invocation stores).
-    let first = (wid.z / params.zblocks) * SPI;
+    // Batch sample `sample` (workgroup_id z: zblocks blocks of channel groups per sample).
+    let sample = wid.z / params.zblocks;
     let lane_group = (wid.z % params.zblocks) * WG + lid.x;
-    let here = select(1u, min(SPI, pass_info.samples - first), SPI > 1u);
-    //@unroll sp < spi
-    let sample@sp = first + sp;
-    let a_off@sp = min(sample@sp, first + here - 1u) * params.a_sample;
-    let b_off@sp = min(sample@sp, first + here - 1u) * params.b_sample;
-    //@end
+    let a_off = sample * params.a_sample;
+    let b_off = sample * params.b_sample;
     let group = min(lane_group, params.groups - 1u);
     let oy0 = wid.y * ROWS;
     let ox0 = wid.x * TILE;
@@ -140,13 +130,11 @@ fn main(
     // One named accumulator per output row and pixel (a private array of them ran 10-30%
     // slower).
     let b = bias[group];
-    // Pixel p = 4q + c of output row r of sample sp is acc@sp@r@q@c.
-    //@unroll sp < spi
+    // Pixel p = 4q + c of output row r is acc@r@q@c.
     //@unroll r < rows
     //@unroll q < quads
     //@unroll c < 4
-    var acc@sp@r@q@c = b;
-    //@end
+    var acc@r@q@c = b;
     //@end
     //@end
     //@end
@@ -167,7 +155,6 @@ fn main(
             //@unroll kx < k
             let w@kx = weights[w_base + kx * params.groups];
             //@end
-            //@unroll sp < spi
             //@unroll r < rows
             {
                 let iy_signed = fold(i32((oy0 + r) * STRIDE + ky) - i32(PAD), h_in);
@@ -185,9 +172,9 @@ fn main(
                 var mine: array<f32, CHUNKS>;
                 //@unroll t < chunks
                 if (part == 0u) {
-                    mine[t] = src_a[a_off@sp + ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
+                    mine[t] = src_a[a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
                 } else {
-                    mine[t] = src_b[b_off@sp + (ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
+                    mine[t] = src_b[b_off + (ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
                 }
                 //@end
                 //@unroll j < row
@@ -195,12 +182,12 @@ fn main(
                 //@end
                 //@else
                 if (part == 0u) {
-                    let base = a_off@sp + ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
+                    let base = a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
                     //@unroll j < row
                     row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * (xm[j] * ym);
                     //@end
                 } else {
-                    let base = b_off@sp + (ci - params.c_a) * plane_b + iy * params.w_in;
+                    let base = b_off + (ci - params.c_a) * plane_b + iy * params.w_in;
                     //@unroll j < row
                     row[j] = src_b[base + xi[j]] * (xm[j] * ym);
                     //@end
@@ -213,12 +200,11 @@ fn main(
                 //@unroll q < quads
                 //@unroll c < 4
                 //@unroll kx < k
-                acc@sp@r@q@c = fma(W(row[(q * 4u + c) * STRIDE + kx]), w@kx, acc@sp@r@q@c);
+                acc@r@q@c = fma(W(row[(q * 4u + c) * STRIDE + kx]), w@kx, acc@r@q@c);
                 //@end
                 //@end
                 //@end
             }
-            //@end
             //@end
         }
         //@end
@@ -231,39 +217,33 @@ fn main(
     // Plain stores, unrolled (the accumulators must stay in registers): 4 pixels at a time
     // where rows are a whole number of vec4s (QUADS_OUT), since every store is a loop over
     // the lanes too, and those loops were most of the code to compile ...
-    //@unroll sp < spi
-    if (sp < here) {
-        //@unroll r < rows
-        //@unroll q < quads
-        //@unroll i < lanech
-        {
-            //@unroll c < 4
-            let v@c = channel(acc@sp@r@q@c, i);
-            //@end
-            //@if quads_out
-            store4(sample@sp, group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
-            //@else
-            //@unroll c < 4
-            store(sample@sp, group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
-            //@end
-            //@end
-        }
+    //@unroll r < rows
+    //@unroll q < quads
+    //@unroll i < lanech
+    {
+        //@unroll c < 4
+        let v@c = channel(acc@r@q@c, i);
         //@end
+        //@if quads_out
+        store4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
+        //@else
+        //@unroll c < 4
+        store(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
         //@end
         //@end
     }
+    //@end
+    //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code
     // instead of 4 x TILE keeps the pipeline quick to compile.
     if (params.residual == 0u && params.act == 0u && params.dropout == 0u) {
         return;
     }
-    for (var n = 0u; n < here; n = n + 1u) {
-        for (var r = 0u; r < ROWS; r = r + 1u) {
-            for (var p = 0u; p < TILE; p = p + 1u) {
-                for (var i = 0u; i < LANE_CH; i = i + 1u) {
-                    epilogue(first + n, group * LANE_CH + i, oy0 + r, ox0 + p);
-                }
+    for (var r = 0u; r < ROWS; r = r + 1u) {
+        for (var p = 0u; p < TILE; p = p + 1u) {
+            for (var i = 0u; i < LANE_CH; i = i + 1u) {
+                epilogue(sample, group * LANE_CH + i, oy0 + r, ox0 + p);
             }
         }
     }

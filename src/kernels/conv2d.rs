@@ -235,22 +235,9 @@ impl Conv2dSpec {
     /// network, 17.9 instead of 10.2 s of cold start with an empty shader cache); with
     /// subgroup loads, one subgroup.
     pub fn source(&self, geometry: impl Into<ConvGeometry>) -> Result<String> {
-        self.source_for(geometry, 1)
-    }
-
-    /// The WGSL of the direct kernel computing `samples` (1 or 2) MC samples per invocation,
-    /// which share every weight load ([`Conv2d`] uses 2 for batches of the repeated suffix);
-    /// the tiled path takes one sample per workgroup whatever `samples` is.
-    pub fn source_for(&self, geometry: impl Into<ConvGeometry>, samples: u32) -> Result<String> {
         let geometry: ConvGeometry = geometry.into();
         if geometry.path == ConvPath::Tiled {
             return self.tiled_source(geometry.lanes);
-        }
-        if !(1..=2).contains(&samples) {
-            return Err(Error::internal(
-                "conv2d",
-                format!("{samples} samples per invocation (1 or 2)"),
-            ));
         }
         let lanes = geometry.lanes;
         let tile = self.tile();
@@ -274,7 +261,6 @@ impl Conv2dSpec {
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),
                 ("lanech", u(lane_ch)),
-                ("spi", u(samples)),
                 ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
@@ -532,19 +518,11 @@ uniform_struct! {
     }
 }
 
-/// A pipeline with its bind group.
-struct Bound {
-    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
-    bind_group: wgpu::BindGroup,
-}
-
 /// One conv layer, bound to its buffers, ready to encode.
 pub struct Conv2d {
     pub spec: Conv2dSpec,
-    /// The kernel of one sample per invocation.
-    one: Bound,
-    /// The kernel of two samples per invocation, for batches of per-sample inputs.
-    pairs: Option<Bound>,
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
     dispatch: [u32; 3],
     /// Workgroups along z per sample, and the samples of its batch.
     zblocks: u32,
@@ -683,44 +661,27 @@ impl Conv2d {
             zblocks,
             _pad: [0; 3],
         };
+        let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
-        let bound = |samples_per_invocation: u32| -> Result<Bound> {
-            let pipeline = ctx.pipeline(
-                "conv2d",
-                &spec.source_for(geometry, samples_per_invocation)?,
-            )?;
-            let bind_group = ctx.bind_group(
-                label,
-                &pipeline,
-                &[
-                    params.as_entire_binding(),
-                    io.pass_info.as_entire_binding(),
-                    io.a.buffer.as_entire_binding(),
-                    io.b.unwrap_or(dummy).buffer.as_entire_binding(),
-                    weights.weights.buffer.as_entire_binding(),
-                    weights.bias.buffer.as_entire_binding(),
-                    io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
-                    io.dst.buffer.as_entire_binding(),
-                ],
-            )?;
-            Ok(Bound {
-                pipeline,
-                bind_group,
-            })
-        };
-        // Two samples per invocation where a batch's samples read tensors of their own: every
-        // weight load then serves both. A single sample (a prediction of M = 1, the last of an
-        // odd batch on its own) keeps the one-sample kernel.
-        let pairs = (geometry.path != ConvPath::Tiled
-            && batch.samples >= 2
-            && (batch.a || batch.b))
-            .then(|| bound(2))
-            .transpose()?;
+        let bind_group = ctx.bind_group(
+            label,
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                io.pass_info.as_entire_binding(),
+                io.a.buffer.as_entire_binding(),
+                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                weights.weights.buffer.as_entire_binding(),
+                weights.bias.buffer.as_entire_binding(),
+                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                io.dst.buffer.as_entire_binding(),
+            ],
+        )?;
         Ok(Self {
             spec,
-            one: bound(1)?,
-            pairs,
+            pipeline,
+            bind_group,
             dispatch,
             zblocks,
             samples: batch.samples,
@@ -742,13 +703,9 @@ impl Conv2d {
     /// last batch of a prediction may be partial.
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
         let n = n.clamp(1, self.samples);
-        let (kernel, z) = match &self.pairs {
-            Some(pairs) if n >= 2 => (pairs, n.div_ceil(2)),
-            _ => (&self.one, n),
-        };
-        pass.set_pipeline(&kernel.pipeline);
-        pass.set_bind_group(0, &kernel.bind_group, &[]);
-        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * z);
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * n);
     }
 }
 

@@ -234,10 +234,8 @@ fn conv2d_matches_reference() {
 
 /// A batch of B = 4 samples, of which the first n = 1..4 are dispatched: sample s equals the
 /// unbatched reference of pass index + s, with each input either one per sample or shared by
-/// all (a tensor of the prefix), and a sample past n stays untouched. With per-sample inputs
-/// the direct kernel takes two samples per invocation: n = 3 is a pair and an odd one out,
-/// whose partner (sample 3) is in the buffer and must not be written; n = 1 is the one-sample
-/// kernel.
+/// all (a tensor of the prefix), and a sample past n stays untouched (sample 3 at n = 3 is in
+/// the buffer: a kernel that computed samples in pairs would have to leave it alone).
 fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed: u64) {
     const B: u32 = 4;
     let mut rng = Rng(seed);
