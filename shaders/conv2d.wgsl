@@ -235,17 +235,27 @@ fn main(
     //@end
     //@end
     //@end
-    // ... then the fused epilogue as a loop that re-reads them: one copy of the Philox code
-    // instead of 4 x TILE keeps the pipeline quick to compile.
+    // ... then the fused epilogue as a loop that re-reads them: a few copies of the Philox
+    // code instead of 4 x TILE keep the pipeline quick to compile. Where rows are whole vec4s,
+    // one trip takes 4 pixels: one vec4 load and store, and 4 Philox chains side by side
+    // (one chain is a serial run of multiplies; 4 of them fill the CPU's pipeline).
     if (params.residual == 0u && params.act == 0u && params.dropout == 0u) {
         return;
     }
     for (var r = 0u; r < ROWS; r = r + 1u) {
+        //@if quads_out
+        for (var q = 0u; q < TILE / 4u; q = q + 1u) {
+            for (var i = 0u; i < LANE_CH; i = i + 1u) {
+                epilogue4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u);
+            }
+        }
+        //@else
         for (var p = 0u; p < TILE; p = p + 1u) {
             for (var i = 0u; i < LANE_CH; i = i + 1u) {
                 epilogue(sample, group * LANE_CH + i, oy0 + r, ox0 + p);
             }
         }
+        //@end
     }
 }
 
@@ -266,6 +276,23 @@ fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
 }
 //@end
 
+//@if quads_out
+// Residual, activation and dropout of 4 output elements from `ox` (a multiple of 4, as is
+// w_out: all in the row or all past it), in place.
+fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
+    if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
+        return;
+    }
+    let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
+    let d = (sample * params.c_out * params.h_out * params.w_out + e) / 4u;
+    let x = dst[d];
+    var v: vec4<f32>;
+    //@unroll c < 4
+    v[c] = fused(e + c, co, sample, x[c]);
+    //@end
+    dst[d] = v;
+}
+//@else
 // Residual, activation and dropout of one output element, in place.
 fn epilogue(sample: u32, co: u32, oy: u32, ox: u32) {
     if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
@@ -273,9 +300,6 @@ fn epilogue(sample: u32, co: u32, oy: u32, ox: u32) {
     }
     let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
     let d = sample * params.c_out * params.h_out * params.w_out + e;
-    //@if quads_out
-    dst[d / 4u][d % 4u] = fused(e, co, sample, dst[d / 4u][d % 4u]);
-    //@else
     dst[d] = fused(e, co, sample, dst[d]);
-    //@end
 }
+//@end
