@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # A/B in one sitting: builds revision BASE (default: the first parent of HEAD) in a worktree
-# under $TMPDIR with a target directory of its own (target/ab-build: sharing target/ made cargo
-# record the worktree's sources as the workspace's, so the work tree's own build then counted as
-# fresh and kept the base binary: both sides ran the same code), keeps its binary in target/ab/, then
+# under $TMPDIR with a target directory of its own per revision (target/ab-build/REV: sharing
+# target/ made cargo record the worktree's sources as the workspace's, so the work tree's own
+# build then counted as fresh and kept the base binary; one ab-build shared by all revisions
+# left release/bayesdepth holding the last revision built whenever cargo found an earlier
+# one's artifacts fresh, so a second A/B against that earlier revision ran the wrong base),
+# keeps its binary in target/ab/, then
 # runs `bayesdepth bench` alternately with the base binary and the
 # working tree's, ROUNDS times (default 2), on the full-width synthetic network at 192x256
 # (M = 1 and 8) and on the demo model at 96x128 (M = 1 and 16). Prints the median lines of
@@ -19,9 +22,9 @@ if [ ! -d "$tree" ]; then
   git worktree add --detach -q "$tree" "$rev"
 fi
 top="$PWD"
-(cd "$tree" && CARGO_TARGET_DIR="$top/target/ab-build" cargo build --release --quiet --bin bayesdepth)
+(cd "$tree" && CARGO_TARGET_DIR="$top/target/ab-build/$rev" cargo build --release --quiet --bin bayesdepth)
 old="target/ab/bayesdepth-$rev"
-cp target/ab-build/release/bayesdepth "$old"
+cp "target/ab-build/$rev/release/bayesdepth" "$old"
 cargo build --release --quiet
 new="target/release/bayesdepth"
 if cmp -s "$old" "$new"; then
