@@ -12,7 +12,9 @@
 // neighbouring groups of P). Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a
 // time even where all lanes read one address, so each weight load is shared by P pixels and
 // each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
-// update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles).
+// update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles), and 8 instead of
+// 4 from 18.2 to 14.9 ms for a batch of 4 samples (docs/performance.md; 16 ran 14.2 ms with
+// twice the code).
 
 {{ welford }}
 

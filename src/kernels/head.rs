@@ -82,7 +82,7 @@ uniform_struct! {
 }
 
 /// Pixels per invocation (consecutive in a row).
-const PIXELS: u32 = 4;
+const PIXELS: u32 = 8;
 
 /// The composed WGSL.
 pub fn source() -> Result<String> {

@@ -429,7 +429,8 @@ fn head_matches_reference_over_passes() {
             1.0,
         ),
         (3, 3, 67, DepthActivation::Exp, ScaleActivation::Exp, 2.0),
-        // Narrower than one group of 4 pixels: reflected columns past the row end.
+        // Narrower than one invocation's 8 pixels (as is w = 4 below): reflected columns past
+        // the row end; 13 and 67 end in a partial group.
         (
             3,
             3,
