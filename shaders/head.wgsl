@@ -13,8 +13,8 @@
 // time even where all lanes read one address, so each weight load is shared by P pixels and
 // each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
 // update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles), and 8 instead of
-// 4 from 18.2 to 14.9 ms for a batch of 4 samples (docs/performance.md; 16 ran 14.2 ms with
-// twice the code).
+// 4 from 18.0 to 14.9 ms for a batch of 4 samples (docs/performance.md; 16 measured about the
+// same with twice the code).
 
 {{ welford }}
 
