@@ -7,12 +7,12 @@
 // the same decision and the same product as the conv epilogue (shaders/common/conv.wgsl
 // `fused`), so the bits equal those of dropout fused into the conv.
 // Bindings: 0 params (uniform), 1 pass_info (uniform), 2 src (one tensor of n), 3 dst
-// (samples x n). QUAD (the flag `quads`) = 4 consecutive elements of one sample per invocation where a plane is a
-// whole number of vec4s (so that the 4 share a channel), else 1; g = flat_index(...) over
-// samples * n / QUAD, and a dispatch covers the first samples of the batch. Four elements per
-// invocation load and store one vec4 (lavapipe turns every storage access into a loop over the
-// lanes) and divide once: on lavapipe this kernel took 8.6 ms a sample at 192x256 with one
-// element per invocation (docs/performance.md).
+// (samples x n). QUAD (the flag `quads`) = 4 consecutive elements of one sample per
+// invocation where a plane is a whole number of vec4s (so that the 4 share a channel), else 1;
+// g = flat_index(...) over samples * n / QUAD, and a dispatch covers the first samples of the
+// batch. Four elements per invocation load and store one vec4 (lavapipe turns every storage
+// access into a loop over the lanes), divide once and run four Philox chains side by side:
+// 8.5 -> 4.0 ms a sample at the stem at 192x256 on lavapipe (docs/performance.md).
 
 {{ grid }}
 
