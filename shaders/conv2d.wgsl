@@ -260,32 +260,35 @@ fn main(
     }
 }
 
-//@if quads_out
-// Four pixels from `ox` (a multiple of 4, as is w_out): all in the row or all past it.
-fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
-    if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
-        let plane = params.h_out * params.w_out;
-        dst[(sample * params.c_out * plane + co * plane + oy * params.w_out + ox) / 4u] = v;
-    }
+// Whether output element (co, oy, ox) exists (with QUADS_OUT, ox is a multiple of 4, as is
+// w_out, so its 4 pixels are all in the row or all past it).
+fn inside(co: u32, oy: u32, ox: u32) -> bool {
+    return ox < params.w_out && oy < params.h_out && co < params.c_out;
 }
-//@else
-fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
-    if (ox < params.w_out && oy < params.h_out && co < params.c_out) {
-        let plane = params.h_out * params.w_out;
-        dst[sample * params.c_out * plane + co * plane + oy * params.w_out + ox] = v;
-    }
+
+// Its flat NCHW index within one sample (the dropout element index), and in dst.
+fn element(co: u32, oy: u32, ox: u32) -> u32 {
+    return (co * params.h_out + oy) * params.w_out + ox;
 }
-//@end
+fn at(sample: u32, e: u32) -> u32 {
+    return sample * params.c_out * params.h_out * params.w_out + e;
+}
 
 //@if quads_out
-// Residual, activation and dropout of 4 output elements from `ox` (a multiple of 4, as is
-// w_out: all in the row or all past it), in place.
+// Four pixels from `ox`.
+fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
+    if (inside(co, oy, ox)) {
+        dst[at(sample, element(co, oy, ox)) / 4u] = v;
+    }
+}
+
+// Residual, activation and dropout of the 4 output elements from `ox`, in place.
 fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
-    if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
+    if (!inside(co, oy, ox)) {
         return;
     }
-    let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
-    let d = (sample * params.c_out * params.h_out * params.w_out + e) / 4u;
+    let e = element(co, oy, ox);
+    let d = at(sample, e) / 4u;
     let x = dst[d];
     var v: vec4<f32>;
     //@unroll c < 4
@@ -294,13 +297,19 @@ fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
     dst[d] = v;
 }
 //@else
+fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
+    if (inside(co, oy, ox)) {
+        dst[at(sample, element(co, oy, ox))] = v;
+    }
+}
+
 // Residual, activation and dropout of one output element, in place.
 fn epilogue(sample: u32, co: u32, oy: u32, ox: u32) {
-    if (ox >= params.w_out || oy >= params.h_out || co >= params.c_out) {
+    if (!inside(co, oy, ox)) {
         return;
     }
-    let e = co * params.h_out * params.w_out + oy * params.w_out + ox;
-    let d = sample * params.c_out * params.h_out * params.w_out + e;
+    let e = element(co, oy, ox);
+    let d = at(sample, e);
     dst[d] = fused(e, co, sample, dst[d]);
 }
 //@end
