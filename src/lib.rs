@@ -52,7 +52,9 @@ pub use bayes::{
     RunOptions, Timing, AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
-pub use gpu::{ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV};
+pub use gpu::{
+    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV, PHILOX_ENV,
+};
 pub use image::RgbImage;
 pub use kernels::conv2d::{ConvLayout, DropoutMode};
 pub use model::{site_name, variant_sites, DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};

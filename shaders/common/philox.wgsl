@@ -1,9 +1,13 @@
 // Philox4x32-10 (Salmon et al. 2011, Random123), shared by every kernel that draws dropout
-// masks. WGSL has no 32x32->64 multiply: mulhi is built from 16-bit halves, whose partial
-// products fit in 32 bits. The Rust twin is src/kernels/philox.rs; DESIGN section 4 fixes the
-// counter (element, site, pass, 0) and key (seed lo, seed hi).
+// masks. The Rust twin is src/kernels/philox.rs; DESIGN section 4 fixes the counter (element,
+// site, pass, 0) and key (seed lo, seed hi).
 
-fn philox_mulhi(a: u32, b: u32) -> u32 {
+// The 64-bit product of a and b as (high word, low word). Core WGSL has no 64-bit
+// integers, so the high word is built here from 16-bit halves, whose partial products fit in
+// 32 bits. On a device with `wgpu::Features::SHADER_INT64`, GpuContext::pipeline replaces
+// this function (whole, as it stands here) by one 64-bit multiply (`philox::MUL_INT64` in
+// src/kernels/philox.rs): the same bits, and on lavapipe faster (docs/performance.md).
+fn philox_mul(a: u32, b: u32) -> vec2<u32> {
     let a0 = a & 0xffffu;
     let a1 = a >> 16u;
     let b0 = b & 0xffffu;
@@ -11,15 +15,13 @@ fn philox_mulhi(a: u32, b: u32) -> u32 {
     let t = a0 * b0;
     let u = a1 * b0 + (t >> 16u);
     let w1 = (u & 0xffffu) + a0 * b1;
-    return a1 * b1 + (u >> 16u) + (w1 >> 16u);
+    return vec2<u32>(a1 * b1 + (u >> 16u) + (w1 >> 16u), a * b);
 }
 
 fn philox_round(c: vec4<u32>, k: vec2<u32>) -> vec4<u32> {
-    let hi0 = philox_mulhi(0xD2511F53u, c.x);
-    let lo0 = 0xD2511F53u * c.x;
-    let hi1 = philox_mulhi(0xCD9E8D57u, c.z);
-    let lo1 = 0xCD9E8D57u * c.z;
-    return vec4<u32>(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
+    let p0 = philox_mul(0xD2511F53u, c.x);
+    let p1 = philox_mul(0xCD9E8D57u, c.z);
+    return vec4<u32>(p1.x ^ c.y ^ k.x, p1.y, p0.x ^ c.w ^ k.y, p0.y);
 }
 
 // The ten rounds unrolled by the template (every shader that includes this file is filled by

@@ -5,6 +5,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use wgpu::util::DeviceExt;
 
+use crate::kernels::philox;
 use crate::{Error, GpuErrorKind, Result};
 
 /// A wgpu device and queue plus what bayesdepth keeps per device (the pipeline cache).
@@ -24,6 +25,9 @@ pub struct GpuContext {
     limits: wgpu::Limits,
     profile: DeviceProfile,
     conv: ConvGeometry,
+    /// Pipelines multiply Philox words in 64 bits (the device has SHADER_INT64 and
+    /// [`GpuContext::with_portable_philox`] was not asked for).
+    int64: bool,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
     /// On the web, the error scopes of the calls since the last [`GpuContext::settle`]: their
@@ -106,6 +110,9 @@ pub struct DeviceProfile {
     pub max_storage_buffers: u32,
     /// Whether the adapter has `shader-f16`.
     pub shader_f16: bool,
+    /// Whether the device was created with [`wgpu::Features::SHADER_INT64`] (the Philox
+    /// generator then multiplies in 64 bits, see [`GpuContext::with_portable_philox`]).
+    pub shader_int64: bool,
 }
 
 impl DeviceProfile {
@@ -120,6 +127,7 @@ impl DeviceProfile {
             max_storage_binding_bytes: limits.max_storage_buffer_binding_size,
             max_storage_buffers: limits.max_storage_buffers_per_shader_stage,
             shader_f16: device.features().contains(wgpu::Features::SHADER_F16),
+            shader_int64: device.features().contains(wgpu::Features::SHADER_INT64),
         }
     }
 
@@ -162,6 +170,22 @@ impl DeviceProfile {
 
 /// The environment variable that forces a [`ConvPath`] (`per-lane`, `subgroup`, `tiled`).
 pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
+
+/// The environment variable that, set to `portable`, keeps the Philox generator in 32-bit
+/// words on devices with 64-bit integers too (as [`GpuContext::with_portable_philox`]).
+pub const PHILOX_ENV: &str = "BAYESDEPTH_PHILOX";
+
+/// Whether `BAYESDEPTH_PHILOX` asks for the portable generator (unset or empty: no).
+fn portable_philox_from_env() -> Result<bool> {
+    match std::env::var(PHILOX_ENV).as_deref().map(str::trim) {
+        Err(_) | Ok("") => Ok(false),
+        Ok("portable") => Ok(true),
+        Ok(other) => Err(Error::invalid(
+            PHILOX_ENV,
+            format!("`{other}` is not `portable` (unset it for the device's own generator)"),
+        )),
+    }
+}
 
 /// Workgroup storage the tiled conv needs at most (16 x 64 patch entries and 16 x 64 weights).
 pub const TILED_WORKGROUP_BYTES: u32 = 8192;
@@ -297,6 +321,10 @@ impl GpuContext {
         if adapter.features().contains(wgpu::Features::SUBGROUP) {
             features |= wgpu::Features::SUBGROUP;
         }
+        // 64-bit multiplies for the Philox generator (the same bits, fewer instructions).
+        if adapter.features().contains(wgpu::Features::SHADER_INT64) {
+            features |= wgpu::Features::SHADER_INT64;
+        }
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("bayesdepth"),
@@ -319,20 +347,27 @@ impl GpuContext {
         if let Some(conv) = ctx.conv_from_env()? {
             ctx.conv = conv;
         }
+        if portable_philox_from_env()? {
+            ctx.int64 = false;
+        }
         Ok(ctx)
     }
 
     /// Borrows a host application's device and queue (wgpu handles are reference counted:
     /// cloning them shares the device). The host keeps its own uncaptured-error handler:
     /// bayesdepth captures the errors of its own calls with error scopes.
-    /// `BAYESDEPTH_CONV_PATH` applies here too; a value that names no path, or one the device
-    /// cannot run, is logged and the device's own choice kept.
+    /// `BAYESDEPTH_CONV_PATH` and `BAYESDEPTH_PHILOX` apply here too; a value they do not
+    /// know, or a path the device cannot run, is logged and the device's own choice kept.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
         let mut ctx = Self::wrap(device, queue, info);
         match ctx.conv_from_env() {
             Ok(Some(conv)) => ctx.conv = conv,
             Ok(None) => {}
             Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv path"),
+        }
+        match portable_philox_from_env() {
+            Ok(portable) => ctx.int64 &= !portable,
+            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own Philox generator"),
         }
         ctx
     }
@@ -346,6 +381,7 @@ impl GpuContext {
             queue,
             info,
             limits,
+            int64: profile.shader_int64,
             profile,
             conv,
             pipelines: Mutex::new(HashMap::new()),
@@ -418,6 +454,23 @@ impl GpuContext {
             conv: ConvGeometry::PER_LANE,
             ..self
         }
+    }
+
+    /// The same device with the portable Philox generator (32-bit words only, as on a device
+    /// without [`wgpu::Features::SHADER_INT64`]) in every pipeline created from now on: to
+    /// test both generators on one device and to compare their speed (`BAYESDEPTH_PHILOX=
+    /// portable` does the same for every context). It starts an empty pipeline cache.
+    pub fn with_portable_philox(self) -> Self {
+        Self {
+            int64: false,
+            pipelines: Mutex::new(HashMap::new()),
+            ..self
+        }
+    }
+
+    /// Whether this context's pipelines multiply the Philox generator's words in 64 bits.
+    pub fn philox_int64(&self) -> bool {
+        self.int64
     }
 
     /// The same device with the conv geometry `conv` for every pipeline created from now on,
@@ -743,19 +796,10 @@ impl GpuContext {
             return Ok(p);
         }
         // Created outside the lock, so that `prepare_pipelines` can build several at once; if
-        // two threads race for one source, the first to finish is kept.
-        // The browser's WGSL compiler wants subgroup builtins declared; naga 30 refuses the
-        // directive (unimplemented there) and needs none. (Only conv2d.wgsl's subgroup variant
-        // takes a subgroup builtin.)
-        let web_source;
-        let text = if self.info.backend == wgpu::Backend::BrowserWebGpu
-            && source.contains("@builtin(subgroup_")
-        {
-            web_source = format!("enable subgroups;\n{source}");
-            &web_source
-        } else {
-            source
-        };
+        // two threads race for one source, the first to finish is kept. Cached under the
+        // source as composed: a context fits every source the same way.
+        let fitted = self.fit(source)?;
+        let text = fitted.as_deref().unwrap_or(source);
         let pipeline = Arc::new(self.scoped(&format!("creating pipeline `{label}`"), || {
             let module = self
                 .device
@@ -830,6 +874,26 @@ impl GpuContext {
                 })
             })
         }
+    }
+
+    /// A composed kernel source fitted to this device, where it needs it (None: unchanged).
+    /// Kernels are composed without knowing the device; this is the one place where its
+    /// features change their text. The browser's WGSL compiler wants subgroup builtins
+    /// declared (naga 30 refuses the directive, unimplemented there, and needs none; only
+    /// conv2d.wgsl's subgroup variant takes a subgroup builtin). With 64-bit integers, the
+    /// Philox generator multiplies in one instruction ([`philox::with_int64_mul`]).
+    fn fit(&self, source: &str) -> Result<Option<String>> {
+        let mut fitted = None;
+        if self.int64 {
+            fitted = philox::with_int64_mul(source)?;
+        }
+        if self.info.backend == wgpu::Backend::BrowserWebGpu
+            && source.contains("@builtin(subgroup_")
+        {
+            let text = fitted.as_deref().unwrap_or(source);
+            fitted = Some(format!("enable subgroups;\n{text}"));
+        }
+        Ok(fitted)
     }
 
     fn pipeline_cache(
@@ -931,6 +995,7 @@ mod tests {
             max_storage_binding_bytes: 128 << 20,
             max_storage_buffers: 8,
             shader_f16: false,
+            shader_int64: false,
         }
     }
 

@@ -7,5 +7,5 @@ mod context;
 mod handoff;
 
 pub use context::{
-    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV,
+    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV, PHILOX_ENV,
 };

@@ -28,6 +28,33 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     c
 }
 
+/// `philox_mul` (the 64-bit product of two words, as (high, low)) with its high word from one
+/// 64-bit multiply: what [`with_int64_mul`] puts in place of the portable one from 16-bit
+/// halves that shaders/common/philox.wgsl defines, on devices with
+/// `wgpu::Features::SHADER_INT64`. The low word stays the 32-bit product: taken from the
+/// 64-bit one, the stem's dropout kernel ran 10.8 instead of 9.4 ms a batch of 4 on lavapipe.
+pub const MUL_INT64: &str = "fn philox_mul(a: u32, b: u32) -> vec2<u32> {
+    return vec2<u32>(u32((u64(a) * u64(b)) >> 32u), a * b);
+}";
+
+/// The portable `philox_mul` exactly as shaders/common/philox.wgsl defines it: from its
+/// signature to the first line that is a lone `}`.
+fn portable_mul() -> Result<&'static str> {
+    let missing = || Error::internal("philox.wgsl", "no `fn philox_mul(` ending in a line `}`");
+    let start = PHILOX_WGSL.find("fn philox_mul(").ok_or_else(missing)?;
+    let len = PHILOX_WGSL[start..].find("\n}\n").ok_or_else(missing)? + 2;
+    Ok(&PHILOX_WGSL[start..start + len])
+}
+
+/// `source` with the portable `philox_mul` replaced by [`MUL_INT64`] (the same bits); None
+/// where `source` draws no Philox numbers.
+pub fn with_int64_mul(source: &str) -> Result<Option<String>> {
+    let portable = portable_mul()?;
+    Ok(source
+        .contains(portable)
+        .then(|| source.replacen(portable, MUL_INT64, 1)))
+}
+
 /// The Philox key of a 64-bit seed: (low 32 bits, high 32 bits).
 pub fn seed_key(seed: u64) -> [u32; 2] {
     [seed as u32, (seed >> 32) as u32]
@@ -223,6 +250,42 @@ mod tests {
         for (ctr, key, want) in KNOWN_ANSWERS {
             assert_eq!(philox4x32_10(ctr, key), want, "ctr {ctr:x?} key {key:x?}");
         }
+    }
+
+    #[test]
+    fn the_int64_multiply_replaces_the_portable_one_whole() {
+        let portable = portable_mul().unwrap();
+        assert!(portable.starts_with("fn philox_mul(") && portable.ends_with("\n}"));
+        let fitted = with_int64_mul(PHILOX_WGSL).unwrap().unwrap();
+        assert!(fitted.contains(MUL_INT64) && !fitted.contains(portable));
+        assert_eq!(fitted.matches("fn philox_mul(").count(), 1);
+        // The composed kernels carry the function as philox.wgsl has it.
+        use crate::gpu::ConvGeometry;
+        use crate::kernels::conv2d::{Conv2dSpec, Dropout, DropoutMode};
+        let conv = Conv2dSpec {
+            dropout: Some(Dropout {
+                site: 3,
+                p: 0.2,
+                mode: DropoutMode::Element,
+            }),
+            ..Conv2dSpec::plain(3, 1, 1, 8, 16, 12, 16)
+        };
+        for source in [
+            fill_source().unwrap(),
+            dropout_mask_source(MaskDispatch {
+                workgroup: 64,
+                per_invocation: 2,
+            })
+            .unwrap(),
+            crate::kernels::dropout::source(true).unwrap(),
+            crate::kernels::dropout::source(false).unwrap(),
+            conv.source(ConvGeometry::PER_LANE).unwrap(),
+            conv.source(ConvGeometry::subgroup(8)).unwrap(),
+            conv.source(ConvGeometry::tiled(256)).unwrap(),
+        ] {
+            assert!(with_int64_mul(&source).unwrap().is_some());
+        }
+        assert!(with_int64_mul("fn main() {}").unwrap().is_none());
     }
 
     #[test]

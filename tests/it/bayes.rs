@@ -122,6 +122,45 @@ fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     }
 }
 
+/// A prediction drawn with the 64-bit Philox multiplies (where the device has SHADER_INT64)
+/// has the bits of one drawn with the portable generator: batched CEnc with masks in the
+/// fused conv epilogues and the split dropout kernel, and CDec.
+#[test]
+fn the_64_bit_and_the_portable_philox_predict_the_same_bits() {
+    let Some(ctx) = ctx() else { return };
+    if !ctx.philox_int64() {
+        eprintln!(
+            "!!! no SHADER_INT64 on {}: only the portable generator here",
+            ctx.adapter_info().name
+        );
+        return;
+    }
+    let portable = Arc::new(gpu().unwrap().with_portable_philox());
+    let opts = RunOptions::new(7).with_seed(11);
+    for (sites, mode) in [
+        ((0..17).collect::<Vec<u32>>(), DropoutMode::Element),
+        ((17..27).collect(), DropoutMode::Channel),
+    ] {
+        let mut model = tiny();
+        model.meta.dropout.mode = mode;
+        let config = PredictorConfig::default()
+            .with_dropout_p(Some(0.4))
+            .with_dropout_sites(Some(sites.clone()))
+            .with_batch(Some(4));
+        let a = predictor(&ctx, std::slice::from_ref(&model), config.clone())
+            .predict(&image(), opts)
+            .unwrap();
+        let b = predictor(&portable, &[model], config)
+            .predict(&image(), opts)
+            .unwrap();
+        assert!(a == b, "sites {sites:?} {mode:?}: the generators disagree");
+        assert!(
+            a.epistemic.iter().any(|&e| e > 0.0),
+            "dropout must make passes differ"
+        );
+    }
+}
+
 #[test]
 fn same_seed_same_bits_other_seed_other_result() {
     let Some(ctx) = ctx() else { return };

@@ -2,27 +2,75 @@
 
 use bayesdepth::kernels::philox::{self, dropout_mask_gpu, philox_fill_gpu, MaskDispatch};
 
+use bayesdepth::GpuContext;
+
 use crate::common::gpu;
+
+/// The device's generator (64-bit multiplies where it has SHADER_INT64) and the portable one
+/// (32-bit words only), each with a name for messages.
+fn generators() -> Option<Vec<(&'static str, GpuContext)>> {
+    let ctx = gpu()?;
+    // Lavapipe has shaderInt64: on it (CI) the 64-bit generator must be the one in use.
+    if ctx.adapter_info().name.contains("llvmpipe") {
+        assert!(
+            ctx.philox_int64(),
+            "lavapipe has SHADER_INT64, yet it is not used"
+        );
+    }
+    let portable = gpu()?.with_portable_philox();
+    assert!(!portable.philox_int64());
+    let name = if ctx.philox_int64() {
+        "64-bit"
+    } else {
+        "portable (no SHADER_INT64)"
+    };
+    Some(vec![(name, ctx), ("portable", portable)])
+}
 
 #[test]
 fn gpu_philox_reproduces_random123_known_answers() {
-    let Some(ctx) = gpu() else { return };
-    for (ctr, key, want) in philox::KNOWN_ANSWERS {
-        let got = philox_fill_gpu(&ctx, &[ctr], key).unwrap();
-        assert_eq!(got[0], want, "ctr {ctr:08x?} key {key:08x?}");
+    let Some(generators) = generators() else {
+        return;
+    };
+    for (name, ctx) in generators {
+        for (ctr, key, want) in philox::KNOWN_ANSWERS {
+            let got = philox_fill_gpu(&ctx, &[ctr], key).unwrap();
+            assert_eq!(got[0], want, "{name}: ctr {ctr:08x?} key {key:08x?}");
+        }
     }
 }
 
 #[test]
 fn gpu_philox_matches_cpu_on_many_counters() {
-    let Some(ctx) = gpu() else { return };
+    let Some(generators) = generators() else {
+        return;
+    };
     let key = [0x1234_5678, 0x9abc_def0];
-    let counters: Vec<[u32; 4]> = (0..5000u32)
-        .map(|i| [i.wrapping_mul(2_654_435_761), i, i ^ 0xdead_beef, i >> 3])
+    // The multiplies' edge cases first: words 0, 1, all ones and the carries of the 16-bit
+    // halves, then a spread of others.
+    let edges = [
+        0u32,
+        1,
+        0xffff,
+        0x1_0000,
+        0xffff_ffff,
+        0x8000_0000,
+        0x7fff_ffff,
+    ];
+    let counters: Vec<[u32; 4]> = edges
+        .iter()
+        .flat_map(|&a| edges.iter().map(move |&b| [a, b, b ^ a, a.wrapping_add(b)]))
+        .chain((0..5000u32).map(|i| [i.wrapping_mul(2_654_435_761), i, i ^ 0xdead_beef, i >> 3]))
         .collect();
-    let got = philox_fill_gpu(&ctx, &counters, key).unwrap();
-    for (c, g) in counters.iter().zip(&got) {
-        assert_eq!(*g, philox::philox4x32_10(*c, key), "counter {c:08x?}");
+    for (name, ctx) in generators {
+        let got = philox_fill_gpu(&ctx, &counters, key).unwrap();
+        for (c, g) in counters.iter().zip(&got) {
+            assert_eq!(
+                *g,
+                philox::philox4x32_10(*c, key),
+                "{name}: counter {c:08x?}"
+            );
+        }
     }
 }
 

@@ -598,6 +598,48 @@ fn the_conv_path_can_be_forced_from_the_environment() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `BAYESDEPTH_PHILOX=portable` keeps the generator in 32-bit words (`info` says which one
+/// the device runs), and another value is an error that names the variable.
+#[test]
+fn the_portable_philox_can_be_asked_for_from_the_environment() {
+    let dir = temp_dir("philox");
+    let json = dir.join("info.json");
+    let run = |value: Option<&str>| {
+        let mut cmd = bin();
+        if let Some(v) = value {
+            cmd.env("BAYESDEPTH_PHILOX", v);
+        }
+        cmd.args(["info", "--json", json.to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    let out = run(None);
+    let err = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success()
+        && err.contains("no gpu adapter")
+        && std::env::var("BAYESDEPTH_REQUIRE_GPU").as_deref() != Ok("1")
+    {
+        eprintln!("!!! GPU TEST SKIPPED: {err}");
+        return;
+    }
+    assert_success(&out);
+    let read = || -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    };
+    let own = read();
+    assert_eq!(own["philox_int64"], own["profile"]["shader_int64"], "{own}");
+    assert_success(&run(Some("portable")));
+    assert_eq!(read()["philox_int64"], false);
+
+    let out = run(Some("fast"));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in ["BAYESDEPTH_PHILOX", "fast", "portable"] {
+        assert!(err.contains(want), "`{want}` missing from: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `--batch 0` is refused before anything runs, naming the flag.
 #[test]
 fn a_batch_of_zero_is_refused() {

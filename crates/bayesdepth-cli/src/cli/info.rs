@@ -66,6 +66,16 @@ pub fn run(args: Args) -> Result<()> {
         },
         bayesdepth::CONV_PATH_ENV
     );
+    println!(
+        "philox:    {} (shader-int64 {}; {}=portable keeps 32-bit words)",
+        if ctx.philox_int64() {
+            "64-bit multiplies"
+        } else {
+            "portable 32-bit words"
+        },
+        if profile.shader_int64 { "yes" } else { "no" },
+        bayesdepth::PHILOX_ENV
+    );
     let models = args.model.load()?;
     let predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)
         .context("building the predictor")?;
@@ -102,6 +112,7 @@ pub fn run(args: Args) -> Result<()> {
             "conv_path": format!("{:?}", ctx.conv_path()),
             "profile": profile,
             "conv_geometry": geometry,
+            "philox_int64": ctx.philox_int64(),
             "convs": convs,
         });
         std::fs::write(&path, serde_json::to_string_pretty(&value)?)
