@@ -1,7 +1,11 @@
 // maxpool: 3x3 max pooling, stride 2, padding 1 (padding never wins: only in-range taps count),
 // NCHW f32. out[c, oy, ox] = max over iy = 2oy-1..2oy+1, ix = 2ox-1..2ox+1 of in[c, iy, ix].
-// Bindings: 0 params (uniform), 1 src, 2 dst. Workgroup WG; one output per invocation,
-// g = flat_index(...) over c * h_out * w_out.
+// Bindings: 0 params (uniform), 1 src, 2 dst. Workgroup WG; g = flat_index(...) over the
+// work, `work` units of it. A unit is one output, or with QUADS (the flag `quads`, where
+// input rows are whole pairs of vec4s: w_in % 8 == 0) four consecutive outputs of one row.
+// Their 9 input columns 8q-1 .. 8q+7 are two vec4 loads and the last component of the vec4
+// before them per input row: 9 loads for 4 outputs instead of 36 (lavapipe turns every
+// storage access into a loop over the lanes), and one vec4 store.
 
 {{ grid }}
 
@@ -17,8 +21,15 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
+//@if quads
+@group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> dst: array<vec4<f32>>;
+//@else
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+//@end
+
+const LOWEST: f32 = -3.402823e38;
 
 @compute @workgroup_size(WG, 1, 1)
 fn main(
@@ -29,12 +40,42 @@ fn main(
     if (g >= params.work) {
         return;
     }
+    //@if quads
+    let quads = params.w_out / 4u;
+    let q = g % quads;
+    let t = g / quads;
+    let oy = t % params.h_out;
+    let c = t / params.h_out;
+    // Vec4 index of input column 8q of row 0 of channel c.
+    let base = (c * params.h_in * params.w_in + 8u * q) / 4u;
+    // A padding row or column is read clamped, with no branch: the row or column it clamps to
+    // (row 0 for -1, the last row for h_in) lies in the same window already, so it cannot
+    // change the max.
+    var m = vec4<f32>(LOWEST);
+    //@unroll ky < 3
+    {
+        let iy = clamp(i32(oy * 2u + ky) - 1, 0, i32(params.h_in) - 1);
+        let row = base + u32(iy) * params.w_in / 4u;
+        let a = src[row];
+        let b = src[row + 1u];
+        // Column 8q - 1: the last of the vec4 before (column 0 itself where q = 0).
+        let l = select(a.x, src[max(row, 1u) - 1u].w, q > 0u);
+        m = max(m, vec4<f32>(
+            max(max(l, a.x), a.y),
+            max(max(a.y, a.z), a.w),
+            max(max(a.w, b.x), b.y),
+            max(max(b.y, b.z), b.w),
+        ));
+    }
+    //@end
+    dst[g] = m;
+    //@else
     let ox = g % params.w_out;
     let t = g / params.w_out;
     let oy = t % params.h_out;
     let c = t / params.h_out;
     let base = c * params.h_in * params.w_in;
-    var m = -3.402823e38;
+    var m = LOWEST;
     for (var ky = 0u; ky < 3u; ky = ky + 1u) {
         let iy = i32(oy * 2u + ky) - 1;
         if (iy < 0 || iy >= i32(params.h_in)) {
@@ -49,4 +90,5 @@ fn main(
         }
     }
     dst[g] = m;
+    //@end
 }

@@ -20,12 +20,21 @@ pub fn out_size(n: u32) -> u32 {
     (n + 2 - 3) / 2 + 1
 }
 
-/// The composed WGSL.
-pub fn source() -> Result<String> {
+/// Whether an input `w` wide is pooled four outputs per invocation: its rows are whole pairs
+/// of vec4s (then the outputs' rows are whole vec4s).
+pub fn quads(w: u32) -> bool {
+    w.is_multiple_of(8)
+}
+
+/// The composed WGSL: four outputs of a row per invocation with `quads`, else one.
+pub fn source(quads: bool) -> Result<String> {
     crate::kernels::template::fill(
         "maxpool.wgsl",
         include_str!("../../shaders/maxpool.wgsl"),
-        &[("grid", crate::kernels::grid_wgsl()?)],
+        &[
+            ("grid", crate::kernels::grid_wgsl()?),
+            ("quads", u32::from(quads).to_string()),
+        ],
     )
 }
 
@@ -69,7 +78,9 @@ impl MaxPool {
         let (h_out, w_out) = (out_size(h), out_size(w));
         check_len("maxpool input", src.len, elements(&[planes, h, w]))?;
         check_len("maxpool output", dst.len, elements(&[planes, h_out, w_out]))?;
-        let pipeline = ctx.pipeline("maxpool", &source()?)?;
+        let quads = quads(w);
+        let per_unit = if quads { 4 } else { 1 };
+        let pipeline = ctx.pipeline("maxpool", &source(quads)?)?;
         let params = ctx.uniform(
             "maxpool params",
             &Params {
@@ -77,7 +88,7 @@ impl MaxPool {
                 w_in: w,
                 h_out,
                 w_out,
-                work: planes * h_out * w_out,
+                work: planes * h_out * w_out / per_unit,
                 _pad: [0; 3],
             },
         )?;
@@ -90,7 +101,7 @@ impl MaxPool {
                 dst.buffer.as_entire_binding(),
             ],
         )?;
-        let per_sample = c * h_out * w_out;
+        let per_sample = c * h_out * w_out / per_unit;
         BatchedKernel::new(ctx, "maxpool", pipeline, bind_group, &params, samples, per_sample)
             .map(Self)
     }

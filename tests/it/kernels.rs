@@ -358,7 +358,18 @@ fn batched_conv2d_matches_reference_per_sample() {
 #[test]
 fn maxpool_matches_reference() {
     let Some(ctx) = gpu() else { return };
-    for (c, h, w) in [(3, 8, 8), (5, 17, 11), (1, 2, 3)] {
+    // Four outputs per invocation where w % 8 == 0 (the first five; odd heights leave the
+    // last output row a missing input row), one elsewhere.
+    for (c, h, w) in [
+        (3, 8, 8),
+        (4, 9, 16),
+        (2, 6, 32),
+        (1, 2, 8),
+        (3, 7, 24),
+        (5, 17, 11),
+        (1, 2, 3),
+        (2, 6, 12),
+    ] {
         let src = Rng(c as u64).vec((c * h * w) as usize, -5.0, 5.0);
         let src_buf = ctx.storage_from("src", &src).unwrap();
         let n_out = (c * maxpool::out_size(h) * maxpool::out_size(w)) as usize;
@@ -657,7 +668,7 @@ fn wgpu_validation_errors_become_errors() {
     let Some(ctx) = gpu() else { return };
     // A uniform-only buffer bound where the kernel wants storage: wgpu rejects the bind group.
     let pipeline = ctx
-        .pipeline("maxpool", &maxpool::source().unwrap())
+        .pipeline("maxpool", &maxpool::source(false).unwrap())
         .unwrap();
     let uniform = ctx.uniform("u", &[0u32; 8]).unwrap();
     let storage: StorageBuffer = ctx.storage_zeroed("s", 16).unwrap();

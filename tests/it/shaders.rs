@@ -20,7 +20,8 @@ fn validate_with(name: &str, source: &str, caps: naga::valid::Capabilities) {
 
 #[test]
 fn every_fixed_shader_validates() {
-    validate("maxpool", &maxpool::source().unwrap());
+    validate("maxpool", &maxpool::source(false).unwrap());
+    validate("maxpool quads", &maxpool::source(true).unwrap());
     validate("dropout", &dropout::source(false).unwrap());
     validate("dropout, 4 per invocation", &dropout::source(true).unwrap());
     validate("preprocess", &preprocess::source().unwrap());
@@ -148,7 +149,7 @@ fn uniform_layouts_match_their_rust_structs() {
             }
             "finalize" => finalize::source().unwrap(),
             "head" => head::source().unwrap(),
-            "maxpool" => maxpool::source().unwrap(),
+            "maxpool" => maxpool::source(true).unwrap(),
             "dropout" => dropout::source(true).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
             "welford_update" => welford_update::source().unwrap(),
