@@ -9,6 +9,10 @@ totals of every round are printed too, so that the spread stays visible.
     python3 scripts/profile_ab.py [--rounds 4] [--batch 4] [--size 192x256] BIN [BIN ...]
         [-- extra bench arguments, e.g. --variant CDec]
 
+With --batches 1,4,8 it profiles one binary at each batch instead (interleaved the same way)
+and prints every kernel's fastest time divided by the batch: what one MC sample costs in a
+lone pass and in a batch, kernel by kernel.
+
 Build the binaries to compare first (scripts/bench_ab.sh leaves the base's in target/ab/).
 Only the standard library: it runs outside the weights_tools environment.
 """
@@ -52,8 +56,14 @@ def main():
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--size", default="192x256")
+    parser.add_argument("--batches", help="one binary at these batches, per sample")
     parser.add_argument("binaries", nargs="+")
     opts = parser.parse_args(args)
+    if opts.batches:
+        if len(opts.binaries) != 1:
+            sys.exit("profile_ab: --batches takes one binary")
+        per_sample(opts.binaries[0], [int(b) for b in opts.batches.split(",")], opts, extra)
+        return
 
     fastest = [dict() for _ in opts.binaries]
     totals = [[] for _ in opts.binaries]
@@ -79,6 +89,32 @@ def main():
     print(f"{'sum of the fastest':<28}" + "".join(f"{sum(f.values()):>10.1f}" for f in fastest))
     for label, t in zip(labels, totals):
         print(f"totals {label}: " + ", ".join(f"{x:.1f}" for x in t))
+
+
+def per_sample(binary, batches, opts, extra):
+    """Each kernel's fastest time over the rounds at each batch, divided by the batch."""
+    fastest = {b: {} for b in batches}
+    totals = {b: [] for b in batches}
+    order = []
+    for _ in range(opts.rounds):
+        for b in batches:
+            kernels, total = profile(binary, b, opts.size, extra)
+            totals[b].append(total)
+            for name, ms in kernels.items():
+                if name not in order:
+                    order.append(name)
+                fastest[b][name] = min(ms, fastest[b].get(name, float("inf")))
+    print(f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds divided by "
+          f"the batch: ms per MC sample, {opts.size} ({' '.join(extra) or 'CEnc'}), {binary}")
+    labels = [f"B = {b}" for b in batches]
+    print(f"{'kernel':<28}" + "".join(f"{label:>10}" for label in labels))
+    for name in order:
+        print(f"{name:<28}" + "".join(
+            f"{fastest[b].get(name, float('nan')) / b:>10.2f}" for b in batches))
+    print(f"{'sum per sample':<28}" + "".join(
+        f"{sum(fastest[b].values()) / b:>10.2f}" for b in batches))
+    for b in batches:
+        print(f"totals B = {b}: " + ", ".join(f"{x:.1f}" for x in totals[b]))
 
 
 if __name__ == "__main__":
