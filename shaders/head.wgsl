@@ -14,7 +14,7 @@
 // each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
 // update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles), and 8 instead of
 // 4 from 18.0 to 14.9 ms for a batch of 4 samples (docs/performance.md; 16 measured about the
-// same with twice the code).
+// same with twice the code); loading the rows as vec4s (QUADS) then 14.6 -> 11.9 ms.
 
 {{ welford }}
 
@@ -41,7 +41,12 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
+// Viewed as vec4s where rows are whole pairs of them (QUADS: w % 8 == 0, P = 8).
+//@if quads
+@group(0) @binding(2) var<storage, read> src: array<vec4<f32>>;
+//@else
 @group(0) @binding(2) var<storage, read> src: array<f32>;
+//@end
 @group(0) @binding(3) var<storage, read> weights: array<vec2<f32>>;
 @group(0) @binding(4) var<storage, read_write> acc: array<f32>;
 
@@ -95,8 +100,27 @@ fn main(
         //@unroll ky < 3
         {
             var v: array<f32, COLS>;
+            //@if quads
+            // Columns x0 .. x0 + 7 as two vec4s, the reflected edge columns x0 - 1 and x0 + 8
+            // as one component each: 4 loads instead of 10, each a loop over the lanes on
+            // lavapipe.
+            {
+                let at = (base + row@ky + x0) / 4u;
+                let a = src[at];
+                let b = src[at + 1u];
+                let left = base + row@ky + col0;
+                let right = base + row@ky + col9;
+                v[0] = src[left / 4u][left % 4u];
+                //@unroll j < 4
+                v[j + 1u] = a[j];
+                v[j + 5u] = b[j];
+                //@end
+                v[9] = src[right / 4u][right % 4u];
+            }
+            //@else
             //@unroll j < cols
             v[j] = src[base + row@ky + col@j];
+            //@end
             //@end
             //@unroll kx < 3
             {

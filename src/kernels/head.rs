@@ -84,8 +84,14 @@ uniform_struct! {
 /// Pixels per invocation (consecutive in a row).
 const PIXELS: u32 = 8;
 
-/// The composed WGSL.
-pub fn source() -> Result<String> {
+/// Whether a head `w` pixels wide loads its input rows as vec4s: the rows are whole groups
+/// of the 8 pixels an invocation computes (two vec4s).
+pub fn quads(w: u32) -> bool {
+    PIXELS == 8 && w.is_multiple_of(PIXELS)
+}
+
+/// The composed WGSL: input rows loaded as vec4s with `quads`, else one value at a time.
+pub fn source(quads: bool) -> Result<String> {
     fill(
         "head.wgsl",
         include_str!("../../shaders/head.wgsl"),
@@ -95,6 +101,7 @@ pub fn source() -> Result<String> {
             ("pass_info", PASS_INFO_WGSL.to_string()),
             ("pixels", u(PIXELS)),
             ("cols", u(PIXELS + 2)),
+            ("quads", u(u32::from(quads))),
         ],
     )
 }
@@ -179,7 +186,7 @@ impl Head {
             },
             _pad: 0,
         };
-        let pipeline = ctx.pipeline("head", &source()?)?;
+        let pipeline = ctx.pipeline("head", &source(quads(spec.w))?)?;
         let params = ctx.uniform("head params", &params)?;
         let bind_group = ctx.bind_group(
             "head",

@@ -440,6 +440,16 @@ fn head_matches_reference_over_passes() {
             1.0,
         ),
         (3, 3, 67, DepthActivation::Exp, ScaleActivation::Exp, 2.0),
+        // Widths of whole groups of 8 (8 above, 24 here) load their rows as vec4s; at 24 the
+        // middle group's edge columns are its neighbours', not reflections.
+        (
+            3,
+            5,
+            24,
+            DepthActivation::Softplus,
+            ScaleActivation::Softplus,
+            2.0,
+        ),
         // Narrower than one invocation's 8 pixels (as is w = 4 below): reflected columns past
         // the row end; 13 and 67 end in a partial group.
         (

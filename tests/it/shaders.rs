@@ -25,7 +25,8 @@ fn every_fixed_shader_validates() {
     validate("dropout", &dropout::source(false).unwrap());
     validate("dropout, 4 per invocation", &dropout::source(true).unwrap());
     validate("preprocess", &preprocess::source().unwrap());
-    validate("head", &head::source().unwrap());
+    validate("head", &head::source(false).unwrap());
+    validate("head quads", &head::source(true).unwrap());
     validate("finalize", &finalize::source().unwrap());
     validate("welford_update", &welford_update::source().unwrap());
     validate("philox_fill", &philox::fill_source().unwrap());
@@ -148,7 +149,7 @@ fn uniform_layouts_match_their_rust_structs() {
                 spec.source(ConvPath::PerLane).unwrap()
             }
             "finalize" => finalize::source().unwrap(),
-            "head" => head::source().unwrap(),
+            "head" => head::source(true).unwrap(),
             "maxpool" => maxpool::source(true).unwrap(),
             "dropout" => dropout::source(true).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
