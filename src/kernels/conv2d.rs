@@ -186,9 +186,18 @@ impl Conv2dSpec {
     /// with all 6 rows in one workgroup than with 4 + 2 (4 rows of 32 pixels ran a few percent
     /// faster again but doubled the compile time). The 7x7 stem, with 49 taps to unroll,
     /// gets 32 pixels (4 rows ran it 7% faster and added 2.3 s to a start without the cache).
-    fn rows(&self) -> u32 {
+    /// Layers with 2 channels per lane get 128 pixels, the accumulators and unrolled code per
+    /// lane of 64 pixels of 4 channels: the paper's 16-channel decoder convs ran 11-12% faster
+    /// than at 64 (dec.iconv0 25.7 -> 22.6 ms a batch of 4), while 128 pixels for the
+    /// 4-channel layers ran them up to 17% slower. Layers of 1 channel per lane (narrow
+    /// models) keep 64: 256 pixels tripled the time the tests take to compile their shaders.
+    fn rows(&self, lanes: u32) -> u32 {
         let h_out = self.out_size().0.max(1);
-        let pixels = if self.k >= 7 { 32 } else { 64 };
+        let pixels = match (self.k, lane_channels(self.c_out, lanes)) {
+            (7, _) => 32,
+            (_, 2) => 128,
+            _ => 64,
+        };
         let most = (pixels / self.tile()).max(1);
         let blocks = h_out.div_ceil(most);
         h_out.div_ceil(blocks)
@@ -218,10 +227,10 @@ impl Conv2dSpec {
             lanes,
             channels_per_lane: lane_channels(self.c_out, lanes),
             tile: self.tile(),
-            rows: self.rows(),
+            rows: self.rows(lanes),
             workgroups: [
                 w_out.div_ceil(self.tile()),
-                h_out.div_ceil(self.rows()),
+                h_out.div_ceil(self.rows(lanes)),
                 groups(self.c_out, lanes).div_ceil(lanes),
             ],
         }
@@ -250,7 +259,7 @@ impl Conv2dSpec {
         let mut values = self.shared_values();
         values.extend([
                 ("tile", u(tile)),
-                ("rows", u(self.rows())),
+                ("rows", u(self.rows(lanes))),
                 ("quads", u(tile / 4)),
                 ("quads_out", flag(self.out_size().1.is_multiple_of(4))),
                 ("row", u((tile - 1) * self.stride + self.k)),
