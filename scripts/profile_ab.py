@@ -62,59 +62,45 @@ def main():
     if opts.batches:
         if len(opts.binaries) != 1:
             sys.exit("profile_ab: --batches takes one binary")
-        per_sample(opts.binaries[0], [int(b) for b in opts.batches.split(",")], opts, extra)
+        batches = [int(b) for b in opts.batches.split(",")]
+        runs = [(opts.binaries[0], b) for b in batches]
+        title = (f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds "
+                 f"divided by the batch: ms per MC sample, {opts.size} "
+                 f"({' '.join(extra) or 'CEnc'}), {opts.binaries[0]}")
+        report(title, runs, [f"B = {b}" for b in batches], batches, "sum per sample", opts,
+               extra)
         return
+    runs = [(binary, opts.batch) for binary in opts.binaries]
+    labels = [f"[{i + 1}]" for i in range(len(runs))]
+    title = (f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds, one batch "
+             f"of {opts.batch}, {opts.size} ({' '.join(extra) or 'CEnc'}), ms\n" + "\n".join(
+                 f"  {label} {binary}" for label, binary in zip(labels, opts.binaries)))
+    report(title, runs, labels, [1] * len(runs), "sum of the fastest", opts, extra)
 
-    fastest = [dict() for _ in opts.binaries]
-    totals = [[] for _ in opts.binaries]
+
+def report(title, runs, labels, divisors, sum_label, opts, extra):
+    """Profiles each (binary, batch) of `runs` in turn, opts.rounds times, and prints every
+    kernel's fastest time divided by its run's divisor, one column a run."""
+    fastest = [dict() for _ in runs]
+    totals = [[] for _ in runs]
     order = []
     for _ in range(opts.rounds):
-        for i, binary in enumerate(opts.binaries):
-            kernels, total = profile(binary, opts.batch, opts.size, extra)
+        for i, (binary, batch) in enumerate(runs):
+            kernels, total = profile(binary, batch, opts.size, extra)
             totals[i].append(total)
             for name, ms in kernels.items():
                 if name not in order:
                     order.append(name)
                 fastest[i][name] = min(ms, fastest[i].get(name, float("inf")))
-
-    print(f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds, one batch "
-          f"of {opts.batch}, {opts.size} ({' '.join(extra) or 'CEnc'}), ms")
-    labels = [f"[{i + 1}]" for i in range(len(opts.binaries))]
-    for label, binary in zip(labels, opts.binaries):
-        print(f"  {label} {binary}")
+    print(title)
     print(f"{'kernel':<28}" + "".join(f"{label:>10}" for label in labels))
     for name in order:
         print(f"{name:<28}" + "".join(
-            f"{f.get(name, float('nan')):>10.2f}" for f in fastest))
-    print(f"{'sum of the fastest':<28}" + "".join(f"{sum(f.values()):>10.1f}" for f in fastest))
+            f"{f.get(name, float('nan')) / d:>10.2f}" for f, d in zip(fastest, divisors)))
+    print(f"{sum_label:<28}" + "".join(
+        f"{sum(f.values()) / d:>10.2f}" for f, d in zip(fastest, divisors)))
     for label, t in zip(labels, totals):
         print(f"totals {label}: " + ", ".join(f"{x:.1f}" for x in t))
-
-
-def per_sample(binary, batches, opts, extra):
-    """Each kernel's fastest time over the rounds at each batch, divided by the batch."""
-    fastest = {b: {} for b in batches}
-    totals = {b: [] for b in batches}
-    order = []
-    for _ in range(opts.rounds):
-        for b in batches:
-            kernels, total = profile(binary, b, opts.size, extra)
-            totals[b].append(total)
-            for name, ms in kernels.items():
-                if name not in order:
-                    order.append(name)
-                fastest[b][name] = min(ms, fastest[b].get(name, float("inf")))
-    print(f"fastest GPU time of each kernel over {opts.rounds} interleaved rounds divided by "
-          f"the batch: ms per MC sample, {opts.size} ({' '.join(extra) or 'CEnc'}), {binary}")
-    labels = [f"B = {b}" for b in batches]
-    print(f"{'kernel':<28}" + "".join(f"{label:>10}" for label in labels))
-    for name in order:
-        print(f"{name:<28}" + "".join(
-            f"{fastest[b].get(name, float('nan')) / b:>10.2f}" for b in batches))
-    print(f"{'sum per sample':<28}" + "".join(
-        f"{sum(fastest[b].values()) / b:>10.2f}" for b in batches))
-    for b in batches:
-        print(f"totals B = {b}: " + ", ".join(f"{x:.1f}" for x in totals[b]))
 
 
 if __name__ == "__main__":

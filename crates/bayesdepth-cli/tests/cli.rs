@@ -70,7 +70,12 @@ fn dataset() -> String {
 
 /// Runs the binary; with no adapter and without BAYESDEPTH_REQUIRE_GPU, says so and gives None.
 fn run_gpu(args: &[&str]) -> Option<std::process::Output> {
-    let out = bin().args(args).output().unwrap();
+    gpu_output(bin().args(args))
+}
+
+/// Runs `cmd` as [`run_gpu`] does.
+fn gpu_output(cmd: &mut Command) -> Option<std::process::Output> {
+    let out = cmd.output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     if !out.status.success()
         && err.contains("no gpu adapter")
@@ -555,19 +560,13 @@ fn a_closed_stdout_ends_quietly_without_a_panic() {
 fn the_conv_path_can_be_forced_from_the_environment() {
     let dir = temp_dir("conv-path");
     let json = dir.join("info.json");
-    let out = bin()
-        .env("BAYESDEPTH_CONV_PATH", "tiled")
-        .args(["info", "--json", json.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    if !out.status.success()
-        && err.contains("no gpu adapter")
-        && std::env::var("BAYESDEPTH_REQUIRE_GPU").as_deref() != Ok("1")
-    {
-        eprintln!("!!! GPU TEST SKIPPED: {err}");
+    let Some(out) = gpu_output(bin().env("BAYESDEPTH_CONV_PATH", "tiled").args([
+        "info",
+        "--json",
+        json.to_str().unwrap(),
+    ])) else {
         return;
-    }
+    };
     assert_success(&out);
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -604,24 +603,18 @@ fn the_conv_path_can_be_forced_from_the_environment() {
 fn the_portable_philox_can_be_asked_for_from_the_environment() {
     let dir = temp_dir("philox");
     let json = dir.join("info.json");
-    let run = |value: Option<&str>| {
+    let info = |value: Option<&str>| {
         let mut cmd = bin();
         if let Some(v) = value {
             cmd.env("BAYESDEPTH_PHILOX", v);
         }
-        cmd.args(["info", "--json", json.to_str().unwrap()])
-            .output()
-            .unwrap()
+        cmd.args(["info", "--json", json.to_str().unwrap()]);
+        cmd
     };
-    let out = run(None);
-    let err = String::from_utf8_lossy(&out.stderr);
-    if !out.status.success()
-        && err.contains("no gpu adapter")
-        && std::env::var("BAYESDEPTH_REQUIRE_GPU").as_deref() != Ok("1")
-    {
-        eprintln!("!!! GPU TEST SKIPPED: {err}");
+    let run = |value| info(value).output().unwrap();
+    let Some(out) = gpu_output(&mut info(None)) else {
         return;
-    }
+    };
     assert_success(&out);
     let read = || -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
