@@ -14,7 +14,8 @@
 // layers (16 or 8 channels) still fill the 8 lanes. All lanes need the same activations and
 // different weights (neighbouring lanes read weights that lie side by side, one W each). Per
 // input channel and kernel row, a lane loads its K weights once for all ROWS x TILE pixels, and
-// per output row ROW = (TILE - 1) * STRIDE + K activations, reused by every kx.
+// per output row ROW = (TILE - 1) * STRIDE + K activations, reused by every kx (a 1x1 conv
+// reads only the TILE columns its pixels use: every STRIDE-th, COL_STEP apart).
 //
 // What the code is shaped by: lavapipe 22.3 turns every storage-buffer load and store into a
 // loop over the 8 lanes, one scalar (or one vec4) per trip, even where all lanes use the same
@@ -47,6 +48,8 @@
 
 const K: u32 = {{ k }};
 const STRIDE: u32 = {{ stride }};
+// Input columns between two entries of a row: STRIDE for a 1x1 conv, else 1.
+const COL_STEP: u32 = {{ colstep }};
 const PAD: u32 = {{ pad }};
 const TILE: u32 = {{ tile }};
 const ROWS: u32 = {{ rows }};
@@ -110,7 +113,7 @@ fn main(
     var xm: array<f32, CHUNKS>;
     //@unroll t < chunks
     {
-        let ix = fold(i32(ox0 * STRIDE + t * WG + sid) - i32(PAD), w_in);
+        let ix = fold(i32(ox0 * STRIDE + (t * WG + sid) * COL_STEP) - i32(PAD), w_in);
         xi[t] = u32(clamp(ix, 0, w_in - 1));
         xm[t] = select(0.0, 1.0, ix >= 0 && ix < w_in);
     }
@@ -120,7 +123,7 @@ fn main(
     var xm: array<f32, ROW>;
     //@unroll j < row
     {
-        let ix = fold(i32(ox0 * STRIDE + j) - i32(PAD), w_in);
+        let ix = fold(i32(ox0 * STRIDE + j * COL_STEP) - i32(PAD), w_in);
         xi[j] = u32(clamp(ix, 0, w_in - 1));
         xm[j] = select(0.0, 1.0, ix >= 0 && ix < w_in);
     }
@@ -201,7 +204,7 @@ fn main(
                 //@unroll q < quads
                 //@unroll c < 4
                 //@unroll kx < k
-                acc@r@q@c = fma(W(row[(q * 4u + c) * STRIDE + kx]), w@kx, acc@r@q@c);
+                acc@r@q@c = fma(W(row[(q * 4u + c) * (STRIDE / COL_STEP) + kx]), w@kx, acc@r@q@c);
                 //@end
                 //@end
                 //@end

@@ -178,6 +178,26 @@ impl Conv2dSpec {
         }
     }
 
+    /// Input columns between two entries of a loaded row: a 1x1 conv reads only the columns
+    /// its pixels use (every STRIDE-th), the others every column of the tile's span.
+    fn col_step(&self) -> u32 {
+        if self.k == 1 {
+            self.stride
+        } else {
+            1
+        }
+    }
+
+    /// Entries of one loaded input row: the tile's span, or its pixels' columns alone (1x1).
+    fn row_len(&self) -> u32 {
+        let tile = self.tile();
+        if self.k == 1 {
+            tile
+        } else {
+            (tile - 1) * self.stride + self.k
+        }
+    }
+
     /// Output rows per workgroup: they share every weight load, which with subgroup row loads
     /// is most of what a lane loads. Up to 64 pixels (tile x rows) per workgroup, split evenly
     /// over the output's rows: profiles of the paper's network at 192x256 showed 2 rows instead
@@ -262,11 +282,9 @@ impl Conv2dSpec {
                 ("rows", u(self.rows(lanes))),
                 ("quads", u(tile / 4)),
                 ("quads_out", flag(self.out_size().1.is_multiple_of(4))),
-                ("row", u((tile - 1) * self.stride + self.k)),
-                (
-                    "chunks",
-                    u(((tile - 1) * self.stride + self.k).div_ceil(lanes)),
-                ),
+                ("row", u(self.row_len())),
+                ("chunks", u(self.row_len().div_ceil(lanes))),
+                ("colstep", u(self.col_step())),
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),
                 ("lanech", u(lane_ch)),
