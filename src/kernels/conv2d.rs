@@ -4,7 +4,7 @@
 
 use crate::gpu::{ConvGeometry, GpuContext, ConvPath, StorageBuffer};
 use crate::kernels::philox::{drop_threshold, keep, keep_scale};
-use crate::kernels::template::{fill, u, PHILOX_WGSL};
+use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
 
 /// shaders/common/conv.wgsl: the parameters, padding fold and fused epilogue both conv
 /// kernels share.
@@ -271,7 +271,6 @@ impl Conv2dSpec {
         let lanes = geometry.lanes;
         let tile = self.tile();
         let lane_ch = lane_channels(self.c_out, lanes);
-        let flag = |b: bool| u(b as u32);
         let (wtype, channel) = match lane_ch {
             1 => ("f32", "v"),
             n => (if n == 2 { "vec2<f32>" } else { "vec4<f32>" }, "v[i]"),
@@ -302,7 +301,6 @@ impl Conv2dSpec {
     /// The holes both conv kernels have: the shared WGSL, the kernel geometry, the input's
     /// upsample and padding, and whether the Philox code is compiled in.
     fn shared_values(&self) -> Vec<(&'static str, String)> {
-        let flag = |b: bool| u(b as u32);
         vec![
             ("philox", PHILOX_WGSL.to_string()),
             ("pass_info", PASS_INFO_WGSL.to_string()),
@@ -319,7 +317,6 @@ impl Conv2dSpec {
     /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on workgroups of at most
     /// `lanes` invocations.
     fn tiled_source(&self, lanes: u32) -> Result<String> {
-        let flag = |b: bool| u(b as u32);
         let mut values = self.shared_values();
         values.extend([
             ("skip", flag(self.c_b > 0)),

@@ -7,7 +7,7 @@
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::conv2d::{Dropout, DropoutMode};
 use crate::kernels::philox::{drop_threshold, keep_scale};
-use crate::kernels::template::PHILOX_WGSL;
+use crate::kernels::template::{flag, PHILOX_WGSL};
 use crate::kernels::{check_len, grid_wgsl, BatchedKernel, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
@@ -34,7 +34,7 @@ pub fn source(quads: bool) -> Result<String> {
             ("grid", grid_wgsl()?),
             ("philox", PHILOX_WGSL.to_string()),
             ("pass_info", PASS_INFO_WGSL.to_string()),
-            ("quads", u32::from(quads).to_string()),
+            ("quads", flag(quads)),
         ],
     )
 }

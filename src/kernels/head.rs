@@ -2,7 +2,7 @@
 //! activations and the Welford update, fused: it writes only the accumulators.
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::template::{fill, u};
+use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::{Accumulators, WELFORD_WGSL};
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
 use crate::{Error, Result};
@@ -101,7 +101,7 @@ pub fn source(quads: bool) -> Result<String> {
             ("pass_info", PASS_INFO_WGSL.to_string()),
             ("pixels", u(PIXELS)),
             ("cols", u(PIXELS + 2)),
-            ("quads", u(u32::from(quads))),
+            ("quads", flag(quads)),
         ],
     )
 }

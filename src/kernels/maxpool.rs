@@ -33,7 +33,7 @@ pub fn source(quads: bool) -> Result<String> {
         include_str!("../../shaders/maxpool.wgsl"),
         &[
             ("grid", crate::kernels::grid_wgsl()?),
-            ("quads", u32::from(quads).to_string()),
+            ("quads", crate::kernels::template::flag(quads)),
         ],
     )
 }

@@ -206,6 +206,11 @@ pub fn u(v: u32) -> String {
     format!("{v}u")
 }
 
+/// The value of a flag that `//@if` selects on, or that a shader reads as a constant: 1 or 0.
+pub fn flag(on: bool) -> String {
+    u(u32::from(on))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
