@@ -1,7 +1,7 @@
 // head: the full-resolution output conv (3x3, reflection padding, c_in -> 2 channels, no
 // activation), the depth and scale activations, and the Welford update of DESIGN section 5,
-// fused: per pixel d = depth_act(o0), b = scale_act(o1), v = c * b^2, folded into `acc` in
-// place. Nothing else is written.
+// fused: per pixel d = depth_act(o0), b = scale_act(o1), v = c * b^2, folded into `acc`
+// (read once and written once per batch). Nothing else is written.
 // depth_act: 0 identity, 1 softplus, 2 exp, 3 sigmoid_range(lo, hi) = lo + (hi - lo) * sigmoid.
 // scale_act: 0 exp, 1 softplus. softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
 // A batch of MC samples: src holds pass_info.samples tensors of c_in planes, folded in order
@@ -86,8 +86,13 @@ fn main(
     //@unroll k < 3
     let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
     //@end
-    // The real samples of a batch, in pass order: each pixel's Welford update sees them as
-    // consecutive passes.
+    // Each pixel's Welford state stays in registers while the real samples of a batch are
+    // folded in, in pass order (consecutive passes): loaded and stored once per batch, not
+    // once per sample. Pixels past the row's end hold a clamped pixel's state and store
+    // nothing.
+    //@unroll p < pixels
+    var st@p = welford_load(min(y * params.w + x0 + p, plane - 1u), plane);
+    //@end
     for (var s = 0u; s < pass_info.samples; s = s + 1u) {
     let src_off = s * params.src_sample;
     // The taps and the pixels are unrolled, leaving one loop (over input channels): lavapipe
@@ -134,15 +139,19 @@ fn main(
         //@end
     }
     //@unroll p < pixels
-    if (x0 + p < params.w) {
-        finish(y * params.w + x0 + p, plane, pass_info.count + s, o@p);
-    }
+    st@p = finish(st@p, pass_info.count + s, o@p);
     //@end
     }
+    //@unroll p < pixels
+    if (x0 + p < params.w) {
+        welford_store(y * params.w + x0 + p, plane, st@p);
+    }
+    //@end
 }
 
-// The activations of pixel i's two outputs and its Welford update.
-fn finish(i: u32, plane: u32, count: u32, o: vec2<f32>) {
+// The activations of a pixel's two outputs `o`, folded into its Welford state as pass
+// `count`.
+fn finish(state: vec3<f32>, count: u32, o: vec2<f32>) -> vec3<f32> {
     var d = o.x;
     if (params.depth_act == 1u) {
         d = softplus(o.x);
@@ -155,5 +164,5 @@ fn finish(i: u32, plane: u32, count: u32, o: vec2<f32>) {
     if (params.scale_act == 1u) {
         b = softplus(o.y);
     }
-    welford_update(i, plane, count, d, params.aleatoric_c * b * b);
+    return welford_step(state, count, d, params.aleatoric_c * b * b);
 }
