@@ -21,7 +21,8 @@
 // loop over the 8 lanes, one scalar (or one vec4) per trip, even where all lanes use the same
 // address. So where the device has subgroups of exactly 8 (`subgroups`, RowLoads::Subgroup in
 // the Rust side) each lane loads every 8th activation of a row and subgroupBroadcast hands them
-// round (3x3 convs 1.8x faster); weights are few per FMA because ROWS x TILE pixels share
+// round (3x3 convs 1.8x faster); where the rows are whole vec4s, the loads take a vec4 a
+// trip (QUAD_ROWS, either path); weights are few per FMA because ROWS x TILE pixels share
 // them; and the outputs are stored 4 pixels at a time where rows are whole vec4s
 // (`quads_out`), which cut the code LLVM compiles at the first dispatch by more than half.
 //
@@ -58,6 +59,12 @@ const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
 const WG: u32 = {{ workgroup }};
 const CHUNKS: u32 = {{ chunks }};
+// Row loads of vec4s (QUAD_ROWS): lanes that share a row's loads (WG with subgroups, else
+// 1), the trips of the lane loop for part 0 and part 1, and the larger.
+const LOADERS: u32 = {{ loaders }};
+const QCHUNKS0: u32 = {{ qchunks0 }};
+const QCHUNKS1: u32 = {{ qchunks1 }};
+const QCHUNKS: u32 = max(QCHUNKS0, QCHUNKS1);
 const LANE_CH: u32 = {{ lanech }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
@@ -75,8 +82,14 @@ fn channel(v: W, i: u32) -> f32 {
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
+// Viewed as vec4s where the row loads take 4 columns a trip (QUAD_ROWS).
+//@if quad_rows
+@group(0) @binding(2) var<storage, read> src_a: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> src_b: array<vec4<f32>>;
+//@else
 @group(0) @binding(2) var<storage, read> src_a: array<f32>;
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
+//@end
 @group(0) @binding(4) var<storage, read> weights: array<W>;
 @group(0) @binding(5) var<storage, read> bias: array<W>;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
@@ -104,10 +117,45 @@ fn main(
     let oy0 = wid.y * ROWS;
     let ox0 = wid.x * TILE;
 
+    let w_in = i32(params.w_in);
+    //@if quad_rows
+    // Rows of whole vec4s (QUAD_ROWS), loaded four columns a trip: with subgroups, lane `sid`
+    // loads vec4s sid, sid + WG, ... of the row (LOADERS = WG), without, every lane loads
+    // them all (LOADERS = 1); counted from vec4 q0, the one before the vec4 that holds the
+    // tile's first tap: part 0 in src_a's row (the source row where upsampled), part 1 in
+    // src_b's. A vec4 past either end of the row is read clamped and weighted by 0 (a row is
+    // whole vec4s: its four columns are all in or all out).
+    //@if subgroups
+    let loader = sid;
+    //@else
+    let loader = 0u;
+    //@end
+    let wq0 = i32(params.w_a / 4u);
+    var xq0: array<u32, QCHUNKS0>;
+    var xm0: array<f32, QCHUNKS0>;
+    //@unroll t < qchunks0
+    {
+        let q = i32(((ox0 * STRIDE) >> UPSAMPLE) / 4u) - 1 + i32(t * LOADERS + loader);
+        xq0[t] = u32(clamp(q, 0, wq0 - 1));
+        xm0[t] = select(0.0, 1.0, q >= 0 && q < wq0);
+    }
+    //@end
+    // (Computed without a skip too, where the dead part-1 loads that keep src_b in the
+    // pipeline's layout use them.)
+    let wq1 = w_in / 4;
+    var xq1: array<u32, QCHUNKS1>;
+    var xm1: array<f32, QCHUNKS1>;
+    //@unroll t < qchunks1
+    {
+        let q = i32(ox0 * STRIDE / 4u) - 1 + i32(t * LOADERS + loader);
+        xq1[t] = u32(clamp(q, 0, wq1 - 1));
+        xm1[t] = select(0.0, 1.0, q >= 0 && q < wq1);
+    }
+    //@end
+    //@else
     // Input columns of this tile: clamped index and a 0/1 mask for zero padding. With
     // subgroups, lane `sid` holds columns sid, sid + WG, ... of the row (CHUNKS of them);
     // without, every lane holds all ROW.
-    let w_in = i32(params.w_in);
     //@if subgroups
     var xi: array<u32, CHUNKS>;
     var xm: array<f32, CHUNKS>;
@@ -127,6 +175,7 @@ fn main(
         xi[j] = u32(clamp(ix, 0, w_in - 1));
         xm[j] = select(0.0, 1.0, ix >= 0 && ix < w_in);
     }
+    //@end
     //@end
     //@end
 
@@ -171,6 +220,39 @@ fn main(
                 // lane loads its own columns and the row is assembled by broadcasts (one lane
                 // loop per WG columns instead of one per column: 3x3 convs 1.8x faster).
                 var row: array<f32, ROW>;
+                //@if quad_rows
+                // Four columns a trip of the lane loop: entry j of the row is component
+                // rel % 4 of vec4 rel / 4 counted from q0, rel = 4 + (j - PAD) (halved,
+                // rounding down, where part 0 is upsampled).
+                var quads: array<vec4<f32>, QCHUNKS>;
+                if (part == 0u) {
+                    let base = (a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a) / 4u;
+                    //@unroll t < qchunks0
+                    quads[t] = src_a[base + xq0[t]] * (xm0[t] * ym);
+                    //@end
+                } else {
+                    let base = (b_off + (ci - params.c_a) * plane_b + iy * params.w_in) / 4u;
+                    //@unroll t < qchunks1
+                    quads[t] = src_b[base + xq1[t]] * (xm1[t] * ym);
+                    //@end
+                }
+                //@unroll j < row
+                {
+                    const rel = u32(4 + ((i32(j) - i32(PAD)) >> (UPSAMPLE * (1u - part))));
+                    //@if subgroups
+                    row[j] = subgroupBroadcast(quads[rel / 4u / WG][rel % 4u], (rel / 4u) % WG);
+                    //@else
+                    row[j] = quads[rel / 4u][rel % 4u];
+                    //@end
+                }
+                //@end
+                // Reflection (stride 1, one column of padding, whole tiles only): columns -1
+                // and w_in are columns 1 and w_in - 2.
+                if (REFLECT == 1u) {
+                    row[0] = select(row[0], row[2], ox0 == 0u);
+                    row[ROW - 1u] = select(row[ROW - 1u], row[ROW - 3u], ox0 + TILE == params.w_out);
+                }
+                //@else
                 //@if subgroups
                 var mine: array<f32, CHUNKS>;
                 //@unroll t < chunks
@@ -195,6 +277,7 @@ fn main(
                     row[j] = src_b[base + xi[j]] * (xm[j] * ym);
                     //@end
                 }
+                //@end
                 //@end
                 // The K taps of one pixel back to back, pixel after pixel: one load and
                 // one store of each (spilled) accumulator per row instead of K (with kx

@@ -198,6 +198,46 @@ impl Conv2dSpec {
         }
     }
 
+    /// Lanes that share the loads of an input row on the direct paths: a subgroup, or each
+    /// lane alone.
+    fn loaders(geometry: ConvGeometry) -> u32 {
+        if geometry.path == ConvPath::Subgroup {
+            geometry.lanes
+        } else {
+            1
+        }
+    }
+
+    /// Trips of the lane loop that load an input row as vec4s on `loaders` lanes, for part
+    /// 0 (`up`: read through the upsample) or part 1: entry j of the row lies in vec4
+    /// (4 + (j - pad) >> up) / 4, counted from the vec4 before the tile's.
+    fn vec4_trips(&self, up: bool, loaders: u32) -> u32 {
+        let last = 4 + ((self.row_len() as i32 - 1 - self.pad as i32) >> u32::from(up));
+        (last as u32 / 4 + 1).div_ceil(loaders)
+    }
+
+    /// Whether the direct paths load this conv's input rows as vec4s, four columns a trip
+    /// of lavapipe's lane loop instead of one. It needs every row the conv reads to be whole
+    /// vec4s and every tile to start on one (for an upsampled input, in the source row too),
+    /// so that a row entry lies at the same place in them for every tile; 1x1 convs keep
+    /// their column step. Reflection (the decoder's) is mended at the two edge columns, so
+    /// it needs stride 1, one column of padding and whole tiles.
+    fn quad_rows(&self, _loaders: u32) -> bool {
+        let span = self.tile() * self.stride;
+        let (_, w_a) = self.a_size();
+        let reflect_ok = self.padding == Padding::Zero
+            || (self.stride == 1
+                && self.pad == 1
+                && self.k == 3
+                && self.out_size().1.is_multiple_of(self.tile()));
+        self.k > 1
+            && self.pad <= 4
+            && span.is_multiple_of(if self.upsample { 8 } else { 4 })
+            && w_a.is_multiple_of(4)
+            && (self.c_b == 0 || self.w_in.is_multiple_of(4))
+            && reflect_ok
+    }
+
     /// Output rows per workgroup: they share every weight load, which with subgroup row loads
     /// is most of what a lane loads. Up to 64 pixels (tile x rows) per workgroup, split evenly
     /// over the output's rows: profiles of the paper's network at 192x256 showed 2 rows instead
@@ -235,6 +275,7 @@ impl Conv2dSpec {
                 channels_per_lane: 4,
                 tile: TILED_PIXELS,
                 rows: 1,
+                vec4_rows: false,
                 workgroups: [
                     (h_out * w_out).div_ceil(TILED_PIXELS),
                     self.c_out.div_ceil(bn),
@@ -248,6 +289,7 @@ impl Conv2dSpec {
             channels_per_lane: lane_channels(self.c_out, lanes),
             tile: self.tile(),
             rows: self.rows(lanes),
+            vec4_rows: self.quad_rows(Self::loaders(geometry)),
             workgroups: [
                 w_out.div_ceil(self.tile()),
                 h_out.div_ceil(self.rows(lanes)),
@@ -275,6 +317,8 @@ impl Conv2dSpec {
             1 => ("f32", "v"),
             n => (if n == 2 { "vec2<f32>" } else { "vec4<f32>" }, "v[i]"),
         };
+        let quad_rows = self.layout(geometry).vec4_rows;
+        let loaders = Self::loaders(geometry);
         let mut values = self.shared_values();
         values.extend([
                 ("tile", u(tile)),
@@ -283,6 +327,10 @@ impl Conv2dSpec {
                 ("quads_out", flag(self.out_size().1.is_multiple_of(4))),
                 ("row", u(self.row_len())),
                 ("chunks", u(self.row_len().div_ceil(lanes))),
+                ("quad_rows", flag(quad_rows)),
+                ("loaders", u(loaders)),
+                ("qchunks0", u(self.vec4_trips(self.upsample, loaders))),
+                ("qchunks1", u(self.vec4_trips(false, loaders))),
                 ("colstep", u(self.col_step())),
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),
@@ -332,7 +380,8 @@ impl Conv2dSpec {
 
 /// One conv's geometry on a device (`bayesdepth info` prints it per layer): each workgroup
 /// computes `tile` pixels of `rows` output rows for `lanes` groups of `channels_per_lane`
-/// output channels.
+/// output channels; `vec4_rows` where it loads its input rows four columns at a time (the
+/// direct paths).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[non_exhaustive]
 pub struct ConvLayout {
@@ -341,6 +390,7 @@ pub struct ConvLayout {
     pub channels_per_lane: u32,
     pub tile: u32,
     pub rows: u32,
+    pub vec4_rows: bool,
     /// The dispatch: (tiles along x, blocks of rows, blocks of channel groups).
     pub workgroups: [u32; 3],
 }

@@ -203,6 +203,41 @@ fn conv2d_matches_reference() {
             residual: true,
             ..Conv2dSpec::plain(3, 1, 1, 9, 300, 4, 6)
         },
+        // Rows of whole vec4s, which the direct paths load four columns at a time (the
+        // cases above keep one-column loads, but the 36-wide one): the 7x7 stem over two
+        // 16-pixel tiles; a stride-2 conv over a whole and a partial tile, zero padding at
+        // both ends; reflection over two tiles (the left edge in one, the right in the
+        // other) and within one 16-pixel tile (both in it); an upsampled input with a skip,
+        // reflected, 2 channels per lane; and one zero-padded.
+        Conv2dSpec {
+            act: Activation::Relu,
+            dropout: element(0),
+            ..Conv2dSpec::plain(7, 2, 3, 3, 8, 20, 64)
+        },
+        Conv2dSpec::plain(3, 2, 1, 6, 9, 9, 72),
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            ..Conv2dSpec::plain(3, 1, 1, 5, 6, 5, 64)
+        },
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            residual: true,
+            ..Conv2dSpec::plain(3, 1, 1, 9, 40, 6, 16)
+        },
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            upsample: true,
+            c_b: 3,
+            dropout: element(18),
+            ..Conv2dSpec::plain(3, 1, 1, 4, 18, 6, 64)
+        },
+        Conv2dSpec {
+            upsample: true,
+            c_b: 3,
+            ..Conv2dSpec::plain(3, 1, 1, 4, 12, 4, 48)
+        },
     ];
     // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
     // the subgroup one must be what the device gets by default. The tiled path runs at its
@@ -219,6 +254,13 @@ fn conv2d_matches_reference() {
         .unwrap()
         .with_conv_geometry(ConvGeometry::tiled(64))
         .unwrap();
+    // Both row loads of the direct paths are covered: four columns a trip where rows are
+    // whole vec4s, one elsewhere.
+    let geometry = ConvGeometry::subgroup(8);
+    assert!(cases.iter().any(|c| c.layout(geometry).vec4_rows));
+    assert!(cases
+        .iter()
+        .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
     for ctx in [&ctx, &per_lane, &tiled, &tiled_64] {
         for (i, spec) in cases.into_iter().enumerate() {
             run_conv(
@@ -339,6 +381,19 @@ fn batched_conv2d_matches_reference_per_sample() {
                 c_b: 4,
                 dropout: dropout(20, DropoutMode::Element),
                 ..Conv2dSpec::plain(3, 1, 1, 6, 10, 8, 12)
+            },
+            true,
+        ),
+        // The same on rows of whole vec4s (loaded four columns at a time on the direct
+        // paths): every sample's rows start on a vec4 too.
+        (
+            Conv2dSpec {
+                padding: Padding::Reflect,
+                act: Activation::Elu,
+                upsample: true,
+                c_b: 4,
+                dropout: dropout(20, DropoutMode::Element),
+                ..Conv2dSpec::plain(3, 1, 1, 6, 10, 8, 16)
             },
             true,
         ),

@@ -82,15 +82,20 @@ pub fn run(args: Args) -> Result<()> {
     let layouts = predictor.conv_layouts();
     println!(
         "convs of {} at {}x{} (lanes, tile x rows pixels per workgroup, channels per lane, \
-         workgroups):",
+         workgroups; vec4 rows: input rows loaded four columns at a time):",
         models[0].path.display(),
         predictor.meta().height,
         predictor.meta().width
     );
     for (name, l) in &layouts {
         println!(
-            "  {name:<24} {:>3} lanes, {:>2} x {} px, {} ch/lane, {:?}",
-            l.lanes, l.tile, l.rows, l.channels_per_lane, l.workgroups
+            "  {name:<24} {:>3} lanes, {:>2} x {} px, {} ch/lane, {:?}{}",
+            l.lanes,
+            l.tile,
+            l.rows,
+            l.channels_per_lane,
+            l.workgroups,
+            if l.vec4_rows { ", vec4 rows" } else { "" }
         );
     }
     if let Some(path) = args.json {
