@@ -221,8 +221,11 @@ impl Conv2dSpec {
     /// vec4s and every tile to start on one (for an upsampled input, in the source row too),
     /// so that a row entry lies at the same place in them for every tile; 1x1 convs keep
     /// their column step. Reflection (the decoder's) is mended at the two edge columns, so
-    /// it needs stride 1, one column of padding and whole tiles.
-    fn quad_rows(&self, _loaders: u32) -> bool {
+    /// it needs stride 1, one column of padding and whole tiles. And it must take fewer
+    /// than half the trips: a vec4 trip fills four vectors instead of one, and on the
+    /// 8-pixel tiles of layer 4 (2 trips of scalars against 1 of vec4s) the vec4 loads
+    /// measured slower (docs/performance.md).
+    fn quad_rows(&self, loaders: u32) -> bool {
         let span = self.tile() * self.stride;
         let (_, w_a) = self.a_size();
         let reflect_ok = self.padding == Padding::Zero
@@ -230,12 +233,16 @@ impl Conv2dSpec {
                 && self.pad == 1
                 && self.k == 3
                 && self.out_size().1.is_multiple_of(self.tile()));
+        let scalar_trips = self.row_len().div_ceil(loaders);
+        let halves = |up| 2 * self.vec4_trips(up, loaders) < scalar_trips;
         self.k > 1
             && self.pad <= 4
             && span.is_multiple_of(if self.upsample { 8 } else { 4 })
             && w_a.is_multiple_of(4)
             && (self.c_b == 0 || self.w_in.is_multiple_of(4))
             && reflect_ok
+            && halves(self.upsample)
+            && (self.c_b == 0 || halves(false))
     }
 
     /// Output rows per workgroup: they share every weight load, which with subgroup row loads
