@@ -92,7 +92,12 @@ fn channel(v: W, i: u32) -> f32 {
 //@end
 @group(0) @binding(4) var<storage, read> weights: array<W>;
 @group(0) @binding(5) var<storage, read> bias: array<W>;
+// Viewed as vec4s where the outputs are (QUADS_OUT): the residual has the output's shape.
+//@if quads_out
+@group(0) @binding(6) var<storage, read> residual: array<vec4<f32>>;
+//@else
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
+//@end
 // Viewed as vec4s where every output row is a whole number of them (QUADS_OUT).
 //@if quads_out
 @group(0) @binding(7) var<storage, read_write> dst: array<vec4<f32>>;
@@ -368,17 +373,28 @@ fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
     }
 }
 
-// Residual, activation and dropout of the 4 output elements from `ox`, in place.
+// Element e of sample `sample`'s residual (for `fused`, which the vec4 epilogue does not
+// call: it adds a vec4 of the residual at a time).
+fn residual_at(sample: u32, e: u32) -> f32 {
+    let i = sample * params.r_sample + e;
+    return residual[i / 4u][i % 4u];
+}
+
+// Residual, activation and dropout of the 4 output elements from `ox`, in place: one vec4
+// load of the residual (a sample's residual starts on a vec4, as its rows are whole vec4s).
 fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
     if (!inside(co, oy, ox)) {
         return;
     }
     let e = element(co, oy, ox);
     let d = at(sample, e) / 4u;
-    let x = dst[d];
+    var x = dst[d];
+    if (params.residual == 1u) {
+        x = x + residual[(sample * params.r_sample + e) / 4u];
+    }
     var v: vec4<f32>;
     //@unroll c < 4
-    v[c] = fused(e + c, co, sample, x[c]);
+    v[c] = activate_and_drop(e + c, co, sample, x[c]);
     //@end
     dst[d] = v;
 }
@@ -387,6 +403,10 @@ fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (inside(co, oy, ox)) {
         dst[at(sample, element(co, oy, ox))] = v;
     }
+}
+
+fn residual_at(sample: u32, e: u32) -> f32 {
+    return residual[sample * params.r_sample + e];
 }
 
 // Residual, activation and dropout of one output element, in place.

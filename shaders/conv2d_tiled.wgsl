@@ -60,6 +60,10 @@ const A_STEP: u32 = THREADS / BM;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
 
+fn residual_at(sample: u32, e: u32) -> f32 {
+    return residual[sample * params.r_sample + e];
+}
+
 // [kk][pixel quad] and [kk][channel quad].
 var<workgroup> patch_tile: array<vec4<f32>, BK * PX>;
 var<workgroup> weight_tile: array<vec4<f32>, BK * CH>;

@@ -1,7 +1,7 @@
 // What both conv kernels (conv2d.wgsl, conv2d_tiled.wgsl) share: their parameters (`Params`
 // in src/kernels/conv2d.rs), the padding fold and the fused epilogue. The kernel including
-// it declares the bindings `params`, `pass_info` and `residual` and the constants REFLECT and
-// DROPOUT.
+// it declares the bindings `params` and `pass_info`, the constants REFLECT and DROPOUT, and
+// `residual_at(sample, e)`, element e of sample `sample`'s residual.
 
 struct Params {
     c_a: u32,
@@ -56,8 +56,14 @@ fn fold(i: i32, n: i32) -> i32 {
 fn fused(e: u32, co: u32, sample: u32, x: f32) -> f32 {
     var v = x;
     if (params.residual == 1u) {
-        v = v + residual[sample * params.r_sample + e];
+        v = v + residual_at(sample, e);
     }
+    return activate_and_drop(e, co, sample, v);
+}
+
+// The activation and dropout of `fused`, on the sum with the residual already added.
+fn activate_and_drop(e: u32, co: u32, sample: u32, x: f32) -> f32 {
+    var v = x;
     if (params.act == 1u) {
         v = max(v, 0.0);
     } else if (params.act == 2u) {

@@ -362,13 +362,23 @@ fn batched_conv2d_matches_reference_per_sample() {
             },
             false,
         ),
-        // A residual block conv with per-sample input and residual, channel dropout.
+        // A residual block conv with per-sample input and residual, channel dropout; and
+        // one on rows of whole vec4s, whose epilogue adds the residual a vec4 at a time.
         (
             Conv2dSpec {
                 act: Activation::Relu,
                 residual: true,
                 dropout: dropout(3, DropoutMode::Channel),
                 ..Conv2dSpec::plain(3, 1, 1, 5, 12, 7, 9)
+            },
+            true,
+        ),
+        (
+            Conv2dSpec {
+                act: Activation::Relu,
+                residual: true,
+                dropout: dropout(4, DropoutMode::Element),
+                ..Conv2dSpec::plain(3, 1, 1, 5, 12, 5, 16)
             },
             true,
         ),
