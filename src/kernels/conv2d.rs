@@ -225,7 +225,7 @@ impl Conv2dSpec {
     /// than half the trips: a vec4 trip fills four vectors instead of one, and on the
     /// 8-pixel tiles of layer 4 (2 trips of scalars against 1 of vec4s) the vec4 loads
     /// measured slower (docs/performance.md).
-    fn quad_rows(&self, loaders: u32) -> bool {
+    fn vec4_rows(&self, loaders: u32) -> bool {
         let span = self.tile() * self.stride;
         let (_, w_a) = self.a_size();
         let reflect_ok = self.padding == Padding::Zero
@@ -296,7 +296,7 @@ impl Conv2dSpec {
             channels_per_lane: lane_channels(self.c_out, lanes),
             tile: self.tile(),
             rows: self.rows(lanes),
-            vec4_rows: self.quad_rows(Self::loaders(geometry)),
+            vec4_rows: self.vec4_rows(Self::loaders(geometry)),
             workgroups: [
                 w_out.div_ceil(self.tile()),
                 h_out.div_ceil(self.rows(lanes)),
