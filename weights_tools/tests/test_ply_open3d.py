@@ -46,6 +46,8 @@ def test_open3d_reads_the_points_with_their_colours(tmp_path):
     v, u = np.mgrid[0:h, 0:w]
     z = depth.astype(np.float64)
     want = np.stack([(u - (w / 2 - 0.5)) / fx * z, (v - (h / 2 - 0.5)) / fx * z, z], -1).reshape(-1, 3)
+    # The CLI computes each point in f32 by the same three-operation formula on any CPU (no
+    # sum to reorder), so a few f32 roundings, about 3e-7 of a value, are all it may differ by.
     assert np.allclose(points, want, rtol=1e-6, atol=1e-6)
 
 

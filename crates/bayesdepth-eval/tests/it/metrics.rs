@@ -14,6 +14,8 @@ fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/metrics")
 }
 
+// numpy's f64 sums reorder by CPU at about 1e-15 of a metric; 1e-6 is what separates a
+// different definition from the same one summed in another order.
 const REF_TOL: f64 = 1e-6;
 
 fn close(what: &str, got: f64, want: f64) {
