@@ -11,7 +11,7 @@ use bayesdepth::{
 };
 use bayesdepth_eval::io::npy;
 
-use crate::common::{assert_close, gpu};
+use crate::common::{assert_close, assert_within_range, check_close, check_within_range, gpu};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
@@ -61,19 +61,13 @@ fn tiny_moments_over_8_passes_match_pytorch() {
         .enumerate()
     {
         let w = &want.data[k * n..(k + 1) * n];
-        let span =
-            w.iter().cloned().fold(f32::MIN, f32::max) - w.iter().cloned().fold(f32::MAX, f32::min);
-        let err = plane
-            .iter()
-            .zip(w)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        eprintln!("{name}: max abs error {err:e}, range {span}");
-        assert!(
-            err < 1e-4 * span,
-            "{name}: max abs error {err} vs range {span}"
-        );
+        let d = assert_within_range(name, plane, w, 1e-4);
+        eprintln!("{name}: max abs error {:e}, range {}", d.max, d.span);
     }
+    // The mutation this comparison must catch: a NaN in one pixel of the Welford output.
+    let mut poisoned = got.depth.clone();
+    poisoned[5] = f32::NAN;
+    assert!(check_within_range("depth", &poisoned, &want.data[..n], 1e-4, 0.0).is_err());
 }
 
 /// Reusing the deterministic prefix changes no bit. With reuse, the first dropout site is
@@ -269,6 +263,10 @@ fn an_ensemble_is_the_moments_of_its_members() {
     assert_close("ensemble depth", &got.depth, &acc.mean, 1e-6);
     assert_close("ensemble epistemic", &got.epistemic, &epistemic, 1e-5);
     assert_close("ensemble aleatoric", &got.aleatoric, &acc.alea_mean, 1e-6);
+    // The mutation these comparisons must catch: a NaN in one pixel of the head's output.
+    let mut poisoned = got.epistemic.clone();
+    poisoned[5] = f32::NAN;
+    assert!(check_close("ensemble epistemic", &poisoned, &epistemic, 1e-5).is_err());
     assert!(
         got.epistemic.iter().any(|&e| e > 1e-6),
         "different members must disagree"

@@ -619,7 +619,9 @@ fn welford_matches_f64_two_pass_on_ill_conditioned_data() {
         let mean = xs.iter().sum::<f64>() / f64::from(passes);
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / f64::from(passes);
         let got_var = f64::from(acc[n + i]) / f64::from(passes);
-        worst = worst.max((got_var - var).abs() / var);
+        let err = (got_var - var).abs() / var;
+        // A NaN is the worst error, not one that `f64::max` skips.
+        worst = worst.max(if err.is_nan() { f64::INFINITY } else { err });
         assert!(
             (f64::from(acc[i]) - mean).abs() < 1e-5 * mean,
             "mean at {i}"

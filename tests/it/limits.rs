@@ -16,7 +16,7 @@ use bayesdepth::{
 };
 use bayesdepth_eval::io::npy;
 
-use crate::common::{gpu, Rng};
+use crate::common::{check_within_range, gpu, Rng};
 
 fn fixtures() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
@@ -232,17 +232,7 @@ fn images_past_the_binding_limit_are_predicted_through_the_host() {
         ("aleatoric", &got.aleatoric, &want.aleatoric),
         ("total", &got.total, &want.total),
     ] {
-        let span =
-            e.iter().cloned().fold(f32::MIN, f32::max) - e.iter().cloned().fold(f32::MAX, f32::min);
-        let err = g
-            .iter()
-            .zip(e)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        assert!(
-            err <= 1e-4 * span.max(1e-6),
-            "{name}: max abs error {err}, range {span}"
-        );
+        check_within_range(name, g, e, 1e-4, 1e-6).unwrap_or_else(|m| panic!("{m}"));
     }
     let err = on_small
         .run(&image, opts)

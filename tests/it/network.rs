@@ -4,12 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bayesdepth::kernels::conv2d::lane_channels;
+use bayesdepth::kernels::conv2d::packed_shape;
 use bayesdepth::{ConvPath, RgbImage};
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
-use crate::common::gpu;
+use crate::common::{assert_within_range, gpu};
 
 /// Acceptance bound of the issue: max abs error < 1e-4 of the output's range.
 const FIXTURE_TOL: f32 = 1e-4;
@@ -45,31 +45,8 @@ fn input_image(dir: &Path, prefix: &str) -> RgbImage {
     RgbImage::new(rgb.shape[1] as u32, rgb.shape[0] as u32, rgb.data).unwrap()
 }
 
-fn range(v: &[f32]) -> f32 {
-    let (lo, hi) = v
-        .iter()
-        .fold((f32::MAX, f32::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-    hi - lo
-}
-
 fn check_plane(what: &str, got: &[f32], want: &[f32]) {
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    let span = range(want);
-    let (i, err) = got
-        .iter()
-        .zip(want)
-        .map(|(g, w)| (g - w).abs())
-        .enumerate()
-        .fold(
-            (0, 0.0f32),
-            |acc, (i, e)| if e > acc.1 { (i, e) } else { acc },
-        );
-    assert!(
-        err < FIXTURE_TOL * span,
-        "{what}: max abs error {err} at {i} (got {}, want {}) exceeds {FIXTURE_TOL} x range {span}",
-        got[i],
-        want[i]
-    );
+    assert_within_range(what, got, want, FIXTURE_TOL);
 }
 
 /// Runs every single-pass case of a fixture folder against its expected (d, b), on the
@@ -193,8 +170,9 @@ fn memory_report_matches_the_allocator() {
         .unwrap();
     let report = predictor.memory();
     let expected_weights: u64 = {
-        // Repacked weights: output channels padded to a multiple of the channels per lane
-        // (4, 2 or 1); the head keeps 2.
+        // Weights as the context's conv path packs them (packed_shape: per-lane and subgroup
+        // loads pad the output channels to whole lane groups, the tiled path pads rows and
+        // columns to its tiles), the bias padded like the columns; the head keeps its own.
         let m = Model::load(fixtures().join("tiny.safetensors")).unwrap();
         m.members()[0]
             .convs
@@ -203,9 +181,9 @@ fn memory_report_matches_the_allocator() {
                 if name == "dec.head0" {
                     (t.weight.len()) as u64 * 4
                 } else {
-                    let lane = lane_channels(t.c_out, ctx.conv_geometry().lanes);
-                    let padded = u64::from(t.c_out.div_ceil(lane) * lane);
-                    (padded * u64::from(t.c_in * t.k * t.k) + padded) * 4
+                    let (rows, columns) =
+                        packed_shape(t.c_out, t.c_in, t.k, ctx.conv_geometry());
+                    (u64::from(rows) * u64::from(columns) + u64::from(columns)) * 4
                 }
             })
             .sum()

@@ -7,7 +7,7 @@ use bayesdepth_eval::icp::{
 };
 use bayesdepth_eval::io::npy;
 
-use crate::common::Rng;
+use bayesdepth_testkit::Rng;
 
 fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/icp")
@@ -45,6 +45,8 @@ fn max_diff(a: &DAffine3, b: &DAffine3) -> f64 {
     a.iter()
         .zip(&b)
         .map(|(x, y)| (x - y).abs())
+        // A NaN (on either side) is an infinite difference, not one that `f64::max` skips.
+        .map(|d| if d.is_nan() { f64::INFINITY } else { d })
         .fold(0.0, f64::max)
 }
 
@@ -136,6 +138,9 @@ fn results_match_open3d_on_the_fixture() {
     let (source, target) = (cloud("source.npy"), cloud("target.npy"));
     let normals = estimate_normals(&target, 30);
     let max_dist = expected["max_correspondence_distance"].as_f64().unwrap();
+    // Open3D works in f64 (its sums reorder by CPU at about 1e-15); 1e-9 is far above that
+    // for point-to-point. Point-to-plane also runs on each side's own estimate of the target
+    // normals, and is held to 2e-3.
     for (name, method, tol) in [
         ("point_to_point", Method::PointToPoint, 1e-9),
         ("point_to_plane", Method::PointToPlane, 2e-3),

@@ -8,7 +8,7 @@ use bayesdepth_eval::metrics::{
     depth_metrics, normal_quantile, spearman, DepthAccumulator, DepthRange, UncertaintyAccumulator,
 };
 
-use crate::common::Rng;
+use bayesdepth_testkit::Rng;
 
 fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/metrics")
