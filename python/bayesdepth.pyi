@@ -70,7 +70,7 @@ class Predictor:
             model (models/demo_cenc.safetensors).
         dropout_p: replaces the file's dropout probability.
         dropout_sites: replaces the file's dropout sites: a variant name ("CEnc", "CDec",
-            ...), "none", or a list of site ids (DESIGN section 3).
+            ...), "none", or a list of site ids (docs/specification.md section 3).
         aleatoric_c: c in the aleatoric variance c b^2 (2: the Laplace variance).
         adapter: the first adapter whose name contains this (e.g. "llvmpipe"); None: the
             best there is (a discrete GPU first), or WGPU_ADAPTER_NAME where it is set.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates the synthetic dataset and retrains the models on the CPU (DESIGN section 9).
+# Regenerates the synthetic dataset and retrains the models on the CPU (docs/specification.md section 9).
 # Every model gets the same data and budget: 8 epochs over the 6000 training images (1500
 # rooms, 4 frames each) on one thread, two models at a time (about 17 minutes each on this
 # 2-core machine).

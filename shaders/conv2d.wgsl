@@ -41,8 +41,8 @@
 // the kernel keeps branches out of its hot loop: the skip input gets a loop of its own (`parts`)
 // and the Philox code is compiled in only where the layer drops out (DROPOUT). Residual,
 // activation and the dropout mode (1 element, 2 channel) are runtime parameters of the
-// epilogue, so layers that differ only in them share a pipeline. Dropout follows DESIGN
-// section 4: element index = flat NCHW index of the output (channel mode: co), counter
+// epilogue, so layers that differ only in them share a pipeline. Dropout follows
+// docs/specification.md section 4: element index = flat NCHW index of the output (channel mode: co), counter
 // (element, site, pass, 0).
 
 {{ philox }}

@@ -1,4 +1,4 @@
-// dropout: the masks of DESIGN section 4 applied to a tensor of the deterministic prefix, once
+// dropout: the masks of docs/specification.md section 4 applied to a tensor of the deterministic prefix, once
 // per MC sample of a batch. It splits the first dropout site off its conv: that conv reads only
 // the prefix, so its output before dropout is the same for every pass and is computed once per
 // image; only the mask differs.

@@ -1,5 +1,5 @@
 // head: the full-resolution output conv (3x3, reflection padding, c_in -> 2 channels, no
-// activation), the depth and scale activations, and the Welford update of DESIGN section 5,
+// activation), the depth and scale activations, and the Welford update of docs/specification.md section 5,
 // fused: per pixel d = depth_act(o0), b = scale_act(o1), v = c * b^2, folded into `acc`
 // (read once and written once per batch). Nothing else is written.
 // depth_act: 0 identity, 1 softplus, 2 exp, 3 sigmoid_range(lo, hi) = lo + (hi - lo) * sigmoid.

@@ -1,4 +1,4 @@
-//! The resnet18-unet written down once (DESIGN sections 2 and 3): every conv layer with its
+//! The resnet18-unet written down once (docs/specification.md sections 2 and 3): every conv layer with its
 //! weight name, shape, stride, padding, activation, how it reads its inputs and its dropout
 //! site. The weight loader checks files against [`Network::convs`], the plan wires the same
 //! layers into a pass, and the site names and variants are read off it; a test holds
@@ -25,7 +25,7 @@ pub struct Conv {
     pub residual: bool,
     /// Reads the main input upsampled 2x, nearest (decoder iconv).
     pub upsample: bool,
-    /// The dropout site on its output (DESIGN section 3), if any.
+    /// The dropout site on its output (docs/specification.md section 3), if any.
     pub site: Option<u32>,
 }
 
@@ -97,10 +97,10 @@ pub struct Network {
     pub head: Conv,
 }
 
-/// Number of dropout sites (DESIGN section 3).
+/// Number of dropout sites (docs/specification.md section 3).
 pub const SITE_COUNT: u32 = 27;
 
-/// The named variants of DESIGN section 3.
+/// The named variants of docs/specification.md section 3.
 pub const VARIANTS: [&str; 8] = [
     "none", "CEnc", "FEnc", "LEnc", "CDec", "FDec", "LDec", "CEncCDec",
 ];
@@ -219,12 +219,12 @@ fn site_names() -> &'static [String] {
     })
 }
 
-/// The name of site `id` (DESIGN section 3), e.g. 1 -> `enc.layer1.0.conv1`.
+/// The name of site `id` (docs/specification.md section 3), e.g. 1 -> `enc.layer1.0.conv1`.
 pub fn site_name(id: u32) -> Option<String> {
     site_names().get(id as usize).cloned()
 }
 
-/// The sites of a named variant (DESIGN section 3), or None for an unknown name.
+/// The sites of a named variant (docs/specification.md section 3), or None for an unknown name.
 pub fn variant_sites(variant: &str) -> Option<Vec<u32>> {
     let ids = |prefix: &str| -> Vec<u32> {
         (0..)

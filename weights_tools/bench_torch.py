@@ -1,5 +1,5 @@
 """Times the reference PyTorch model, for a side-by-side ratio with `bayesdepth bench`
-(DESIGN section 11). Random weights (timing does not depend on them).
+(docs/specification.md section 11). Random weights (timing does not depend on them).
 
     python weights_tools/bench_torch.py --widths paper --size 192x256 --runs 5 [--threads 2]
     python weights_tools/bench_torch.py --device cuda --batch 32 --variant CDec

@@ -1,4 +1,4 @@
-"""Export a trained DepthNet to the safetensors format of DESIGN section 6 (schema version 1,
+"""Export a trained DepthNet to the safetensors format of docs/specification.md section 6 (schema version 1,
 documented in docs/weights_format.md): BatchNorm folded into the convolutions, f32 or f16,
 metadata under the key `bayesdepth`. Several checkpoints make an ensemble, written as one file
 with `member.{i}.` prefixes.

@@ -1,4 +1,4 @@
-"""An independent numpy implementation of the metrics of DESIGN section 7, written from the
+"""An independent numpy implementation of the metrics of docs/specification.md section 7, written from the
 definitions (not from the Rust code), and the fixture the Rust metrics are tested against.
 
     python weights_tools/metrics_ref.py --out tests/fixtures/metrics

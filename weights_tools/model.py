@@ -1,4 +1,4 @@
-"""The reference PyTorch model of DESIGN section 2: a ResNet18 encoder and a monodepth2-style
+"""The reference PyTorch model of docs/specification.md section 2: a ResNet18 encoder and a monodepth2-style
 decoder with a (depth, log-scale) head, dropout at any subset of the sites of section 3.
 
 Names follow torchvision inside `enc` (conv1, bn1, layer1.0.conv1, layer2.0.downsample.0, ...),
@@ -24,7 +24,7 @@ DEC_PAPER = (16, 32, 64, 128, 256)
 ENC_TINY = (8, 8, 16, 32, 40)
 DEC_TINY = (6, 8, 12, 24, 40)
 
-#: Site names in id order (DESIGN section 3).
+#: Site names in id order (docs/specification.md section 3).
 SITE_NAMES = (
     ["enc.conv1"]
     + [f"enc.layer{l}.{b}.conv{c}" for l in range(1, 5) for b in range(2) for c in (1, 2)]
@@ -46,7 +46,7 @@ VARIANTS = {
 
 @dataclasses.dataclass
 class Config:
-    """Everything that fixes a model apart from its weights (the metadata of DESIGN section 6)."""
+    """Everything that fixes a model apart from its weights (the metadata of docs/specification.md section 6)."""
 
     enc: tuple = ENC_PAPER
     dec: tuple = DEC_PAPER
@@ -101,7 +101,7 @@ class Config:
 class Dropper:
     """Decides what each dropout site does in one forward pass.
 
-    - `PhiloxDropper(seed, pass_index)`: the GPU's masks (DESIGN section 4), for references.
+    - `PhiloxDropper(seed, pass_index)`: the GPU's masks (docs/specification.md section 4), for references.
     - `TorchDropper()`: torch's own RNG (F.dropout / F.dropout2d), for training.
     - None: no dropout.
     """

@@ -1,4 +1,4 @@
-"""Philox4x32-10 in numpy and the dropout masks of DESIGN section 4.
+"""Philox4x32-10 in numpy and the dropout masks of docs/specification.md section 4.
 
 The GPU draws every dropout mask from this generator, so a PyTorch pass that takes its masks
 from `dropout_keep` uses exactly the decisions the WGSL kernels make:

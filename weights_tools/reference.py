@@ -77,7 +77,7 @@ def forward(t: dict, cfg: Config, x: torch.Tensor, dropper=None):
 
 
 def moments(samples, c: float = 2.0):
-    """The predictive moments of DESIGN section 5 from per-pass (d, b) arrays, in f64:
+    """The predictive moments of docs/specification.md section 5 from per-pass (d, b) arrays, in f64:
     depth, epistemic (population variance), aleatoric (mean of c b^2), total."""
     d = np.stack([np.asarray(s[0], dtype=np.float64) for s in samples])
     b = np.stack([np.asarray(s[1], dtype=np.float64) for s in samples])

@@ -1,5 +1,5 @@
 """Procedural indoor RGB-D scenes in the spirit of SceneNet RGB-D, written in the dataset
-layout of DESIGN section 9. Deterministic by seed; train and test splits use disjoint scene
+layout of docs/specification.md section 9. Deterministic by seed; train and test splits use disjoint scene
 seeds.
 
     python weights_tools/synthetic.py --out data/synth-train --split train

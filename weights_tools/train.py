@@ -1,4 +1,4 @@
-"""Train a resnet18-unet on a dataset folder (DESIGN section 9) with the Laplace negative
+"""Train a resnet18-unet on a dataset folder (docs/specification.md section 9) with the Laplace negative
 log-likelihood at 4 scales (each head upsampled to the input size, averaged over scales),
 on the CPU, and export it (BatchNorm folded) to safetensors.
 

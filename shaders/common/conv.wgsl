@@ -51,7 +51,7 @@ fn fold(i: i32, n: i32) -> i32 {
 
 // Residual, activation and dropout of output element `e` (the flat NCHW index within one
 // sample) of channel `co` of batch sample `sample`, whose conv sum plus bias is `x`. Dropout
-// follows DESIGN section 4: element index = e (channel mode: co), counter (element, site,
+// follows docs/specification.md section 4: element index = e (channel mode: co), counter (element, site,
 // pass, 0), the sample's pass being pass_info.index + sample.
 fn fused(e: u32, co: u32, sample: u32, x: f32) -> f32 {
     var v = x;

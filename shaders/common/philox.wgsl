@@ -1,5 +1,5 @@
 // Philox4x32-10 (Salmon et al. 2011, Random123), shared by every kernel that draws dropout
-// masks. The Rust twin is src/kernels/philox.rs; DESIGN section 4 fixes the counter (element,
+// masks. The Rust twin is src/kernels/philox.rs; docs/specification.md section 4 fixes the counter (element,
 // site, pass, 0) and key (seed lo, seed hi).
 
 // The 64-bit product of a and b as (high word, low word). Core WGSL has no 64-bit

@@ -1,4 +1,4 @@
-// Welford update of the per-pixel predictive moments (DESIGN section 5), shared by the head
+// Welford update of the per-pixel predictive moments (docs/specification.md section 5), shared by the head
 // (fused) and welford_update (standalone, for tests). The state of one pixel is
 // (mean of d, m2 = sum of squared deviations, mean of the aleatoric variance); the including
 // shader declares `acc: array<f32>` as read_write storage holding them as three planes of

@@ -1,4 +1,4 @@
-//! The ops of DESIGN section 2 for one input size, tensor lifetimes, and the assignment of
+//! The ops of docs/specification.md section 2 for one input size, tensor lifetimes, and the assignment of
 //! tensors to reusable activation buffers ("slots").
 
 // Tensor names, the first stochastic op and the byte totals are read by the tests and the

@@ -35,7 +35,7 @@ pub enum DropoutMode {
     Channel,
 }
 
-/// Dropout on a conv's output: site id (DESIGN section 3), probability and mode.
+/// Dropout on a conv's output: site id (docs/specification.md section 3), probability and mode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dropout {
     pub site: u32,

@@ -1,6 +1,6 @@
 //! `dropout`: the first dropout site split off its conv. That conv reads only the deterministic
 //! prefix, so it runs once per image without its dropout, and this kernel draws the masks of
-//! each MC sample of a batch over its output (DESIGN section 4; the same decisions and products
+//! each MC sample of a batch over its output (docs/specification.md section 4; the same decisions and products
 //! as the conv epilogue; tests/it/bayes.rs `prefix_reuse_gives_the_same_bits_as_recomputing`
 //! holds the two to the same bits).
 

@@ -1,4 +1,4 @@
-//! Philox4x32-10 on the CPU, the dropout decision of DESIGN section 4, and the Rust sides of
+//! Philox4x32-10 on the CPU, the dropout decision of docs/specification.md section 4, and the Rust sides of
 //! the two test kernels `philox_fill` (raw generator) and `dropout_mask` (keep bits).
 //! The WGSL generator lives in `shaders/common/philox.wgsl` and is pasted into every kernel
 //! that applies dropout.
@@ -82,8 +82,8 @@ pub fn keep(seed: u64, site: u32, pass_index: u32, element: u32, threshold: u32)
     philox4x32_10([element, site, pass_index, 0], seed_key(seed))[0] >= threshold
 }
 
-/// Random123's known answers for Philox4x32-10 (counter, key, output), as quoted in DESIGN
-/// section 4.
+/// Random123's known answers for Philox4x32-10 (counter, key, output), as quoted in
+/// docs/specification.md section 4.
 pub const KNOWN_ANSWERS: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
     (
         [0; 4],

@@ -58,7 +58,7 @@ pub struct DropoutSettings {
 }
 
 impl DropoutSettings {
-    /// The sites of a named variant (DESIGN section 3: `none`, `CEnc`, `FEnc`, `LEnc`, `CDec`,
+    /// The sites of a named variant (docs/specification.md section 3: `none`, `CEnc`, `FEnc`, `LEnc`, `CDec`,
     /// `FDec`, `LDec`, `CEncCDec`) dropping with probability `p`.
     pub fn variant(name: &str, p: f32, mode: DropoutMode) -> crate::Result<Self> {
         let sites = crate::model::variant_sites(name).ok_or_else(|| {

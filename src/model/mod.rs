@@ -1,4 +1,4 @@
-//! Weight files (DESIGN section 6, docs/weights_format.md): loading, validation against the
+//! Weight files (docs/specification.md section 6, docs/weights_format.md): loading, validation against the
 //! architecture, and the network description the graph is planned from. Pure CPU code: it
 //! never touches the GPU.
 

@@ -1,4 +1,4 @@
-//! The GPU Philox generator and the dropout masks drawn from it (DESIGN section 4).
+//! The GPU Philox generator and the dropout masks drawn from it (docs/specification.md section 4).
 
 use bayesdepth::kernels::philox::{self, dropout_mask_gpu, philox_fill_gpu, MaskDispatch};
 

@@ -3,7 +3,7 @@ import pytest
 
 from philox import drop_threshold, dropout_keep, keep_scale, philox4x32_10
 
-# Random123's known answers, as quoted in DESIGN section 4.
+# Random123's known answers, as quoted in docs/specification.md section 4.
 KAT = [
     ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
     ((0xFFFFFFFF,) * 4, (0xFFFFFFFF,) * 2, (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD)),

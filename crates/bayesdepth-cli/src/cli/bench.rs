@@ -1,4 +1,4 @@
-//! `bayesdepth bench`: latency, GFLOP/s and GPU memory (DESIGN section 11), optionally the
+//! `bayesdepth bench`: latency, GFLOP/s and GPU memory (docs/specification.md section 11), optionally the
 //! time of every kernel of one pass (`--profile`).
 
 use std::path::PathBuf;

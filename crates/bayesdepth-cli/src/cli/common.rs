@@ -15,7 +15,7 @@ pub struct ModelArgs {
     /// Override the file's dropout probability p.
     #[arg(long)]
     pub dropout_p: Option<f32>,
-    /// Override the dropout sites: comma-separated ids (DESIGN section 3), a variant name
+    /// Override the dropout sites: comma-separated ids (docs/specification.md section 3), a variant name
     /// (CEnc, CDec, ...), or `none` to switch dropout off.
     #[arg(long)]
     pub dropout_sites: Option<String>,

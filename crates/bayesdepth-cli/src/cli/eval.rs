@@ -1,4 +1,4 @@
-//! `bayesdepth eval --data DIR`: the depth and uncertainty metrics of DESIGN section 7 over a
+//! `bayesdepth eval --data DIR`: the depth and uncertainty metrics of docs/specification.md section 7 over a
 //! dataset folder, printed as a table in the paper's layout.
 
 use std::path::PathBuf;
@@ -15,7 +15,7 @@ use super::plot;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Dataset folder (DESIGN section 9).
+    /// Dataset folder (docs/specification.md section 9).
     #[arg(long)]
     data: PathBuf,
     #[command(flatten)]

@@ -1,5 +1,5 @@
 //! `bayesdepth icp --data DIR`: pseudo-RGBD ICP over the dataset's pairs with the fraction q of
-//! least uncertain points (DESIGN section 8), as the paper's Table IV.
+//! least uncertain points (docs/specification.md section 8), as the paper's Table IV.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -16,7 +16,7 @@ use super::common::{self, ModelArgs};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Dataset folder with poses.txt and pairs.txt (DESIGN section 9).
+    /// Dataset folder with poses.txt and pairs.txt (docs/specification.md section 9).
     #[arg(long)]
     data: PathBuf,
     #[command(flatten)]

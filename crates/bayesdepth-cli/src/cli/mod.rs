@@ -1,4 +1,4 @@
-//! Subcommands of the `bayesdepth` binary (DESIGN section 10). Each is a thin layer over the
+//! Subcommands of the `bayesdepth` binary (docs/specification.md section 10). Each is a thin layer over the
 //! library.
 
 use anyhow::Result;

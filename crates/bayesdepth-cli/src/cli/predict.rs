@@ -1,4 +1,4 @@
-//! `bayesdepth predict IMAGE...`: depth and uncertainty maps per image (DESIGN section 10).
+//! `bayesdepth predict IMAGE...`: depth and uncertainty maps per image (docs/specification.md section 10).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,7 +35,7 @@ pub struct Args {
     /// total variance, as the paper's Fig. 6 does.
     #[arg(long, default_value_t = 1.0, value_parser = parse_fraction)]
     ply_keep: f64,
-    /// Pinhole intrinsics for --ply (intrinsics.json of DESIGN section 9; scaled to each
+    /// Pinhole intrinsics for --ply (intrinsics.json of docs/specification.md section 9; scaled to each
     /// image's size). Default: a centred camera with a 60 degree horizontal field of view.
     #[arg(long)]
     intrinsics: Option<PathBuf>,

@@ -1,4 +1,4 @@
-//! Pseudo-RGBD ICP (DESIGN section 8): point clouds from predicted depth, selection of the
+//! Pseudo-RGBD ICP (docs/specification.md section 8): point clouds from predicted depth, selection of the
 //! least uncertain points, point-to-plane (or point-to-point) ICP with the defaults and
 //! convergence test of Open3D's `registration_icp`, and pose errors. Pure CPU code, f64.
 //!

@@ -1,4 +1,4 @@
-//! A dataset folder (DESIGN section 9): intrinsics.json, rgb/*.png, depth/*.png (16-bit
+//! A dataset folder (docs/specification.md section 9): intrinsics.json, rgb/*.png, depth/*.png (16-bit
 //! millimetres, 0 = no measurement), optional poses.txt and pairs.txt.
 
 use std::path::{Path, PathBuf};

@@ -5,7 +5,7 @@ use serde::Deserialize;
 
 use crate::{Error, Result};
 
-/// Pinhole intrinsics for an image of `width` x `height` (DESIGN section 9's intrinsics.json).
+/// Pinhole intrinsics for an image of `width` x `height` (docs/specification.md section 9's intrinsics.json).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 pub struct Intrinsics {
     pub fx: f64,

@@ -1,4 +1,4 @@
-//! Depth and uncertainty metrics (DESIGN section 7). Pure CPU code, f64 accumulation.
+//! Depth and uncertainty metrics (docs/specification.md section 7). Pure CPU code, f64 accumulation.
 //!
 //! - Depth metrics are computed per image over its valid pixels (min_depth < gt < max_depth),
 //!   predictions clamped to [min_depth, max_depth], then averaged over images.
@@ -30,7 +30,7 @@ impl Default for DepthRange {
     }
 }
 
-/// The depth metrics of DESIGN section 7.
+/// The depth metrics of docs/specification.md section 7.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct DepthMetrics {
     pub abs_rel: f64,
