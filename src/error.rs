@@ -67,8 +67,9 @@ pub enum Error {
     },
 
     // ---- files --------------------------------------------------------------------------
-    /// Reading a file failed.
-    #[error("`{path}`: {source}")]
+    /// Reading a file failed. The message names the file; the cause is the error's
+    /// `source()`, printed after it by a caller that prints the chain (`{:#}` with anyhow).
+    #[error("reading `{path}`")]
     Io {
         path: PathBuf,
         #[source]

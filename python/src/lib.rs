@@ -43,7 +43,7 @@ pyo3::create_exception!(
 /// The runtime's error as the Python exception a caller would catch: bad arguments are
 /// ValueError, unreadable files OSError, bad weight files ModelError, the device DeviceError.
 fn core_err(e: bayesdepth::Error) -> PyErr {
-    let text = e.to_string();
+    let text = chain(&e);
     match e.kind() {
         ErrorKind::InvalidInput => PyValueError::new_err(text),
         ErrorKind::InvalidModel => ModelError::new_err(text),
@@ -59,9 +59,17 @@ fn core_err(e: bayesdepth::Error) -> PyErr {
 fn eval_err(e: bayesdepth_eval::Error) -> PyErr {
     match e {
         bayesdepth_eval::Error::Core(core) => core_err(core),
-        bayesdepth_eval::Error::Io { .. } => PyOSError::new_err(e.to_string()),
-        other => PyValueError::new_err(other.to_string()),
+        bayesdepth_eval::Error::Io { .. } => PyOSError::new_err(chain(&e)),
+        other => PyValueError::new_err(chain(&other)),
     }
+}
+
+/// An error and its causes on one line, each once, as the CLI prints them.
+fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let causes: Vec<String> = std::iter::successors(Some(e), |e| e.source())
+        .map(|e| e.to_string())
+        .collect();
+    causes.join(": ")
 }
 
 /// Where a model comes from: a file, or a weight file's bytes.

@@ -48,6 +48,71 @@ fn inspect_refuses_a_broken_file_with_one_line_and_a_non_zero_exit() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Every cause in an error line is said once: the file's name once, the system's reason once
+/// (an error's message and its source used to repeat each other, and the CLI's context the
+/// library's name of the file).
+#[test]
+fn each_cause_of_an_error_is_printed_once() {
+    let dir = temp_dir("causes");
+    let missing = dir.join("missing_file.safetensors");
+    let missing_image = dir.join("missing_image.png");
+    let shape = dir.join("shape.safetensors");
+    // tiny.safetensors with one tensor's shape announced wrong is hard to write by hand; a
+    // header that safetensors refuses serves as the weight-format case.
+    std::fs::write(&shape, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\": 1}").unwrap();
+    let cases: Vec<(Vec<String>, String, Option<&str>)> = vec![
+        (
+            vec!["inspect".into(), missing.display().to_string()],
+            "missing_file.safetensors".into(),
+            Some("(os error 2)"),
+        ),
+        (
+            vec!["inspect".into(), shape.display().to_string()],
+            "shape.safetensors".into(),
+            None,
+        ),
+        (
+            vec![
+                "predict".into(),
+                "--model".into(),
+                missing.display().to_string(),
+                fixture("dataset/rgb/000000.png"),
+            ],
+            "missing_file.safetensors".into(),
+            Some("(os error 2)"),
+        ),
+    ];
+    for (args, name, reason) in cases {
+        let out = bin().args(&args).output().unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let errors = error_lines(&out.stderr);
+        assert_eq!(errors.len(), 1, "{args:?}: {errors:?}");
+        assert_eq!(errors[0].matches(&name).count(), 1, "{errors:?}");
+        if let Some(reason) = reason {
+            assert_eq!(errors[0].matches(reason).count(), 1, "{errors:?}");
+        }
+    }
+    // Reading an image happens after the GPU is opened.
+    let Some(out) = run_gpu(&[
+        "predict",
+        missing_image.to_str().unwrap(),
+        "--passes",
+        "1",
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    let errors = error_lines(&out.stderr);
+    assert!(!errors.is_empty(), "a missing image must fail the run");
+    assert_eq!(
+        errors[0].matches("missing_image.png").count(),
+        1,
+        "{errors:?}"
+    );
+    assert_eq!(errors[0].matches("(os error 2)").count(), 1, "{errors:?}");
+}
+
 /// Fails with the command's stderr unless it exited successfully.
 fn assert_success(out: &std::process::Output) {
     assert!(

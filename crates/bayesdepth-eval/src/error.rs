@@ -6,8 +6,9 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// Reading or writing a file failed.
-    #[error("`{path}`: {source}")]
+    /// Reading a file failed. The message names the file; the cause is the error's
+    /// `source()`, printed after it by a caller that prints the chain.
+    #[error("reading `{path}`")]
     Io {
         path: PathBuf,
         #[source]

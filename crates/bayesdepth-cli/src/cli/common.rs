@@ -41,10 +41,11 @@ impl ModelArgs {
         let models = if self.models.is_empty() {
             vec![Model::demo()?]
         } else {
+            // Each error names its file.
             self.models
                 .iter()
-                .map(|p| Model::load(p).with_context(|| format!("loading `{}`", p.display())))
-                .collect::<Result<Vec<_>>>()?
+                .map(Model::load)
+                .collect::<std::result::Result<Vec<_>, _>>()?
         };
         match self.members {
             None => Ok(models),

@@ -1,6 +1,6 @@
 //! `bayesdepth inspect FILE`: what a weight file holds.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use bayesdepth::site_name;
 use bayesdepth::Model;
 
@@ -11,8 +11,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let model =
-        Model::load(&args.file).with_context(|| format!("inspecting `{}`", args.file.display()))?;
+    let model = Model::load(&args.file)?;
     let m = &model.meta;
     let w = &model.widths;
     println!(

@@ -143,8 +143,8 @@ fn predict_one(
     stem: &str,
     progress: &mut dyn FnMut(u32, u32) -> bool,
 ) -> Result<serde_json::Value> {
-    let image = bayesdepth_eval::io::read_rgb(path)
-        .with_context(|| format!("reading image `{}`", path.display()))?;
+    // The error names the image itself.
+    let image = bayesdepth_eval::io::read_rgb(path)?;
     let start = std::time::Instant::now();
     let opts = RunOptions::new(args.passes).with_seed(args.seed);
     let pred = predictor
