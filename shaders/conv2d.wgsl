@@ -5,45 +5,37 @@
 //   iy = oy * STRIDE + ky - PAD, ix = ox * STRIDE + kx - PAD, padded with zeros or by
 //   reflection. `in` is never stored: channels 0..c_a come from `src_a`, read through a
 //   nearest 2x upsample when UPSAMPLE = 1, channels c_a..c_in from `src_b` (the skip of a
-//   concatenation) at the conv's input size. All tensors are NCHW f32, batch 1.
+//   concatenation) at the conv's input size. Tensors are NCHW f32, B samples one after another.
 //
-// Work split (lavapipe runs a workgroup's x dimension across 8 SIMD lanes): a workgroup
-// computes TILE consecutive pixels of ROWS output rows (workgroup_id x: tile, y: block of rows)
-// for WG groups of LANE_CH output channels (workgroup_id z: block of groups; lane: group).
-// LANE_CH is 4 (vec4) where the layer has at least 8 such groups, else 2 or 1, so that narrow
-// layers (16 or 8 channels) still fill the 8 lanes. All lanes need the same activations and
-// different weights (neighbouring lanes read weights that lie side by side, one W each). Per
-// input channel and kernel row, a lane loads its K weights once for all ROWS x TILE pixels, and
-// per output row ROW = (TILE - 1) * STRIDE + K activations, reused by every kx (a 1x1 conv
-// reads only the TILE columns its pixels use: every STRIDE-th, COL_STEP apart).
+// Work split: a workgroup computes TILE consecutive pixels of ROWS output rows (workgroup_id
+// x: tile, y: block of rows) for WG groups of LANE_CH output channels (z: block of groups, then
+// sample; lane: group). LANE_CH is 4 (vec4), or 2 or 1 where the layer has fewer groups than
+// lanes. All lanes read the same activations and neighbouring weights. Per input channel and
+// kernel row a lane loads its K weights once for all ROWS x TILE pixels, and per output row
+// ROW = (TILE - 1) * STRIDE + K activations, reused by every kx (a 1x1 conv reads only the
+// TILE columns its pixels use, COL_STEP apart).
 //
-// What the code is shaped by: lavapipe 22.3 turns every storage-buffer load and store into a
-// loop over the 8 lanes, one scalar (or one vec4) per trip, even where all lanes use the same
-// address. So where the device has subgroups of exactly 8 (`subgroups`, RowLoads::Subgroup in
-// the Rust side) each lane loads every 8th activation of a row and subgroupBroadcast hands them
-// round (3x3 convs 1.8x faster); where the rows are whole vec4s, the loads take a vec4 a
-// trip (QUAD_ROWS, either path); weights are few per FMA because ROWS x TILE pixels share
-// them; and the outputs are stored 4 pixels at a time where rows are whole vec4s
-// (`quads_out`), which cut the code LLVM compiles at the first dispatch by more than half.
+// Row loads: lavapipe turns every storage access into a loop over the lanes, so with fixed-size
+// subgroups (`subgroups`) each lane loads every WG-th activation of a row and subgroupBroadcast
+// hands them round; where rows are whole vec4s the loads take a vec4 a trip (`quad_rows`), and
+// the outputs are stored 4 pixels at a time (`quads_out`), which also halves the code to compile.
 //
-// Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed, rewritten before
-// every MC pass), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
+// Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed of the batch's
+// first sample), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
 // c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
-// Batches of MC samples: sample s reads src_a, src_b and residual at s * a_sample, ... (0 for a
-// tensor of the deterministic prefix that all samples share), writes dst at s * c_out * h_out
-// * w_out, and draws the masks of pass pass_info.index + s.
+// Sample s reads src_a, src_b and residual at s * a_sample, ... (0 for a tensor of the
+// deterministic prefix that all samples share), writes dst at s * c_out * h_out * w_out, and
+// draws the masks of pass pass_info.index + s.
 // Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x samples), zblocks =
-// ceil(groups / WG). Lanes past
-// groups compute a clamped channel group and store nothing (no early return before the
-// stores: the subgroup broadcasts need every lane). Rows past h_out and pixels past w_out are
-// computed from clamped addresses and not stored.
-// Lavapipe (Mesa 22.3) runs both sides of every branch under a lane mask, uniform or not, so
-// the kernel keeps branches out of its hot loop: the skip input gets a loop of its own (`parts`)
-// and the Philox code is compiled in only where the layer drops out (DROPOUT). Residual,
-// activation and the dropout mode (1 element, 2 channel) are runtime parameters of the
-// epilogue, so layers that differ only in them share a pipeline. Dropout follows
-// docs/specification.md section 4: element index = flat NCHW index of the output (channel mode: co), counter
-// (element, site, pass, 0).
+// ceil(groups / WG). Lanes past groups compute a clamped channel group and store nothing (no
+// early return before the stores: the subgroup broadcasts need every lane). Rows past h_out
+// and pixels past w_out are computed from clamped addresses and not stored.
+// No branches in the hot loop (lavapipe runs both sides of every branch): the skip input has a
+// loop of its own (`parts`), and the Philox code is compiled in only where the layer drops out
+// (DROPOUT). Residual, activation and the dropout mode (1 element, 2 channel) are runtime
+// parameters of the epilogue, so layers that differ only in them share a pipeline. Dropout
+// follows docs/specification.md section 4: element index = flat NCHW index of one sample's
+// output (channel mode: co), counter (element, site, pass, 0).
 
 {{ philox }}
 

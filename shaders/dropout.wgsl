@@ -11,8 +11,7 @@
 // invocation where a plane is a whole number of vec4s (so that the 4 share a channel), else 1;
 // g = flat_index(...) over samples * n / QUAD, and a dispatch covers the first samples of the
 // batch. Four elements per invocation load and store one vec4 (lavapipe turns every storage
-// access into a loop over the lanes), divide once and run four Philox chains side by side:
-// 8.5 -> 4.0 ms a sample at the stem at 192x256 on lavapipe (docs/performance.md).
+// access into a loop over the lanes), divide once and run four Philox chains side by side.
 
 {{ grid }}
 

@@ -11,10 +11,7 @@
 // Workgroup WG (WORKGROUP_1D); an invocation computes P consecutive pixels of one row (lanes over
 // neighbouring groups of P). Lavapipe (Mesa 22.3) loads from a storage buffer one lane at a
 // time even where all lanes read one address, so each weight load is shared by P pixels and
-// each loaded column by up to 3 of them: 4 pixels instead of 1 took the head with its Welford
-// update from 11.7 to 5.0 ms at 192x256 with 16 channels (min of 3 profiles), and 8 instead of
-// 4 from 18.0 to 14.9 ms for a batch of 4 samples (docs/performance.md; 16 measured about the
-// same with twice the code); loading the rows as vec4s (QUADS) then 14.6 -> 11.9 ms.
+// each loaded column by up to 3 of them, and rows are loaded as vec4s where they can be (QUADS).
 
 {{ welford }}
 

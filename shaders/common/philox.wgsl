@@ -1,12 +1,12 @@
 // Philox4x32-10 (Salmon et al. 2011, Random123), shared by every kernel that draws dropout
-// masks. The Rust twin is src/kernels/philox.rs; docs/specification.md section 4 fixes the counter (element,
-// site, pass, 0) and key (seed lo, seed hi).
+// masks. The Rust twin is src/kernels/philox.rs; docs/specification.md section 4 fixes the
+// counter (element, site, pass, 0) and key (seed lo, seed hi).
 
 // The 64-bit product of a and b as (high word, low word). Core WGSL has no 64-bit
 // integers, so the high word is built here from 16-bit halves, whose partial products fit in
 // 32 bits. On a device with `wgpu::Features::SHADER_INT64`, GpuContext::pipeline replaces
 // this function (whole, as it stands here) by one 64-bit multiply (`philox::MUL_INT64` in
-// src/kernels/philox.rs): the same bits, and on lavapipe faster (docs/performance.md).
+// src/kernels/philox.rs): the same bits, and faster on lavapipe.
 fn philox_mul(a: u32, b: u32) -> vec2<u32> {
     let a0 = a & 0xffffu;
     let a1 = a >> 16u;
