@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
-# The whole test suite: system packages, the Python environment of weights_tools, the
-# generated full-width fixtures, every Rust test (cargo nextest), the weights_tools pytest
+# The whole test suite: the static checks (scripts/lint.sh: fmt, clippy, rustdoc), system
+# packages, the Python environment of weights_tools, the generated full-width fixtures, every
+# Rust test (cargo nextest), the weights_tools pytest
 # suite (Open3D reads the CLI's point clouds), the Python package's tests, then the browser
 # build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/lint.sh
 # Debian packages, Chromium and Node.js for the browser test included.
 bash scripts/system_deps.sh web
 python="$(bash weights_tools/setup_venv.sh | tail -n 1)"

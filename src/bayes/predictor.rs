@@ -58,9 +58,8 @@ pub const AUTO_BATCH_BUDGET_BYTES: u64 = 256 << 20;
 
 /// The batch [`PredictorConfig::batch`] = None picks on a device of `profile`: 8 samples per
 /// dispatch on discrete and integrated GPUs, where one sample of the deep layers cannot fill
-/// the device; 4 elsewhere (on lavapipe, medians of 3 rounds, 4 and 8 ran M = 8 equally
-/// fast and 12-13% faster than 1, docs/performance.md, and 4 holds half the activations of
-/// 8); then halved until the activations of a plan of that batch
+/// the device; 4 elsewhere (on lavapipe as fast as 8, with half the activations); then halved
+/// until the activations of a plan of that batch
 /// (`activation_bytes(b)` gives their total and largest slot in bytes) fit
 /// [`AUTO_BATCH_BUDGET_BYTES`] and the binding limit.
 pub fn auto_batch(
@@ -623,7 +622,7 @@ impl Predictor {
     }
 
     /// [`Predictor::predict`], calling `progress(done, total)` each time a submission of
-    /// passes has finished on the device (every [`PASSES_PER_SUBMISSION`] batches, and at the
+    /// passes has finished on the device (about every 256 passes, in whole batches, and at the
     /// end): a progress bar, or a way to stop. Returning false stops the prediction after the
     /// submission that ran, with [`Error::Cancelled`]; the predictor stays usable.
     #[cfg(not(target_arch = "wasm32"))]

@@ -14,8 +14,8 @@ use crate::{Error, GpuErrorKind, Result};
 /// [`GpuContext::from_device`] (a host application shares its own device). bayesdepth needs
 /// no optional feature and works within [`wgpu::Limits::default`]; it uses
 /// [`wgpu::Features::TIMESTAMP_QUERY`] for `bench --profile` only where the device has it, and
-/// [`wgpu::Features::SUBGROUP`] for faster loads only where subgroups are 8 lanes wide (see
-/// [`ConvPath`]).
+/// [`wgpu::Features::SUBGROUP`] for faster loads only where the subgroup size is fixed at 8
+/// to 64 lanes (see [`ConvPath`]).
 /// Every resource bayesdepth creates is created inside an error scope, so validation errors
 /// come back as [`Error::Gpu`] on the calling thread.
 pub struct GpuContext {
@@ -726,7 +726,7 @@ impl GpuContext {
     #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     // The tests read buffers back through it (the library itself reads asynchronously).
-    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
+    #[cfg(any(test, feature = "internals"))]
     pub(crate) fn map_read(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
         pollster::block_on(self.map_read_async(buffer, what))
     }
@@ -762,7 +762,7 @@ impl GpuContext {
     #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     // The tests read buffers back through it (the library itself reads asynchronously).
-    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
+    #[cfg(any(test, feature = "internals"))]
     pub(crate) fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
         pollster::block_on(self.read_f32_async(buffer))
     }
@@ -778,6 +778,7 @@ impl GpuContext {
     /// Reads a whole u32 storage buffer back.
     #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
+    #[cfg(any(test, feature = "internals"))]
     pub(crate) fn read_u32(&self, buffer: &StorageBuffer) -> Result<Vec<u32>> {
         let bytes = self.read_bytes(&buffer.buffer, 0, buffer.len as u64 * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))

@@ -1,10 +1,6 @@
 //! The ops of docs/specification.md section 2 for one input size, tensor lifetimes, and the assignment of
 //! tensors to reusable activation buffers ("slots").
 
-// Tensor names, the first stochastic op and the byte totals are read by the tests and the
-// benchmarks (the `internals` feature) and by Debug output.
-#![cfg_attr(not(feature = "internals"), allow(dead_code))]
-
 use crate::kernels::conv2d::{Conv2dSpec, Dropout};
 use crate::kernels::maxpool;
 use crate::arch::{Conv, Network};
@@ -102,6 +98,7 @@ pub struct Plan {
     pub tensors: Vec<Tensor>,
     pub ops: Vec<Op>,
     /// Index of the first op that applies dropout (`ops.len()` when none does).
+    #[cfg(any(test, feature = "internals"))]
     pub first_stochastic: usize,
     /// Ops before this index are the deterministic prefix, computed once per image and reused
     /// by every pass; the rest (at least the head) is repeated. 0 for ensembles, whose members
@@ -118,6 +115,7 @@ pub struct Plan {
 impl Plan {
     /// Plans the resnet18-unet with widths `w` at `height` x `width`, dropout as `dropout`;
     /// `ensemble` repeats the whole network (one run per member) instead of the suffix.
+    #[cfg(any(test, feature = "internals"))]
     pub fn new(
         w: &Widths,
         height: u32,
@@ -231,6 +229,7 @@ impl Plan {
             width,
             tensors,
             ops: b.ops,
+            #[cfg(any(test, feature = "internals"))]
             first_stochastic,
             repeat_from,
             batch,
@@ -240,6 +239,7 @@ impl Plan {
     }
 
     /// Sum of all activation tensors, in bytes: what a plan without reuse would allocate.
+    #[cfg(any(test, feature = "internals"))]
     pub fn tensor_bytes(&self) -> u64 {
         self.tensors.iter().map(|t| t.len as u64 * 4).sum()
     }
@@ -273,7 +273,6 @@ impl Builder<'_> {
         self.tensors.len() - 1
     }
 
-    /// Adds a conv whose output is dropout site `site` (u32::MAX: not a site).
     /// Adds `layer` reading `a` (and the skip `b`, the shortcut `residual`) at an input of
     /// `h` x `w`, with dropout where the settings drop its site.
     fn conv(

@@ -3,13 +3,13 @@
 //! `shaders/conv2d.wgsl` for the work split).
 
 use crate::gpu::{ConvGeometry, GpuContext, ConvPath, StorageBuffer};
-use crate::kernels::philox::{drop_threshold, keep, keep_scale};
+use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
 
 /// shaders/common/conv.wgsl: the parameters, padding fold and fused epilogue both conv
 /// kernels share.
 const CONV_COMMON_WGSL: &str = include_str!("../../shaders/common/conv.wgsl");
-use crate::kernels::{check_len, elements, PassInfo, PASS_INFO_WGSL};
+use crate::kernels::{check_len, elements, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
 /// The activation applied after the bias (and residual).
@@ -162,10 +162,8 @@ impl Conv2dSpec {
     }
 
     /// Output pixels per invocation and row: the widest tile that the output row fills, up to
-    /// 32. Every weight a lane loads serves `tile x rows` pixels, so wider is faster (32
-    /// instead of 16: the 32- to 128-pixel-wide layers 10-20% faster with subgroup row loads),
-    /// but the accumulators are unrolled code that LLVM compiles at the first dispatch. The 7x7
-    /// stem stays at 16: 32 ran it 5% faster and took 2.8 instead of 1.3 s to compile.
+    /// 32 (every weight a lane loads serves `tile x rows` pixels), and 16 for the 7x7 stem,
+    /// whose 49 unrolled taps would otherwise double its compile time.
     fn tile(&self) -> u32 {
         let (_, w_out) = self.out_size();
         if w_out >= 32 && self.k < 7 {
@@ -222,9 +220,7 @@ impl Conv2dSpec {
     /// so that a row entry lies at the same place in them for every tile; 1x1 convs keep
     /// their column step. Reflection (the decoder's) is mended at the two edge columns, so
     /// it needs stride 1, one column of padding and whole tiles. And it must take fewer
-    /// than half the trips: a vec4 trip fills four vectors instead of one, and on the
-    /// 8-pixel tiles of layer 4 (2 trips of scalars against 1 of vec4s) the vec4 loads
-    /// measured slower (docs/performance.md).
+    /// than half the trips, since a vec4 trip fills four vectors instead of one.
     fn vec4_rows(&self, loaders: u32) -> bool {
         let span = self.tile() * self.stride;
         let (_, w_a) = self.a_size();
@@ -245,19 +241,10 @@ impl Conv2dSpec {
             && (self.c_b == 0 || halves(false))
     }
 
-    /// Output rows per workgroup: they share every weight load, which with subgroup row loads
-    /// is most of what a lane loads. Up to 64 pixels (tile x rows) per workgroup, split evenly
-    /// over the output's rows: profiles of the paper's network at 192x256 showed 2 rows instead
-    /// of 1 making the 16- and 8-pixel-wide layers 30-40% faster and the wider ones 10-20%,
-    /// 4 rows gaining another 10-15% on the narrow layers, and the 6x8 layer 4 faster still
-    /// with all 6 rows in one workgroup than with 4 + 2 (4 rows of 32 pixels ran a few percent
-    /// faster again but doubled the compile time). The 7x7 stem, with 49 taps to unroll,
-    /// gets 32 pixels (4 rows ran it 7% faster and added 2.3 s to a start without the cache).
-    /// Layers with 2 channels per lane get 128 pixels, the accumulators and unrolled code per
-    /// lane of 64 pixels of 4 channels: the paper's 16-channel decoder convs ran 11-12% faster
-    /// than at 64 (dec.iconv0 25.7 -> 22.6 ms a batch of 4), while 128 pixels for the
-    /// 4-channel layers ran them up to 17% slower. Layers of 1 channel per lane (narrow
-    /// models) keep 64: 256 pixels tripled the time the tests take to compile their shaders.
+    /// Output rows per workgroup, which share every weight load: up to 64 pixels (tile x
+    /// rows) split evenly over the output's rows; 32 for the 7x7 stem (compile time), and 128
+    /// for layers of 2 channels per lane, so that their lanes hold as many accumulators as
+    /// those of 4.
     fn rows(&self, lanes: u32) -> u32 {
         let h_out = self.out_size().0.max(1);
         let pixels = match (self.k, lane_channels(self.c_out, lanes)) {
@@ -307,11 +294,8 @@ impl Conv2dSpec {
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
     /// compiles, and what the naga test validates). A bare [`ConvPath`] means workgroups of 8
-    /// lanes. Lanes per workgroup are the same for every layer of a device: on lavapipe at 256
-    /// bits, its 8 SIMD lanes (rounding the groups up to 16-64 lanes there ran no faster and
-    /// gave each channel count a pipeline of its own: 25 instead of 16 for the paper's
-    /// network, 17.9 instead of 10.2 s of cold start with an empty shader cache); with
-    /// subgroup loads, one subgroup.
+    /// lanes. Lanes per workgroup are the same for every layer of a device (its SIMD width, or
+    /// one subgroup), so that layers of different widths share pipelines.
     pub fn source(&self, geometry: impl Into<ConvGeometry>) -> Result<String> {
         let geometry: ConvGeometry = geometry.into();
         if geometry.path == ConvPath::Tiled {
@@ -527,7 +511,7 @@ pub struct Conv2dIo<'a> {
     pub b: Option<&'a StorageBuffer>,
     pub residual: Option<&'a StorageBuffer>,
     pub dst: &'a StorageBuffer,
-    /// The uniform [`PassInfo`] buffer.
+    /// The uniform [`PassInfo`](crate::kernels::PassInfo) buffer.
     pub pass_info: &'a wgpu::Buffer,
     pub batch: ConvBatch,
 }
@@ -546,6 +530,7 @@ pub struct ConvBatch {
 
 impl ConvBatch {
     /// One sample: every tensor single.
+    #[cfg(any(test, feature = "internals"))]
     pub const ONE: ConvBatch = ConvBatch {
         samples: 1,
         a: false,
@@ -601,6 +586,7 @@ uniform_struct! {
 
 /// One conv layer, bound to its buffers, ready to encode.
 pub struct Conv2d {
+    #[cfg(any(test, feature = "internals"))]
     pub spec: Conv2dSpec,
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
@@ -760,6 +746,7 @@ impl Conv2d {
             ],
         )?;
         Ok(Self {
+            #[cfg(any(test, feature = "internals"))]
             spec,
             pipeline,
             bind_group,
@@ -776,6 +763,7 @@ impl Conv2d {
     }
 
     /// Records every sample of its batch.
+    #[cfg(any(test, feature = "internals"))]
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
         self.encode_samples(pass, u32::MAX);
     }
@@ -791,6 +779,7 @@ impl Conv2d {
 }
 
 /// The CPU definition of the kernel (f32 inputs, f64 accumulation per output).
+#[cfg(any(test, feature = "internals"))]
 pub fn reference(
     spec: &Conv2dSpec,
     a: &[f32],
@@ -798,7 +787,7 @@ pub fn reference(
     oihw: &[f32],
     bias: &[f32],
     residual: &[f32],
-    pass: PassInfo,
+    pass: crate::kernels::PassInfo,
 ) -> Result<Vec<f32>> {
     spec.validate()?;
     let threshold = spec.dropout.map(|d| drop_threshold(d.p)).transpose()?;
@@ -872,7 +861,7 @@ pub fn reference(
                         DropoutMode::Element => e as u32,
                         DropoutMode::Channel => co,
                     };
-                    v = if keep(seed, d.site, pass.index, element, threshold.unwrap_or(0)) {
+                    v = if crate::kernels::philox::keep(seed, d.site, pass.index, element, threshold.unwrap_or(0)) {
                         v * keep_scale(d.p)
                     } else {
                         0.0

@@ -112,6 +112,7 @@ impl Finalize {
 }
 
 /// The CPU definition: 4 planes (depth, epistemic, aleatoric, total) at h_out x w_out.
+#[cfg(any(test, feature = "internals"))]
 pub fn reference(acc: &Accumulators, h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> Vec<f32> {
     reference_planes(acc, h_src, w_src, h_out, w_out).concat()
 }

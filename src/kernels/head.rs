@@ -3,7 +3,7 @@
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::template::{fill, flag, u};
-use crate::kernels::welford_update::{Accumulators, WELFORD_WGSL};
+use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
@@ -220,6 +220,7 @@ impl Head {
 }
 
 /// The CPU definition of the conv and activations: per-pixel (d, b) of one pass.
+#[cfg(any(test, feature = "internals"))]
 pub fn reference_outputs(
     spec: &HeadSpec,
     src: &[f32],
@@ -258,12 +259,13 @@ pub fn reference_outputs(
 }
 
 /// The CPU definition of the whole kernel: one pass folded into `acc`.
+#[cfg(any(test, feature = "internals"))]
 pub fn reference(
     spec: &HeadSpec,
     src: &[f32],
     oihw: &[f32],
     bias: [f32; 2],
-    acc: &mut Accumulators,
+    acc: &mut crate::kernels::welford_update::Accumulators,
 ) {
     let (d, b) = reference_outputs(spec, src, oihw, bias);
     let v: Vec<f32> = b.iter().map(|b| spec.aleatoric_c * b * b).collect();

@@ -43,6 +43,7 @@ pub struct MaxPool(BatchedKernel);
 
 impl MaxPool {
     /// Pools `src` (c x h x w) into `dst` (c x out_size(h) x out_size(w)).
+    #[cfg(any(test, feature = "internals"))]
     pub fn new(
         ctx: &GpuContext,
         src: &StorageBuffer,
@@ -111,6 +112,7 @@ impl MaxPool {
         self.0.uniform_bytes()
     }
 
+    #[cfg(any(test, feature = "internals"))]
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
         self.encode_samples(pass, u32::MAX);
     }
@@ -122,6 +124,7 @@ impl MaxPool {
 }
 
 /// The CPU definition.
+#[cfg(any(test, feature = "internals"))]
 pub fn reference(src: &[f32], c: u32, h: u32, w: u32) -> Vec<f32> {
     let (h_out, w_out) = (out_size(h), out_size(w));
     let mut out = Vec::with_capacity(elements(&[c, h_out, w_out]));

@@ -2,11 +2,6 @@
 //! pipeline and bind group, an `encode` method, and `reference`, the CPU definition the shader
 //! must match. Kernels know nothing of the network; the graph module strings them together.
 
-// The CPU references (`reference` in each kernel, Philox on the CPU) and the test kernels
-// (philox_fill, dropout_mask, welford_update) exist for the tests, which reach them through
-// the `internals` feature; without it they are unused by design.
-#![cfg_attr(not(feature = "internals"), allow(dead_code))]
-
 /// Declares a uniform struct that a WGSL struct mirrors field by field: `#[repr(C)]`, Pod,
 /// and `host_layout()` (its size and the offsets of its named fields) for the test that
 /// checks the two layouts agree (naga's layouter on the WGSL side).
@@ -94,6 +89,7 @@ pub struct HostLayout {
 
 /// Every uniform the kernels bind, by (shader stem, WGSL struct name), with the layout of the
 /// Rust struct that fills it.
+#[cfg(any(test, feature = "internals"))]
 pub fn uniform_layouts() -> Vec<(&'static str, &'static str, HostLayout)> {
     vec![
         ("conv2d", "Params", conv2d::Params::host_layout()),

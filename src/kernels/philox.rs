@@ -3,17 +3,25 @@
 //! The WGSL generator lives in `shaders/common/philox.wgsl` and is pasted into every kernel
 //! that applies dropout.
 
-#[cfg(not(target_arch = "wasm32"))]
+// The CPU generator and the two test kernels serve the tests.
+#[cfg(all(not(target_arch = "wasm32"), any(test, feature = "internals")))]
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::template::{fill, u, PHILOX_WGSL};
+#[cfg(any(test, feature = "internals"))]
+use crate::kernels::template::{fill, u};
+use crate::kernels::template::PHILOX_WGSL;
 use crate::{Error, Result};
 
+#[cfg(any(test, feature = "internals"))]
 const M0: u32 = 0xD251_1F53;
+#[cfg(any(test, feature = "internals"))]
 const M1: u32 = 0xCD9E_8D57;
+#[cfg(any(test, feature = "internals"))]
 const W0: u32 = 0x9E37_79B9;
+#[cfg(any(test, feature = "internals"))]
 const W1: u32 = 0xBB67_AE85;
 
 /// Philox4x32-10 of one counter under one key (Random123's `philox4x32`, 10 rounds).
+#[cfg(any(test, feature = "internals"))]
 pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     let mut c = counter;
     let mut k = key;
@@ -31,8 +39,8 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
 /// `philox_mul` (the 64-bit product of two words, as (high, low)) with its high word from one
 /// 64-bit multiply: what [`with_int64_mul`] puts in place of the portable one from 16-bit
 /// halves that shaders/common/philox.wgsl defines, on devices with
-/// `wgpu::Features::SHADER_INT64`. The low word stays the 32-bit product: taken from the
-/// 64-bit one, the stem's dropout kernel ran 10.8 instead of 9.4 ms a batch of 4 on lavapipe.
+/// `wgpu::Features::SHADER_INT64`. The low word stays the 32-bit product, which lavapipe
+/// computes faster than a second use of the 64-bit one.
 pub const MUL_INT64: &str = "fn philox_mul(a: u32, b: u32) -> vec2<u32> {
     return vec2<u32>(u32((u64(a) * u64(b)) >> 32u), a * b);
 }";
@@ -78,12 +86,14 @@ pub fn keep_scale(p: f32) -> f32 {
 }
 
 /// Whether `element` of dropout `site` survives in pass `pass_index` (CPU reference).
+#[cfg(any(test, feature = "internals"))]
 pub fn keep(seed: u64, site: u32, pass_index: u32, element: u32, threshold: u32) -> bool {
     philox4x32_10([element, site, pass_index, 0], seed_key(seed))[0] >= threshold
 }
 
 /// Random123's known answers for Philox4x32-10 (counter, key, output), as quoted in
 /// docs/specification.md section 4.
+#[cfg(any(test, feature = "internals"))]
 pub const KNOWN_ANSWERS: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
     (
         [0; 4],
@@ -112,6 +122,7 @@ uniform_struct! {
 }
 
 /// The composed WGSL of the `philox_fill` kernel.
+#[cfg(any(test, feature = "internals"))]
 pub fn fill_source() -> Result<String> {
     fill(
         "philox_fill.wgsl",
@@ -125,6 +136,7 @@ pub fn fill_source() -> Result<String> {
 
 /// Runs the WGSL generator on `counters` (the `philox_fill` kernel).
 #[cfg(not(target_arch = "wasm32"))]
+#[cfg(any(test, feature = "internals"))]
 pub fn philox_fill_gpu(
     ctx: &GpuContext,
     counters: &[[u32; 4]],
@@ -182,12 +194,14 @@ uniform_struct! {
 /// How the `dropout_mask` kernel spreads its work: invocations per workgroup and elements per
 /// invocation. The mask must not depend on it.
 #[derive(Clone, Copy, Debug)]
+#[cfg(any(test, feature = "internals"))]
 pub struct MaskDispatch {
     pub workgroup: u32,
     pub per_invocation: u32,
 }
 
 /// The composed WGSL of `dropout_mask` for one dispatch shape.
+#[cfg(any(test, feature = "internals"))]
 pub fn dropout_mask_source(shape: MaskDispatch) -> Result<String> {
     fill(
         "dropout_mask.wgsl",
@@ -202,6 +216,7 @@ pub fn dropout_mask_source(shape: MaskDispatch) -> Result<String> {
 
 /// Keep bits (1 kept, 0 dropped) of elements 0..n of (site, pass), drawn on the GPU.
 #[cfg(not(target_arch = "wasm32"))]
+#[cfg(any(test, feature = "internals"))]
 pub fn dropout_mask_gpu(
     ctx: &GpuContext,
     n: usize,

@@ -26,6 +26,7 @@ pub struct Normalization {
 }
 
 /// The composed WGSL, reading packed RGB words.
+#[cfg(any(test, feature = "internals"))]
 pub fn source() -> Result<String> {
     variant_source(false)
 }

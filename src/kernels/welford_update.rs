@@ -1,10 +1,13 @@
 //! `welford_update`: folds one pass of per-pixel samples (d, v) into the accumulators. The head
 //! kernel does the same update fused (shared WGSL in `shaders/common/welford.wgsl`).
 
-use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::template::fill;
-use crate::kernels::{check_len, grid_wgsl, Dispatch, PASS_INFO_WGSL};
-use crate::Result;
+// The kernel itself serves the tests (the head runs the same update fused).
+#[cfg(any(test, feature = "internals"))]
+use crate::{
+    gpu::{GpuContext, StorageBuffer},
+    kernels::{check_len, grid_wgsl, template::fill, Dispatch, PASS_INFO_WGSL},
+    Result,
+};
 
 pub(crate) const WELFORD_WGSL: &str = include_str!("../../shaders/common/welford.wgsl");
 
@@ -16,6 +19,7 @@ uniform_struct! {
 }
 
 /// The composed WGSL.
+#[cfg(any(test, feature = "internals"))]
 pub fn source() -> Result<String> {
     fill(
         "welford_update.wgsl",
@@ -29,12 +33,14 @@ pub fn source() -> Result<String> {
 }
 
 /// One update, bound to a samples buffer (2 planes: d, v) and the accumulators (3 planes).
+#[cfg(any(test, feature = "internals"))]
 pub struct WelfordUpdate {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     dispatch: Dispatch,
 }
 
+#[cfg(any(test, feature = "internals"))]
 impl WelfordUpdate {
     pub fn new(
         ctx: &GpuContext,
@@ -81,6 +87,7 @@ pub struct Accumulators {
 }
 
 impl Accumulators {
+    #[cfg(any(test, feature = "internals"))]
     pub fn new(n: usize) -> Self {
         Self {
             mean: vec![0.0; n],
@@ -91,6 +98,7 @@ impl Accumulators {
     }
 
     /// The CPU definition of one update with pass samples `d` and `v`.
+    #[cfg(any(test, feature = "internals"))]
     pub fn update(&mut self, d: &[f32], v: &[f32]) {
         self.count += 1;
         let k = self.count as f32;

@@ -197,7 +197,7 @@ pub fn icp(
     })
 }
 
-/// Translation error [m] and rotation error [deg] of `estimate` against `truth`:
+/// Translation error (m) and rotation error (degrees) of `estimate` against `truth`:
 /// E = truth^-1 estimate, e_t = |t_E|, e_r = angle of R_E.
 pub fn pose_error(truth: &DAffine3, estimate: &DAffine3) -> (f64, f64) {
     let e = truth.inverse() * *estimate;
