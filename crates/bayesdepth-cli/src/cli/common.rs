@@ -128,9 +128,24 @@ pub struct AllOrNothing {
 
 impl AllOrNothing {
     pub fn add(&mut self, path: PathBuf, bytes: &[u8]) -> Result<()> {
+        self.add_with(path, |w| w.write_all(bytes))
+    }
+
+    /// [`AllOrNothing::add`] of a file that `write` streams into a buffered writer, so that
+    /// its bytes are never all in memory (a point cloud).
+    pub fn add_with(
+        &mut self,
+        path: PathBuf,
+        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+    ) -> Result<()> {
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
         let tmp = path.with_file_name(format!(".{name}.partial"));
-        if let Err(e) = std::fs::write(&tmp, bytes) {
+        let written = std::fs::File::create(&tmp).and_then(|file| {
+            let mut out = std::io::BufWriter::new(file);
+            write(&mut out)?;
+            std::io::Write::flush(&mut out)
+        });
+        if let Err(e) = written {
             let _ = std::fs::remove_file(&tmp);
             bail!("writing `{}`: {e}", path.display());
         }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{Prediction, Predictor, RunOptions};
-use bayesdepth_eval::io::ply::{encode_ply, Intrinsics, PlyPoint, DEFAULT_FOV_X_DEG};
+use bayesdepth_eval::io::ply::{write_ply, Intrinsics, PlyPoint, DEFAULT_FOV_X_DEG};
 use bayesdepth_eval::io::{npy, png};
 
 use super::common::{self, ModelArgs};
@@ -272,31 +272,47 @@ fn write_outputs(
     )?;
     drop(rgb);
     if let Some(ply) = ply {
-        // Valid points (finite, positive depth and a finite variance), in pixel order; with
-        // --ply-keep the fraction kept is the lowest variance first (ties in pixel order).
-        let mut pixels: Vec<usize> = (0..p.depth.len())
-            .filter(|&i| p.depth[i].is_finite() && p.depth[i] > 0.0 && p.total[i].is_finite())
-            .collect();
-        if ply.keep < 1.0 {
-            let kept = ((ply.keep * pixels.len() as f64).round() as usize).min(pixels.len());
-            pixels.sort_by(|&a, &b| p.total[a].total_cmp(&p.total[b]).then(a.cmp(&b)));
-            pixels.truncate(kept);
-            pixels.sort_unstable();
-        }
-        let points: Vec<PlyPoint> = pixels
-            .iter()
-            .map(|&i| {
-                let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
-                PlyPoint {
-                    xyz: ply.intrinsics.back_project(u, v, f64::from(p.depth[i])),
-                    rgb: [ply.rgb[3 * i], ply.rgb[3 * i + 1], ply.rgb[3 * i + 2]],
-                    variance: p.total[i],
-                }
-            })
-            .collect();
-        set.add(dir.join(format!("{stem}.ply")), &encode_ply(&points))?;
+        let (count, keep) = ply_points(p, ply.keep);
+        let points = (0..p.depth.len()).filter(|&i| keep(i)).map(|i| {
+            let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
+            PlyPoint {
+                xyz: ply.intrinsics.back_project(u, v, f64::from(p.depth[i])),
+                rgb: [ply.rgb[3 * i], ply.rgb[3 * i + 1], ply.rgb[3 * i + 2]],
+                variance: p.total[i],
+            }
+        });
+        set.add_with(dir.join(format!("{stem}.ply")), |out| {
+            write_ply(out, count, points)
+        })?;
     }
     Ok(())
+}
+
+/// Which pixels the point cloud keeps, as their count and a test by pixel index, so that the
+/// cloud can be streamed in pixel order: the valid ones (finite, positive depth and a finite
+/// variance), and with `keep` < 1 only the fraction `keep` of them with the lowest total
+/// variance (ties in pixel order).
+fn ply_points(p: &Prediction, keep: f64) -> (usize, impl Fn(usize) -> bool + '_) {
+    let valid = |i: usize| p.depth[i].is_finite() && p.depth[i] > 0.0 && p.total[i].is_finite();
+    let order = |a: usize, b: usize| p.total[a].total_cmp(&p.total[b]).then(a.cmp(&b));
+    let n_valid = (0..p.depth.len()).filter(|&i| valid(i)).count();
+    let kept = if keep < 1.0 {
+        ((keep * n_valid as f64).round() as usize).min(n_valid)
+    } else {
+        n_valid
+    };
+    // The last pixel kept in (variance, index) order, found without sorting them all; None
+    // keeps every valid pixel.
+    let last = (kept < n_valid && kept > 0).then(|| {
+        let mut pixels: Vec<usize> = (0..p.depth.len()).filter(|&i| valid(i)).collect();
+        *pixels
+            .select_nth_unstable_by(kept - 1, |&a, &b| order(a, b))
+            .1
+    });
+    let test = move |i: usize| {
+        valid(i) && kept > 0 && last.is_none_or(|l| order(i, l) != std::cmp::Ordering::Greater)
+    };
+    (kept, test)
 }
 
 fn range_text(quantity: &str, unit: &str, lo: f32, hi: f32) -> Vec<(&'static str, String)> {

@@ -1,6 +1,8 @@
 //! Point clouds: back-projection of a depth map through pinhole intrinsics, and binary PLY
 //! output with the total variance per point.
 
+use std::io::Write;
+
 use serde::Deserialize;
 
 use crate::{Error, Result};
@@ -102,26 +104,40 @@ pub struct PlyPoint {
     pub variance: f32,
 }
 
-/// Binary little-endian PLY: float x, y, z, uchar red, green, blue (the names Open3D and
-/// MeshLab read as colour) and float total_variance per vertex.
-pub fn encode_ply(points: &[PlyPoint]) -> Vec<u8> {
-    let header = format!(
+/// Writes a binary little-endian PLY of `count` points to `out`, one point at a time as
+/// `points` yields them (a cloud is never held in memory): float x, y, z, uchar red, green,
+/// blue (the names Open3D and MeshLab read as colour) and float total_variance per vertex.
+/// `points` must yield exactly `count` points; otherwise the file is wrong and this says so.
+pub fn write_ply(
+    out: &mut dyn Write,
+    count: usize,
+    points: impl IntoIterator<Item = PlyPoint>,
+) -> std::io::Result<()> {
+    write!(
+        out,
         "ply\nformat binary_little_endian 1.0\ncomment bayesdepth: camera frame (x right, y down, z forward), metres\n\
-         element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+         element vertex {count}\nproperty float x\nproperty float y\nproperty float z\n\
          property uchar red\nproperty uchar green\nproperty uchar blue\n\
-         property float total_variance\nend_header\n",
-        points.len()
-    );
-    let mut out = header.into_bytes();
-    out.reserve(points.len() * 19);
+         property float total_variance\nend_header\n"
+    )?;
+    let mut written = 0usize;
+    let mut vertex = [0u8; 19];
     for p in points {
-        for c in p.xyz {
-            out.extend_from_slice(&(c as f32).to_le_bytes());
+        for (k, c) in p.xyz.iter().enumerate() {
+            vertex[4 * k..4 * k + 4].copy_from_slice(&(*c as f32).to_le_bytes());
         }
-        out.extend_from_slice(&p.rgb);
-        out.extend_from_slice(&p.variance.to_le_bytes());
+        vertex[12..15].copy_from_slice(&p.rgb);
+        vertex[15..19].copy_from_slice(&p.variance.to_le_bytes());
+        out.write_all(&vertex)?;
+        written += 1;
     }
-    out
+    if written != count {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("the PLY header announces {count} points, {written} were given"),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -143,5 +159,32 @@ mod tests {
         assert!(((q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt() - 2.0).abs() < 1e-12);
         let half = k.scaled_to(80, 60);
         assert!((half.fx - k.fx / 2.0).abs() < 1e-12 && (half.cx - 39.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ply_has_its_header_and_19_bytes_a_point() {
+        let p = PlyPoint {
+            xyz: [1.0, -2.0, 3.5],
+            rgb: [7, 8, 9],
+            variance: 0.25,
+        };
+        let mut out = Vec::new();
+        write_ply(&mut out, 2, [p, p]).unwrap();
+        let end = b"end_header\n";
+        let body = out.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+        let header = std::str::from_utf8(&out[..body]).unwrap();
+        assert!(header.contains("element vertex 2\n"), "{header}");
+        assert_eq!(out.len() - body, 2 * 19);
+        let v = &out[body..body + 19];
+        assert_eq!(f32::from_le_bytes(v[4..8].try_into().unwrap()), -2.0);
+        assert_eq!(&v[12..15], &[7, 8, 9]);
+        assert_eq!(f32::from_le_bytes(v[15..19].try_into().unwrap()), 0.25);
+        let short = write_ply(&mut Vec::new(), 3, [p]).unwrap_err();
+        assert!(
+            short
+                .to_string()
+                .contains("announces 3 points, 1 were given"),
+            "{short}"
+        );
     }
 }
