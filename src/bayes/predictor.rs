@@ -19,6 +19,9 @@ use crate::{Error, Result};
 /// several submissions. Fixed, so that memory does not grow with M.
 pub const PASSES_PER_SUBMISSION: u32 = 256;
 
+/// About how long one submission of a prediction with progress runs, in seconds.
+const PROGRESS_SECONDS: f64 = 0.5;
+
 /// Settings fixed when a predictor is built (they decide which kernels exist). Start from
 /// [`PredictorConfig::default`] and change what differs with the `with_` methods.
 #[derive(Clone, Debug, PartialEq)]
@@ -622,8 +625,9 @@ impl Predictor {
     }
 
     /// [`Predictor::predict`], calling `progress(done, total)` each time a submission of
-    /// passes has finished on the device (about every 256 passes, in whole batches, and at the
-    /// end): a progress bar, or a way to stop. Returning false stops the prediction after the
+    /// passes has finished on the device (one batch first, then as many whole batches as
+    /// about half a second holds, at most 256 passes, and at the end): a progress bar, or a
+    /// way to stop. Returning false stops the prediction after the
     /// submission that ran, with [`Error::Cancelled`]; the predictor stays usable.
     #[cfg(not(target_arch = "wasm32"))]
     pub fn predict_with_progress(
@@ -782,12 +786,17 @@ impl Predictor {
         let repeat_from = self.ws.plan.repeat_from;
         // MC samples per dispatch (an ensemble's plan has 1: one member per dispatch).
         let batch = self.ws.plan.batch;
+        let most = (PASSES_PER_SUBMISSION / batch).max(1) * batch;
+        // Samples per submission, in whole batches (each starting at a pass of its own, so the
+        // dispatches do not depend on it): the unit of progress reports and of stopping. With
+        // progress, one batch first, then what the last submission's time per sample says fits
+        // PROGRESS_SECONDS, so that a slow device still answers a stop within about that;
+        // without, the most the pass table holds.
+        let mut per_chunk = if progress.is_some() { batch } else { most };
         let mut q = 0u32;
         while q < samples {
-            // About PASSES_PER_SUBMISSION samples (whole batches, each starting at a pass of its
-            // own): the unit of progress reports and of stopping.
-            let per_chunk = (PASSES_PER_SUBMISSION / batch).max(1) * batch;
             let chunk_end = q.saturating_add(per_chunk).min(samples);
+            let started = progress.is_some().then(std::time::Instant::now);
             let starts: Vec<u32> = (q..chunk_end).step_by(batch as usize).collect();
             let table: Vec<PassInfo> = starts
                 .iter()
@@ -848,7 +857,7 @@ impl Predictor {
                 ctx.queue.submit([enc.finish()]);
                 Ok(())
             })?;
-            if let Some(report) = progress.as_mut() {
+            if let (Some(report), Some(started)) = (progress.as_mut(), started) {
                 ctx.wait("a submission of passes")?;
                 if !report(chunk_end, samples) && chunk_end < samples {
                     return Err(Error::Cancelled {
@@ -856,6 +865,9 @@ impl Predictor {
                         of: samples,
                     });
                 }
+                let per_sample = started.elapsed().as_secs_f64() / f64::from(chunk_end - q);
+                let fit = (PROGRESS_SECONDS / per_sample.max(1e-9)) as u32 / batch * batch;
+                per_chunk = fit.clamp(batch, most);
             }
             q = chunk_end;
         }

@@ -614,9 +614,10 @@ fn memory_grows_with_the_batch_not_with_passes() {
     }
 }
 
-/// `predict_with_progress` reports each finished submission (256 passes) and the end, and a
-/// false answer stops the prediction with `Error::Cancelled` after the submission that ran;
-/// the predictor then predicts as before.
+/// `predict_with_progress` reports each finished submission (one batch first, then at most
+/// 256 passes each, as the device's speed says) and the end, and a false answer stops the
+/// prediction with `Error::Cancelled` after the submission that ran; the predictor then
+/// predicts as before, with the bits of a prediction without progress.
 #[test]
 fn progress_is_reported_and_a_prediction_can_be_stopped() {
     let Some(ctx) = ctx() else { return };
@@ -630,12 +631,17 @@ fn progress_is_reported_and_a_prediction_can_be_stopped() {
             true
         })
         .unwrap();
-    assert_eq!(seen, vec![(256, 600), (512, 600), (600, 600)]);
+    assert_eq!(seen[0], (1, 600), "one batch first");
+    assert_eq!(seen.last(), Some(&(600, 600)));
+    for w in seen.windows(2) {
+        let step = w[1].0 - w[0].0;
+        assert!((1..=256).contains(&step) && w[1].1 == 600, "{seen:?}");
+    }
     let err = p
         .predict_with_progress(&image(), opts, &mut |_, _| false)
         .expect_err("stopped after the first submission");
     assert!(
-        matches!(err, bayesdepth::Error::Cancelled { done: 256, of: 600 }),
+        matches!(err, bayesdepth::Error::Cancelled { done: 1, of: 600 }),
         "{err}"
     );
     assert_eq!(err.kind(), bayesdepth::ErrorKind::Cancelled);
