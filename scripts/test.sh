@@ -29,6 +29,11 @@ fi
 # driver ignores the variable).
 LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
+# The GPU path: discrete and integrated GPUs get the tiled conv kernel by default, which no GPU
+# runs here, so the tests that run the network run again with it forced on lavapipe (the
+# full-width fixture has a tiled case of its own in the first run).
+BAYESDEPTH_CONV_PATH=tiled cargo nextest run --no-fail-fast \
+  -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | package(bayesdepth-cli)'
 # The Python package (python/): a wheel built with maturin, installed into the same
 # environment, tested against the CLI's npy files.
 bash scripts/python.sh > /dev/null

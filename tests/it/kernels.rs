@@ -242,8 +242,9 @@ fn conv2d_matches_reference() {
     // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
     // the subgroup one must be what the device gets by default. The tiled path runs at its
     // widest workgroups (256: 16-, 32- and 64-channel tiles) and its narrowest (64: every
-    // layer in 16-channel tiles).
-    if ctx.adapter_info().name.contains("llvmpipe") {
+    // layer in 16-channel tiles). BAYESDEPTH_CONV_PATH (scripts/test.sh's tiled run) replaces
+    // the default.
+    if ctx.adapter_info().name.contains("llvmpipe") && !path_forced() {
         assert_eq!(ctx.conv_path(), ConvPath::Subgroup);
     }
     let per_lane = gpu().unwrap().without_subgroup_loads();
@@ -779,7 +780,7 @@ fn the_conv_geometry_follows_the_subgroup_size() {
     let Some(ctx) = gpu() else { return };
     let profile = ctx.profile().clone();
     let geometry = ctx.conv_geometry();
-    if ctx.adapter_info().name.contains("llvmpipe") {
+    if ctx.adapter_info().name.contains("llvmpipe") && !path_forced() {
         let (min, max) = profile.subgroup_sizes;
         assert_eq!(min, max, "lavapipe has one subgroup size");
         assert_eq!(geometry, ConvGeometry::subgroup(min));
@@ -799,4 +800,10 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         .with_conv_geometry(ConvGeometry::PER_LANE)
         .unwrap();
     assert_eq!(forced.conv_geometry(), ConvGeometry::PER_LANE);
+}
+
+/// Whether BAYESDEPTH_CONV_PATH forces every context's conv path (the tiled run of
+/// scripts/test.sh), so that the device's default cannot be checked.
+fn path_forced() -> bool {
+    std::env::var_os("BAYESDEPTH_CONV_PATH").is_some()
 }

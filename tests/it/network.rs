@@ -181,8 +181,7 @@ fn memory_report_matches_the_allocator() {
                 if name == "dec.head0" {
                     (t.weight.len()) as u64 * 4
                 } else {
-                    let (rows, columns) =
-                        packed_shape(t.c_out, t.c_in, t.k, ctx.conv_geometry());
+                    let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, ctx.conv_geometry());
                     (u64::from(rows) * u64::from(columns) + u64::from(columns)) * 4
                 }
             })
