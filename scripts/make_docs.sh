@@ -3,7 +3,7 @@
 # synthetic test split (eval tables, plots, metrics against M and N, the comparison table
 # docs/eval/table.txt with its verdicts), the ICP tables and the out-of-distribution test
 # (docs/eval/ood.*), with the shipped models and models/comparison/, and checks the demo
-# model against issue 6's targets (docs/eval/targets.txt).
+# model against its two targets (docs/eval/targets.txt).
 # Needs data/synth-test and data/synth-train (weights_tools/synthetic.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,7 +37,7 @@ done
   CEnc=docs/eval/cenc.json,docs/eval/seeds/cenc_seed1.json,docs/eval/seeds/cenc_seed2.json \
   CDec=docs/eval/cdec.json,docs/eval/seeds/cdec_seed1.json,docs/eval/seeds/cdec_seed2.json
 
-# The comparison (issue 18): every other dropout placement (models/comparison/, by
+# The comparison: every other dropout placement (models/comparison/, by
 # scripts/train_models.sh comparison) at M = 32, and the ensemble of 1 to 5 members (the
 # shipped 3 and members 4 and 5).
 variants=(FEnc LEnc FDec LDec CEncCDec)
@@ -91,7 +91,7 @@ $bd bench --synthetic paper --variant none --members 5 --passes 1 --runs 1 --bat
   $(for v in "${variants[@]}"; do f="$(echo "$v" | tr '[:upper:]' '[:lower:]')"; echo "--model $v=models/comparison/$f.safetensors@32"; done) \
   --model Ensemble5=models/ensemble.safetensors,models/comparison/ensemble_m3.safetensors,models/comparison/ensemble_m4.safetensors@1
 
-# Issue 6's targets for the demo model: Abs Rel at most half the constant predictor's, and
+# The demo model's targets: Abs Rel at most half the constant predictor's, and
 # Spearman(|error|, sigma) above 0.3 (exit status 1 when either is missed).
 "$python" - <<'PY' | tee docs/eval/targets.txt
 import json, sys

@@ -1,4 +1,4 @@
-//! MC dropout and deep ensembles through the Predictor (issue 5).
+//! MC dropout and deep ensembles through the Predictor.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -1,6 +1,6 @@
 //! The edges of what the runtime accepts: sizes past u32 at the loader's largest widths,
 //! dispatches against the device's workgroup limits, a failed readback, memory accounting with
-//! predictors built at once (issue 20's small risks).
+//! predictors built at once.
 
 use std::path::Path;
 use std::sync::Arc;

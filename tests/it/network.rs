@@ -1,4 +1,4 @@
-//! The whole network on the GPU against the PyTorch fixtures of weights_tools (issue 4), and
+//! The whole network on the GPU against the PyTorch fixtures of weights_tools, and
 //! the memory it holds.
 
 use std::path::{Path, PathBuf};

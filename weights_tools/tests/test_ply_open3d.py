@@ -1,4 +1,4 @@
-"""The CLI's point clouds as Open3D reads them (issue 16): every valid pixel a point with the
+"""The CLI's point clouds as Open3D reads them: every valid pixel a point with the
 input pixel's colour, back-projected with the default camera (60 degree horizontal field of
 view), and --ply-keep q keeping the fraction q of the points with the lowest total variance.
 
