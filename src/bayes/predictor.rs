@@ -310,6 +310,32 @@ impl Predictor {
                     ),
                 ));
             }
+            // What the runtime reads from one member's metadata for all of them: the
+            // normalization, the heads' activations and the depth range. Dropout may differ
+            // (an ensemble runs without it).
+            let shared = |meta: &crate::ModelMeta| {
+                [
+                    ("input.mean", format!("{:?}", meta.mean)),
+                    ("input.std", format!("{:?}", meta.std)),
+                    ("heads.depth", format!("{:?}", meta.depth)),
+                    ("heads.scale", format!("{:?}", meta.scale)),
+                    ("max_depth", format!("{}", meta.max_depth_m)),
+                ]
+            };
+            let differs = shared(&first.meta)
+                .into_iter()
+                .zip(shared(&m.meta))
+                .find(|(a, b)| a.1 != b.1);
+            if let Some(((field, a), (_, b))) = differs {
+                return Err(Error::invalid(
+                    "ensemble",
+                    format!(
+                        "members must share their metadata but dropout: `{field}` is {a} in `{}` and {b} in `{}`",
+                        first.path.display(),
+                        m.path.display()
+                    ),
+                ));
+            }
         }
         let mut dropout = first.meta.dropout.clone();
         if let Some(p) = config.dropout_p {

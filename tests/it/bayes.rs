@@ -312,6 +312,40 @@ fn bad_requests_are_clear_errors() {
         "{err}"
     );
 
+    // Members whose metadata differs in anything but dropout are refused, naming the field:
+    // the runtime reads one normalization, one pair of heads and one depth range for all.
+    let mut deeper = tiny();
+    deeper.meta.max_depth_m = 5.0;
+    deeper.path = PathBuf::from("deeper.safetensors");
+    let err = Predictor::new(ctx.clone(), &[tiny(), deeper], PredictorConfig::default())
+        .err()
+        .unwrap();
+    assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput);
+    let err = err.to_string();
+    assert!(
+        err.contains("`max_depth` is 10 in") && err.contains("and 5 in `deeper.safetensors`"),
+        "{err}"
+    );
+    let mut other_std = tiny();
+    other_std.meta.std[1] = 0.3;
+    let err = Predictor::new(
+        ctx.clone(),
+        &[tiny(), other_std],
+        PredictorConfig::default(),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(err.contains("`input.std`"), "{err}");
+    let mut other_dropout = tiny();
+    other_dropout.meta.dropout.p = 0.1;
+    Predictor::new(
+        ctx.clone(),
+        &[tiny(), other_dropout],
+        PredictorConfig::default(),
+    )
+    .expect("members may differ in dropout");
+
     let bad_p = PredictorConfig::default().with_dropout_p(Some(1.0));
     assert!(Predictor::new(ctx.clone(), &[tiny()], bad_p).is_err());
     let bad_site = PredictorConfig::default().with_dropout_sites(Some(vec![30]));
