@@ -113,6 +113,45 @@ fn each_cause_of_an_error_is_printed_once() {
     assert_eq!(errors[0].matches("(os error 2)").count(), 1, "{errors:?}");
 }
 
+/// `bench` says what its numbers ran on: the driver, the host CPU's model and ISA level, and
+/// on a CPU adapter the FMA throughput of an in-tree probe kernel measured in the same run
+/// (its value is not asserted: only that it was measured).
+#[test]
+fn bench_names_its_machine_and_measures_the_fma_probe() {
+    let dir = temp_dir("bench");
+    let json = dir.join("bench.json");
+    let Some(out) = run_gpu(&[
+        "bench",
+        "--passes",
+        "1",
+        "--runs",
+        "1",
+        "--probe",
+        "--json",
+        json.to_str().unwrap(),
+    ]) else {
+        return;
+    };
+    assert_success(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for line in ["driver:", "host cpu:", "fma probe:"] {
+        assert!(text.contains(line), "`{line}` missing from:\n{text}");
+    }
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        !doc["host_cpu"]["model"].as_str().unwrap().is_empty(),
+        "{doc}"
+    );
+    assert!(
+        !doc["host_cpu"]["isa"].as_str().unwrap().is_empty(),
+        "{doc}"
+    );
+    assert!(!doc["driver"].as_str().unwrap().trim().is_empty(), "{doc}");
+    let fma = doc["fma_probe_gflops"].as_f64().unwrap();
+    assert!(fma.is_finite() && fma > 0.0, "{doc}");
+}
+
 /// Fails with the command's stderr unless it exited successfully.
 fn assert_success(out: &std::process::Output) {
     assert!(

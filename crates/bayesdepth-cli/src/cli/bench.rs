@@ -36,6 +36,10 @@ pub struct Args {
     /// Disable Mesa's on-disk shader cache (MESA_SHADER_CACHE_DISABLE) for a truly cold start.
     #[arg(long)]
     no_shader_cache: bool,
+    /// Also measure the adapter's FMA throughput and give the pass as a share of it (always
+    /// done on a CPU adapter such as lavapipe, where it takes a second or two).
+    #[arg(long)]
+    probe: bool,
     #[arg(long)]
     json: Option<PathBuf>,
 }
@@ -100,8 +104,27 @@ pub fn run(args: Args) -> Result<()> {
     };
     let memory = predictor.memory();
     let gflops = flops as f64 / pass.median_s / 1e9;
+    let info = ctx.adapter_info();
+    let driver = format!("{} {}", info.driver, info.driver_info);
+    let host = super::probe::host_cpu();
+    let fma = if args.probe || info.device_type == wgpu::DeviceType::Cpu {
+        Some(super::probe::fma_gflops(&ctx)?)
+    } else {
+        None
+    };
 
     println!("adapter:      {adapter}");
+    println!("driver:       {driver}");
+    println!(
+        "host cpu:     {}, {}, {} threads",
+        host.model, host.isa, host.threads
+    );
+    if let Some(fma) = fma {
+        println!(
+            "fma probe:    {fma:.1} GFLOP/s (8 vec4 accumulators, workgroups of 8); the pass below at {:.0}% of it",
+            100.0 * gflops / fma
+        );
+    }
     println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.member_count(), predictor.widths().enc, predictor.widths().dec, predictor.dropout().variant, predictor.dropout().sites.len(), predictor.batch());
     println!(
         "one pass:     {:.2} GFLOP (deterministic prefix {:.2} GFLOP, computed once per image)",
@@ -169,7 +192,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     if let Some(path) = &args.json {
         let doc = serde_json::json!({
-            "adapter": adapter, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
+            "adapter": adapter, "driver": driver, "host_cpu": host, "fma_probe_gflops": fma, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
             "cold_start_s": cold_s, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
             "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.batch(),
         });

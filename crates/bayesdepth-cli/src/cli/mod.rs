@@ -13,6 +13,7 @@ mod info;
 mod inspect;
 mod plot;
 mod predict;
+mod probe;
 
 #[derive(Parser)]
 #[command(
