@@ -277,10 +277,8 @@ fn main(
                 //@end
                 //@end
                 // The K taps of one pixel back to back, pixel after pixel: one load and
-                // one store of each (spilled) accumulator per row instead of K (with kx
-                // outside the pixels a batch of 4 took 655 instead of 548 ms on lavapipe,
-                // docs/performance.md). Every accumulator still adds its taps in the order
-                // ci, ky, kx.
+                // one store of each (spilled) accumulator per row instead of K. Every
+                // accumulator still adds its taps in the order ci, ky, kx.
                 //@unroll q < quads
                 //@unroll c < 4
                 //@unroll kx < k
