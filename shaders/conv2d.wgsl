@@ -22,7 +22,7 @@
 //
 // Bindings: 0 params (uniform), 1 pass_info (uniform: pass index and seed of the batch's
 // first sample), 2 src_a, 3 src_b, 4 weights ([ci][ky][kx][group] W, zero-padded past
-// c_out), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
+// c_out; a buffer or a texture), 5 bias ([group] W), 6 residual, 7 dst. Unused inputs get a dummy buffer.
 // Sample s reads src_a, src_b and residual at s * a_sample, ... (0 for a tensor of the
 // deterministic prefix that all samples share), writes dst at s * c_out * h_out * w_out, and
 // draws the masks of pass pass_info.index + s.
@@ -82,7 +82,21 @@ fn channel(v: W, i: u32) -> f32 {
 @group(0) @binding(2) var<storage, read> src_a: array<f32>;
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
 //@end
+// The weights: a storage buffer of W, or (WTEX) an rgba32float texture of one texel per W,
+// 2^wtex_shift texels a row, read with textureLoad where storage loads are slow.
+//@if wtex
+@group(0) @binding(4) var weights: texture_2d<f32>;
+fn weight(i: u32) -> W {
+    let x = i & ((1u << params.wtex_shift) - 1u);
+    let t = textureLoad(weights, vec2<u32>(x, i >> params.wtex_shift), 0);
+    return {{ texel }};
+}
+//@else
 @group(0) @binding(4) var<storage, read> weights: array<W>;
+fn weight(i: u32) -> W {
+    return weights[i];
+}
+//@end
 @group(0) @binding(5) var<storage, read> bias: array<W>;
 // Viewed as vec4s where the outputs are (QUADS_OUT): the residual has the output's shape.
 //@if quads_out
@@ -202,7 +216,7 @@ fn main(
             // This kernel row's weights, shared by the ROWS output rows.
             let w_base = (ci * K + ky) * K * params.groups + group;
             //@unroll kx < k
-            let w@kx = weights[w_base + kx * params.groups];
+            let w@kx = weight(w_base + kx * params.groups);
             //@end
             //@unroll r < rows
             {

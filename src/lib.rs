@@ -53,7 +53,8 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
 pub use gpu::{
-    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV, PHILOX_ENV,
+    texture_width, ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, WeightReads,
+    CONV_PATH_ENV, PHILOX_ENV, WEIGHT_READS_ENV, WEIGHT_TEXTURE_WIDTH,
 };
 pub use image::RgbImage;
 pub use kernels::conv2d::{ConvLayout, DropoutMode};

@@ -32,7 +32,8 @@ struct Params {
     r_sample: u32,
     // Workgroups along z per sample (conv2d: blocks of channel groups; tiled: 1).
     zblocks: u32,
-    _pad0: u32,
+    // log2 of the weight texture's width (conv2d with WTEX).
+    wtex_shift: u32,
     _pad1: u32,
     _pad2: u32,
 }

@@ -113,6 +113,10 @@ pub struct DeviceProfile {
     /// Whether the device was created with [`wgpu::Features::SHADER_INT64`] (the Philox
     /// generator then multiplies in 64 bits, see [`GpuContext::with_portable_philox`]).
     pub shader_int64: bool,
+    /// The adapter's driver and its version (for lavapipe `Mesa 22.3.6 (LLVM 15.0.6)`).
+    pub driver_info: String,
+    /// `max_texture_dimension_2d`, texels.
+    pub max_texture_dim: u32,
 }
 
 impl DeviceProfile {
@@ -128,6 +132,31 @@ impl DeviceProfile {
             max_storage_buffers: limits.max_storage_buffers_per_shader_stage,
             shader_f16: device.features().contains(wgpu::Features::SHADER_F16),
             shader_int64: device.features().contains(wgpu::Features::SHADER_INT64),
+            driver_info: info.driver_info.clone(),
+            max_texture_dim: limits.max_texture_dimension_2d,
+        }
+    }
+
+    /// The Mesa release the driver reports (`Mesa 22.3.6 ...` is (22, 3)), if it is Mesa.
+    pub fn mesa_version(&self) -> Option<(u32, u32)> {
+        let rest = self.driver_info.split("Mesa ").nth(1)?;
+        let mut parts = rest.split(|c: char| !c.is_ascii_digit());
+        let major = parts.next()?.parse().ok()?;
+        let minor = parts.next()?.parse().ok()?;
+        Some((major, minor))
+    }
+
+    /// Where the direct conv paths read their weights on this device: through a texture on
+    /// CPU adapters whose driver is Mesa before 25 (lavapipe 22.3 loads a storage buffer lane
+    /// by lane, at a twelfth of a texture's rate; see docs/performance.md), else through a
+    /// storage buffer. A device whose 2-D textures are under [`WEIGHT_TEXTURE_WIDTH`] texels
+    /// keeps the buffer.
+    pub fn weight_reads(&self) -> WeightReads {
+        let old_mesa = self.mesa_version().is_some_and(|(major, _)| major < 25);
+        if self.device_type == "Cpu" && old_mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
+            WeightReads::Texture
+        } else {
+            WeightReads::Storage
         }
     }
 
@@ -151,12 +180,12 @@ impl DeviceProfile {
         let (min, max) = self.subgroup_sizes;
         match path {
             ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations)
-                .then_some(ConvGeometry::PER_LANE),
+                .then_some(ConvGeometry::PER_LANE.with_weight_reads(self.weight_reads())),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
                 && [8, 16, 32, 64].contains(&min)
                 && min <= self.max_invocations)
-                .then(|| ConvGeometry::subgroup(min)),
+                .then(|| ConvGeometry::subgroup(min).with_weight_reads(self.weight_reads())),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
                     .into_iter()
@@ -171,9 +200,36 @@ impl DeviceProfile {
 /// The environment variable that forces a [`ConvPath`] (`per-lane`, `subgroup`, `tiled`).
 pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
 
+/// The environment variable that forces where the direct conv paths read their weights
+/// ([`WeightReads`]: `storage` or `texture`).
+pub const WEIGHT_READS_ENV: &str = "BAYESDEPTH_WEIGHT_READS";
+
 /// The environment variable that, set to `portable`, keeps the Philox generator in 32-bit
 /// words on devices with 64-bit integers too (as [`GpuContext::with_portable_philox`]).
 pub const PHILOX_ENV: &str = "BAYESDEPTH_PHILOX";
+
+/// The weight reads `BAYESDEPTH_WEIGHT_READS` asks for (unset or empty: none).
+fn weight_reads_from_env() -> Result<Option<WeightReads>> {
+    let Ok(name) = std::env::var(WEIGHT_READS_ENV) else {
+        return Ok(None);
+    };
+    if name.trim().is_empty() {
+        return Ok(None);
+    }
+    WeightReads::NAMES
+        .iter()
+        .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
+        .map(|&(_, reads)| Some(reads))
+        .ok_or_else(|| {
+            Error::invalid(
+                WEIGHT_READS_ENV,
+                format!(
+                    "`{name}` is none of {}",
+                    WeightReads::NAMES.map(|(n, _)| n).join(", ")
+                ),
+            )
+        })
+}
 
 /// Whether `BAYESDEPTH_PHILOX` asks for the portable generator (unset or empty: no).
 fn portable_philox_from_env() -> Result<bool> {
@@ -197,6 +253,40 @@ pub const TILED_WORKGROUP_BYTES: u32 = 8192;
 pub struct ConvGeometry {
     pub path: ConvPath,
     pub lanes: u32,
+    /// Where the direct paths read their weights (the tiled path: always a storage buffer).
+    pub weights: WeightReads,
+}
+
+/// Where the direct conv paths (per-lane and subgroup loads) read their weights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum WeightReads {
+    /// A storage buffer of groups of lane channels, `[ci][ky][kx][group]`.
+    Storage,
+    /// An `rgba32float` texture of one texel per group of lane channels, the same order laid
+    /// row after row [`WEIGHT_TEXTURE_WIDTH`] texels wide, read with `textureLoad`.
+    Texture,
+}
+
+impl WeightReads {
+    /// The names `BAYESDEPTH_WEIGHT_READS` takes.
+    pub const NAMES: [(&'static str, WeightReads); 2] = [
+        ("storage", WeightReads::Storage),
+        ("texture", WeightReads::Texture),
+    ];
+}
+
+/// The most texels a row of a weight texture holds (16 KiB).
+pub const WEIGHT_TEXTURE_WIDTH: u32 = 1024;
+
+/// Texels a row of the weight texture of `texels`: a power of two (the kernel splits a flat
+/// index with a shift and a mask), [`WEIGHT_TEXTURE_WIDTH`] at most, and at most a quarter
+/// of them, so that a small layer is a few short rows rather than one long one (lavapipe
+/// allocates a texture's rows in fours).
+pub fn texture_width(texels: usize) -> u32 {
+    let quarter = texels.div_ceil(4).max(1);
+    quarter
+        .next_power_of_two()
+        .min(WEIGHT_TEXTURE_WIDTH as usize) as u32
 }
 
 impl ConvGeometry {
@@ -204,6 +294,7 @@ impl ConvGeometry {
     pub const PER_LANE: ConvGeometry = ConvGeometry {
         path: ConvPath::PerLane,
         lanes: 8,
+        weights: WeightReads::Storage,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -211,6 +302,7 @@ impl ConvGeometry {
         ConvGeometry {
             path: ConvPath::Subgroup,
             lanes,
+            weights: WeightReads::Storage,
         }
     }
 
@@ -219,7 +311,18 @@ impl ConvGeometry {
         ConvGeometry {
             path: ConvPath::Tiled,
             lanes,
+            weights: WeightReads::Storage,
         }
+    }
+
+    /// The same geometry reading its weights from `weights` (the tiled path ignores it and
+    /// keeps its storage buffer).
+    pub const fn with_weight_reads(self, weights: WeightReads) -> ConvGeometry {
+        let weights = match self.path {
+            ConvPath::Tiled => WeightReads::Storage,
+            _ => weights,
+        };
+        ConvGeometry { weights, ..self }
     }
 }
 
@@ -229,7 +332,11 @@ impl From<ConvPath> for ConvGeometry {
     fn from(path: ConvPath) -> Self {
         match path {
             ConvPath::Tiled => ConvGeometry::tiled(256),
-            path => ConvGeometry { path, lanes: 8 },
+            path => ConvGeometry {
+                path,
+                lanes: 8,
+                weights: WeightReads::Storage,
+            },
         }
     }
 }
@@ -239,6 +346,18 @@ impl From<ConvPath> for ConvGeometry {
 pub struct StorageBuffer {
     pub(crate) buffer: wgpu::Buffer,
     pub(crate) len: usize,
+}
+
+/// An `rgba32float` texture of weights (see [`WeightReads::Texture`]).
+#[derive(Debug)]
+pub(crate) struct WeightTexture {
+    /// Held with its view, never read.
+    pub(crate) _texture: wgpu::Texture,
+    pub(crate) view: wgpu::TextureView,
+    /// Texels a row (a power of two).
+    pub(crate) width: u32,
+    /// Texels allocated, padding included.
+    pub(crate) texels: usize,
 }
 
 impl StorageBuffer {
@@ -347,6 +466,9 @@ impl GpuContext {
         if let Some(conv) = ctx.conv_from_env()? {
             ctx.conv = conv;
         }
+        if let Some(weights) = weight_reads_from_env()? {
+            ctx.conv = ctx.conv.with_weight_reads(weights);
+        }
         if portable_philox_from_env()? {
             ctx.int64 = false;
         }
@@ -364,6 +486,11 @@ impl GpuContext {
             Ok(Some(conv)) => ctx.conv = conv,
             Ok(None) => {}
             Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv path"),
+        }
+        match weight_reads_from_env() {
+            Ok(Some(weights)) => ctx.conv = ctx.conv.with_weight_reads(weights),
+            Ok(None) => {}
+            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own weight reads"),
         }
         match portable_philox_from_env() {
             Ok(portable) => ctx.int64 &= !portable,
@@ -446,12 +573,23 @@ impl GpuContext {
         }
     }
 
-    /// The same device with [`ConvGeometry::PER_LANE`] for every pipeline created from now on
-    /// (the portable path, for tests and for comparing the two).
+    /// The same device with its direct conv paths reading their weights from `weights` in
+    /// every predictor built on it from now on (`BAYESDEPTH_WEIGHT_READS` does the same for
+    /// every context): to compare the two on one device. The tiled path keeps its buffer.
+    pub fn with_weight_reads(self, weights: WeightReads) -> Self {
+        Self {
+            conv: self.conv.with_weight_reads(weights),
+            ..self
+        }
+    }
+
+    /// The same device with [`ConvGeometry::PER_LANE`] (its weights read where the device
+    /// reads them) for every pipeline created from now on (the portable path, for tests and
+    /// for comparing the two).
     #[cfg(feature = "internals")]
     pub fn without_subgroup_loads(self) -> Self {
         Self {
-            conv: ConvGeometry::PER_LANE,
+            conv: ConvGeometry::PER_LANE.with_weight_reads(self.conv.weights),
             ..self
         }
     }
@@ -605,6 +743,53 @@ impl GpuContext {
             }
         }
         Ok(())
+    }
+
+    /// An `rgba32float` texture of `texels`, laid row after row [`texture_width`] texels wide
+    /// (the last row zero-padded), for `textureLoad` (see [`WeightReads`]).
+    pub(crate) fn texture_from(&self, label: &str, texels: &[[f32; 4]]) -> Result<WeightTexture> {
+        let width = texture_width(texels.len());
+        let rows = (texels.len().max(1) as u64).div_ceil(u64::from(width));
+        let max = self.limits.max_texture_dimension_2d;
+        if rows > u64::from(max) || width > max {
+            return Err(Error::DeviceLimit {
+                what: format!("`{label}` ({} texels, {width} a row)", texels.len()),
+                requested: rows.max(u64::from(width)),
+                limit: u64::from(max),
+                unit: "texels",
+                limit_name: "max_texture_dimension_2d",
+            });
+        }
+        let mut data = texels.to_vec();
+        data.resize(rows as usize * width as usize, [0.0; 4]);
+        let texture = self.scoped(&format!("creating `{label}`"), || {
+            Ok(self.device.create_texture_with_data(
+                &self.queue,
+                &wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d {
+                        width,
+                        height: rows as u32,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: wgpu::TextureFormat::Rgba32Float,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                    view_formats: &[],
+                },
+                wgpu::util::TextureDataOrder::LayerMajor,
+                bytemuck::cast_slice(&data),
+            ))
+        })?;
+        let view = texture.create_view(&Default::default());
+        Ok(WeightTexture {
+            _texture: texture,
+            view,
+            width,
+            texels: data.len(),
+        })
     }
 
     /// A zero-filled f32 storage buffer of `len` elements (at least one, as WGSL requires).
@@ -997,7 +1182,58 @@ mod tests {
             max_storage_buffers: 8,
             shader_f16: false,
             shader_int64: false,
+            driver_info: "Mesa 25.0.7 (LLVM 19.1.7)".into(),
+            max_texture_dim: 8192,
         }
+    }
+
+    #[test]
+    fn weights_are_read_through_a_texture_on_lavapipe_before_mesa_25() {
+        let mesa = |driver: &str| DeviceProfile {
+            driver_info: driver.into(),
+            ..profile(true, 8, 8)
+        };
+        let old = mesa("Mesa 22.3.6 (LLVM 15.0.6)");
+        assert_eq!(old.mesa_version(), Some((22, 3)));
+        assert_eq!(old.weight_reads(), WeightReads::Texture);
+        assert_eq!(
+            old.conv_geometry(),
+            ConvGeometry::subgroup(8).with_weight_reads(WeightReads::Texture)
+        );
+        assert_eq!(
+            old.geometry_of(ConvPath::PerLane).map(|g| g.weights),
+            Some(WeightReads::Texture)
+        );
+        // The tiled path keeps its buffer.
+        assert_eq!(
+            old.geometry_of(ConvPath::Tiled).map(|g| g.weights),
+            Some(WeightReads::Storage)
+        );
+        let new = mesa("Mesa 25.0.7 (LLVM 19.1.7)");
+        assert_eq!(new.mesa_version(), Some((25, 0)));
+        assert_eq!(new.weight_reads(), WeightReads::Storage);
+        // Not Mesa, not a CPU, or textures too small: the buffer.
+        assert_eq!(mesa("NVIDIA 550.54").mesa_version(), None);
+        assert_eq!(mesa("").weight_reads(), WeightReads::Storage);
+        let gpu = DeviceProfile {
+            device_type: "IntegratedGpu".into(),
+            ..old.clone()
+        };
+        assert_eq!(gpu.weight_reads(), WeightReads::Storage);
+        let small = DeviceProfile {
+            max_texture_dim: WEIGHT_TEXTURE_WIDTH - 1,
+            ..old
+        };
+        assert_eq!(small.weight_reads(), WeightReads::Storage);
+    }
+
+    #[test]
+    fn weight_textures_are_a_few_rows_for_small_layers_and_16_kib_rows_for_large_ones() {
+        assert_eq!(texture_width(0), 1);
+        assert_eq!(texture_width(1), 1);
+        assert_eq!(texture_width(100), 32);
+        assert_eq!(texture_width(4096), 1024);
+        assert_eq!(texture_width(512 * 9 * 128), WEIGHT_TEXTURE_WIDTH);
     }
 
     #[test]

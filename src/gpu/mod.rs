@@ -6,6 +6,8 @@
 mod context;
 mod handoff;
 
+pub(crate) use context::WeightTexture;
 pub use context::{
-    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, CONV_PATH_ENV, PHILOX_ENV,
+    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, WeightReads, CONV_PATH_ENV,
+    PHILOX_ENV, WEIGHT_READS_ENV, WEIGHT_TEXTURE_WIDTH, texture_width,
 };

@@ -2,7 +2,9 @@
 //! input through an optional nearest 2x upsample and an optional channel concatenation (see
 //! `shaders/conv2d.wgsl` for the work split).
 
-use crate::gpu::{ConvGeometry, GpuContext, ConvPath, StorageBuffer};
+use crate::gpu::{
+    ConvGeometry, ConvPath, GpuContext, StorageBuffer, WeightReads, WeightTexture,
+};
 use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
 
@@ -304,9 +306,10 @@ impl Conv2dSpec {
         let lanes = geometry.lanes;
         let tile = self.tile();
         let lane_ch = lane_channels(self.c_out, lanes);
-        let (wtype, channel) = match lane_ch {
-            1 => ("f32", "v"),
-            n => (if n == 2 { "vec2<f32>" } else { "vec4<f32>" }, "v[i]"),
+        let (wtype, channel, texel) = match lane_ch {
+            1 => ("f32", "v", "t.x"),
+            2 => ("vec2<f32>", "v[i]", "t.xy"),
+            _ => ("vec4<f32>", "v[i]", "t"),
         };
         let quad_rows = self.layout(geometry).vec4_rows;
         let loaders = Self::loaders(geometry);
@@ -329,6 +332,8 @@ impl Conv2dSpec {
                 ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
+                ("texel", texel.to_string()),
+                ("wtex", flag(texture_weights(geometry))),
         ]);
         fill(
             "conv2d.wgsl",
@@ -388,13 +393,35 @@ pub struct ConvLayout {
 
 /// A conv's weights on the GPU, repacked for the kernel.
 pub struct Conv2dWeights {
-    pub weights: StorageBuffer,
+    pub(crate) weights: PackedWeights,
     pub bias: StorageBuffer,
     pub c_out: u32,
     pub c_in: u32,
     pub k: u32,
     /// The geometry the weights were packed for.
     pub geometry: ConvGeometry,
+}
+
+/// Where a conv's packed weights live (see [`WeightReads`]).
+pub(crate) enum PackedWeights {
+    Storage(StorageBuffer),
+    Texture(WeightTexture),
+}
+
+impl PackedWeights {
+    fn binding(&self) -> wgpu::BindingResource<'_> {
+        match self {
+            PackedWeights::Storage(b) => b.buffer.as_entire_binding(),
+            PackedWeights::Texture(t) => wgpu::BindingResource::TextureView(&t.view),
+        }
+    }
+
+    fn len_bytes(&self) -> u64 {
+        match self {
+            PackedWeights::Storage(b) => b.len as u64 * 4,
+            PackedWeights::Texture(t) => t.texels as u64 * 16,
+        }
+    }
 }
 
 /// Output channels per lane on workgroups of `lanes`: 4 (one vec4) where that leaves a group
@@ -453,6 +480,11 @@ pub fn packed_shape(c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> (u
     }
 }
 
+/// Whether convs on `geometry` read their weights through a texture.
+fn texture_weights(geometry: ConvGeometry) -> bool {
+    geometry.path != ConvPath::Tiled && geometry.weights == WeightReads::Texture
+}
+
 /// Repacks OIHW weights into the kernels' layout `[ci][ky][kx][co]` of
 /// [`packed_shape`] for `geometry` (per-lane and subgroup loads read a row as groups of
 /// [`lane_channels`], the tiled path as vec4s), zero-padded.
@@ -490,8 +522,20 @@ impl Conv2dWeights {
         let mut padded_bias = bias.to_vec();
         padded_bias.resize(columns as usize, 0.0);
         let packed = repack(oihw, c_out, c_in, k, geometry);
+        let name = format!("{label}.weight");
+        let weights = if texture_weights(geometry) {
+            // One texel per group of lane channels, zero-padded to four.
+            let per = lane_channels(c_out, geometry.lanes) as usize;
+            let texels: Vec<[f32; 4]> = packed
+                .chunks(per)
+                .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
+                .collect();
+            PackedWeights::Texture(ctx.texture_from(&name, &texels)?)
+        } else {
+            PackedWeights::Storage(ctx.storage_from(&name, &packed)?)
+        };
         Ok(Self {
-            weights: ctx.storage_from(&format!("{label}.weight"), &packed)?,
+            weights,
             bias: ctx.storage_from(&format!("{label}.bias"), &padded_bias)?,
             c_out,
             c_in,
@@ -501,7 +545,7 @@ impl Conv2dWeights {
     }
 
     pub fn len_bytes(&self) -> u64 {
-        (self.weights.len + self.bias.len) as u64 * 4
+        self.weights.len_bytes() + self.bias.len as u64 * 4
     }
 }
 
@@ -580,7 +624,9 @@ uniform_struct! {
         b_sample: u32,
         r_sample: u32,
         zblocks: u32,
-        _pad: [u32; 3],
+        // log2 of the weight texture's width (WeightReads::Texture).
+        wtex_shift: u32,
+        _pad: [u32; 2],
     }
 }
 
@@ -726,7 +772,11 @@ impl Conv2d {
             b_sample: batch.stride(batch.b, b_len),
             r_sample: batch.stride(batch.residual, spec.out_len()),
             zblocks,
-            _pad: [0; 3],
+            wtex_shift: match &weights.weights {
+                PackedWeights::Texture(t) => t.width.trailing_zeros(),
+                PackedWeights::Storage(_) => 0,
+            },
+            _pad: [0; 2],
         };
         let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
@@ -739,7 +789,7 @@ impl Conv2d {
                 io.pass_info.as_entire_binding(),
                 io.a.buffer.as_entire_binding(),
                 io.b.unwrap_or(dummy).buffer.as_entire_binding(),
-                weights.weights.buffer.as_entire_binding(),
+                weights.weights.binding(),
                 weights.bias.buffer.as_entire_binding(),
                 io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
                 io.dst.buffer.as_entire_binding(),

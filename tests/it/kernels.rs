@@ -10,7 +10,7 @@ use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActi
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvGeometry, ConvPath, Error};
+use bayesdepth::{ConvGeometry, ConvPath, Error, WeightReads};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -262,7 +262,22 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
-    for ctx in [&ctx, &per_lane, &tiled, &tiled_64] {
+    // Both weight reads of the direct paths (see WeightReads), whichever the device gets.
+    let storage = gpu().unwrap().with_weight_reads(WeightReads::Storage);
+    let texture = gpu().unwrap().with_weight_reads(WeightReads::Texture);
+    let per_lane_texture = gpu()
+        .unwrap()
+        .without_subgroup_loads()
+        .with_weight_reads(WeightReads::Texture);
+    for ctx in [
+        &ctx,
+        &storage,
+        &texture,
+        &per_lane,
+        &per_lane_texture,
+        &tiled,
+        &tiled_64,
+    ] {
         for (i, spec) in cases.into_iter().enumerate() {
             run_conv(
                 ctx,
@@ -414,7 +429,12 @@ fn batched_conv2d_matches_reference_per_sample() {
         .unwrap()
         .with_conv_path(bayesdepth::ConvPath::Tiled)
         .unwrap();
-    for ctx in [&ctx, &per_lane, &tiled] {
+    let other_weights = match ctx.conv_geometry().weights {
+        WeightReads::Storage => WeightReads::Texture,
+        WeightReads::Texture => WeightReads::Storage,
+    };
+    let other = gpu().unwrap().with_weight_reads(other_weights);
+    for ctx in [&ctx, &other, &per_lane, &tiled] {
         for (i, (spec, per_sample_a)) in cases.into_iter().enumerate() {
             run_conv_batched(ctx, spec, per_sample_a, 300 + i as u64);
         }
@@ -783,7 +803,20 @@ fn the_conv_geometry_follows_the_subgroup_size() {
     if ctx.adapter_info().name.contains("llvmpipe") && !path_forced() {
         let (min, max) = profile.subgroup_sizes;
         assert_eq!(min, max, "lavapipe has one subgroup size");
-        assert_eq!(geometry, ConvGeometry::subgroup(min));
+        assert_eq!(
+            geometry,
+            ConvGeometry::subgroup(min).with_weight_reads(geometry.weights)
+        );
+        // Lavapipe before Mesa 25 reads the weights through a texture.
+        let mesa = profile.mesa_version().expect("lavapipe is Mesa");
+        let want = if mesa.0 < 25 {
+            WeightReads::Texture
+        } else {
+            WeightReads::Storage
+        };
+        if std::env::var_os("BAYESDEPTH_WEIGHT_READS").is_none() {
+            assert_eq!(geometry.weights, want, "{mesa:?}");
+        }
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });
     }

@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bayesdepth::kernels::conv2d::packed_shape;
-use bayesdepth::{ConvPath, RgbImage};
+use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
+use bayesdepth::{texture_width, ConvPath, RgbImage, WeightReads};
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
@@ -172,7 +172,8 @@ fn memory_report_matches_the_allocator() {
     let expected_weights: u64 = {
         // Weights as the context's conv path packs them (packed_shape: per-lane and subgroup
         // loads pad the output channels to whole lane groups, the tiled path pads rows and
-        // columns to its tiles), the bias padded like the columns; the head keeps its own.
+        // columns to its tiles; a weight texture holds one texel per group), the bias padded
+        // like the columns; the head keeps its own.
         let m = Model::load(fixtures().join("tiny.safetensors")).unwrap();
         m.members()[0]
             .convs
@@ -181,8 +182,21 @@ fn memory_report_matches_the_allocator() {
                 if name == "dec.head0" {
                     (t.weight.len()) as u64 * 4
                 } else {
-                    let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, ctx.conv_geometry());
-                    (u64::from(rows) * u64::from(columns) + u64::from(columns)) * 4
+                    let geometry = ctx.conv_geometry();
+                    let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, geometry);
+                    let (rows, columns) = (u64::from(rows), u64::from(columns));
+                    let weights = if geometry.path != ConvPath::Tiled
+                        && geometry.weights == WeightReads::Texture
+                    {
+                        // A texel per group of lane channels, in whole rows of the texture.
+                        let per = u64::from(lane_channels(t.c_out, geometry.lanes));
+                        let texels = rows * columns / per;
+                        let width = u64::from(texture_width(texels as usize));
+                        texels.next_multiple_of(width) * 16
+                    } else {
+                        rows * columns * 4
+                    };
+                    weights + columns * 4
                 }
             })
             .sum()

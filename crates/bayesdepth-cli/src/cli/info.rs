@@ -66,6 +66,16 @@ pub fn run(args: Args) -> Result<()> {
         },
         bayesdepth::CONV_PATH_ENV
     );
+    if geometry.path != bayesdepth::ConvPath::Tiled {
+        println!(
+            "weights:   read through a {} ({}=storage|texture)",
+            match geometry.weights {
+                bayesdepth::WeightReads::Storage => "storage buffer",
+                bayesdepth::WeightReads::Texture => "texture (textureLoad)",
+            },
+            bayesdepth::WEIGHT_READS_ENV
+        );
+    }
     println!(
         "philox:    {} (shader-int64 {}; {}=portable keeps 32-bit words)",
         if ctx.philox_int64() {
