@@ -98,11 +98,14 @@ fn bench(c: &mut Criterion) {
                 dst: &dst,
                 pass_info: &pass_info,
                 batch: ConvBatch::ONE,
+                textures: None,
             },
         )
         .unwrap();
         let run_once = || {
             ctx.run("bench", |enc| {
+                // Where it reads textures, its input copy is part of the conv's time.
+                conv.encode_inputs(enc, 1);
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 conv.encode(&mut pass);
             })

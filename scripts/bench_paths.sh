@@ -5,7 +5,7 @@
 # lavapipe's default), alternating ROUNDS times (default 2), then one cold start per width and
 # path with Mesa's shader cache off. PATHS (default "subgroup per-lane tiled") and WIDTHS
 # (default "256") pick them, and READS (default "default": the device's own) where the direct
-# paths read their weights (BAYESDEPTH_WEIGHT_READS: storage, texture). Prints the labelled
+# paths read their weights and input rows (BAYESDEPTH_CONV_READS: storage, texture). Prints the labelled
 # median, FMA-probe and cold-start lines and the CPU's name (lavapipe at 512 bits runs
 # natively only where the CPU has AVX-512). Run it on an otherwise idle machine.
 #   PATHS="subgroup tiled" WIDTHS="256 512" bash scripts/bench_paths.sh [ROUNDS]
@@ -25,7 +25,7 @@ bench() { # width path reads args...
   local width="$1" path="$2" read="$3"
   shift 3
   [ "$read" = default ] && read=""
-  LP_NATIVE_VECTOR_WIDTH="$width" BAYESDEPTH_CONV_PATH="$path" BAYESDEPTH_WEIGHT_READS="$read" \
+  LP_NATIVE_VECTOR_WIDTH="$width" BAYESDEPTH_CONV_PATH="$path" BAYESDEPTH_CONV_READS="$read" \
     "$bd" bench --synthetic paper --size 192x256 "$@" 2>/dev/null
 }
 for r in $(seq "$rounds"); do
@@ -33,7 +33,7 @@ for r in $(seq "$rounds"); do
     for p in $paths; do
       for d in $reads; do
         bench "$w" "$p" "$d" --passes 1,8 --runs 3 | grep -E '^(M=|fma probe)' \
-          | sed "s/^/round $r, $p, $w bits, weights $d: /"
+          | sed "s/^/round $r, $p, $w bits, reads $d: /"
       done
     done
   done
@@ -42,7 +42,7 @@ for w in $widths; do
   for p in $paths; do
     for d in $reads; do
       bench "$w" "$p" "$d" --passes 1 --runs 1 --no-shader-cache | grep -E '^cold start' \
-        | sed "s/^/$p, $w bits, weights $d, shader cache off: /"
+        | sed "s/^/$p, $w bits, reads $d, shader cache off: /"
     done
   done
 done

@@ -75,9 +75,29 @@ fn channel(v: W, i: u32) -> f32 {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
 // Viewed as vec4s where the row loads take 4 columns a trip (QUAD_ROWS).
+// Or (ATEX) through textures the inputs were copied into, texel i = vec4 i, 2^ATEX_SHIFT
+// texels a row, where storage loads are slow.
 //@if quad_rows
+//@if atex
+@group(0) @binding(2) var src_a: texture_2d<f32>;
+@group(0) @binding(3) var src_b: texture_2d<f32>;
+const ATEX_SHIFT: u32 = {{ atex_shift }};
+fn load_a(i: u32) -> vec4<f32> {
+    return textureLoad(src_a, vec2<u32>(i & ((1u << ATEX_SHIFT) - 1u), i >> ATEX_SHIFT), 0);
+}
+fn load_b(i: u32) -> vec4<f32> {
+    return textureLoad(src_b, vec2<u32>(i & ((1u << ATEX_SHIFT) - 1u), i >> ATEX_SHIFT), 0);
+}
+//@else
 @group(0) @binding(2) var<storage, read> src_a: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> src_b: array<vec4<f32>>;
+fn load_a(i: u32) -> vec4<f32> {
+    return src_a[i];
+}
+fn load_b(i: u32) -> vec4<f32> {
+    return src_b[i];
+}
+//@end
 //@else
 @group(0) @binding(2) var<storage, read> src_a: array<f32>;
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
@@ -239,12 +259,12 @@ fn main(
                 if (part == 0u) {
                     let base = (a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a) / 4u;
                     //@unroll t < qchunks0
-                    quads[t] = src_a[base + xq0[t]] * (xm0[t] * ym);
+                    quads[t] = load_a(base + xq0[t]) * (xm0[t] * ym);
                     //@end
                 } else {
                     let base = (b_off + (ci - params.c_a) * plane_b + iy * params.w_in) / 4u;
                     //@unroll t < qchunks1
-                    quads[t] = src_b[base + xq1[t]] * (xm1[t] * ym);
+                    quads[t] = load_b(base + xq1[t]) * (xm1[t] * ym);
                     //@end
                 }
                 //@unroll j < row

@@ -53,8 +53,8 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
 pub use gpu::{
-    texture_width, ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, WeightReads,
-    CONV_PATH_ENV, PHILOX_ENV, WEIGHT_READS_ENV, WEIGHT_TEXTURE_WIDTH,
+    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
+    ACTIVATION_TEXTURE_WIDTH, CONV_PATH_ENV, CONV_READS_ENV, PHILOX_ENV, WEIGHT_TEXTURE_WIDTH,
 };
 pub use image::RgbImage;
 pub use kernels::conv2d::{ConvLayout, DropoutMode};

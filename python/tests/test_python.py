@@ -187,7 +187,9 @@ def test_info_memory_and_inspect(demo):
     assert info["dropout"]["variant"] == "CEnc" and info["dropout"]["sites"]
     assert info["profile"]["max_invocations"] >= 64
     mem = demo.memory()
-    assert mem["total"] == sum(mem[k] for k in ("weights", "activations", "accumulators", "staging", "uniforms"))
+    assert mem["total"] == sum(
+        mem[k] for k in ("weights", "activations", "input_textures", "accumulators", "staging", "uniforms")
+    )
     assert mem["weights"] > 0
     meta = bayesdepth.Model.inspect(DEMO)
     assert meta == {**bayesdepth.Model.inspect(), "path": str(DEMO)}

@@ -63,7 +63,8 @@ pub const AUTO_BATCH_BUDGET_BYTES: u64 = 256 << 20;
 /// dispatch on discrete and integrated GPUs, where one sample of the deep layers cannot fill
 /// the device; 4 elsewhere (on lavapipe as fast as 8, with half the activations); then halved
 /// until the activations of a plan of that batch
-/// (`activation_bytes(b)` gives their total and largest slot in bytes) fit
+/// (`activation_bytes(b)` gives their total, input textures included, and largest slot in
+/// bytes) fit
 /// [`AUTO_BATCH_BUDGET_BYTES`] and the binding limit.
 pub fn auto_batch(
     profile: &DeviceProfile,
@@ -183,6 +184,9 @@ pub struct MemoryReport {
     pub weights: u64,
     /// Activation slots after reuse.
     pub activations: u64,
+    /// The two textures convs copy their inputs into where the device reads through
+    /// textures ([`crate::ConvReads::Texture`]); 0 elsewhere.
+    pub input_textures: u64,
     /// The per-pixel accumulators (3 floats per pixel at the model's size).
     pub accumulators: u64,
     /// Image upload, output planes, readback staging and the pass table.
@@ -193,7 +197,12 @@ pub struct MemoryReport {
 
 impl MemoryReport {
     pub fn total(&self) -> u64 {
-        self.weights + self.activations + self.accumulators + self.staging + self.uniforms
+        self.weights
+            + self.activations
+            + self.input_textures
+            + self.accumulators
+            + self.staging
+            + self.uniforms
     }
 }
 
@@ -389,7 +398,13 @@ impl Predictor {
             (false, None) => auto_batch(ctx.profile(), |b| {
                 let plan = plan_of(b)?;
                 let largest = plan.slot_len.iter().max().copied().unwrap_or(0) as u64 * 4;
-                Ok((plan.slot_bytes(), largest))
+                // The input textures hold at most two of the largest tensor.
+                let textures = if ctx.conv_geometry().reads == crate::ConvReads::Texture {
+                    2 * largest
+                } else {
+                    0
+                };
+                Ok((plan.slot_bytes() + textures, largest))
             })?,
         };
         let plan = plan_of(batch)?;
@@ -496,6 +511,7 @@ impl Predictor {
         MemoryReport {
             weights: self.members.iter().map(|m| m.weight_bytes).sum(),
             activations: self.ws.activation_bytes(),
+            input_textures: self.ws.input_texture_bytes(),
             accumulators: self.ws.accumulator_bytes(),
             staging: io_bytes + u64::from(PASSES_PER_SUBMISSION) * PASS_INFO_BYTES,
             uniforms: member_uniforms + PASS_INFO_BYTES + io_uniforms,
@@ -851,17 +867,17 @@ impl Predictor {
                         0,
                         PASS_INFO_BYTES,
                     );
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some("pass"),
-                        timestamp_writes: None,
-                    });
                     if s == 0 {
                         if let Some((preprocess, _)) = gpu_io {
+                            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                                label: Some("preprocess"),
+                                timestamp_writes: None,
+                            });
                             preprocess.encode(&mut pass);
                         }
-                        self.members[0].encode(&mut pass, 0..repeat_from, 1);
+                        self.members[0].record(&mut enc, 0..repeat_from, 1);
                     }
-                    self.members[member].encode(&mut pass, repeat_from..n_ops, info.samples);
+                    self.members[member].record(&mut enc, repeat_from..n_ops, info.samples);
                 }
                 if let (true, Some((_, io))) = (chunk_end == samples, gpu_io) {
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {

@@ -130,6 +130,10 @@ impl Predictor {
         for _ in 0..2 {
             ctx.run("profiled pass", |enc| {
                 for k in 0..labels.len() as u32 {
+                    // A conv's input copies go before its timed pass (they are not timed).
+                    if (1..labels.len() - 1).contains(&(k as usize)) {
+                        self.members[0].encode_inputs(enc, k as usize - 1, batch);
+                    }
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("profiled kernel"),
                         timestamp_writes: Some(wgpu::ComputePassTimestampWrites {

@@ -30,6 +30,7 @@ pub struct GpuContext {
     int64: bool,
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
     dummy: OnceLock<StorageBuffer>,
+    dummy_texture: OnceLock<TexelTexture>,
     /// On the web, the error scopes of the calls since the last [`GpuContext::settle`]: their
     /// pops are promises, awaited together at the end of a step.
     #[cfg(target_arch = "wasm32")]
@@ -151,12 +152,12 @@ impl DeviceProfile {
     /// by lane, at a twelfth of a texture's rate; see docs/performance.md), else through a
     /// storage buffer. A device whose 2-D textures are under [`WEIGHT_TEXTURE_WIDTH`] texels
     /// keeps the buffer.
-    pub fn weight_reads(&self) -> WeightReads {
+    pub fn conv_reads(&self) -> ConvReads {
         let old_mesa = self.mesa_version().is_some_and(|(major, _)| major < 25);
         if self.device_type == "Cpu" && old_mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
-            WeightReads::Texture
+            ConvReads::Texture
         } else {
-            WeightReads::Storage
+            ConvReads::Storage
         }
     }
 
@@ -180,12 +181,12 @@ impl DeviceProfile {
         let (min, max) = self.subgroup_sizes;
         match path {
             ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations)
-                .then_some(ConvGeometry::PER_LANE.with_weight_reads(self.weight_reads())),
+                .then_some(ConvGeometry::PER_LANE.with_reads(self.conv_reads())),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
                 && [8, 16, 32, 64].contains(&min)
                 && min <= self.max_invocations)
-                .then(|| ConvGeometry::subgroup(min).with_weight_reads(self.weight_reads())),
+                .then(|| ConvGeometry::subgroup(min).with_reads(self.conv_reads())),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
                     .into_iter()
@@ -201,31 +202,31 @@ impl DeviceProfile {
 pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
 
 /// The environment variable that forces where the direct conv paths read their weights
-/// ([`WeightReads`]: `storage` or `texture`).
-pub const WEIGHT_READS_ENV: &str = "BAYESDEPTH_WEIGHT_READS";
+/// ([`ConvReads`]: `storage` or `texture`).
+pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
 
 /// The environment variable that, set to `portable`, keeps the Philox generator in 32-bit
 /// words on devices with 64-bit integers too (as [`GpuContext::with_portable_philox`]).
 pub const PHILOX_ENV: &str = "BAYESDEPTH_PHILOX";
 
-/// The weight reads `BAYESDEPTH_WEIGHT_READS` asks for (unset or empty: none).
-fn weight_reads_from_env() -> Result<Option<WeightReads>> {
-    let Ok(name) = std::env::var(WEIGHT_READS_ENV) else {
+/// The weight reads `BAYESDEPTH_CONV_READS` asks for (unset or empty: none).
+fn conv_reads_from_env() -> Result<Option<ConvReads>> {
+    let Ok(name) = std::env::var(CONV_READS_ENV) else {
         return Ok(None);
     };
     if name.trim().is_empty() {
         return Ok(None);
     }
-    WeightReads::NAMES
+    ConvReads::NAMES
         .iter()
         .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
         .map(|&(_, reads)| Some(reads))
         .ok_or_else(|| {
             Error::invalid(
-                WEIGHT_READS_ENV,
+                CONV_READS_ENV,
                 format!(
                     "`{name}` is none of {}",
-                    WeightReads::NAMES.map(|(n, _)| n).join(", ")
+                    ConvReads::NAMES.map(|(n, _)| n).join(", ")
                 ),
             )
         })
@@ -253,30 +254,40 @@ pub const TILED_WORKGROUP_BYTES: u32 = 8192;
 pub struct ConvGeometry {
     pub path: ConvPath,
     pub lanes: u32,
-    /// Where the direct paths read their weights (the tiled path: always a storage buffer).
-    pub weights: WeightReads,
+    /// Where the direct paths read their weights and input rows (the tiled path: always
+    /// storage buffers).
+    pub reads: ConvReads,
 }
 
-/// Where the direct conv paths (per-lane and subgroup loads) read their weights.
+/// Where the direct conv paths (per-lane and subgroup loads) read their weights and input
+/// rows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
-pub enum WeightReads {
-    /// A storage buffer of groups of lane channels, `[ci][ky][kx][group]`.
+pub enum ConvReads {
+    /// Storage buffers: the weights as groups of lane channels, `[ci][ky][kx][group]`, and
+    /// the input tensors themselves.
     Storage,
-    /// An `rgba32float` texture of one texel per group of lane channels, the same order laid
-    /// row after row [`WEIGHT_TEXTURE_WIDTH`] texels wide, read with `textureLoad`.
+    /// `rgba32float` textures read with `textureLoad`: the weights one texel per group of
+    /// lane channels, the same order laid row after row ([`texture_width`] texels wide);
+    /// where a conv loads its input rows as vec4s, its inputs copied into textures of
+    /// [`ACTIVATION_TEXTURE_WIDTH`] texels a row (texel i: vec4 i of the tensor) before it
+    /// runs.
     Texture,
 }
 
-impl WeightReads {
-    /// The names `BAYESDEPTH_WEIGHT_READS` takes.
-    pub const NAMES: [(&'static str, WeightReads); 2] = [
-        ("storage", WeightReads::Storage),
-        ("texture", WeightReads::Texture),
+impl ConvReads {
+    /// The names `BAYESDEPTH_CONV_READS` takes.
+    pub const NAMES: [(&'static str, ConvReads); 2] = [
+        ("storage", ConvReads::Storage),
+        ("texture", ConvReads::Texture),
     ];
 }
 
 /// The most texels a row of a weight texture holds (16 KiB).
 pub const WEIGHT_TEXTURE_WIDTH: u32 = 1024;
+
+/// Texels a row of an input texture (16 KiB, a multiple of the 256 bytes a buffer-to-texture
+/// copy's rows need; 8192 rows of them hold 128 MiB, the storage binding limit).
+pub const ACTIVATION_TEXTURE_WIDTH: u32 = 1024;
 
 /// Texels a row of the weight texture of `texels`: a power of two (the kernel splits a flat
 /// index with a shift and a mask), [`WEIGHT_TEXTURE_WIDTH`] at most, and at most a quarter
@@ -294,7 +305,7 @@ impl ConvGeometry {
     pub const PER_LANE: ConvGeometry = ConvGeometry {
         path: ConvPath::PerLane,
         lanes: 8,
-        weights: WeightReads::Storage,
+        reads: ConvReads::Storage,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -302,7 +313,7 @@ impl ConvGeometry {
         ConvGeometry {
             path: ConvPath::Subgroup,
             lanes,
-            weights: WeightReads::Storage,
+            reads: ConvReads::Storage,
         }
     }
 
@@ -311,18 +322,18 @@ impl ConvGeometry {
         ConvGeometry {
             path: ConvPath::Tiled,
             lanes,
-            weights: WeightReads::Storage,
+            reads: ConvReads::Storage,
         }
     }
 
-    /// The same geometry reading its weights from `weights` (the tiled path ignores it and
-    /// keeps its storage buffer).
-    pub const fn with_weight_reads(self, weights: WeightReads) -> ConvGeometry {
-        let weights = match self.path {
-            ConvPath::Tiled => WeightReads::Storage,
-            _ => weights,
+    /// The same geometry reading through `reads` (the tiled path ignores it and keeps its
+    /// storage buffers).
+    pub const fn with_reads(self, reads: ConvReads) -> ConvGeometry {
+        let reads = match self.path {
+            ConvPath::Tiled => ConvReads::Storage,
+            _ => reads,
         };
-        ConvGeometry { weights, ..self }
+        ConvGeometry { reads, ..self }
     }
 }
 
@@ -335,7 +346,7 @@ impl From<ConvPath> for ConvGeometry {
             path => ConvGeometry {
                 path,
                 lanes: 8,
-                weights: WeightReads::Storage,
+                reads: ConvReads::Storage,
             },
         }
     }
@@ -348,16 +359,53 @@ pub struct StorageBuffer {
     pub(crate) len: usize,
 }
 
-/// An `rgba32float` texture of weights (see [`WeightReads::Texture`]).
-#[derive(Debug)]
-pub(crate) struct WeightTexture {
-    /// Held with its view, never read.
-    pub(crate) _texture: wgpu::Texture,
+/// An `rgba32float` texture of weights or of a copied input (see [`ConvReads::Texture`]).
+#[derive(Clone, Debug)]
+pub(crate) struct TexelTexture {
+    pub(crate) texture: wgpu::Texture,
     pub(crate) view: wgpu::TextureView,
     /// Texels a row (a power of two).
     pub(crate) width: u32,
     /// Texels allocated, padding included.
-    pub(crate) texels: usize,
+    pub(crate) texels: u64,
+}
+
+impl TexelTexture {
+    /// Records a copy of the first `texels` texels (vec4s) of `buffer` into it, row by row.
+    pub(crate) fn copy_from(&self, enc: &mut wgpu::CommandEncoder, buffer: &wgpu::Buffer, texels: u64) {
+        let width = u64::from(self.width);
+        let texels = texels.min(self.texels);
+        let (full, rest) = ((texels / width) as u32, (texels % width) as u32);
+        let copy = |enc: &mut wgpu::CommandEncoder, row: u32, width: u32, rows: u32| {
+            enc.copy_buffer_to_texture(
+                wgpu::TexelCopyBufferInfo {
+                    buffer,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: u64::from(row) * u64::from(self.width) * 16,
+                        bytes_per_row: Some(self.width * 16),
+                        rows_per_image: None,
+                    },
+                },
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::Extent3d {
+                    width,
+                    height: rows,
+                    depth_or_array_layers: 1,
+                },
+            );
+        };
+        if full > 0 {
+            copy(enc, 0, self.width, full);
+        }
+        if rest > 0 {
+            copy(enc, full, rest, 1);
+        }
+    }
 }
 
 impl StorageBuffer {
@@ -466,8 +514,8 @@ impl GpuContext {
         if let Some(conv) = ctx.conv_from_env()? {
             ctx.conv = conv;
         }
-        if let Some(weights) = weight_reads_from_env()? {
-            ctx.conv = ctx.conv.with_weight_reads(weights);
+        if let Some(reads) = conv_reads_from_env()? {
+            ctx.conv = ctx.conv.with_reads(reads);
         }
         if portable_philox_from_env()? {
             ctx.int64 = false;
@@ -487,10 +535,10 @@ impl GpuContext {
             Ok(None) => {}
             Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv path"),
         }
-        match weight_reads_from_env() {
-            Ok(Some(weights)) => ctx.conv = ctx.conv.with_weight_reads(weights),
+        match conv_reads_from_env() {
+            Ok(Some(reads)) => ctx.conv = ctx.conv.with_reads(reads),
             Ok(None) => {}
-            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own weight reads"),
+            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv reads"),
         }
         match portable_philox_from_env() {
             Ok(portable) => ctx.int64 &= !portable,
@@ -513,6 +561,7 @@ impl GpuContext {
             conv,
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
+            dummy_texture: OnceLock::new(),
             #[cfg(target_arch = "wasm32")]
             deferred: Default::default(),
         }
@@ -574,11 +623,11 @@ impl GpuContext {
     }
 
     /// The same device with its direct conv paths reading their weights from `weights` in
-    /// every predictor built on it from now on (`BAYESDEPTH_WEIGHT_READS` does the same for
+    /// every predictor built on it from now on (`BAYESDEPTH_CONV_READS` does the same for
     /// every context): to compare the two on one device. The tiled path keeps its buffer.
-    pub fn with_weight_reads(self, weights: WeightReads) -> Self {
+    pub fn with_reads(self, weights: ConvReads) -> Self {
         Self {
-            conv: self.conv.with_weight_reads(weights),
+            conv: self.conv.with_reads(weights),
             ..self
         }
     }
@@ -589,7 +638,7 @@ impl GpuContext {
     #[cfg(feature = "internals")]
     pub fn without_subgroup_loads(self) -> Self {
         Self {
-            conv: ConvGeometry::PER_LANE.with_weight_reads(self.conv.weights),
+            conv: ConvGeometry::PER_LANE.with_reads(self.conv.reads),
             ..self
         }
     }
@@ -746,50 +795,81 @@ impl GpuContext {
     }
 
     /// An `rgba32float` texture of `texels`, laid row after row [`texture_width`] texels wide
-    /// (the last row zero-padded), for `textureLoad` (see [`WeightReads`]).
-    pub(crate) fn texture_from(&self, label: &str, texels: &[[f32; 4]]) -> Result<WeightTexture> {
+    /// (the last row zero-padded), for `textureLoad` (see [`ConvReads`]).
+    pub(crate) fn texture_from(&self, label: &str, texels: &[[f32; 4]]) -> Result<TexelTexture> {
         let width = texture_width(texels.len());
-        let rows = (texels.len().max(1) as u64).div_ceil(u64::from(width));
+        let rows = self.texture_rows(label, texels.len() as u64, width)?;
+        let mut data = texels.to_vec();
+        data.resize(rows as usize * width as usize, [0.0; 4]);
+        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)))
+    }
+
+    /// A zeroed `rgba32float` texture that holds `texels`, [`ACTIVATION_TEXTURE_WIDTH`]
+    /// texels a row, to copy a tensor's buffer into (see [`ConvReads::Texture`]).
+    pub(crate) fn input_texture(&self, label: &str, texels: u64) -> Result<TexelTexture> {
+        let width = ACTIVATION_TEXTURE_WIDTH;
+        let rows = self.texture_rows(label, texels, width)?;
+        self.texture(label, width, rows, None)
+    }
+
+    /// Rows of `width` texels that hold `texels` (at least one), within the device's limit.
+    fn texture_rows(&self, label: &str, texels: u64, width: u32) -> Result<u32> {
+        let rows = texels.max(1).div_ceil(u64::from(width));
         let max = self.limits.max_texture_dimension_2d;
         if rows > u64::from(max) || width > max {
             return Err(Error::DeviceLimit {
-                what: format!("`{label}` ({} texels, {width} a row)", texels.len()),
+                what: format!("`{label}` ({texels} texels, {width} a row)"),
                 requested: rows.max(u64::from(width)),
                 limit: u64::from(max),
                 unit: "texels",
                 limit_name: "max_texture_dimension_2d",
             });
         }
-        let mut data = texels.to_vec();
-        data.resize(rows as usize * width as usize, [0.0; 4]);
+        Ok(rows as u32)
+    }
+
+    fn texture(&self, label: &str, width: u32, rows: u32, data: Option<&[u8]>) -> Result<TexelTexture> {
+        let desc = wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
+                width,
+                height: rows,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        };
         let texture = self.scoped(&format!("creating `{label}`"), || {
-            Ok(self.device.create_texture_with_data(
-                &self.queue,
-                &wgpu::TextureDescriptor {
-                    label: Some(label),
-                    size: wgpu::Extent3d {
-                        width,
-                        height: rows as u32,
-                        depth_or_array_layers: 1,
-                    },
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D2,
-                    format: wgpu::TextureFormat::Rgba32Float,
-                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-                    view_formats: &[],
-                },
-                wgpu::util::TextureDataOrder::LayerMajor,
-                bytemuck::cast_slice(&data),
-            ))
+            Ok(match data {
+                Some(data) => self.device.create_texture_with_data(
+                    &self.queue,
+                    &desc,
+                    wgpu::util::TextureDataOrder::LayerMajor,
+                    data,
+                ),
+                None => self.device.create_texture(&desc),
+            })
         })?;
         let view = texture.create_view(&Default::default());
-        Ok(WeightTexture {
-            _texture: texture,
+        Ok(TexelTexture {
+            texture,
             view,
             width,
-            texels: data.len(),
+            texels: u64::from(width) * u64::from(rows),
         })
+    }
+
+    /// A 1x1 texture bound where a kernel's texture input is unused.
+    pub(crate) fn dummy_texture(&self) -> Result<&TexelTexture> {
+        if let Some(d) = self.dummy_texture.get() {
+            return Ok(d);
+        }
+        let d = self.texture("unused texture input", 1, 1, None)?;
+        Ok(self.dummy_texture.get_or_init(|| d))
     }
 
     /// A zero-filled f32 storage buffer of `len` elements (at least one, as WGSL requires).
@@ -1188,43 +1268,43 @@ mod tests {
     }
 
     #[test]
-    fn weights_are_read_through_a_texture_on_lavapipe_before_mesa_25() {
+    fn convs_read_through_textures_on_lavapipe_before_mesa_25() {
         let mesa = |driver: &str| DeviceProfile {
             driver_info: driver.into(),
             ..profile(true, 8, 8)
         };
         let old = mesa("Mesa 22.3.6 (LLVM 15.0.6)");
         assert_eq!(old.mesa_version(), Some((22, 3)));
-        assert_eq!(old.weight_reads(), WeightReads::Texture);
+        assert_eq!(old.conv_reads(), ConvReads::Texture);
         assert_eq!(
             old.conv_geometry(),
-            ConvGeometry::subgroup(8).with_weight_reads(WeightReads::Texture)
+            ConvGeometry::subgroup(8).with_reads(ConvReads::Texture)
         );
         assert_eq!(
-            old.geometry_of(ConvPath::PerLane).map(|g| g.weights),
-            Some(WeightReads::Texture)
+            old.geometry_of(ConvPath::PerLane).map(|g| g.reads),
+            Some(ConvReads::Texture)
         );
         // The tiled path keeps its buffer.
         assert_eq!(
-            old.geometry_of(ConvPath::Tiled).map(|g| g.weights),
-            Some(WeightReads::Storage)
+            old.geometry_of(ConvPath::Tiled).map(|g| g.reads),
+            Some(ConvReads::Storage)
         );
         let new = mesa("Mesa 25.0.7 (LLVM 19.1.7)");
         assert_eq!(new.mesa_version(), Some((25, 0)));
-        assert_eq!(new.weight_reads(), WeightReads::Storage);
+        assert_eq!(new.conv_reads(), ConvReads::Storage);
         // Not Mesa, not a CPU, or textures too small: the buffer.
         assert_eq!(mesa("NVIDIA 550.54").mesa_version(), None);
-        assert_eq!(mesa("").weight_reads(), WeightReads::Storage);
+        assert_eq!(mesa("").conv_reads(), ConvReads::Storage);
         let gpu = DeviceProfile {
             device_type: "IntegratedGpu".into(),
             ..old.clone()
         };
-        assert_eq!(gpu.weight_reads(), WeightReads::Storage);
+        assert_eq!(gpu.conv_reads(), ConvReads::Storage);
         let small = DeviceProfile {
             max_texture_dim: WEIGHT_TEXTURE_WIDTH - 1,
             ..old
         };
-        assert_eq!(small.weight_reads(), WeightReads::Storage);
+        assert_eq!(small.conv_reads(), ConvReads::Storage);
     }
 
     #[test]

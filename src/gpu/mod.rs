@@ -6,8 +6,8 @@
 mod context;
 mod handoff;
 
-pub(crate) use context::WeightTexture;
+pub(crate) use context::TexelTexture;
 pub use context::{
-    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, WeightReads, CONV_PATH_ENV,
-    PHILOX_ENV, WEIGHT_READS_ENV, WEIGHT_TEXTURE_WIDTH, texture_width,
+    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, ConvReads, CONV_PATH_ENV,
+    PHILOX_ENV, CONV_READS_ENV, WEIGHT_TEXTURE_WIDTH, ACTIVATION_TEXTURE_WIDTH, texture_width,
 };

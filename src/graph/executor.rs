@@ -6,7 +6,7 @@ use std::ops::Range;
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::graph::plan::{OpKind, Plan, TensorId};
-use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch};
+use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, InputTextures};
 use crate::kernels::dropout::DropoutOp;
 use crate::kernels::head::{self, Head, HeadSpec};
 use crate::kernels::maxpool::MaxPool;
@@ -22,6 +22,9 @@ pub struct Workspace {
     pub acc: StorageBuffer,
     /// The [`crate::kernels::PassInfo`] uniform every stochastic kernel binds.
     pub pass_info: wgpu::Buffer,
+    /// The textures convs copy their inputs into where the device reads through textures
+    /// (none where no conv does).
+    inputs: Option<InputTextures>,
 }
 
 impl Workspace {
@@ -41,11 +44,26 @@ impl Workspace {
                 mapped_at_creation: false,
             }))
         })?;
+        // Sized for the largest input of each kind that a conv reads through a texture.
+        let geometry = ctx.conv_geometry();
+        let (mut a_floats, mut b_floats) = (0, 0);
+        for op in &plan.ops {
+            if let OpKind::Conv { spec, a, b, .. } = &op.kind {
+                if spec.input_textures(geometry) {
+                    a_floats = a_floats.max(plan.tensors[*a].len);
+                    b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
+                }
+            }
+        }
+        let inputs = (a_floats > 0)
+            .then(|| InputTextures::new(ctx, a_floats, b_floats))
+            .transpose()?;
         Ok(Self {
             plan,
             slots,
             acc,
             pass_info,
+            inputs,
         })
     }
 
@@ -65,6 +83,11 @@ impl Workspace {
     /// Bytes of the activation slots.
     pub fn activation_bytes(&self) -> u64 {
         self.slots.iter().map(|s| s.len.max(1) as u64 * 4).sum()
+    }
+
+    /// Bytes of the textures convs copy their inputs into.
+    pub fn input_texture_bytes(&self) -> u64 {
+        self.inputs.as_ref().map_or(0, InputTextures::len_bytes)
     }
 
     /// Bytes of the accumulators.
@@ -148,6 +171,7 @@ impl MemberNet {
                             b: b_id.is_some_and(per_sample),
                             residual: residual_id.is_some_and(per_sample),
                         },
+                        textures: ws.inputs.as_ref(),
                     };
                     Step::Conv(Conv2d::new(ctx, name, *spec, &w, io)?)
                 }
@@ -227,8 +251,41 @@ impl MemberNet {
         })
     }
 
-    /// Records ops `range` of the plan into `pass`, the repeated ones for the first `samples`
-    /// samples of their batch (the head folds as many as the pass info says).
+    /// Records ops `range` of the plan into `enc`, the repeated ones for the first `samples`
+    /// samples of their batch (the head folds as many as the pass info says): consecutive
+    /// kernels in one compute pass, a new one after each conv's input copies.
+    pub fn record(&self, enc: &mut wgpu::CommandEncoder, range: Range<usize>, samples: u32) {
+        let mut pass: Option<wgpu::ComputePass<'static>> = None;
+        for k in range {
+            if self.copies_inputs(k) {
+                drop(pass.take());
+                self.encode_inputs(enc, k, samples);
+            }
+            let pass = pass.get_or_insert_with(|| {
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("ops"),
+                    timestamp_writes: None,
+                })
+                .forget_lifetime()
+            });
+            self.encode(pass, k..k + 1, samples);
+        }
+    }
+
+    /// Whether op `k` copies its inputs into textures before it runs.
+    pub fn copies_inputs(&self, k: usize) -> bool {
+        matches!(&self.steps[k], Step::Conv(c) if c.copies_inputs())
+    }
+
+    /// Records the input copies of op `k` for `samples` samples (outside a compute pass).
+    pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, k: usize, samples: u32) {
+        if let Step::Conv(c) = &self.steps[k] {
+            c.encode_inputs(enc, samples);
+        }
+    }
+
+    /// Records ops `range` of the plan into `pass` (see [`MemberNet::record`]; the input
+    /// copies of its convs must be recorded before the pass).
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>, range: Range<usize>, samples: u32) {
         for step in &self.steps[range] {
             match step {

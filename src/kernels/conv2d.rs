@@ -3,7 +3,8 @@
 //! `shaders/conv2d.wgsl` for the work split).
 
 use crate::gpu::{
-    ConvGeometry, ConvPath, GpuContext, StorageBuffer, WeightReads, WeightTexture,
+    ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture,
+    ACTIVATION_TEXTURE_WIDTH,
 };
 use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
@@ -243,6 +244,13 @@ impl Conv2dSpec {
             && (self.c_b == 0 || halves(false))
     }
 
+    /// Whether this conv reads its inputs through textures on `geometry`: where the device
+    /// reads through textures ([`ConvReads::Texture`]) and the conv loads its input rows as
+    /// vec4s (a texel is a vec4 of the tensor).
+    pub fn input_textures(&self, geometry: ConvGeometry) -> bool {
+        texture_weights(geometry) && self.layout(geometry).vec4_rows
+    }
+
     /// Output rows per workgroup, which share every weight load: up to 64 pixels (tile x
     /// rows) split evenly over the output's rows; 32 for the 7x7 stem (compile time), and 128
     /// for layers of 2 channels per lane, so that their lanes hold as many accumulators as
@@ -334,6 +342,8 @@ impl Conv2dSpec {
                 ("channel", channel.to_string()),
                 ("texel", texel.to_string()),
                 ("wtex", flag(texture_weights(geometry))),
+                ("atex", flag(self.input_textures(geometry))),
+                ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ]);
         fill(
             "conv2d.wgsl",
@@ -402,10 +412,10 @@ pub struct Conv2dWeights {
     pub geometry: ConvGeometry,
 }
 
-/// Where a conv's packed weights live (see [`WeightReads`]).
+/// Where a conv's packed weights live (see [`ConvReads`]).
 pub(crate) enum PackedWeights {
     Storage(StorageBuffer),
-    Texture(WeightTexture),
+    Texture(TexelTexture),
 }
 
 impl PackedWeights {
@@ -419,7 +429,7 @@ impl PackedWeights {
     fn len_bytes(&self) -> u64 {
         match self {
             PackedWeights::Storage(b) => b.len as u64 * 4,
-            PackedWeights::Texture(t) => t.texels as u64 * 16,
+            PackedWeights::Texture(t) => t.texels * 16,
         }
     }
 }
@@ -482,7 +492,7 @@ pub fn packed_shape(c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> (u
 
 /// Whether convs on `geometry` read their weights through a texture.
 fn texture_weights(geometry: ConvGeometry) -> bool {
-    geometry.path != ConvPath::Tiled && geometry.weights == WeightReads::Texture
+    geometry.path != ConvPath::Tiled && geometry.reads == ConvReads::Texture
 }
 
 /// Repacks OIHW weights into the kernels' layout `[ci][ky][kx][co]` of
@@ -558,6 +568,43 @@ pub struct Conv2dIo<'a> {
     /// The uniform [`PassInfo`](crate::kernels::PassInfo) buffer.
     pub pass_info: &'a wgpu::Buffer,
     pub batch: ConvBatch,
+    /// The textures its inputs are copied into where it reads them through textures
+    /// ([`Conv2dSpec::input_textures`]); None: the conv makes its own.
+    pub textures: Option<&'a InputTextures>,
+}
+
+/// The textures that convs reading their inputs through textures copy them into before they
+/// run: one for input a, one for the skip b, each as large as the largest input of its kind
+/// (one pair serves every conv of a network, since the convs run one after another).
+pub struct InputTextures {
+    a: TexelTexture,
+    b: TexelTexture,
+}
+
+impl InputTextures {
+    /// Textures for inputs a of up to `a_floats` and skips of up to `b_floats` f32 values
+    /// (whole vec4s).
+    pub fn new(ctx: &GpuContext, a_floats: usize, b_floats: usize) -> Result<Self> {
+        let texels = |floats: usize| (floats as u64).div_ceil(4);
+        Ok(Self {
+            a: ctx.input_texture("conv input a (texture)", texels(a_floats))?,
+            b: ctx.input_texture("conv input b (texture)", texels(b_floats))?,
+        })
+    }
+
+    /// Bytes of the two textures.
+    pub fn len_bytes(&self) -> u64 {
+        (self.a.texels + self.b.texels) * 16
+    }
+}
+
+/// A copy of one input buffer into its texture before the conv runs: `texels` of it per
+/// sample where the input holds one tensor per sample, else `texels` in all.
+struct InputCopy {
+    buffer: wgpu::Buffer,
+    texture: TexelTexture,
+    texels: u64,
+    per_sample: bool,
 }
 
 /// The MC samples one dispatch computes, and which inputs hold one tensor per sample (the
@@ -624,7 +671,7 @@ uniform_struct! {
         b_sample: u32,
         r_sample: u32,
         zblocks: u32,
-        // log2 of the weight texture's width (WeightReads::Texture).
+        // log2 of the weight texture's width (ConvReads::Texture).
         wtex_shift: u32,
         _pad: [u32; 2],
     }
@@ -636,6 +683,8 @@ pub struct Conv2d {
     pub spec: Conv2dSpec,
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
+    /// The input copies [`Conv2d::encode_inputs`] records (none where it reads buffers).
+    copies: Vec<InputCopy>,
     dispatch: [u32; 3],
     /// Workgroups along z per sample, and the samples of its batch.
     zblocks: u32,
@@ -781,14 +830,56 @@ impl Conv2d {
         let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
+        let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
+        let own;
+        let mut copies = Vec::new();
+        let (a_binding, b_binding) = if spec.input_textures(geometry) {
+            let textures = match io.textures {
+                Some(t) => t,
+                None => {
+                    own = InputTextures::new(ctx, a_floats, b_floats)?;
+                    &own
+                }
+            };
+            let mut copy = |buffer: &StorageBuffer, texture: &TexelTexture, floats, per_sample| {
+                let texels = (floats as u64).div_ceil(4);
+                if texels > texture.texels {
+                    return Err(Error::internal(
+                        format!("`{label}`"),
+                        format!("its input of {texels} texels does not fit a texture of {}", texture.texels),
+                    ));
+                }
+                copies.push(InputCopy {
+                    buffer: buffer.buffer.clone(),
+                    texture: texture.clone(),
+                    texels: if per_sample { texels / u64::from(batch.samples) } else { texels },
+                    per_sample,
+                });
+                Ok(())
+            };
+            copy(io.a, &textures.a, a_floats, batch.a)?;
+            let b = match io.b {
+                Some(b) => {
+                    copy(b, &textures.b, b_floats, batch.b)?;
+                    wgpu::BindingResource::TextureView(&textures.b.view)
+                }
+                None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+            };
+            (wgpu::BindingResource::TextureView(&textures.a.view), b)
+        } else {
+            (
+                io.a.buffer.as_entire_binding(),
+                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+            )
+        };
         let bind_group = ctx.bind_group(
             label,
             &pipeline,
             &[
                 params.as_entire_binding(),
                 io.pass_info.as_entire_binding(),
-                io.a.buffer.as_entire_binding(),
-                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                a_binding,
+                b_binding,
                 weights.weights.binding(),
                 weights.bias.buffer.as_entire_binding(),
                 io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
@@ -800,6 +891,7 @@ impl Conv2d {
             spec,
             pipeline,
             bind_group,
+            copies,
             dispatch,
             zblocks,
             samples: batch.samples,
@@ -816,6 +908,22 @@ impl Conv2d {
     #[cfg(any(test, feature = "internals"))]
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
         self.encode_samples(pass, u32::MAX);
+    }
+
+    /// Whether it copies its inputs into textures before it runs ([`Conv2d::encode_inputs`]).
+    pub fn copies_inputs(&self) -> bool {
+        !self.copies.is_empty()
+    }
+
+    /// Records the copies of its inputs into their textures for the first `n` samples of its
+    /// batch (nothing where it reads buffers), outside any compute pass and before
+    /// [`Conv2d::encode_samples`].
+    pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+        let n = n.clamp(1, self.samples);
+        for c in &self.copies {
+            let texels = if c.per_sample { c.texels * u64::from(n) } else { c.texels };
+            c.texture.copy_from(enc, &c.buffer, texels);
+        }
     }
 
     /// Records the first `n` samples of its batch (all of them where `n` is larger): the

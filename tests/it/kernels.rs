@@ -10,7 +10,7 @@ use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActi
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvGeometry, ConvPath, Error, WeightReads};
+use bayesdepth::{ConvGeometry, ConvPath, ConvReads, Error};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -31,6 +31,17 @@ fn run<F: FnOnce(&mut wgpu::ComputePass<'_>)>(ctx: &GpuContext, f: F) {
     ctx.run("test", |enc| {
         let mut pass = enc.begin_compute_pass(&Default::default());
         f(&mut pass);
+    })
+    .unwrap();
+}
+
+/// Runs the first `n` samples of `conv`'s batch: its input copies (where it reads textures),
+/// then its dispatch.
+fn run_conv_dispatch(ctx: &GpuContext, conv: &Conv2d, n: u32) {
+    ctx.run("test", |enc| {
+        conv.encode_inputs(enc, n);
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        conv.encode_samples(&mut pass, n);
     })
     .unwrap();
 }
@@ -63,7 +74,7 @@ fn run_conv(ctx: &GpuContext, case: &ConvCase) {
     };
     let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
     let conv = bind_conv(ctx, spec, &data, &dst, info, ConvBatch::ONE);
-    run(ctx, |p| conv.encode(p));
+    run_conv_dispatch(ctx, &conv, 1);
     let got = ctx.read_f32(&dst).unwrap();
     let want = conv2d::reference(&spec, &a, &b, &w, &bias, &residual, info).unwrap();
     check_conv(&format!("conv2d {spec:?}"), &spec, &got, &want);
@@ -106,6 +117,7 @@ fn bind_conv(
             dst,
             pass_info: &pass_buf,
             batch,
+            textures: None,
         },
     )
     .unwrap()
@@ -262,13 +274,16 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
-    // Both weight reads of the direct paths (see WeightReads), whichever the device gets.
-    let storage = gpu().unwrap().with_weight_reads(WeightReads::Storage);
-    let texture = gpu().unwrap().with_weight_reads(WeightReads::Texture);
+    // Both weight reads of the direct paths (see ConvReads), whichever the device gets.
+    let storage = gpu().unwrap().with_reads(ConvReads::Storage);
+    let texture = gpu().unwrap().with_reads(ConvReads::Texture);
+    assert!(cases
+        .iter()
+        .any(|c| c.input_textures(texture.conv_geometry())));
     let per_lane_texture = gpu()
         .unwrap()
         .without_subgroup_loads()
-        .with_weight_reads(WeightReads::Texture);
+        .with_reads(ConvReads::Texture);
     for ctx in [
         &ctx,
         &storage,
@@ -336,7 +351,7 @@ fn run_conv_batched(ctx: &GpuContext, spec: Conv2dSpec, per_sample_a: bool, seed
             .storage_from("dst", &vec![sentinel; n * B as usize])
             .unwrap();
         let conv = bind_conv(ctx, spec, &data, &dst, info, batch);
-        run(ctx, |p| conv.encode_samples(p, dispatched));
+        run_conv_dispatch(ctx, &conv, dispatched);
         let got = ctx.read_f32(&dst).unwrap();
         for s in 0..B as usize {
             let what = format!(
@@ -429,11 +444,11 @@ fn batched_conv2d_matches_reference_per_sample() {
         .unwrap()
         .with_conv_path(bayesdepth::ConvPath::Tiled)
         .unwrap();
-    let other_weights = match ctx.conv_geometry().weights {
-        WeightReads::Storage => WeightReads::Texture,
-        WeightReads::Texture => WeightReads::Storage,
+    let other_weights = match ctx.conv_geometry().reads {
+        ConvReads::Storage => ConvReads::Texture,
+        ConvReads::Texture => ConvReads::Storage,
     };
-    let other = gpu().unwrap().with_weight_reads(other_weights);
+    let other = gpu().unwrap().with_reads(other_weights);
     for ctx in [&ctx, &other, &per_lane, &tiled] {
         for (i, (spec, per_sample_a)) in cases.into_iter().enumerate() {
             run_conv_batched(ctx, spec, per_sample_a, 300 + i as u64);
@@ -701,6 +716,7 @@ fn mismatched_shapes_are_errors() {
         dst: &dst,
         pass_info: &pass_buf,
         batch: ConvBatch::ONE,
+        textures: None,
     };
     let err = Conv2d::new(&ctx, "conv", spec, &weights, io(&wrong_input))
         .err()
@@ -805,17 +821,17 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         assert_eq!(min, max, "lavapipe has one subgroup size");
         assert_eq!(
             geometry,
-            ConvGeometry::subgroup(min).with_weight_reads(geometry.weights)
+            ConvGeometry::subgroup(min).with_reads(geometry.reads)
         );
         // Lavapipe before Mesa 25 reads the weights through a texture.
         let mesa = profile.mesa_version().expect("lavapipe is Mesa");
         let want = if mesa.0 < 25 {
-            WeightReads::Texture
+            ConvReads::Texture
         } else {
-            WeightReads::Storage
+            ConvReads::Storage
         };
-        if std::env::var_os("BAYESDEPTH_WEIGHT_READS").is_none() {
-            assert_eq!(geometry.weights, want, "{mesa:?}");
+        if std::env::var_os("BAYESDEPTH_CONV_READS").is_none() {
+            assert_eq!(geometry.reads, want, "{mesa:?}");
         }
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });

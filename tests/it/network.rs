@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use bayesdepth::graph::OpKind;
 use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
-use bayesdepth::{texture_width, ConvPath, RgbImage, WeightReads};
+use bayesdepth::{texture_width, ConvPath, ConvReads, RgbImage};
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
@@ -186,7 +187,7 @@ fn memory_report_matches_the_allocator() {
                     let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, geometry);
                     let (rows, columns) = (u64::from(rows), u64::from(columns));
                     let weights = if geometry.path != ConvPath::Tiled
-                        && geometry.weights == WeightReads::Texture
+                        && geometry.reads == ConvReads::Texture
                     {
                         // A texel per group of lane channels, in whole rows of the texture.
                         let per = u64::from(lane_channels(t.c_out, geometry.lanes));
@@ -203,7 +204,32 @@ fn memory_report_matches_the_allocator() {
     };
     assert_eq!(report.weights, expected_weights);
     assert_eq!(report.accumulators, 3 * 64 * 96 * 4);
-    assert_eq!(report.activations, predictor.plan().slot_bytes());
+    // The slots, and where convs read their inputs through textures one texture for the
+    // largest input a and one for the largest skip b of those convs, in rows of 1024 texels.
+    let plan = predictor.plan();
+    let geometry = ctx.conv_geometry();
+    let (mut a, mut b) = (0usize, 0usize);
+    for op in &plan.ops {
+        if let OpKind::Conv {
+            spec, a: ta, b: tb, ..
+        } = &op.kind
+        {
+            if spec.input_textures(geometry) {
+                a = a.max(plan.tensors[*ta].len);
+                b = b.max(tb.map_or(0, |t| plan.tensors[t].len));
+            }
+        }
+    }
+    let texture = |floats: usize| (floats.div_ceil(4).max(1).div_ceil(1024) * 1024 * 16) as u64;
+    let textures = if a > 0 { texture(a) + texture(b) } else { 0 };
+    if geometry.reads == ConvReads::Texture && geometry.path != ConvPath::Tiled {
+        assert!(
+            textures > 0,
+            "the tiny network has convs that read textures"
+        );
+    }
+    assert_eq!(report.activations, plan.slot_bytes());
+    assert_eq!(report.input_textures, textures);
     if let (Some(before), Some(after)) = (before, ctx.device().generate_allocator_report()) {
         let grown = after.total_allocated_bytes - before.total_allocated_bytes;
         // Every buffer we count was allocated; the allocator adds alignment and a few small

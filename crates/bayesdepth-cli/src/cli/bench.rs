@@ -93,6 +93,11 @@ pub fn run(args: Args) -> Result<()> {
     predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
     let cold_s = start.elapsed().as_secs_f64();
     let (flops, prefix_flops) = predictor.flops_per_pass();
+    let info = ctx.adapter_info();
+    let probe = args.probe || info.device_type == wgpu::DeviceType::Cpu;
+    // The probe runs before and after the timings and the faster counts: a neighbour's load
+    // on a shared host slows one of them.
+    let fma_before = probe.then(|| super::probe::fma_gflops(&ctx)).transpose()?;
     let mut predictions = Vec::new();
     for &m in &args.passes {
         predictions.push(predictor.time_predictions(&img, m, args.runs)?);
@@ -104,13 +109,11 @@ pub fn run(args: Args) -> Result<()> {
     };
     let memory = predictor.memory();
     let gflops = flops as f64 / pass.median_s / 1e9;
-    let info = ctx.adapter_info();
     let driver = format!("{} {}", info.driver, info.driver_info);
     let host = super::probe::host_cpu();
-    let fma = if args.probe || info.device_type == wgpu::DeviceType::Cpu {
-        Some(super::probe::fma_gflops(&ctx)?)
-    } else {
-        None
+    let fma = match fma_before {
+        Some(before) => Some(before.max(super::probe::fma_gflops(&ctx)?)),
+        None => None,
     };
 
     println!("adapter:      {adapter}");
@@ -121,7 +124,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     if let Some(fma) = fma {
         println!(
-            "fma probe:    {fma:.1} GFLOP/s (8 vec4 accumulators, workgroups of 8); the pass below at {:.0}% of it",
+            "fma probe:    {fma:.1} GFLOP/s (8 vec4 accumulators, workgroups of 8; the faster of one run before the timings and one after); the pass below at {:.0}% of it",
             100.0 * gflops / fma
         );
     }
@@ -153,8 +156,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mib = |b: u64| b as f64 / 1048576.0;
     println!(
-        "gpu memory:   weights {:.2} MiB, activations {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
-        mib(memory.weights), mib(memory.activations), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
+        "gpu memory:   weights {:.2} MiB, activations {:.2}, input textures {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
+        mib(memory.weights), mib(memory.activations), mib(memory.input_textures), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
     );
     let profile = if args.profile {
         let times = predictor.profile(&img, 0)?;

@@ -68,12 +68,13 @@ pub fn run(args: Args) -> Result<()> {
     );
     if geometry.path != bayesdepth::ConvPath::Tiled {
         println!(
-            "weights:   read through a {} ({}=storage|texture)",
-            match geometry.weights {
-                bayesdepth::WeightReads::Storage => "storage buffer",
-                bayesdepth::WeightReads::Texture => "texture (textureLoad)",
+            "reads:     {} ({}=storage|texture)",
+            match geometry.reads {
+                bayesdepth::ConvReads::Storage => "weights and inputs from storage buffers",
+                bayesdepth::ConvReads::Texture =>
+                    "weights and vec4 input rows through textures (textureLoad)",
             },
-            bayesdepth::WEIGHT_READS_ENV
+            bayesdepth::CONV_READS_ENV
         );
     }
     println!(
