@@ -222,9 +222,10 @@ impl Conv2dSpec {
     /// vec4s and every tile to start on one (for an upsampled input, in the source row too),
     /// so that a row entry lies at the same place in them for every tile; 1x1 convs keep
     /// their column step. Reflection (the decoder's) is mended at the two edge columns, so
-    /// it needs stride 1, one column of padding and whole tiles. And it must take fewer
-    /// than half the trips, since a vec4 trip fills four vectors instead of one.
-    fn vec4_rows(&self, loaders: u32) -> bool {
+    /// it needs stride 1, one column of padding and whole tiles. Read from a buffer, it must
+    /// take fewer than half the trips, since a vec4 trip fills four vectors instead of one;
+    /// read from a texture (`textures`), where a load is one gather, it always pays.
+    fn vec4_rows(&self, loaders: u32, textures: bool) -> bool {
         let span = self.tile() * self.stride;
         let (_, w_a) = self.a_size();
         let reflect_ok = self.padding == Padding::Zero
@@ -240,8 +241,7 @@ impl Conv2dSpec {
             && w_a.is_multiple_of(4)
             && (self.c_b == 0 || self.w_in.is_multiple_of(4))
             && reflect_ok
-            && halves(self.upsample)
-            && (self.c_b == 0 || halves(false))
+            && (textures || (halves(self.upsample) && (self.c_b == 0 || halves(false))))
     }
 
     /// Whether this conv reads its inputs through textures on `geometry`: where the device
@@ -293,7 +293,7 @@ impl Conv2dSpec {
             channels_per_lane: lane_channels(self.c_out, lanes),
             tile: self.tile(),
             rows: self.rows(lanes),
-            vec4_rows: self.vec4_rows(Self::loaders(geometry)),
+            vec4_rows: self.vec4_rows(Self::loaders(geometry), texture_weights(geometry)),
             workgroups: [
                 w_out.div_ceil(self.tile()),
                 h_out.div_ceil(self.rows(lanes)),

@@ -277,9 +277,13 @@ fn conv2d_matches_reference() {
     // Both weight reads of the direct paths (see ConvReads), whichever the device gets.
     let storage = gpu().unwrap().with_reads(ConvReads::Storage);
     let texture = gpu().unwrap().with_reads(ConvReads::Texture);
+    // Through textures, both row loads too.
     assert!(cases
         .iter()
         .any(|c| c.input_textures(texture.conv_geometry())));
+    assert!(cases
+        .iter()
+        .any(|c| c.k > 1 && !c.input_textures(texture.conv_geometry())));
     let per_lane_texture = gpu()
         .unwrap()
         .without_subgroup_loads()
