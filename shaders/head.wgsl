@@ -31,20 +31,45 @@ struct Params {
     // Elements between two samples of src: c_in * h * w, or 0 where every sample reads one
     // tensor (dropout off: the head is the only repeated op).
     src_sample: u32,
-    _pad1: u32,
+    // log2 of the weight texture's width (TEX).
+    wtex_shift: u32,
 }
 
 {{ pass_info }}
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
-// Viewed as vec4s where rows are whole pairs of them (QUADS: w % 8 == 0, P = 8).
+// Viewed as vec4s where rows are whole pairs of them (QUADS: w % 8 == 0, P = 8); there, where
+// storage loads are slow (TEX), the input is read from a texture it was copied into (texel i
+// = vec4 i, 2^ATEX_SHIFT texels a row) and the weights from one of a texel per tap (.xy).
 //@if quads
+//@if tex
+@group(0) @binding(2) var src: texture_2d<f32>;
+const ATEX_SHIFT: u32 = {{ atex_shift }};
+fn src4(i: u32) -> vec4<f32> {
+    return textureLoad(src, vec2<u32>(i & ((1u << ATEX_SHIFT) - 1u), i >> ATEX_SHIFT), 0);
+}
+//@else
 @group(0) @binding(2) var<storage, read> src: array<vec4<f32>>;
+fn src4(i: u32) -> vec4<f32> {
+    return src[i];
+}
+//@end
 //@else
 @group(0) @binding(2) var<storage, read> src: array<f32>;
 //@end
+//@if tex
+@group(0) @binding(3) var weights: texture_2d<f32>;
+fn weight(i: u32) -> vec2<f32> {
+    let x = i & ((1u << params.wtex_shift) - 1u);
+    return textureLoad(weights, vec2<u32>(x, i >> params.wtex_shift), 0).xy;
+}
+//@else
 @group(0) @binding(3) var<storage, read> weights: array<vec2<f32>>;
+fn weight(i: u32) -> vec2<f32> {
+    return weights[i];
+}
+//@end
 @group(0) @binding(4) var<storage, read_write> acc: array<f32>;
 
 fn reflect_index(i: i32, n: i32) -> u32 {
@@ -108,16 +133,16 @@ fn main(
             // lavapipe.
             {
                 let at = (base + row@ky + x0) / 4u;
-                let a = src[at];
-                let b = src[at + 1u];
+                let a = src4(at);
+                let b = src4(at + 1u);
                 let left = base + row@ky + col0;
                 let right = base + row@ky + col9;
-                v[0] = src[left / 4u][left % 4u];
+                v[0] = src4(left / 4u)[left % 4u];
                 //@unroll j < 4
                 v[j + 1u] = a[j];
                 v[j + 5u] = b[j];
                 //@end
-                v[9] = src[right / 4u][right % 4u];
+                v[9] = src4(right / 4u)[right % 4u];
             }
             //@else
             //@unroll j < cols
@@ -126,7 +151,7 @@ fn main(
             //@end
             //@unroll kx < 3
             {
-                let wv = weights[ci * 9u + ky * 3u + kx];
+                let wv = weight(ci * 9u + ky * 3u + kx);
                 //@unroll p < pixels
                 o@p = fma(vec2<f32>(v[p + kx]), wv, o@p);
                 //@end

@@ -8,7 +8,7 @@ use crate::gpu::{GpuContext, StorageBuffer};
 use crate::graph::plan::{OpKind, Plan, TensorId};
 use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, InputTextures};
 use crate::kernels::dropout::DropoutOp;
-use crate::kernels::head::{self, Head, HeadSpec};
+use crate::kernels::head::{self, Head, HeadSpec, HeadWeights};
 use crate::kernels::maxpool::MaxPool;
 use crate::kernels::PASS_INFO_BYTES;
 use crate::model::NetWeights;
@@ -48,11 +48,15 @@ impl Workspace {
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);
         for op in &plan.ops {
-            if let OpKind::Conv { spec, a, b, .. } = &op.kind {
-                if spec.input_textures(geometry) {
+            match &op.kind {
+                OpKind::Conv { spec, a, b, .. } if spec.input_textures(geometry) => {
                     a_floats = a_floats.max(plan.tensors[*a].len);
                     b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
                 }
+                OpKind::Head { src, .. } if head::reads_textures(ctx, plan.width) => {
+                    a_floats = a_floats.max(plan.tensors[*src].len);
+                }
+                _ => {}
             }
         }
         let inputs = (a_floats > 0)
@@ -218,9 +222,8 @@ impl MemberNet {
                         c_in: *c_in,
                         ..head_spec
                     };
-                    let w =
-                        ctx.storage_from("dec.head0.weight", &head::repack(&t.weight, *c_in))?;
-                    weight_bytes += w.len as u64 * 4;
+                    let w = HeadWeights::new(ctx, "dec.head0.weight", &t.weight, *c_in, spec.w)?;
+                    weight_bytes += w.len_bytes();
                     Step::Head(Head::new(
                         ctx,
                         spec,
@@ -230,6 +233,7 @@ impl MemberNet {
                         [t.bias[0], t.bias[1]],
                         &ws.acc,
                         &ws.pass_info,
+                        ws.inputs.as_ref(),
                     )?)
                 }
             };
@@ -274,13 +278,19 @@ impl MemberNet {
 
     /// Whether op `k` copies its inputs into textures before it runs.
     pub fn copies_inputs(&self, k: usize) -> bool {
-        matches!(&self.steps[k], Step::Conv(c) if c.copies_inputs())
+        match &self.steps[k] {
+            Step::Conv(c) => c.copies_inputs(),
+            Step::Head(h) => h.copies_input(),
+            _ => false,
+        }
     }
 
     /// Records the input copies of op `k` for `samples` samples (outside a compute pass).
     pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, k: usize, samples: u32) {
-        if let Step::Conv(c) = &self.steps[k] {
-            c.encode_inputs(enc, samples);
+        match &self.steps[k] {
+            Step::Conv(c) => c.encode_inputs(enc, samples),
+            Step::Head(h) => h.encode_input(enc),
+            _ => {}
         }
     }
 

@@ -419,14 +419,14 @@ pub(crate) enum PackedWeights {
 }
 
 impl PackedWeights {
-    fn binding(&self) -> wgpu::BindingResource<'_> {
+    pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
         match self {
             PackedWeights::Storage(b) => b.buffer.as_entire_binding(),
             PackedWeights::Texture(t) => wgpu::BindingResource::TextureView(&t.view),
         }
     }
 
-    fn len_bytes(&self) -> u64 {
+    pub(crate) fn len_bytes(&self) -> u64 {
         match self {
             PackedWeights::Storage(b) => b.len as u64 * 4,
             PackedWeights::Texture(t) => t.texels * 16,
@@ -577,8 +577,8 @@ pub struct Conv2dIo<'a> {
 /// run: one for input a, one for the skip b, each as large as the largest input of its kind
 /// (one pair serves every conv of a network, since the convs run one after another).
 pub struct InputTextures {
-    a: TexelTexture,
-    b: TexelTexture,
+    pub(crate) a: TexelTexture,
+    pub(crate) b: TexelTexture,
 }
 
 impl InputTextures {

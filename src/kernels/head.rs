@@ -1,7 +1,8 @@
 //! `head`: the full-resolution output conv (3x3, reflection, c_in -> 2), the depth and scale
 //! activations and the Welford update, fused: it writes only the accumulators.
 
-use crate::gpu::{GpuContext, StorageBuffer};
+use crate::gpu::{ConvPath, ConvReads, GpuContext, StorageBuffer, ACTIVATION_TEXTURE_WIDTH};
+use crate::kernels::conv2d::{InputTextures, PackedWeights};
 use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
@@ -77,7 +78,8 @@ uniform_struct! {
         range_hi: f32,
         aleatoric_c: f32,
         src_sample: u32,
-        _pad: u32,
+        // log2 of the weight texture's width (TEX).
+        wtex_shift: u32,
     }
 }
 
@@ -90,8 +92,9 @@ pub fn quads(w: u32) -> bool {
     PIXELS == 8 && w.is_multiple_of(PIXELS)
 }
 
-/// The composed WGSL: input rows loaded as vec4s with `quads`, else one value at a time.
-pub fn source(quads: bool) -> Result<String> {
+/// The composed WGSL: input rows loaded as vec4s with `quads`, else one value at a time;
+/// with `textures` (quads only) the input and the weights read through textures.
+pub fn source(quads: bool, textures: bool) -> Result<String> {
     fill(
         "head.wgsl",
         include_str!("../../shaders/head.wgsl"),
@@ -102,8 +105,44 @@ pub fn source(quads: bool) -> Result<String> {
             ("pixels", u(PIXELS)),
             ("cols", u(PIXELS + 2)),
             ("quads", flag(quads)),
+            ("tex", flag(quads && textures)),
+            ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
+}
+
+/// Whether a head `w` pixels wide reads through textures on `ctx` (its input copied into
+/// a texture first, like a conv's; see [`ConvReads::Texture`]): where the device's convs
+/// do and the head loads its rows as vec4s.
+pub fn reads_textures(ctx: &GpuContext, w: u32) -> bool {
+    let geometry = ctx.conv_geometry();
+    geometry.path != ConvPath::Tiled && geometry.reads == ConvReads::Texture && quads(w)
+}
+
+/// The head's weights on the device: `[ci][ky][kx]` pairs (output channel 0, 1), in a
+/// storage buffer of vec2s or, where the head reads textures, one texel per tap.
+pub struct HeadWeights {
+    packed: PackedWeights,
+    c_in: u32,
+}
+
+impl HeadWeights {
+    /// Uploads OIHW head weights (2 x c_in x 3 x 3) for a head `w` pixels wide.
+    pub fn new(ctx: &GpuContext, label: &str, oihw: &[f32], c_in: u32, w: u32) -> Result<Self> {
+        check_len(label, oihw.len(), c_in as usize * 18)?;
+        let pairs = repack(oihw, c_in);
+        let packed = if reads_textures(ctx, w) {
+            let texels: Vec<[f32; 4]> = pairs.chunks(2).map(|p| [p[0], p[1], 0.0, 0.0]).collect();
+            PackedWeights::Texture(ctx.texture_from(label, &texels)?)
+        } else {
+            PackedWeights::Storage(ctx.storage_from(label, &pairs)?)
+        };
+        Ok(Self { packed, c_in })
+    }
+
+    pub fn len_bytes(&self) -> u64 {
+        self.packed.len_bytes()
+    }
 }
 
 /// Repacks OIHW head weights (2 x c_in x 3 x 3) into `[ci][ky][kx][2]`.
@@ -122,6 +161,9 @@ pub fn repack(oihw: &[f32], c_in: u32) -> Vec<f32> {
 pub struct Head {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
+    /// Its input's copy into a texture before it runs (where it reads textures): the
+    /// buffer, the texture and the texels of all the samples it reads.
+    copy: Option<(wgpu::Buffer, crate::gpu::TexelTexture, u64)>,
     dispatch: Dispatch,
     uniform_bytes: u64,
 }
@@ -137,10 +179,11 @@ impl Head {
         spec: HeadSpec,
         src: &StorageBuffer,
         src_samples: u32,
-        weights: &StorageBuffer,
+        weights: &HeadWeights,
         bias: [f32; 2],
         acc: &StorageBuffer,
         pass_info: &wgpu::Buffer,
+        textures: Option<&InputTextures>,
     ) -> Result<Self> {
         if spec.h < 2 || spec.w < 2 {
             return Err(Error::invalid(
@@ -157,7 +200,13 @@ impl Head {
             src.len,
             spec.c_in as usize * plane * src_samples as usize,
         )?;
-        check_len("head weights", weights.len, spec.c_in as usize * 18)?;
+        if weights.c_in != spec.c_in {
+            return Err(Error::shape(
+                "head weights",
+                format!("2x{}x3x3", spec.c_in),
+                format!("2x{}x3x3", weights.c_in),
+            ));
+        }
         check_len("head accumulators", acc.len, 3 * plane)?;
         let (depth_act, lo, hi) = match spec.depth {
             DepthActivation::Identity => (0, 0.0, 0.0),
@@ -184,24 +233,58 @@ impl Head {
             } else {
                 0
             },
-            _pad: 0,
+            wtex_shift: match &weights.packed {
+                PackedWeights::Texture(t) => t.width.trailing_zeros(),
+                PackedWeights::Storage(_) => 0,
+            },
         };
-        let pipeline = ctx.pipeline("head", &source(quads(spec.w))?)?;
+        let textured = reads_textures(ctx, spec.w);
+        if textured != matches!(weights.packed, PackedWeights::Texture(_)) {
+            return Err(Error::internal(
+                "head",
+                "weights packed for other reads than the device's",
+            ));
+        }
+        let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured)?)?;
         let params = ctx.uniform("head params", &params)?;
+        let own;
+        let mut copy = None;
+        let src_binding = if textured {
+            let floats = src.len;
+            let textures = match textures {
+                Some(t) => t,
+                None => {
+                    own = InputTextures::new(ctx, floats, 0)?;
+                    &own
+                }
+            };
+            let texels = (floats as u64).div_ceil(4);
+            if texels > textures.a.texels {
+                return Err(Error::internal(
+                    "head",
+                    format!("its input of {texels} texels does not fit a texture of {}", textures.a.texels),
+                ));
+            }
+            copy = Some((src.buffer.clone(), textures.a.clone(), texels));
+            wgpu::BindingResource::TextureView(&textures.a.view)
+        } else {
+            src.buffer.as_entire_binding()
+        };
         let bind_group = ctx.bind_group(
             "head",
             &pipeline,
             &[
                 params.as_entire_binding(),
                 pass_info.as_entire_binding(),
-                src.buffer.as_entire_binding(),
-                weights.buffer.as_entire_binding(),
+                src_binding,
+                weights.packed.binding(),
                 acc.buffer.as_entire_binding(),
             ],
         )?;
         Ok(Self {
             pipeline,
             bind_group,
+            copy,
             dispatch: Dispatch::on(ctx, "head", spec.w.div_ceil(PIXELS) * spec.h)?,
             uniform_bytes: params.size(),
         })
@@ -210,6 +293,19 @@ impl Head {
     /// Bytes of its parameter uniform (memory accounting).
     pub fn uniform_bytes(&self) -> u64 {
         self.uniform_bytes
+    }
+
+    /// Whether it copies its input into a texture before it runs.
+    pub fn copies_input(&self) -> bool {
+        self.copy.is_some()
+    }
+
+    /// Records the copy of its input into its texture (nothing where it reads the buffer),
+    /// outside any compute pass and before [`Head::encode`].
+    pub fn encode_input(&self, enc: &mut wgpu::CommandEncoder) {
+        if let Some((buffer, texture, texels)) = &self.copy {
+            texture.copy_from(enc, buffer, *texels);
+        }
     }
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {

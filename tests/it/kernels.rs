@@ -6,7 +6,9 @@ use bayesdepth::kernels::conv2d::{
     self, Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, ConvBatch, Dropout, DropoutMode,
     Padding,
 };
-use bayesdepth::kernels::head::{self, DepthActivation, Head, HeadSpec, ScaleActivation};
+use bayesdepth::kernels::head::{
+    self, DepthActivation, Head, HeadSpec, HeadWeights, ScaleActivation,
+};
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
@@ -574,50 +576,72 @@ fn head_matches_reference_over_passes() {
             2.0,
         ),
     ];
-    for (i, (c_in, h, w, depth, scale, aleatoric_c)) in cases.into_iter().enumerate() {
-        let spec = HeadSpec {
-            c_in,
-            h,
-            w,
-            depth,
-            scale,
-            aleatoric_c,
-        };
-        let mut rng = Rng(7 + i as u64);
-        let oihw = rng.vec((2 * c_in * 9) as usize, -0.3, 0.3);
-        let bias = [0.2, -0.4];
-        let plane = (h * w) as usize;
-        let src_buf = ctx.storage_zeroed("src", c_in as usize * plane).unwrap();
-        let w_buf = ctx.storage_from("w", &head::repack(&oihw, c_in)).unwrap();
-        let acc_buf = ctx.storage_zeroed("acc", 3 * plane).unwrap();
-        let pass_buf = pass_info(&ctx, PassInfo::new(0, 1));
-        let head_k = Head::new(&ctx, spec, &src_buf, 1, &w_buf, bias, &acc_buf, &pass_buf).unwrap();
-        let mut acc = Accumulators::new(plane);
-        for m in 0..5 {
-            let src = rng.vec(c_in as usize * plane, -1.0, 1.0);
-            ctx.queue()
-                .write_buffer(src_buf.buffer(), 0, bytemuck::cast_slice(&src));
-            ctx.queue()
-                .write_buffer(&pass_buf, 0, bytemuck::bytes_of(&PassInfo::new(m, 1)));
-            run(&ctx, |p| head_k.encode(p));
-            head::reference(&spec, &src, &oihw, bias, &mut acc);
+    // Both reads: the device's own and the other (the input through a texture where rows
+    // are whole vec4s, see ConvReads).
+    let other = match ctx.conv_geometry().reads {
+        ConvReads::Storage => ConvReads::Texture,
+        ConvReads::Texture => ConvReads::Storage,
+    };
+    let other = gpu().unwrap().with_reads(other);
+    let mut textured = 0;
+    for ctx in [&ctx, &other] {
+        for (i, (c_in, h, w, depth, scale, aleatoric_c)) in cases.into_iter().enumerate() {
+            let spec = HeadSpec {
+                c_in,
+                h,
+                w,
+                depth,
+                scale,
+                aleatoric_c,
+            };
+            let mut rng = Rng(7 + i as u64);
+            let oihw = rng.vec((2 * c_in * 9) as usize, -0.3, 0.3);
+            let bias = [0.2, -0.4];
+            let plane = (h * w) as usize;
+            let src_buf = ctx.storage_zeroed("src", c_in as usize * plane).unwrap();
+            let w_buf = HeadWeights::new(ctx, "w", &oihw, c_in, w).unwrap();
+            let acc_buf = ctx.storage_zeroed("acc", 3 * plane).unwrap();
+            let pass_buf = pass_info(ctx, PassInfo::new(0, 1));
+            let head_k = Head::new(
+                ctx, spec, &src_buf, 1, &w_buf, bias, &acc_buf, &pass_buf, None,
+            )
+            .unwrap();
+            if head::reads_textures(ctx, w) {
+                textured += 1;
+            }
+            let mut acc = Accumulators::new(plane);
+            for m in 0..5 {
+                let src = rng.vec(c_in as usize * plane, -1.0, 1.0);
+                ctx.queue()
+                    .write_buffer(src_buf.buffer(), 0, bytemuck::cast_slice(&src));
+                ctx.queue()
+                    .write_buffer(&pass_buf, 0, bytemuck::bytes_of(&PassInfo::new(m, 1)));
+                ctx.run("test", |enc| {
+                    head_k.encode_input(enc);
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    head_k.encode(&mut pass);
+                })
+                .unwrap();
+                head::reference(&spec, &src, &oihw, bias, &mut acc);
+            }
+            let got = ctx.read_f32(&acc_buf).unwrap();
+            let what = format!("head {spec:?}");
+            assert_close(&format!("{what} mean"), &got[..plane], &acc.mean, HEAD_TOL);
+            assert_close(
+                &format!("{what} m2"),
+                &got[plane..2 * plane],
+                &acc.m2,
+                HEAD_TOL,
+            );
+            assert_close(
+                &format!("{what} aleatoric"),
+                &got[2 * plane..],
+                &acc.alea_mean,
+                HEAD_TOL,
+            );
         }
-        let got = ctx.read_f32(&acc_buf).unwrap();
-        let what = format!("head {spec:?}");
-        assert_close(&format!("{what} mean"), &got[..plane], &acc.mean, HEAD_TOL);
-        assert_close(
-            &format!("{what} m2"),
-            &got[plane..2 * plane],
-            &acc.m2,
-            HEAD_TOL,
-        );
-        assert_close(
-            &format!("{what} aleatoric"),
-            &got[2 * plane..],
-            &acc.alea_mean,
-            HEAD_TOL,
-        );
     }
+    assert!(textured > 0, "some head case reads textures");
 }
 
 /// 64 passes of data with mean 10 and standard deviation 0.01: the catastrophic case for a

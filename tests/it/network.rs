@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use bayesdepth::graph::OpKind;
 use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
+use bayesdepth::kernels::head;
 use bayesdepth::{texture_width, ConvPath, ConvReads, RgbImage};
 use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
 use bayesdepth_eval::io::npy;
@@ -181,7 +182,13 @@ fn memory_report_matches_the_allocator() {
             .iter()
             .map(|(name, t)| {
                 if name == "dec.head0" {
-                    (t.weight.len()) as u64 * 4
+                    if head::reads_textures(&ctx, predictor.plan().width) {
+                        // A texel per tap.
+                        let texels = (t.c_in * 9) as usize;
+                        (texels.next_multiple_of(texture_width(texels) as usize) * 16) as u64
+                    } else {
+                        (t.weight.len()) as u64 * 4
+                    }
                 } else {
                     let geometry = ctx.conv_geometry();
                     let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, geometry);
@@ -205,19 +212,24 @@ fn memory_report_matches_the_allocator() {
     assert_eq!(report.weights, expected_weights);
     assert_eq!(report.accumulators, 3 * 64 * 96 * 4);
     // The slots, and where convs read their inputs through textures one texture for the
-    // largest input a and one for the largest skip b of those convs, in rows of 1024 texels.
+    // largest input a (the head's input included) and one for the largest skip b of those
+    // convs, in rows of 1024 texels.
     let plan = predictor.plan();
     let geometry = ctx.conv_geometry();
     let (mut a, mut b) = (0usize, 0usize);
     for op in &plan.ops {
-        if let OpKind::Conv {
-            spec, a: ta, b: tb, ..
-        } = &op.kind
-        {
-            if spec.input_textures(geometry) {
+        match &op.kind {
+            OpKind::Conv {
+                spec, a: ta, b: tb, ..
+            } if spec.input_textures(geometry) => {
                 a = a.max(plan.tensors[*ta].len);
                 b = b.max(tb.map_or(0, |t| plan.tensors[t].len));
             }
+            // The head's input goes into texture a too.
+            OpKind::Head { src, .. } if head::reads_textures(&ctx, plan.width) => {
+                a = a.max(plan.tensors[*src].len);
+            }
+            _ => {}
         }
     }
     let texture = |floats: usize| (floats.div_ceil(4).max(1).div_ceil(1024) * 1024 * 16) as u64;

@@ -3,7 +3,7 @@
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
 use bayesdepth::kernels::philox::{self, dropout_mask_source, MaskDispatch};
 use bayesdepth::kernels::{dropout, finalize, head, maxpool, preprocess, welford_update};
-use bayesdepth::ConvPath;
+use bayesdepth::{ConvGeometry, ConvPath, ConvReads};
 
 fn validate(name: &str, source: &str) {
     validate_with(name, source, naga::valid::Capabilities::empty());
@@ -25,8 +25,9 @@ fn every_fixed_shader_validates() {
     validate("dropout", &dropout::source(false).unwrap());
     validate("dropout, 4 per invocation", &dropout::source(true).unwrap());
     validate("preprocess", &preprocess::source().unwrap());
-    validate("head", &head::source(false).unwrap());
-    validate("head quads", &head::source(true).unwrap());
+    validate("head", &head::source(false, false).unwrap());
+    validate("head quads", &head::source(true, false).unwrap());
+    validate("head textures", &head::source(true, true).unwrap());
     validate("finalize", &finalize::source().unwrap());
     validate("welford_update", &welford_update::source().unwrap());
     validate("philox_fill", &philox::fill_source().unwrap());
@@ -89,12 +90,18 @@ fn every_conv2d_specialization_validates() {
                             }),
                             ..Conv2dSpec::plain(k, stride, pad, 3, c_out, h, w)
                         };
-                        let name = format!("conv2d {loads:?} {spec:?}");
-                        let source = spec.source(loads).unwrap();
-                        match loads {
-                            ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),
-                            ConvPath::Subgroup => {
-                                validate_with(&name, &source, naga::valid::Capabilities::SUBGROUP)
+                        // The direct paths both through buffers and through textures.
+                        for reads in [ConvReads::Storage, ConvReads::Texture] {
+                            let geometry = ConvGeometry::from(loads).with_reads(reads);
+                            let name = format!("conv2d {geometry:?} {spec:?}");
+                            let source = spec.source(geometry).unwrap();
+                            match loads {
+                                ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),
+                                ConvPath::Subgroup => validate_with(
+                                    &name,
+                                    &source,
+                                    naga::valid::Capabilities::SUBGROUP,
+                                ),
                             }
                         }
                     }
@@ -149,7 +156,7 @@ fn uniform_layouts_match_their_rust_structs() {
                 spec.source(ConvPath::PerLane).unwrap()
             }
             "finalize" => finalize::source().unwrap(),
-            "head" => head::source(true).unwrap(),
+            "head" => head::source(true, false).unwrap(),
             "maxpool" => maxpool::source(true).unwrap(),
             "dropout" => dropout::source(true).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
