@@ -20,7 +20,8 @@ cargo build --release --quiet
 bd=target/release/bayesdepth
 echo "cpu: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | xargs), $(nproc) cores," \
   "avx512f: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no)"
-echo "mesa-vulkan-drivers: $(dpkg-query -W -f '${Version}' mesa-vulkan-drivers 2>/dev/null || echo 'not from Debian')"
+echo "mesa-vulkan-drivers: $(dpkg-query -W -f '${Version}' mesa-vulkan-drivers 2>/dev/null || echo 'not from Debian') (the system's)"
+echo "driver: $("$bd" info 2>/dev/null | sed -n 's/^driver: *//p') (the one that runs, VK_ICD_FILENAMES included)"
 bench() { # width path reads args...
   local width="$1" path="$2" read="$3"
   shift 3

@@ -147,14 +147,14 @@ impl DeviceProfile {
         Some((major, minor))
     }
 
-    /// Where the direct conv paths read their weights on this device: through a texture on
-    /// CPU adapters whose driver is Mesa before 25 (lavapipe 22.3 loads a storage buffer lane
-    /// by lane, at a twelfth of a texture's rate; see docs/performance.md), else through a
-    /// storage buffer. A device whose 2-D textures are under [`WEIGHT_TEXTURE_WIDTH`] texels
-    /// keeps the buffer.
+    /// Where the direct conv paths read on this device: through textures on CPU adapters whose
+    /// driver is Mesa (lavapipe), where a storage load is a loop over the lanes and a texel
+    /// one gather (one pass 2.4x faster on Mesa 22.3, 1.3x on Mesa 25.0; see
+    /// docs/performance.md); else through storage buffers. A device whose 2-D textures are
+    /// under [`WEIGHT_TEXTURE_WIDTH`] texels keeps the buffers.
     pub fn conv_reads(&self) -> ConvReads {
-        let old_mesa = self.mesa_version().is_some_and(|(major, _)| major < 25);
-        if self.device_type == "Cpu" && old_mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
+        let mesa = self.mesa_version().is_some();
+        if self.device_type == "Cpu" && mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
             ConvReads::Texture
         } else {
             ConvReads::Storage
@@ -1262,13 +1262,14 @@ mod tests {
             max_storage_buffers: 8,
             shader_f16: false,
             shader_int64: false,
-            driver_info: "Mesa 25.0.7 (LLVM 19.1.7)".into(),
+            // Not Mesa: buffer reads (the Mesa test below sets its own).
+            driver_info: String::new(),
             max_texture_dim: 8192,
         }
     }
 
     #[test]
-    fn convs_read_through_textures_on_lavapipe_before_mesa_25() {
+    fn convs_read_through_textures_on_lavapipe() {
         let mesa = |driver: &str| DeviceProfile {
             driver_info: driver.into(),
             ..profile(true, 8, 8)
@@ -1289,9 +1290,9 @@ mod tests {
             old.geometry_of(ConvPath::Tiled).map(|g| g.reads),
             Some(ConvReads::Storage)
         );
-        let new = mesa("Mesa 25.0.7 (LLVM 19.1.7)");
+        let new = mesa("Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)");
         assert_eq!(new.mesa_version(), Some((25, 0)));
-        assert_eq!(new.conv_reads(), ConvReads::Storage);
+        assert_eq!(new.conv_reads(), ConvReads::Texture);
         // Not Mesa, not a CPU, or textures too small: the buffer.
         assert_eq!(mesa("NVIDIA 550.54").mesa_version(), None);
         assert_eq!(mesa("").conv_reads(), ConvReads::Storage);

@@ -851,15 +851,10 @@ fn the_conv_geometry_follows_the_subgroup_size() {
             geometry,
             ConvGeometry::subgroup(min).with_reads(geometry.reads)
         );
-        // Lavapipe before Mesa 25 reads the weights through a texture.
+        // Lavapipe (Mesa 22.3 and 25 alike) reads through textures.
         let mesa = profile.mesa_version().expect("lavapipe is Mesa");
-        let want = if mesa.0 < 25 {
-            ConvReads::Texture
-        } else {
-            ConvReads::Storage
-        };
         if std::env::var_os("BAYESDEPTH_CONV_READS").is_none() {
-            assert_eq!(geometry.reads, want, "{mesa:?}");
+            assert_eq!(geometry.reads, ConvReads::Texture, "{mesa:?}");
         }
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });
