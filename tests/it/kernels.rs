@@ -37,6 +37,20 @@ fn run<F: FnOnce(&mut wgpu::ComputePass<'_>)>(ctx: &GpuContext, f: F) {
     .unwrap();
 }
 
+/// A context on a direct conv path reading through `reads`: the device's own path, or
+/// subgroup loads (per-lane where the device has none) where BAYESDEPTH_CONV_PATH forces the
+/// tiled path, which always reads buffers.
+fn direct(reads: ConvReads) -> GpuContext {
+    let ctx = gpu().unwrap();
+    let ctx = if ctx.conv_path() == ConvPath::Tiled {
+        ctx.with_conv_path(ConvPath::Subgroup)
+            .unwrap_or_else(|_| gpu().unwrap().without_subgroup_loads())
+    } else {
+        ctx
+    };
+    ctx.with_reads(reads)
+}
+
 /// Runs the first `n` samples of `conv`'s batch: its input copies (where it reads textures),
 /// then its dispatch.
 fn run_conv_dispatch(ctx: &GpuContext, conv: &Conv2d, n: u32) {
@@ -277,8 +291,8 @@ fn conv2d_matches_reference() {
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
     // Both weight reads of the direct paths (see ConvReads), whichever the device gets.
-    let storage = gpu().unwrap().with_reads(ConvReads::Storage);
-    let texture = gpu().unwrap().with_reads(ConvReads::Texture);
+    let storage = direct(ConvReads::Storage);
+    let texture = direct(ConvReads::Texture);
     // Through textures, both row loads too.
     assert!(cases
         .iter()
@@ -454,7 +468,7 @@ fn batched_conv2d_matches_reference_per_sample() {
         ConvReads::Storage => ConvReads::Texture,
         ConvReads::Texture => ConvReads::Storage,
     };
-    let other = gpu().unwrap().with_reads(other_weights);
+    let other = direct(other_weights);
     for ctx in [&ctx, &other, &per_lane, &tiled] {
         for (i, (spec, per_sample_a)) in cases.into_iter().enumerate() {
             run_conv_batched(ctx, spec, per_sample_a, 300 + i as u64);
@@ -576,15 +590,11 @@ fn head_matches_reference_over_passes() {
             2.0,
         ),
     ];
-    // Both reads: the device's own and the other (the input through a texture where rows
-    // are whole vec4s, see ConvReads).
-    let other = match ctx.conv_geometry().reads {
-        ConvReads::Storage => ConvReads::Texture,
-        ConvReads::Texture => ConvReads::Storage,
-    };
-    let other = gpu().unwrap().with_reads(other);
+    // The device's own reads and both reads of a direct path (the input through a texture
+    // where rows are whole vec4s, see ConvReads).
+    let (storage, texture) = (direct(ConvReads::Storage), direct(ConvReads::Texture));
     let mut textured = 0;
-    for ctx in [&ctx, &other] {
+    for ctx in [&ctx, &storage, &texture] {
         for (i, (c_in, h, w, depth, scale, aleatoric_c)) in cases.into_iter().enumerate() {
             let spec = HeadSpec {
                 c_in,
