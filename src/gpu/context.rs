@@ -74,19 +74,29 @@ impl ConvPath {
 
     /// The path named `name` (one of [`ConvPath::NAMES`]).
     pub fn from_name(name: &str) -> Result<Self> {
-        Self::NAMES
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
-            .map(|&(_, path)| path)
-            .ok_or_else(|| {
-                Error::invalid(
-                    "conv path",
-                    format!(
-                        "`{name}` is none of {}",
-                        Self::NAMES.map(|(n, _)| n).join(", ")
-                    ),
-                )
-            })
+        named(&Self::NAMES, "conv path", name)
+    }
+}
+
+/// The value `name` stands for in `names` (case and surrounding blanks ignored), or an error
+/// under `what` that lists the names.
+fn named<T: Copy>(names: &[(&'static str, T)], what: &str, name: &str) -> Result<T> {
+    names
+        .iter()
+        .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
+        .map(|&(_, value)| value)
+        .ok_or_else(|| {
+            let all: Vec<&str> = names.iter().map(|(n, _)| *n).collect();
+            Error::invalid(what, format!("`{name}` is none of {}", all.join(", ")))
+        })
+}
+
+/// The value of the environment variable `var` among `names`, None where it is unset or
+/// empty.
+fn named_from_env<T: Copy>(names: &[(&'static str, T)], var: &str) -> Result<Option<T>> {
+    match std::env::var(var) {
+        Ok(name) if !name.trim().is_empty() => named(names, var, &name).map(Some),
+        _ => Ok(None),
     }
 }
 
@@ -209,27 +219,9 @@ pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
 /// words on devices with 64-bit integers too (as [`GpuContext::with_portable_philox`]).
 pub const PHILOX_ENV: &str = "BAYESDEPTH_PHILOX";
 
-/// The weight reads `BAYESDEPTH_CONV_READS` asks for (unset or empty: none).
+/// The reads `BAYESDEPTH_CONV_READS` asks for (unset or empty: none).
 fn conv_reads_from_env() -> Result<Option<ConvReads>> {
-    let Ok(name) = std::env::var(CONV_READS_ENV) else {
-        return Ok(None);
-    };
-    if name.trim().is_empty() {
-        return Ok(None);
-    }
-    ConvReads::NAMES
-        .iter()
-        .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
-        .map(|&(_, reads)| Some(reads))
-        .ok_or_else(|| {
-            Error::invalid(
-                CONV_READS_ENV,
-                format!(
-                    "`{name}` is none of {}",
-                    ConvReads::NAMES.map(|(n, _)| n).join(", ")
-                ),
-            )
-        })
+    named_from_env(&ConvReads::NAMES, CONV_READS_ENV)
 }
 
 /// Whether `BAYESDEPTH_PHILOX` asks for the portable generator (unset or empty: no).
@@ -686,16 +678,9 @@ impl GpuContext {
 
     /// The geometry `BAYESDEPTH_CONV_PATH` asks for, where it is set.
     fn conv_from_env(&self) -> Result<Option<ConvGeometry>> {
-        let Ok(name) = std::env::var(CONV_PATH_ENV) else {
+        let Some(path) = named_from_env(&ConvPath::NAMES, CONV_PATH_ENV)? else {
             return Ok(None);
         };
-        if name.trim().is_empty() {
-            return Ok(None);
-        }
-        let names = ConvPath::NAMES.map(|(n, _)| n).join(", ");
-        let path = ConvPath::from_name(&name).map_err(|_| {
-            Error::invalid(CONV_PATH_ENV, format!("`{name}` is none of {names}"))
-        })?;
         match self.profile.geometry_of(path) {
             Some(conv) => Ok(Some(conv)),
             None => Err(Error::invalid(

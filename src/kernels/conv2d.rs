@@ -598,13 +598,52 @@ impl InputTextures {
     }
 }
 
-/// A copy of one input buffer into its texture before the conv runs: `texels` of it per
+/// A copy of one input buffer into its texture before a kernel runs: `texels` of it per
 /// sample where the input holds one tensor per sample, else `texels` in all.
-struct InputCopy {
+pub(crate) struct InputCopy {
     buffer: wgpu::Buffer,
     texture: TexelTexture,
     texels: u64,
     per_sample: bool,
+}
+
+impl InputCopy {
+    /// The copy of `floats` f32 values of `input` (one tensor per sample of `samples` where
+    /// `per_sample`) into `texture`, which must hold them (else an error naming `label`).
+    pub(crate) fn new(
+        label: &str,
+        input: &StorageBuffer,
+        texture: &TexelTexture,
+        floats: usize,
+        per_sample: Option<u32>,
+    ) -> Result<Self> {
+        let texels = (floats as u64).div_ceil(4);
+        if texels > texture.texels {
+            return Err(Error::internal(
+                format!("`{label}`"),
+                format!(
+                    "its input of {texels} texels does not fit a texture of {}",
+                    texture.texels
+                ),
+            ));
+        }
+        Ok(Self {
+            buffer: input.buffer.clone(),
+            texture: texture.clone(),
+            texels: per_sample.map_or(texels, |samples| texels / u64::from(samples)),
+            per_sample: per_sample.is_some(),
+        })
+    }
+
+    /// Records the copy for the first `n` samples.
+    pub(crate) fn encode(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+        let texels = if self.per_sample {
+            self.texels * u64::from(n)
+        } else {
+            self.texels
+        };
+        self.texture.copy_from(enc, &self.buffer, texels);
+    }
 }
 
 /// The MC samples one dispatch computes, and which inputs hold one tensor per sample (the
@@ -841,26 +880,11 @@ impl Conv2d {
                     &own
                 }
             };
-            let mut copy = |buffer: &StorageBuffer, texture: &TexelTexture, floats, per_sample| {
-                let texels = (floats as u64).div_ceil(4);
-                if texels > texture.texels {
-                    return Err(Error::internal(
-                        format!("`{label}`"),
-                        format!("its input of {texels} texels does not fit a texture of {}", texture.texels),
-                    ));
-                }
-                copies.push(InputCopy {
-                    buffer: buffer.buffer.clone(),
-                    texture: texture.clone(),
-                    texels: if per_sample { texels / u64::from(batch.samples) } else { texels },
-                    per_sample,
-                });
-                Ok(())
-            };
-            copy(io.a, &textures.a, a_floats, batch.a)?;
+            let per_sample = |yes: bool| yes.then_some(batch.samples);
+            copies.push(InputCopy::new(label, io.a, &textures.a, a_floats, per_sample(batch.a))?);
             let b = match io.b {
                 Some(b) => {
-                    copy(b, &textures.b, b_floats, batch.b)?;
+                    copies.push(InputCopy::new(label, b, &textures.b, b_floats, per_sample(batch.b))?);
                     wgpu::BindingResource::TextureView(&textures.b.view)
                 }
                 None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
@@ -921,8 +945,7 @@ impl Conv2d {
     pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let n = n.clamp(1, self.samples);
         for c in &self.copies {
-            let texels = if c.per_sample { c.texels * u64::from(n) } else { c.texels };
-            c.texture.copy_from(enc, &c.buffer, texels);
+            c.encode(enc, n);
         }
     }
 

@@ -2,7 +2,7 @@
 //! activations and the Welford update, fused: it writes only the accumulators.
 
 use crate::gpu::{ConvPath, ConvReads, GpuContext, StorageBuffer, ACTIVATION_TEXTURE_WIDTH};
-use crate::kernels::conv2d::{InputTextures, PackedWeights};
+use crate::kernels::conv2d::{InputCopy, InputTextures, PackedWeights};
 use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
@@ -161,9 +161,9 @@ pub fn repack(oihw: &[f32], c_in: u32) -> Vec<f32> {
 pub struct Head {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
-    /// Its input's copy into a texture before it runs (where it reads textures): the
-    /// buffer, the texture and the texels of all the samples it reads.
-    copy: Option<(wgpu::Buffer, crate::gpu::TexelTexture, u64)>,
+    /// Its input's copy into a texture before it runs (where it reads textures), all the
+    /// samples it reads.
+    copy: Option<InputCopy>,
     dispatch: Dispatch,
     uniform_bytes: u64,
 }
@@ -258,14 +258,7 @@ impl Head {
                     &own
                 }
             };
-            let texels = (floats as u64).div_ceil(4);
-            if texels > textures.a.texels {
-                return Err(Error::internal(
-                    "head",
-                    format!("its input of {texels} texels does not fit a texture of {}", textures.a.texels),
-                ));
-            }
-            copy = Some((src.buffer.clone(), textures.a.clone(), texels));
+            copy = Some(InputCopy::new("head", src, &textures.a, floats, None)?);
             wgpu::BindingResource::TextureView(&textures.a.view)
         } else {
             src.buffer.as_entire_binding()
@@ -303,8 +296,8 @@ impl Head {
     /// Records the copy of its input into its texture (nothing where it reads the buffer),
     /// outside any compute pass and before [`Head::encode`].
     pub fn encode_input(&self, enc: &mut wgpu::CommandEncoder) {
-        if let Some((buffer, texture, texels)) = &self.copy {
-            texture.copy_from(enc, buffer, *texels);
+        if let Some(copy) = &self.copy {
+            copy.encode(enc, 1);
         }
     }
 
