@@ -11,8 +11,10 @@
 
 use std::sync::Arc;
 
+use bayesdepth::{
+    ContextOptions, GpuContext, GpuModel, Model, ModelConfig, RgbImage, RunOptions, Session,
+};
 use bayesdepth::{DropoutMode, DropoutSettings, Widths};
-use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
 
 const H: u32 = 192;
 const W: u32 = 256;
@@ -26,8 +28,17 @@ fn frame() -> RgbImage {
     RgbImage::new(W, H, data).unwrap()
 }
 
-fn median_secs(p: &mut Predictor, img: &RgbImage, passes: u32, runs: usize) -> f64 {
+fn median_secs(p: &mut Session, img: &RgbImage, passes: u32, runs: usize) -> f64 {
     p.time_predictions(img, passes, runs).unwrap().median_s
+}
+
+/// `models` on `ctx` and one session on them.
+fn session(
+    ctx: Arc<GpuContext>,
+    models: &[Model],
+    config: ModelConfig,
+) -> bayesdepth::Result<Session> {
+    Arc::new(GpuModel::new(ctx, models, config)?).session()
 }
 
 fn mib(b: u64) -> f64 {
@@ -36,7 +47,8 @@ fn mib(b: u64) -> f64 {
 
 fn main() {
     let quick = std::env::var("BAYESDEPTH_BENCH_QUICK").is_ok();
-    let ctx = Arc::new(GpuContext::new().expect("a gpu adapter"));
+    let options = ContextOptions::from_env().expect("valid bayesdepth environment variables");
+    let ctx = Arc::new(GpuContext::new(options).expect("a gpu adapter"));
     println!("adapter: {}", ctx.adapter_info().name);
     let img = frame();
 
@@ -46,15 +58,15 @@ fn main() {
         "M", "reuse [s]", "recompute [s]", "speedup"
     );
     let cdec = Model::synthetic(Widths::PAPER, H, W, dropout("CDec", 0.5), 1);
-    let one = PredictorConfig::default().with_batch(Some(1));
-    let mut reuse = Predictor::new(ctx.clone(), std::slice::from_ref(&cdec), one.clone()).unwrap();
-    let mut full = Predictor::new(
+    let one = ModelConfig::default().with_batch(Some(1));
+    let mut reuse = session(ctx.clone(), std::slice::from_ref(&cdec), one.clone()).unwrap();
+    let mut full = session(
         ctx.clone(),
         std::slice::from_ref(&cdec),
         one.clone().with_reuse_prefix(false),
     )
     .unwrap();
-    let (flops, prefix) = reuse.plan().flops();
+    let (flops, prefix) = reuse.model().plan().flops();
     println!(
         "(one pass {:.2} GFLOP, of which the reused prefix {:.2})",
         flops as f64 / 1e9,
@@ -72,14 +84,14 @@ fn main() {
     let batches: Vec<u32> = if quick { vec![1, 4] } else { vec![1, 2, 4, 8] };
     println!("\nbatched MC samples, full width, {H}x{W} (median of 3 after warm-up):");
     let cenc = Model::synthetic(Widths::PAPER, H, W, dropout("CEnc", 0.3), 2);
-    let mut single = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), one.clone()).unwrap();
+    let mut single = session(ctx.clone(), std::slice::from_ref(&cenc), one.clone()).unwrap();
     let pass = median_secs(&mut single, &img, 1, 3);
     drop(single);
     println!("CEnc p = 0.3, one pass (B = 1): {:.3} s", pass);
     println!("{:>3} {:>14} {:>12}", "B", "M = 8 [s]", "/ one pass");
     for &b in &batches {
-        let config = PredictorConfig::default().with_batch(Some(b));
-        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
+        let config = ModelConfig::default().with_batch(Some(b));
+        let mut p = session(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
         let t = median_secs(&mut p, &img, 8, 3);
         println!("{b:>3} {t:>14.3} {:>11.2}x", t / pass);
     }
@@ -96,8 +108,8 @@ fn main() {
         "speedup"
     );
     for &b in &batches {
-        let config = PredictorConfig::default().with_batch(Some(b));
-        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cdec), config).unwrap();
+        let config = ModelConfig::default().with_batch(Some(b));
+        let mut p = session(ctx.clone(), std::slice::from_ref(&cdec), config).unwrap();
         let t = median_secs(&mut p, &img, m, 3);
         println!(
             "{b:>3} {t:>14.3} {:>11.2}x",
@@ -107,8 +119,8 @@ fn main() {
     println!("activation memory [MiB] by B (CEnc; the same at M = 1 and M = 64):");
     println!("{:>3} {:>11} {:>8}", "B", "activations", "total");
     for &b in &batches {
-        let config = PredictorConfig::default().with_batch(Some(b));
-        let mut p = Predictor::new(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
+        let config = ModelConfig::default().with_batch(Some(b));
+        let mut p = session(ctx.clone(), std::slice::from_ref(&cenc), config).unwrap();
         p.predict(&img, RunOptions::new(1).with_seed(0)).unwrap();
         let r1 = p.memory();
         p.predict(&img, RunOptions::new(64).with_seed(0)).unwrap();
@@ -125,10 +137,10 @@ fn main() {
         "{:>4} {:>8} {:>11} {:>12} {:>8} {:>8} {:>8}",
         "M", "weights", "activations", "accumulators", "staging", "uniforms", "total"
     );
-    let mut mc = Predictor::new(
+    let mut mc = session(
         ctx.clone(),
         std::slice::from_ref(&cenc),
-        PredictorConfig::default(),
+        ModelConfig::default(),
     )
     .unwrap();
     for m in if quick {
@@ -171,7 +183,7 @@ fn main() {
                 )
             })
             .collect();
-        let mut e = Predictor::new(ctx.clone(), &members, PredictorConfig::default()).unwrap();
+        let mut e = session(ctx.clone(), &members, ModelConfig::default()).unwrap();
         e.predict(&img, RunOptions::new(1).with_seed(0)).unwrap();
         let r = e.memory();
         println!(

@@ -59,8 +59,8 @@ fn shapes() -> Vec<Shape> {
 }
 
 fn bench(c: &mut Criterion) {
-    let ctx =
-        GpuContext::new().expect("a gpu adapter (lavapipe: apt-get install mesa-vulkan-drivers)");
+    let options = bayesdepth::ContextOptions::from_env().expect("valid bayesdepth variables");
+    let ctx = GpuContext::new(options).expect("a gpu adapter (lavapipe: mesa-vulkan-drivers)");
     println!("adapter: {}", ctx.adapter_info().name);
     let mut group = c.benchmark_group("conv2d");
     group

@@ -1,8 +1,9 @@
 //! A host application that owns its wgpu device, lends it to bayesdepth, hands it a camera
-//! frame that is already a texture on that device, and consumes the prediction on the GPU:
-//! its own compute shader colormaps the total variance into a texture, which it then saves as
-//! a PNG. Nothing crosses to the host between the frame and the colormap. Runs headless
-//! (lavapipe on a machine without a GPU).
+//! frame that is already a `Bgra8Unorm` texture on that device (a swapchain's format), has
+//! bayesdepth record the prediction into the host's own command encoder, and consumes it on
+//! the GPU in the same submission: its own compute shader colormaps the total variance into
+//! a texture, which it then saves as a PNG. Nothing crosses to the host between the frame and
+//! the colormap. Runs headless (lavapipe on a machine without a GPU).
 //!
 //!     cargo run --example host_app -- [MODEL] [OUT.png]
 //!
@@ -11,7 +12,7 @@
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use bayesdepth::{GpuContext, GpuImage, Model, Predictor, PredictorConfig, RunOptions};
+use bayesdepth::{ContextOptions, GpuContext, GpuModel, Model, ModelConfig, RunOptions};
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -37,9 +38,11 @@ fn main() -> Result<()> {
         device.clone(),
         queue.clone(),
         adapter.get_info(),
-    ));
+        &ContextOptions::default(),
+    )?);
     let model = Model::load(model_path)?;
-    let mut predictor = Predictor::new(ctx, &[model], PredictorConfig::default())?;
+    let model = Arc::new(GpuModel::new(ctx, &[model], ModelConfig::default())?);
+    let mut session = model.session()?;
 
     // The host's camera frame, already a texture on its device (here: a gradient with a
     // bright box, written once; in an application, a render target or a decoded camera image).
@@ -49,7 +52,8 @@ fn main() -> Result<()> {
         for x in 0..w {
             let inside = (40..100).contains(&x) && (30..80).contains(&y);
             let v = if inside { 230 } else { (x * 255 / w) as u8 };
-            rgba.extend_from_slice(&[v, (y * 255 / h) as u8, 128, 255]);
+            // Blue, green, red, alpha.
+            rgba.extend_from_slice(&[128, (y * 255 / h) as u8, v, 255]);
         }
     }
     let extent = wgpu::Extent3d {
@@ -63,7 +67,7 @@ fn main() -> Result<()> {
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba8Unorm,
+        format: wgpu::TextureFormat::Bgra8Unorm,
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
@@ -77,8 +81,10 @@ fn main() -> Result<()> {
         },
         extent,
     );
-    // bayesdepth reads the texture directly: no host image, no readback.
-    let planes = predictor.run_gpu(GpuImage::Texture(&frame), RunOptions::new(16).with_seed(1))?;
+    // bayesdepth reads the texture directly and records into the host's encoder: no host
+    // image, no readback, one submission with the host's own work after it.
+    let mut encoder = device.create_command_encoder(&Default::default());
+    let planes = session.encode(&mut encoder, &frame, RunOptions::new(16).with_seed(1))?;
 
     // The host's kernel reads bayesdepth's buffer directly: no readback in between.
     let texture = device.create_texture(&wgpu::TextureDescriptor {
@@ -141,7 +147,6 @@ fn main() -> Result<()> {
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let mut encoder = device.create_command_encoder(&Default::default());
     {
         let mut pass = encoder.begin_compute_pass(&Default::default());
         pass.set_pipeline(&pipeline);

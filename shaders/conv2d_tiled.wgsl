@@ -20,7 +20,9 @@
 //
 // Weights are packed [kk][co] as vec4s of 4 channels, kk padded with zeros to a multiple of BK
 // and co to a multiple of BN (`groups` vec4s per row), so that the tile loads need no bounds.
-// Workgroup (PX, CH, 1); dispatch (ceil(M / BM), c_out padded / BN, samples of the batch).
+// Workgroup (PX, CH, 1); dispatch (tiles_x, rows, zblocks x samples): the ceil(M / BM) pixel
+// blocks on a 2-D grid (block wid.y * tiles_x + wid.x, tiles_x at most 65535, workgroups past
+// the last block return at once), zblocks = c_out padded / BN channel blocks per sample on z.
 // Sample s of a batch reads src_a, src_b and residual at s * a_sample, ... (0 for a tensor
 // all samples share) and writes dst at s * c_out * M.
 
@@ -96,12 +98,17 @@ fn main(
     @builtin(local_invocation_index) li: u32,
 ) {
     let m_total = params.h_out * params.w_out;
-    // Batch sample `sample` (workgroup_id z).
-    let sample = wid.z;
+    // Pixel block, channel block and batch sample of this workgroup.
+    let block = wid.y * params.tiles_x + wid.x;
+    let m0 = block * BM;
+    if (m0 >= m_total) {
+        return;
+    }
+    let cblock = wid.z % params.zblocks;
+    let sample = wid.z / params.zblocks;
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;
-    let m0 = wid.x * BM;
-    let quad = wid.y * CH + lid.y;
+    let quad = cblock * CH + lid.y;
 
     // The pixel column of the patch tile this invocation fills on every step.
     let col = li % BM;
@@ -123,7 +130,7 @@ fn main(
             patch_tile[r * PX + col / 4u][col % 4u] = patch_entry(k0 + r, iy0, ix0, valid, a_off, b_off);
         }
         // One vec4 each: BK x CH = THREADS.
-        weight_tile[li] = weights[(k0 + li / CH) * params.groups + wid.y * CH + li % CH];
+        weight_tile[li] = weights[(k0 + li / CH) * params.groups + cblock * CH + li % CH];
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk = kk + 1u) {
             let w = weight_tile[kk * CH + lid.y];

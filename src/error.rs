@@ -9,7 +9,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     // ---- device -------------------------------------------------------------------------
-    /// No adapter could be found (or the one named by `WGPU_ADAPTER_NAME` is absent).
+    /// No adapter could be found (or the one asked for is absent).
     #[error("no gpu adapter found: {0}")]
     NoAdapter(String),
     /// The adapter refused to create a device.
@@ -26,7 +26,18 @@ pub enum Error {
         kind: GpuErrorKind,
         message: String,
     },
-    /// Mapping a buffer for readback failed or the device was lost while waiting.
+    /// The device was lost (its device-lost callback fired, or a wait found it gone): every
+    /// later call on it fails the same way; a caller recreates the context.
+    #[error("gpu device lost during {during}: {reason}")]
+    DeviceLost { during: String, reason: String },
+    /// A wait for the device ran past the caller's timeout. The work goes on on the device;
+    /// the session that waited stays usable.
+    #[error("gpu did not finish {during} within {waited:?}")]
+    Timeout {
+        during: String,
+        waited: std::time::Duration,
+    },
+    /// Mapping a buffer for readback failed.
     #[error("gpu readback of `{buffer}` failed: {reason}")]
     Readback { buffer: String, reason: String },
     /// A request exceeds one of the device's limits (a binding's size, a dispatch's
@@ -81,7 +92,7 @@ pub enum Error {
     /// state the code should not reach): a bug to report, not something a caller caused.
     #[error("internal error in {what}: {reason}")]
     Internal { what: String, reason: String },
-    /// The caller's progress callback asked to stop ([`crate::Predictor::predict_with_progress`]):
+    /// The caller's progress callback asked to stop ([`crate::Session::predict_with_progress`]):
     /// `done` of `of` samples had run. Nothing of the prediction is returned.
     #[error("prediction cancelled after {done} of {of} samples")]
     Cancelled { done: u32, of: u32 },
@@ -97,8 +108,12 @@ pub enum ErrorKind {
     OutOfMemory,
     /// A request exceeds a device limit ([`Error::DeviceLimit`]).
     DeviceLimit,
-    /// Another device failure: validation, internal, lost device, failed readback.
+    /// Another device failure: validation, internal, failed readback.
     Device,
+    /// The device was lost ([`Error::DeviceLost`]).
+    DeviceLost,
+    /// A wait ran past its timeout ([`Error::Timeout`]).
+    Timeout,
     /// Bad input: an argument, an image's size or bytes.
     InvalidInput,
     /// A weight file that is malformed or does not fit the architecture.
@@ -119,8 +134,6 @@ pub enum GpuErrorKind {
     Validation,
     /// wgpu or the driver failed internally.
     Internal,
-    /// The device was lost or stopped answering while bayesdepth waited for it.
-    DeviceLost,
 }
 
 /// The library's result type.
@@ -134,6 +147,8 @@ impl Error {
             Error::OutOfMemory { .. } => ErrorKind::OutOfMemory,
             Error::DeviceLimit { .. } => ErrorKind::DeviceLimit,
             Error::Gpu { .. } | Error::Readback { .. } => ErrorKind::Device,
+            Error::DeviceLost { .. } => ErrorKind::DeviceLost,
+            Error::Timeout { .. } => ErrorKind::Timeout,
             Error::InvalidInput { .. } | Error::Shape { .. } => ErrorKind::InvalidInput,
             Error::Weights { .. } | Error::Tensor { .. } => ErrorKind::InvalidModel,
             Error::Io { .. } => ErrorKind::Io,

@@ -1,20 +1,25 @@
 //! bayesdepth: Bayesian single-view depth (MC dropout and deep ensembles) on the GPU through
 //! wgpu compute shaders.
 //!
-//! This is the core crate: the GPU context, the kernels, model loading and the [`Predictor`].
-//! It reads no image files and draws no plots; `bayesdepth-eval` (metrics, ICP, file formats)
-//! and `bayesdepth-cli` (the `bayesdepth` binary) build on it.
+//! This is the core crate: the GPU context, the kernels, model loading, the device-resident
+//! [`GpuModel`] and the per-stream [`Session`]. It reads no image files, draws no plots and
+//! reads no environment variable unless asked ([`ContextOptions::from_env`]);
+//! `bayesdepth-eval` (metrics, ICP, file formats) and `bayesdepth-cli` (the `bayesdepth`
+//! binary) build on it.
 //!
 //! ```no_run
 //! use std::sync::Arc;
-//! use bayesdepth::{GpuContext, Model, Predictor, PredictorConfig, RgbImage, RunOptions};
+//! use bayesdepth::{ContextOptions, GpuContext, GpuModel, ImageView, Model, ModelConfig, PixelFormat, RunOptions};
 //!
 //! # fn main() -> bayesdepth::Result<()> {
-//! let ctx = Arc::new(GpuContext::new()?);
+//! let ctx = Arc::new(GpuContext::new(ContextOptions::default())?);
 //! let model = Model::load("models/demo_cenc.safetensors")?;
-//! let mut predictor = Predictor::new(ctx, &[model], PredictorConfig::default())?;
-//! let image = RgbImage::new(256, 192, vec![128; 256 * 192 * 3])?;
-//! let p = predictor.predict(&image, RunOptions::new(16).with_seed(7))?;
+//! // The weights go to the device once; every camera gets a session of its own.
+//! let model = Arc::new(GpuModel::new(ctx, &[model], ModelConfig::default())?);
+//! let mut session = model.session()?;
+//! let frame = vec![128u8; 256 * 192 * 4];
+//! let view = ImageView::packed(&frame, 256, 192, PixelFormat::Bgra8)?;
+//! let p = session.predict(view, RunOptions::new(16).with_seed(7))?;
 //! // p.depth, p.epistemic, p.aleatoric, p.total: Vec<f32> at the image's size
 //! # Ok(()) }
 //! ```
@@ -48,16 +53,30 @@ mod image;
 
 pub use arch::VARIANTS;
 pub use bayes::{
-    auto_batch, GpuImage, KernelTime, MemoryReport, Prediction, Predictor, PredictorConfig,
-    RunOptions, Timing, AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,
+    GpuModel, ImageView, Input, MemoryReport, ModelConfig, PixelFormat, Prediction, RunOptions,
+    Session,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result};
-pub use gpu::{
-    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
-    ACTIVATION_TEXTURE_WIDTH, CONV_PATH_ENV, CONV_READS_ENV, PHILOX_ENV, WEIGHT_TEXTURE_WIDTH,
-};
+pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, StorageBuffer};
 pub use image::RgbImage;
-pub use kernels::conv2d::{ConvLayout, DropoutMode};
-pub use model::{site_name, variant_sites, DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
+pub use kernels::conv2d::DropoutMode;
+pub use model::{DropoutSettings, Model, ModelMeta, Widths};
+
+/// What `bayesdepth info` and `bayesdepth bench` report, unstable: the device's profile and
+/// the conv geometry chosen from it, timings and per-kernel profiles, the automatic batch,
+/// the environment variables [`ContextOptions::from_env`] reads.
+pub mod diagnostics {
+    pub use crate::bayes::{
+        auto_batch, KernelTime, Timing, AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,
+        PASSES_PER_SUBMISSION,
+    };
+    pub use crate::gpu::{
+        texture_width, ConvGeometry, DeviceProfile, ACTIVATION_TEXTURE_WIDTH, ADAPTER_ENV,
+        COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES, PHILOX_ENV,
+        WEIGHT_TEXTURE_WIDTH,
+    };
+    pub use crate::kernels::conv2d::ConvLayout;
+    pub use crate::model::{site_name, variant_sites, SITE_COUNT};
+}
 #[cfg(feature = "demo-model")]
 pub use model::{DEMO_MODEL, DEMO_MODEL_NAME};

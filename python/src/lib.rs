@@ -1,4 +1,4 @@
-//! The Python module `bayesdepth`: the crate's [`bayesdepth::Predictor`] behind numpy arrays.
+//! The Python module `bayesdepth`: the crate's [`bayesdepth::Session`] behind numpy arrays.
 //!
 //! Nothing here computes: images go in as they are (uint8 HxWx3 arrays, or files decoded by
 //! `bayesdepth_eval::read_rgb` as the CLI decodes them), the four planes come back as the
@@ -10,7 +10,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use bayesdepth::{
-    ErrorKind, GpuContext, Model as CoreModel, PredictorConfig, RgbImage, RunOptions,
+    ContextOptions, ErrorKind, GpuContext, GpuModel, Model as CoreModel, ModelConfig, RgbImage,
+    RunOptions,
 };
 use numpy::ndarray::Array2;
 use numpy::{
@@ -51,7 +52,9 @@ fn core_err(e: bayesdepth::Error) -> PyErr {
         ErrorKind::NoAdapter
         | ErrorKind::OutOfMemory
         | ErrorKind::DeviceLimit
-        | ErrorKind::Device => DeviceError::new_err(text),
+        | ErrorKind::Device
+        | ErrorKind::DeviceLost
+        | ErrorKind::Timeout => DeviceError::new_err(text),
         _ => BayesDepthError::new_err(text),
     }
 }
@@ -221,14 +224,14 @@ impl Prediction {
 #[pyclass(module = "bayesdepth", frozen)]
 struct Predictor {
     /// None after close().
-    inner: Mutex<Option<bayesdepth::Predictor>>,
+    inner: Mutex<Option<bayesdepth::Session>>,
     ctx: Arc<GpuContext>,
     names: Vec<String>,
 }
 
 impl Predictor {
     /// Runs `f` on the open predictor.
-    fn with<T>(&self, f: impl FnOnce(&mut bayesdepth::Predictor) -> PyResult<T>) -> PyResult<T> {
+    fn with<T>(&self, f: impl FnOnce(&mut bayesdepth::Session) -> PyResult<T>) -> PyResult<T> {
         let mut guard = self
             .inner
             .lock()
@@ -263,7 +266,7 @@ impl Predictor {
                 "batch: expected at least 1 sample per dispatch, got 0",
             ));
         }
-        let config = PredictorConfig::default()
+        let config = ModelConfig::default()
             .with_aleatoric_c(aleatoric_c)
             .with_dropout_p(dropout_p)
             .with_dropout_sites(sites)
@@ -278,15 +281,23 @@ impl Predictor {
                     .map(|(i, s)| s.load(i))
                     .collect::<bayesdepth::Result<Vec<_>>>()?
             };
-            let ctx = Arc::new(match adapter.as_deref() {
-                Some(name) => GpuContext::with_adapter(name)?,
-                None => GpuContext::new()?,
-            });
+            // The environment's options (as the CLI reads them), the pipelines compiled on one
+            // thread per core unless BAYESDEPTH_COMPILE_THREADS says.
+            let mut options = ContextOptions::from_env()?;
+            if std::env::var_os(bayesdepth::diagnostics::COMPILE_THREADS_ENV).is_none() {
+                options = options.with_compile_threads(
+                    std::thread::available_parallelism().map_or(1, |n| n.get()),
+                );
+            }
+            if let Some(name) = adapter {
+                options = options.with_adapter(name);
+            }
+            let ctx = Arc::new(GpuContext::new(options)?);
             let names = models
                 .iter()
                 .map(|m| m.path.display().to_string())
                 .collect();
-            let inner = bayesdepth::Predictor::new(ctx.clone(), &models, config)?;
+            let inner = Arc::new(GpuModel::new(ctx.clone(), &models, config)?).session()?;
             Ok(Predictor {
                 inner: Mutex::new(Some(inner)),
                 ctx,
@@ -354,8 +365,8 @@ impl Predictor {
             dropout.set_item("p", drop.p)?;
             dropout.set_item("mode", format!("{:?}", drop.mode).to_lowercase())?;
             d.set_item("dropout", dropout)?;
-            d.set_item("members", p.member_count())?;
-            d.set_item("batch", p.batch())?;
+            d.set_item("members", p.model().member_count())?;
+            d.set_item("batch", p.model().batch())?;
             Ok(())
         })?;
         Ok(d)
@@ -410,7 +421,7 @@ fn sites_arg(sites: &Bound<'_, PyAny>) -> PyResult<Vec<u32>> {
         if name.eq_ignore_ascii_case("none") {
             return Ok(Vec::new());
         }
-        return bayesdepth::variant_sites(&name).ok_or_else(|| {
+        return bayesdepth::diagnostics::variant_sites(&name).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "dropout_sites: `{name}` is no variant ({})",
                 bayesdepth::VARIANTS.join(", ")

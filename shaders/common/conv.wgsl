@@ -30,7 +30,8 @@ struct Params {
     a_sample: u32,
     b_sample: u32,
     r_sample: u32,
-    // Workgroups along z per sample (conv2d: blocks of channel groups; tiled: 1).
+    // Workgroups along z per sample (conv2d: blocks of channel groups; tiled: blocks of BN
+    // output channels).
     zblocks: u32,
     // log2 of the weight texture's width (conv2d with WTEX).
     wtex_shift: u32,

@@ -4,8 +4,7 @@
 
 #[cfg(not(target_arch = "wasm32"))]
 use {
-    crate::bayes::predictor::Input,
-    crate::bayes::{Predictor, RunOptions},
+    crate::bayes::{Input, RunOptions, Session},
     crate::graph::OpKind,
     crate::kernels::PassInfo,
     crate::RgbImage,
@@ -34,7 +33,7 @@ pub struct KernelTime {
 
 // Timing waits on the device between runs: native only.
 #[cfg(not(target_arch = "wasm32"))]
-impl Predictor {
+impl Session {
     /// Times `runs` predictions of `passes` passes (seeds 1..=runs) after one warm-up
     /// prediction (seed 0), including upload, finalize and readback.
     pub fn time_predictions(
@@ -46,11 +45,7 @@ impl Predictor {
         if runs == 0 {
             return Err(Error::invalid("timing runs", "must be at least 1"));
         }
-        let options = |seed| RunOptions {
-            passes,
-            seed,
-            first_pass: 0,
-        };
+        let options = |seed| RunOptions::new(passes).with_seed(seed);
         self.predict(image, options(0))?;
         let mut t = Vec::with_capacity(runs);
         for r in 1..=runs as u64 {
@@ -77,14 +72,14 @@ impl Predictor {
                 "the device has no TIMESTAMP_QUERY feature",
             ));
         }
-        self.prepare(Input::Host(image), 1)?;
+        self.prepare(Input::from(image), 1)?;
         let ctx = self.ctx.clone();
         let io = self.current_io()?;
         let preprocess = io
             .host
             .as_ref()
             .map(|host| &host.preprocess)
-            .ok_or_else(|| Error::internal("predictor", "no upload buffer"))?;
+            .ok_or_else(|| Error::internal("session", "no upload buffer"))?;
         let batch = self.ws.plan.batch;
         let repeat_from = self.ws.plan.repeat_from;
         ctx.queue.write_buffer(

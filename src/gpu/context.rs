@@ -5,6 +5,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use wgpu::util::DeviceExt;
 
+use super::options::{requested_limits, ContextOptions};
 use crate::kernels::philox;
 use crate::{Error, GpuErrorKind, Result};
 
@@ -25,6 +26,14 @@ pub struct GpuContext {
     limits: wgpu::Limits,
     profile: DeviceProfile,
     conv: ConvGeometry,
+    /// Why the conv path is what it is (`bayesdepth info` prints it).
+    conv_why: String,
+    /// Threads [`GpuContext::prepare_pipelines`] may use ([`ContextOptions::compile_threads`];
+    /// the web has none).
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
+    compile_threads: usize,
+    /// Set by the device-lost callback of a device of our own: why it was lost.
+    lost: Arc<Mutex<Option<String>>>,
     /// Pipelines multiply Philox words in 64 bits (the device has SHADER_INT64 and
     /// [`GpuContext::with_portable_philox`] was not asked for).
     int64: bool,
@@ -80,7 +89,7 @@ impl ConvPath {
 
 /// The value `name` stands for in `names` (case and surrounding blanks ignored), or an error
 /// under `what` that lists the names.
-fn named<T: Copy>(names: &[(&'static str, T)], what: &str, name: &str) -> Result<T> {
+pub(super) fn named<T: Copy>(names: &[(&'static str, T)], what: &str, name: &str) -> Result<T> {
     names
         .iter()
         .find(|(n, _)| n.eq_ignore_ascii_case(name.trim()))
@@ -91,22 +100,16 @@ fn named<T: Copy>(names: &[(&'static str, T)], what: &str, name: &str) -> Result
         })
 }
 
-/// The value of the environment variable `var` among `names`, None where it is unset or
-/// empty.
-fn named_from_env<T: Copy>(names: &[(&'static str, T)], var: &str) -> Result<Option<T>> {
-    match std::env::var(var) {
-        Ok(name) if !name.trim().is_empty() => named(names, var, &name).map(Some),
-        _ => Ok(None),
-    }
-}
-
 /// The facts of a device that the kernels' geometry is chosen from (`bayesdepth info` prints
 /// them).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 #[non_exhaustive]
 pub struct DeviceProfile {
-    /// wgpu's device type: `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` or `Other`.
-    pub device_type: String,
+    /// wgpu's device type. Only `Cpu` decides anything: a CPU adapter (lavapipe, SwiftShader,
+    /// WARP; the browser's fallback adapter) runs one invocation per SIMD lane, where
+    /// workgroup memory is ordinary memory. Browsers report every real GPU as `Other`.
+    #[serde(serialize_with = "debug_name")]
+    pub device_type: wgpu::DeviceType,
     /// The subgroup sizes the adapter reports (min, max).
     pub subgroup_sizes: (u32, u32),
     /// Whether the device was created with [`wgpu::Features::SUBGROUP`].
@@ -134,7 +137,7 @@ impl DeviceProfile {
     fn read(device: &wgpu::Device, info: &wgpu::AdapterInfo) -> Self {
         let limits = device.limits();
         Self {
-            device_type: format!("{:?}", info.device_type),
+            device_type: info.device_type,
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
             subgroups: device.features().contains(wgpu::Features::SUBGROUP),
             max_invocations: limits.max_compute_invocations_per_workgroup,
@@ -164,26 +167,55 @@ impl DeviceProfile {
     /// under [`WEIGHT_TEXTURE_WIDTH`] texels keeps the buffers.
     pub fn conv_reads(&self) -> ConvReads {
         let mesa = self.mesa_version().is_some();
-        if self.device_type == "Cpu" && mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
+        if self.is_cpu() && mesa && self.max_texture_dim >= WEIGHT_TEXTURE_WIDTH {
             ConvReads::Texture
         } else {
             ConvReads::Storage
         }
     }
 
-    /// The conv kernels' geometry on this device: the tiled path on discrete and integrated
-    /// GPUs that can run it; else subgroup row loads with a workgroup of one subgroup where
-    /// the subgroup size is fixed (min = max) at 8, 16, 32 or 64 lanes and fits a workgroup;
-    /// else per-lane loads on workgroups of 8.
+    /// Whether the adapter is a CPU adapter (see [`DeviceProfile::device_type`]).
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// The conv kernels' geometry on this device ([`DeviceProfile::conv_choice`]).
     pub fn conv_geometry(&self) -> ConvGeometry {
-        let gpu = self.device_type == "DiscreteGpu" || self.device_type == "IntegratedGpu";
-        if gpu {
-            if let Some(tiled) = self.geometry_of(ConvPath::Tiled) {
-                return tiled;
+        self.conv_choice().0
+    }
+
+    /// The conv kernels' geometry on this device and why, from what the device can do: the
+    /// tiled path wherever the adapter is not a CPU adapter and has the invocations and
+    /// workgroup storage it needs (any GPU, the browser's included, whatever type it
+    /// reports); else subgroup row loads where the subgroup size is fixed (min = max) at 8,
+    /// 16, 32 or 64 lanes and fits a workgroup; else per-lane loads on workgroups of 8.
+    pub fn conv_choice(&self) -> (ConvGeometry, &'static str) {
+        let direct = |cause_subgroup: &'static str, cause_per_lane: &'static str| {
+            match self.geometry_of(ConvPath::Subgroup) {
+                Some(g) => (g, cause_subgroup),
+                None => (ConvGeometry::PER_LANE, cause_per_lane),
             }
+        };
+        if self.is_cpu() {
+            return direct(
+                "a CPU adapter with a fixed subgroup size: a lane per output-channel group, \
+                 each loading a share of the input rows and broadcasting it",
+                "a CPU adapter without a fixed subgroup size: a lane per output-channel group, \
+                 each loading the input rows itself",
+            );
         }
-        self.geometry_of(ConvPath::Subgroup)
-            .unwrap_or(ConvGeometry::PER_LANE)
+        if let Some(tiled) = self.geometry_of(ConvPath::Tiled) {
+            return (
+                tiled,
+                "a GPU with the invocations and workgroup storage of the tiled implicit GEMM",
+            );
+        }
+        direct(
+            "a GPU with too few invocations or too little workgroup storage for the tiled \
+             path, and a fixed subgroup size",
+            "a GPU with too few invocations or too little workgroup storage for the tiled \
+             path, and no fixed subgroup size",
+        )
     }
 
     /// The geometry `path` gets on this device, or None where the device cannot run it.
@@ -208,32 +240,9 @@ impl DeviceProfile {
     }
 }
 
-/// The environment variable that forces a [`ConvPath`] (`per-lane`, `subgroup`, `tiled`).
-pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
-
-/// The environment variable that forces where the direct conv paths read their weights
-/// ([`ConvReads`]: `storage` or `texture`).
-pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
-
-/// The environment variable that, set to `portable`, keeps the Philox generator in 32-bit
-/// words on devices with 64-bit integers too (as [`GpuContext::with_portable_philox`]).
-pub const PHILOX_ENV: &str = "BAYESDEPTH_PHILOX";
-
-/// The reads `BAYESDEPTH_CONV_READS` asks for (unset or empty: none).
-fn conv_reads_from_env() -> Result<Option<ConvReads>> {
-    named_from_env(&ConvReads::NAMES, CONV_READS_ENV)
-}
-
-/// Whether `BAYESDEPTH_PHILOX` asks for the portable generator (unset or empty: no).
-fn portable_philox_from_env() -> Result<bool> {
-    match std::env::var(PHILOX_ENV).as_deref().map(str::trim) {
-        Err(_) | Ok("") => Ok(false),
-        Ok("portable") => Ok(true),
-        Ok(other) => Err(Error::invalid(
-            PHILOX_ENV,
-            format!("`{other}` is not `portable` (unset it for the device's own generator)"),
-        )),
-    }
+/// Serializes a value by its Debug name (wgpu's enums have no serde without its feature).
+fn debug_name<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.serialize_str(&format!("{v:?}"))
 }
 
 /// Workgroup storage the tiled conv needs at most (16 x 64 patch entries and 16 x 64 weights).
@@ -418,60 +427,39 @@ impl StorageBuffer {
 }
 
 impl GpuContext {
-    /// Creates a device of bayesdepth's own.
+    /// Creates a device of bayesdepth's own, as `options` say (see [`ContextOptions`]; the
+    /// environment is not read: [`ContextOptions::from_env`] reads it where a caller wants it).
     ///
-    /// The adapter: if `WGPU_ADAPTER_NAME` is set, the first adapter whose name contains it
-    /// (case-insensitive), else an error; otherwise the best of those wgpu enumerates (for the
-    /// backends in `WGPU_BACKEND`, default all), a discrete GPU before an integrated one before
-    /// a virtual one before a CPU rasterizer such as lavapipe ("llvmpipe").
+    /// The adapter: the first whose name contains [`ContextOptions::adapter`]
+    /// (case-insensitive), else an error listing the adapters there are; without a name, the
+    /// best of those wgpu enumerates, a discrete GPU before an integrated one before a virtual
+    /// one before a CPU adapter such as lavapipe ("llvmpipe").
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn new() -> Result<Self> {
-        pollster::block_on(Self::create(None))
-    }
-
-    /// Creates a device of bayesdepth's own on the first adapter whose name contains `name`
-    /// (case-insensitive; `WGPU_ADAPTER_NAME` is not read); an error lists the adapters there
-    /// are.
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn with_adapter(name: &str) -> Result<Self> {
-        pollster::block_on(Self::create(Some(name)))
+    pub fn new(options: ContextOptions) -> Result<Self> {
+        pollster::block_on(Self::new_async(options))
     }
 
     /// [`GpuContext::new`] without blocking: the only way on the web, where the browser's
     /// WebGPU offers one adapter (`navigator.gpu.requestAdapter()`).
-    pub async fn new_async() -> Result<Self> {
-        Self::create(None).await
-    }
-
-    /// [`GpuContext::with_adapter`] without blocking.
-    pub async fn with_adapter_async(name: &str) -> Result<Self> {
-        Self::create(Some(name)).await
-    }
-
-    async fn create(adapter_name: Option<&str>) -> Result<Self> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    pub async fn new_async(options: ContextOptions) -> Result<Self> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = options.backends;
         // The validation layers are slow and print to stderr; keep only wgpu's own validation.
         desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
         desc.flags.remove(wgpu::InstanceFlags::DEBUG);
         let instance = wgpu::Instance::new(desc);
-        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        let adapters = instance.enumerate_adapters(options.backends).await;
         if adapters.is_empty() {
             let why = if cfg!(target_arch = "wasm32") {
                 "this browser offers no WebGPU adapter (navigator.gpu is missing, or \
                  requestAdapter() answered null: WebGPU may be switched off or unsupported)"
             } else {
-                "wgpu enumerated no adapter (on a machine without a gpu install Mesa's lavapipe: \
-                 `apt-get install mesa-vulkan-drivers`)"
+                "wgpu enumerated no adapter for the backends asked for (a machine without a gpu \
+                 needs a CPU adapter such as Mesa's lavapipe)"
             };
             return Err(Error::NoAdapter(why.into()));
         }
-        let wanted = match adapter_name {
-            Some(name) => Some((name.to_string(), "the adapter asked for")),
-            None => std::env::var("WGPU_ADAPTER_NAME")
-                .ok()
-                .map(|name| (name, "`WGPU_ADAPTER_NAME`")),
-        };
-        let adapter = pick_adapter(adapters, wanted)?;
+        let adapter = pick_adapter(adapters, options.adapter.as_deref())?;
         let info = adapter.get_info();
         let mut features = wgpu::Features::empty();
         if adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
@@ -484,11 +472,15 @@ impl GpuContext {
         if adapter.features().contains(wgpu::Features::SHADER_INT64) {
             features |= wgpu::Features::SHADER_INT64;
         }
+        let limits = match &options.limits {
+            Some(limits) => limits.clone(),
+            None => requested_limits(&adapter.limits()),
+        };
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("bayesdepth"),
                 required_features: features,
-                required_limits: wgpu::Limits::default(),
+                required_limits: limits,
                 experimental_features: wgpu::ExperimentalFeatures::disabled(),
                 memory_hints: wgpu::MemoryHints::Performance,
                 trace: wgpu::Trace::Off,
@@ -498,65 +490,77 @@ impl GpuContext {
                 adapter: info.name.clone(),
                 reason: e.to_string(),
             })?;
-        // Our own device: anything that escapes an error scope is reported, never a panic.
+        // Our own device: anything that escapes an error scope is reported, never a panic, and
+        // a lost device is remembered so that every later call says so.
         device.on_uncaptured_error(Arc::new(|e| {
             log::error!("bayesdepth: uncaptured wgpu error: {e}");
         }));
-        let mut ctx = Self::wrap(device, queue, info);
-        if let Some(conv) = ctx.conv_from_env()? {
-            ctx.conv = conv;
-        }
-        if let Some(reads) = conv_reads_from_env()? {
-            ctx.conv = ctx.conv.with_reads(reads);
-        }
-        if portable_philox_from_env()? {
-            ctx.int64 = false;
-        }
+        let lost = Arc::new(Mutex::new(None));
+        let flag = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut lost) = flag.lock() {
+                *lost = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        let mut ctx = Self::wrap(device, queue, info, &options)?;
+        ctx.lost = lost;
         Ok(ctx)
     }
 
     /// Borrows a host application's device and queue (wgpu handles are reference counted:
-    /// cloning them shares the device). The host keeps its own uncaptured-error handler:
-    /// bayesdepth captures the errors of its own calls with error scopes.
-    /// `BAYESDEPTH_CONV_PATH` and `BAYESDEPTH_PHILOX` apply here too; a value they do not
-    /// know, or a path the device cannot run, is logged and the device's own choice kept.
-    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
-        let mut ctx = Self::wrap(device, queue, info);
-        match ctx.conv_from_env() {
-            Ok(Some(conv)) => ctx.conv = conv,
-            Ok(None) => {}
-            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv path"),
-        }
-        match conv_reads_from_env() {
-            Ok(Some(reads)) => ctx.conv = ctx.conv.with_reads(reads),
-            Ok(None) => {}
-            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own conv reads"),
-        }
-        match portable_philox_from_env() {
-            Ok(portable) => ctx.int64 &= !portable,
-            Err(e) => log::warn!("bayesdepth: {e}; keeping the device's own Philox generator"),
-        }
-        ctx
+    /// cloning them shares the device). The host keeps its own uncaptured-error handler and
+    /// device-lost callback: bayesdepth captures the errors of its own calls with error
+    /// scopes, and sees a lost device in its waits. Of `options`, the conv path, reads,
+    /// Philox generator and compile threads apply (the adapter and limits are the host's); a
+    /// path the device cannot run is an error.
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+        options: &ContextOptions,
+    ) -> Result<Self> {
+        Self::wrap(device, queue, info, options)
     }
 
-    fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+    fn wrap(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+        options: &ContextOptions,
+    ) -> Result<Self> {
         let limits = device.limits();
         let profile = DeviceProfile::read(&device, &info);
-        let conv = profile.conv_geometry();
-        Self {
+        let (mut conv, why) = profile.conv_choice();
+        let mut conv_why = why.to_string();
+        if let Some(path) = options.conv_path {
+            conv = profile.geometry_of(path).ok_or_else(|| {
+                Error::invalid(
+                    "conv path",
+                    format!("{path:?} cannot run on {} (profile {profile:?})", info.name),
+                )
+            })?;
+            conv_why = "asked for by the context's options".into();
+        }
+        if let Some(reads) = options.conv_reads {
+            conv = conv.with_reads(reads);
+        }
+        Ok(Self {
             device,
             queue,
             info,
             limits,
-            int64: profile.shader_int64,
+            int64: profile.shader_int64 && !options.portable_philox,
             profile,
             conv,
+            conv_why,
+            compile_threads: options.compile_threads.max(1),
+            lost: Arc::new(Mutex::new(None)),
             pipelines: Mutex::new(HashMap::new()),
             dummy: OnceLock::new(),
             dummy_texture: OnceLock::new(),
             #[cfg(target_arch = "wasm32")]
             deferred: Default::default(),
-        }
+        })
     }
 
     /// The device (a clone shares it: wgpu handles are reference counted).
@@ -589,21 +593,35 @@ impl GpuContext {
         &self.profile
     }
 
-    /// The conv kernels' geometry on this device (from [`DeviceProfile::conv_geometry`]
-    /// unless forced by [`GpuContext::with_conv_path`] or `BAYESDEPTH_CONV_PATH`).
+    /// The conv kernels' geometry on this device (from [`DeviceProfile::conv_choice`]
+    /// unless forced by [`ContextOptions::conv_path`] or [`GpuContext::with_conv_path`]).
     pub fn conv_geometry(&self) -> ConvGeometry {
         self.conv
+    }
+
+    /// Why the conv path is the one it is (`bayesdepth info` prints it).
+    pub fn conv_reason(&self) -> &str {
+        &self.conv_why
+    }
+
+    /// Why the device was lost, where it was (a device of bayesdepth's own, whose device-lost
+    /// callback it set).
+    pub fn lost(&self) -> Option<String> {
+        self.lost.lock().ok().and_then(|l| l.clone())
     }
 
     /// The same device running the conv path `path` in every predictor built on it from now
     /// on, where the device can (its geometry from [`DeviceProfile::geometry_of`]): to compare
     /// the paths on one device, or to force the tiled GPU path on lavapipe to test it.
-    /// Setting `BAYESDEPTH_CONV_PATH` to `per-lane`, `subgroup` or `tiled` does the same for
-    /// every context. Weights are packed for the path they were loaded on: build predictors
-    /// after choosing it.
+    /// [`ContextOptions::conv_path`] does the same when the context is made. Weights are
+    /// packed for the path they were loaded on: build models after choosing it.
     pub fn with_conv_path(self, path: ConvPath) -> Result<Self> {
         match self.profile.geometry_of(path) {
-            Some(conv) => Ok(Self { conv, ..self }),
+            Some(conv) => Ok(Self {
+                conv,
+                conv_why: "asked for by the caller".into(),
+                ..self
+            }),
             None => Err(Error::invalid(
                 "conv path",
                 format!(
@@ -615,8 +633,8 @@ impl GpuContext {
     }
 
     /// The same device with its direct conv paths reading their weights from `weights` in
-    /// every predictor built on it from now on (`BAYESDEPTH_CONV_READS` does the same for
-    /// every context): to compare the two on one device. The tiled path keeps its buffer.
+    /// every model built on it from now on ([`ContextOptions::conv_reads`] does the same when
+    /// the context is made): to compare the two on one device. The tiled path keeps its buffer.
     pub fn with_reads(self, weights: ConvReads) -> Self {
         Self {
             conv: self.conv.with_reads(weights),
@@ -637,8 +655,9 @@ impl GpuContext {
 
     /// The same device with the portable Philox generator (32-bit words only, as on a device
     /// without [`wgpu::Features::SHADER_INT64`]) in every pipeline created from now on: to
-    /// test both generators on one device and to compare their speed (`BAYESDEPTH_PHILOX=
-    /// portable` does the same for every context). It starts an empty pipeline cache.
+    /// test both generators on one device and to compare their speed
+    /// ([`ContextOptions::portable_philox`] does the same when the context is made). It
+    /// starts an empty pipeline cache.
     pub fn with_portable_philox(self) -> Self {
         Self {
             int64: false,
@@ -676,30 +695,50 @@ impl GpuContext {
         Ok(Self { conv, ..self })
     }
 
-    /// The geometry `BAYESDEPTH_CONV_PATH` asks for, where it is set.
-    fn conv_from_env(&self) -> Result<Option<ConvGeometry>> {
-        let Some(path) = named_from_env(&ConvPath::NAMES, CONV_PATH_ENV)? else {
-            return Ok(None);
-        };
-        match self.profile.geometry_of(path) {
-            Some(conv) => Ok(Some(conv)),
-            None => Err(Error::invalid(
-                CONV_PATH_ENV,
-                format!("the {path:?} conv path cannot run on {}", self.info.name),
-            )),
+    /// Waits until everything submitted so far has run (`during` names it in the error).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(crate) fn wait(&self, during: &str) -> Result<()> {
+        self.wait_for(None, None, during)
+    }
+
+    /// Waits until submission `index` (None: the latest) has run, at most `timeout` (None:
+    /// as long as it takes): [`Error::Timeout`] past it, [`Error::DeviceLost`] where the
+    /// device went away.
+    pub(crate) fn wait_for(
+        &self,
+        index: Option<wgpu::SubmissionIndex>,
+        timeout: Option<std::time::Duration>,
+        during: &str,
+    ) -> Result<()> {
+        self.check_lost(during)?;
+        let polled = self.device.poll(wgpu::PollType::Wait {
+            submission_index: index,
+            timeout,
+        });
+        self.check_lost(during)?;
+        match polled {
+            Ok(_) => Ok(()),
+            Err(wgpu::PollError::Timeout) => Err(Error::Timeout {
+                during: during.to_string(),
+                waited: timeout.unwrap_or_default(),
+            }),
+            Err(e) => Err(Error::Gpu {
+                during: during.to_string(),
+                kind: GpuErrorKind::Internal,
+                message: e.to_string(),
+            }),
         }
     }
 
-    /// Waits until everything submitted so far has run (`during` names it in the error).
-    pub(crate) fn wait(&self, during: &str) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map(|_| ())
-            .map_err(|e| Error::Gpu {
+    /// [`Error::DeviceLost`] where the device-lost callback has fired.
+    pub(crate) fn check_lost(&self, during: &str) -> Result<()> {
+        match self.lost() {
+            Some(reason) => Err(Error::DeviceLost {
                 during: during.to_string(),
-                kind: GpuErrorKind::DeviceLost,
-                message: e.to_string(),
-            })
+                reason,
+            }),
+            None => Ok(()),
+        }
     }
 
     /// Whether GPU timestamps can be taken (`bench --profile`).
@@ -940,15 +979,16 @@ impl GpuContext {
         offset: u64,
         len_bytes: u64,
     ) -> Result<Vec<u8>> {
-        pollster::block_on(self.read_bytes_async(buffer, offset, len_bytes))
+        pollster::block_on(self.read_bytes_async(buffer, offset, len_bytes, Wait::blocking()))
     }
 
-    /// [`GpuContext::read_bytes`] without blocking.
+    /// [`GpuContext::read_bytes`] as a future, waiting as `wait` says.
     pub(crate) async fn read_bytes_async(
         &self,
         buffer: &wgpu::Buffer,
         offset: u64,
         len_bytes: u64,
+        wait: Wait,
     ) -> Result<Vec<u8>> {
         let label = "readback staging";
         if len_bytes == 0 {
@@ -968,7 +1008,7 @@ impl GpuContext {
             self.queue.submit([encoder.finish()]);
             Ok(staging)
         })?;
-        self.map_read_async(&staging, label).await
+        self.mapped(&staging, label, wait, |bytes| bytes.to_vec()).await
     }
 
     /// Maps a whole MAP_READ buffer once all submitted work is done, copies it out and unmaps
@@ -981,30 +1021,67 @@ impl GpuContext {
         pollster::block_on(self.map_read_async(buffer, what))
     }
 
-    /// [`GpuContext::map_read`] without blocking: natively the poll waits and the answer is
-    /// there at once; on the web the browser maps the buffer and the future waits for it.
+    /// [`GpuContext::map_read`] as a future (see [`GpuContext::mapped`]), blocking natively.
+    #[cfg(any(test, feature = "internals"))]
     pub(crate) async fn map_read_async(&self, buffer: &wgpu::Buffer, what: &str) -> Result<Vec<u8>> {
+        self.mapped(buffer, what, Wait::blocking(), |bytes| bytes.to_vec())
+            .await
+    }
+
+    /// Maps a whole MAP_READ buffer once the work before it has run, hands its bytes to `f`
+    /// and unmaps it, on every path: an error, a timeout, the future dropped before it ends.
+    ///
+    /// How it waits ([`Wait`]): blocking, natively the poll waits for the submission (up to
+    /// the timeout); not blocking, natively each poll of the future polls the device once and
+    /// asks to be polled again, so the calling thread is never held (an executor runs other
+    /// tasks in between); on the web the browser maps the buffer and wakes the future.
+    pub(crate) async fn mapped<R>(
+        &self,
+        buffer: &wgpu::Buffer,
+        what: &str,
+        wait: Wait,
+        f: impl FnOnce(&[u8]) -> R,
+    ) -> Result<R> {
         let fail = |reason: String| Error::Readback {
             buffer: what.to_string(),
             reason,
         };
         // Errors of the calls before this one (the web's pending scopes) come first.
         self.settle().await?;
+        self.check_lost(what)?;
         let (tx, rx) = super::handoff::handoff();
+        // From here on the buffer is being mapped: the guard unmaps it whatever happens (a
+        // pending map is cancelled), or every later readback through it fails.
+        let guard = Unmap(buffer);
         buffer.map_async(wgpu::MapMode::Read, .., move |r| tx.send(r));
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| fail(e.to_string()))?;
-        rx.await
+        #[cfg(not(target_arch = "wasm32"))]
+        let answer = if wait.blocking {
+            self.wait_for(wait.index, wait.timeout, what)?;
+            rx.await
+        } else {
+            let deadline = wait.timeout.map(|t| (std::time::Instant::now() + t, t));
+            PollUntil {
+                ctx: self,
+                rx,
+                deadline,
+                what,
+            }
+            .await?
+        };
+        #[cfg(target_arch = "wasm32")]
+        let answer = {
+            // The browser maps the buffer when the work before it is done: nothing to wait on.
+            let _ = wait;
+            rx.await
+        };
+        answer
             .ok_or_else(|| fail("the mapping callback was dropped unanswered".into()))?
             .map_err(|e| fail(e.to_string()))?;
-        // The buffer is mapped from here on: unmap it whatever happens next, or every later
-        // readback through it fails.
         let out = buffer
             .get_mapped_range(..)
-            .map(|view| view.to_vec())
+            .map(|view| f(&view))
             .map_err(|e| fail(e.to_string()));
-        buffer.unmap();
+        drop(guard);
         out
     }
 
@@ -1014,13 +1091,13 @@ impl GpuContext {
     // The tests read buffers back through it (the library itself reads asynchronously).
     #[cfg(any(test, feature = "internals"))]
     pub(crate) fn read_f32(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
-        pollster::block_on(self.read_f32_async(buffer))
+        pollster::block_on(self.read_f32_async(buffer, Wait::blocking()))
     }
 
-    /// [`GpuContext::read_f32`] without blocking.
-    pub(crate) async fn read_f32_async(&self, buffer: &StorageBuffer) -> Result<Vec<f32>> {
+    /// [`GpuContext::read_f32`] as a future, waiting as `wait` says.
+    pub(crate) async fn read_f32_async(&self, buffer: &StorageBuffer, wait: Wait) -> Result<Vec<f32>> {
         let bytes = self
-            .read_bytes_async(&buffer.buffer, 0, buffer.len as u64 * 4)
+            .read_bytes_async(&buffer.buffer, 0, buffer.len as u64 * 4, wait)
             .await?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
@@ -1076,8 +1153,8 @@ impl GpuContext {
             .clone())
     }
 
-    /// Creates the pipelines of `sources` (label, source) that the cache lacks, on up to one
-    /// thread per core. Most of a start with Mesa's shader cache warm is naga and the driver
+    /// Creates the pipelines of `sources` (label, source) that the cache lacks, on up to
+    /// [`ContextOptions::compile_threads`] threads (the calling thread alone by default). Most of a start with Mesa's shader cache warm is naga and the driver
     /// turning the large unrolled conv shaders into pipelines, one independent job each.
     #[cfg_attr(feature = "internals", visibility::make(pub))]
     pub(crate) fn prepare_pipelines(&self, sources: &[(&str, String)]) -> Result<()> {
@@ -1096,9 +1173,7 @@ impl GpuContext {
         return one_by_one(&todo);
         #[cfg(not(target_arch = "wasm32"))]
         {
-            let threads = std::thread::available_parallelism()
-                .map_or(1, |n| n.get())
-                .min(todo.len());
+            let threads = self.compile_threads.min(todo.len());
             if threads <= 1 {
                 return one_by_one(&todo);
             }
@@ -1203,20 +1278,95 @@ impl GpuContext {
     }
 }
 
-/// The adapter whose name contains `wanted`'s name (which says where the name came from, for
-/// the error), else the best by device type.
-fn pick_adapter(
-    adapters: Vec<wgpu::Adapter>,
-    wanted: Option<(String, &str)>,
-) -> Result<wgpu::Adapter> {
+/// How [`GpuContext::mapped`] waits for the work before a readback (the web always awaits
+/// the browser).
+#[derive(Clone, Debug, Default)]
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))]
+pub(crate) struct Wait {
+    /// The submission to wait for (None: the latest).
+    pub index: Option<wgpu::SubmissionIndex>,
+    /// The longest wait (None: as long as it takes).
+    pub timeout: Option<std::time::Duration>,
+    /// Block the calling thread (native only; the web never blocks).
+    pub blocking: bool,
+}
+
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))]
+impl Wait {
+    /// Blocking, for the latest submission, as long as it takes.
+    pub(crate) fn blocking() -> Self {
+        Self {
+            blocking: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// Unmaps a buffer when dropped (a pending map is cancelled, its callback answered with an
+/// error).
+struct Unmap<'a>(&'a wgpu::Buffer);
+
+impl Drop for Unmap<'_> {
+    fn drop(&mut self) {
+        self.0.unmap();
+    }
+}
+
+/// A future that polls the device once per poll of its own, until the map callback has
+/// answered (the answer, or None where it was dropped), the deadline has passed
+/// ([`Error::Timeout`]) or the device is lost.
+#[cfg(not(target_arch = "wasm32"))]
+struct PollUntil<'a, T> {
+    ctx: &'a GpuContext,
+    rx: super::handoff::Receiver<T>,
+    /// When to stop, and the timeout it came from.
+    deadline: Option<(std::time::Instant, std::time::Duration)>,
+    what: &'a str,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl<T> std::future::Future for PollUntil<'_, T> {
+    type Output = Result<Option<T>>;
+
+    fn poll(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Self::Output> {
+        use std::task::Poll;
+        if let Err(e) = self.ctx.check_lost(self.what) {
+            return Poll::Ready(Err(e));
+        }
+        // Runs the callbacks of whatever has finished; never waits.
+        let _ = self.ctx.device.poll(wgpu::PollType::Poll);
+        if let Poll::Ready(answer) = std::pin::Pin::new(&mut self.rx).poll(cx) {
+            return Poll::Ready(Ok(answer));
+        }
+        if let Some((at, timeout)) = self.deadline {
+            if std::time::Instant::now() >= at {
+                return Poll::Ready(Err(Error::Timeout {
+                    during: self.what.to_string(),
+                    waited: timeout,
+                }));
+            }
+        }
+        // Nothing will wake this future natively but another poll of the device: ask for one.
+        cx.waker().wake_by_ref();
+        Poll::Pending
+    }
+}
+
+/// The adapter whose name contains `wanted`, else the best by device type.
+fn pick_adapter(adapters: Vec<wgpu::Adapter>, wanted: Option<&str>) -> Result<wgpu::Adapter> {
     let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
-    if let Some((wanted, from)) = wanted {
+    if let Some(wanted) = wanted {
         let wanted_lc = wanted.to_lowercase();
         return adapters
             .into_iter()
             .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
             .ok_or_else(|| {
-                Error::NoAdapter(format!("{from} is `{wanted}` but the adapters are {names:?}"))
+                Error::NoAdapter(format!(
+                    "the adapter asked for is `{wanted}` but the adapters are {names:?}"
+                ))
             });
     }
     let rank = |t: wgpu::DeviceType| match t {
@@ -1238,7 +1388,7 @@ mod tests {
 
     fn profile(subgroups: bool, min: u32, max: u32) -> DeviceProfile {
         DeviceProfile {
-            device_type: "Cpu".into(),
+            device_type: wgpu::DeviceType::Cpu,
             subgroup_sizes: (min, max),
             subgroups,
             max_invocations: 256,
@@ -1282,7 +1432,7 @@ mod tests {
         assert_eq!(mesa("NVIDIA 550.54").mesa_version(), None);
         assert_eq!(mesa("").conv_reads(), ConvReads::Storage);
         let gpu = DeviceProfile {
-            device_type: "IntegratedGpu".into(),
+            device_type: wgpu::DeviceType::IntegratedGpu,
             ..old.clone()
         };
         assert_eq!(gpu.conv_reads(), ConvReads::Storage);
@@ -1319,32 +1469,69 @@ mod tests {
 
     #[test]
     fn gpus_get_the_tiled_path_where_it_fits() {
-        let gpu = |device_type: &str| DeviceProfile {
-            device_type: device_type.into(),
+        use wgpu::DeviceType::*;
+        let gpu = |device_type| DeviceProfile {
+            device_type,
             ..profile(true, 32, 32)
         };
-        assert_eq!(gpu("DiscreteGpu").conv_geometry(), ConvGeometry::tiled(256));
-        assert_eq!(gpu("IntegratedGpu").conv_geometry(), ConvGeometry::tiled(256));
-        // Not a GPU: the tiled path only where forced.
-        assert_eq!(gpu("Cpu").conv_geometry(), ConvGeometry::subgroup(32));
-        assert_eq!(gpu("VirtualGpu").conv_geometry(), ConvGeometry::subgroup(32));
+        // Every adapter that is not a CPU adapter, whatever type it reports.
+        for t in [DiscreteGpu, IntegratedGpu, VirtualGpu, Other] {
+            let (geometry, why) = gpu(t).conv_choice();
+            assert_eq!(geometry, ConvGeometry::tiled(256), "{t:?}");
+            assert!(why.contains("GPU"), "{why}");
+        }
+        // A CPU adapter: the direct paths, the tiled one only where forced.
+        let (geometry, why) = gpu(Cpu).conv_choice();
+        assert_eq!(geometry, ConvGeometry::subgroup(32));
+        assert!(why.contains("CPU adapter"), "{why}");
         // Fewer invocations: narrower tiles; too little workgroup storage: no tiles.
         let small = DeviceProfile {
             max_invocations: 128,
-            ..gpu("DiscreteGpu")
+            ..gpu(DiscreteGpu)
         };
         assert_eq!(small.conv_geometry(), ConvGeometry::tiled(128));
         let no_room = DeviceProfile {
             workgroup_storage_bytes: TILED_WORKGROUP_BYTES - 4,
-            ..gpu("DiscreteGpu")
+            ..gpu(DiscreteGpu)
         };
-        assert_eq!(no_room.conv_geometry(), ConvGeometry::subgroup(32));
+        let (geometry, why) = no_room.conv_choice();
+        assert_eq!(geometry, ConvGeometry::subgroup(32));
+        assert!(why.contains("too little workgroup storage"), "{why}");
         assert_eq!(no_room.geometry_of(ConvPath::Tiled), None);
         let tiny = DeviceProfile {
             max_invocations: 32,
-            ..gpu("IntegratedGpu")
+            ..gpu(IntegratedGpu)
         };
         assert_eq!(tiny.geometry_of(ConvPath::Tiled), None);
+    }
+
+    /// What browsers report: a real GPU as `Other` with subgroup sizes unknown (0) or a
+    /// range, SwiftShader (the fallback adapter) as `Cpu`, WebGPU's default limits.
+    #[test]
+    fn browser_profiles_get_the_tiled_path_on_gpus_and_per_lane_on_swiftshader() {
+        let limits = wgpu::Limits::default();
+        let browser = |device_type, sizes: (u32, u32)| DeviceProfile {
+            device_type,
+            subgroup_sizes: sizes,
+            subgroups: false,
+            max_invocations: limits.max_compute_invocations_per_workgroup,
+            workgroup_storage_bytes: limits.max_compute_workgroup_storage_size,
+            max_storage_binding_bytes: limits.max_storage_buffer_binding_size,
+            max_storage_buffers: limits.max_storage_buffers_per_shader_stage,
+            shader_f16: false,
+            shader_int64: false,
+            driver_info: String::new(),
+            max_texture_dim: limits.max_texture_dimension_2d,
+        };
+        for sizes in [(0, 0), (4, 128), (32, 32)] {
+            let gpu = browser(wgpu::DeviceType::Other, sizes);
+            assert_eq!(gpu.conv_geometry(), ConvGeometry::tiled(256), "{sizes:?}");
+            assert_eq!(gpu.conv_reads(), ConvReads::Storage);
+            let swiftshader = browser(wgpu::DeviceType::Cpu, sizes);
+            assert_eq!(swiftshader.conv_geometry(), ConvGeometry::PER_LANE, "{sizes:?}");
+            // Not Mesa: buffers.
+            assert_eq!(swiftshader.conv_reads(), ConvReads::Storage);
+        }
     }
 
     #[test]

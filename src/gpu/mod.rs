@@ -5,9 +5,14 @@
 
 mod context;
 mod handoff;
+mod options;
 
-pub(crate) use context::TexelTexture;
+pub(crate) use context::{TexelTexture, Wait};
 pub use context::{
-    ConvGeometry, ConvPath, DeviceProfile, GpuContext, StorageBuffer, ConvReads, CONV_PATH_ENV,
-    PHILOX_ENV, CONV_READS_ENV, WEIGHT_TEXTURE_WIDTH, ACTIVATION_TEXTURE_WIDTH, texture_width,
+    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
+    ACTIVATION_TEXTURE_WIDTH, WEIGHT_TEXTURE_WIDTH,
+};
+pub use options::{
+    ContextOptions, ADAPTER_ENV, COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_READS_ENV,
+    DEVICE_BINDING_BYTES, PHILOX_ENV,
 };

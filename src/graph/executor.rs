@@ -1,7 +1,10 @@
-//! Binds a [`Plan`] to GPU buffers and records it. [`Workspace`] holds what all ensemble
-//! members share (activation slots, accumulators, the per-pass uniform); [`MemberNet`] holds
-//! one member's weights and its kernels, every pipeline and bind group created once, at load.
+//! Binds a [`Plan`] to GPU buffers and records it. [`MemberWeights`] holds one member's weights
+//! on the device (uploaded once per model, shared by every session); [`Workspace`] holds what
+//! all members share within one session (activation slots, accumulators, the per-pass
+//! uniform); [`MemberNet`] holds one member's kernels bound to both, every bind group created
+//! once, when the session is made.
 
+use std::collections::BTreeMap;
 use std::ops::Range;
 
 use crate::gpu::{GpuContext, StorageBuffer};
@@ -107,25 +110,21 @@ enum Step {
     Head(Head),
 }
 
-/// One member's weights on the GPU and its kernels, bound to a [`Workspace`].
-pub struct MemberNet {
-    steps: Vec<Step>,
-    /// Bytes of this member's weight buffers.
-    pub weight_bytes: u64,
-    /// Bytes of its kernels' parameter uniforms.
-    pub uniform_bytes: u64,
+/// One member's weights on the device, packed for the context's conv geometry: every conv
+/// of `plan` by name, and the head's.
+pub struct MemberWeights {
+    convs: BTreeMap<String, Conv2dWeights>,
+    head: Option<(HeadWeights, [f32; 2])>,
+    /// Bytes of the weight buffers and textures.
+    pub bytes: u64,
 }
 
-impl MemberNet {
-    pub fn new(
-        ctx: &GpuContext,
-        ws: &Workspace,
-        weights: &NetWeights,
-        head_spec: HeadSpec,
-    ) -> Result<Self> {
-        // Every distinct conv pipeline first, in parallel; the loop below then finds them.
-        let sources = ws
-            .plan
+impl MemberWeights {
+    /// Uploads the weights of every conv (and the head) that `plan` runs, and creates every
+    /// distinct conv pipeline the plan needs (on [`crate::ContextOptions::compile_threads`]
+    /// threads), so that the sessions made later find them in the context's cache.
+    pub fn new(ctx: &GpuContext, plan: &Plan, weights: &NetWeights) -> Result<Self> {
+        let sources = plan
             .ops
             .iter()
             .filter_map(|op| match &op.kind {
@@ -136,8 +135,49 @@ impl MemberNet {
             })
             .collect::<Result<Vec<_>>>()?;
         ctx.prepare_pipelines(&sources)?;
+        let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
+        let mut convs = BTreeMap::new();
+        let mut head = None;
+        let mut bytes = 0;
+        for op in &plan.ops {
+            match &op.kind {
+                OpKind::Conv { weights: name, .. } if !convs.contains_key(name) => {
+                    let t = weights.conv(name).ok_or_else(|| missing(name))?;
+                    let w =
+                        Conv2dWeights::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k)?;
+                    bytes += w.len_bytes();
+                    convs.insert(name.clone(), w);
+                }
+                OpKind::Head { c_in, .. } if head.is_none() => {
+                    let t = weights
+                        .conv("dec.head0")
+                        .ok_or_else(|| missing("dec.head0"))?;
+                    let w = HeadWeights::new(ctx, "dec.head0.weight", &t.weight, *c_in, plan.width)?;
+                    bytes += w.len_bytes();
+                    head = Some((w, [t.bias[0], t.bias[1]]));
+                }
+                _ => {}
+            }
+        }
+        Ok(Self { convs, head, bytes })
+    }
+}
+
+/// One member's kernels, bound to its [`MemberWeights`] and a session's [`Workspace`].
+pub struct MemberNet {
+    steps: Vec<Step>,
+    /// Bytes of its kernels' parameter uniforms.
+    pub uniform_bytes: u64,
+}
+
+impl MemberNet {
+    pub fn new(
+        ctx: &GpuContext,
+        ws: &Workspace,
+        weights: &MemberWeights,
+        head_spec: HeadSpec,
+    ) -> Result<Self> {
         let mut steps = Vec::with_capacity(ws.plan.ops.len());
-        let mut weight_bytes = 0;
         let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
         let plan = &ws.plan;
         for (i, op) in plan.ops.iter().enumerate() {
@@ -153,10 +193,7 @@ impl MemberNet {
                     residual: residual_id,
                 } => {
                     let (a, b, residual) = (a_id, b_id, residual_id);
-                    let t = weights.conv(name).ok_or_else(|| missing(name))?;
-                    let w =
-                        Conv2dWeights::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k)?;
-                    weight_bytes += w.len_bytes();
+                    let w = weights.convs.get(name).ok_or_else(|| missing(name))?;
                     let (a, b, residual) = (
                         ws.tensor(*a),
                         b.map(|b| ws.tensor(b)),
@@ -177,7 +214,7 @@ impl MemberNet {
                         },
                         textures: ws.inputs.as_ref(),
                     };
-                    Step::Conv(Conv2d::new(ctx, name, *spec, &w, io)?)
+                    Step::Conv(Conv2d::new(ctx, name, *spec, w, io)?)
                 }
                 OpKind::MaxPool { src, c, h, w } => {
                     let dst = ws.tensor(op.out.ok_or_else(|| missing("maxpool output"))?);
@@ -215,22 +252,18 @@ impl MemberNet {
                     )?)
                 }
                 OpKind::Head { src, c_in } => {
-                    let t = weights
-                        .conv("dec.head0")
-                        .ok_or_else(|| missing("dec.head0"))?;
+                    let (w, bias) = weights.head.as_ref().ok_or_else(|| missing("dec.head0"))?;
                     let spec = HeadSpec {
                         c_in: *c_in,
                         ..head_spec
                     };
-                    let w = HeadWeights::new(ctx, "dec.head0.weight", &t.weight, *c_in, spec.w)?;
-                    weight_bytes += w.len_bytes();
                     Step::Head(Head::new(
                         ctx,
                         spec,
                         &ws.tensor(*src),
                         if per_sample(*src) { samples } else { 1 },
-                        &w,
-                        [t.bias[0], t.bias[1]],
+                        w,
+                        *bias,
                         &ws.acc,
                         &ws.pass_info,
                         ws.inputs.as_ref(),
@@ -250,7 +283,6 @@ impl MemberNet {
             .sum();
         Ok(Self {
             steps,
-            weight_bytes,
             uniform_bytes,
         })
     }

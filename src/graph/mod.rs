@@ -5,5 +5,5 @@
 pub mod executor;
 pub mod plan;
 
-pub use executor::{MemberNet, Workspace};
+pub use executor::{MemberNet, MemberWeights, Workspace};
 pub use plan::{OpKind, Plan};

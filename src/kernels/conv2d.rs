@@ -273,6 +273,10 @@ impl Conv2dSpec {
         let lanes = geometry.lanes;
         if geometry.path == ConvPath::Tiled {
             let bn = tiled_channels(self.c_out, lanes);
+            // Blocks of output pixels on a 2-D grid (x at most TILED_GRID_X), so that wide
+            // layers stay within every device's workgroup limit; the channel blocks on z.
+            let blocks = (h_out * w_out).div_ceil(TILED_PIXELS);
+            let rows = blocks.div_ceil(TILED_GRID_X);
             return ConvLayout {
                 path: geometry.path,
                 lanes: 4 * bn,
@@ -280,11 +284,7 @@ impl Conv2dSpec {
                 tile: TILED_PIXELS,
                 rows: 1,
                 vec4_rows: false,
-                workgroups: [
-                    (h_out * w_out).div_ceil(TILED_PIXELS),
-                    self.c_out.div_ceil(bn),
-                    1,
-                ],
+                workgroups: [blocks.div_ceil(rows), rows, self.c_out.div_ceil(bn)],
             };
         }
         ConvLayout {
@@ -451,6 +451,10 @@ pub fn lane_channels(c_out: u32, lanes: u32) -> u32 {
 fn groups(c_out: u32, lanes: u32) -> u32 {
     c_out.div_ceil(lane_channels(c_out, lanes))
 }
+
+/// The most workgroups the tiled path puts on dispatch x (WebGPU's least
+/// `max_compute_workgroups_per_dimension`); more pixel blocks go on further rows of y.
+pub const TILED_GRID_X: u32 = 65535;
 
 /// Output pixels of one workgroup of the tiled path (BM in shaders/conv2d_tiled.wgsl).
 pub const TILED_PIXELS: u32 = 64;

@@ -54,6 +54,7 @@ pub enum Source<'a> {
 }
 
 /// Packs interleaved RGB bytes into the kernel's u32 words (little-endian, zero-padded).
+#[cfg(any(test, feature = "internals"))]
 pub fn pack_rgb(rgb: &[u8]) -> Vec<u32> {
     rgb.chunks(4)
         .map(|c| {

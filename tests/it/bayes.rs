@@ -7,11 +7,13 @@ use bayesdepth::graph::plan::OpKind;
 use bayesdepth::kernels::welford_update::Accumulators;
 use bayesdepth::RgbImage;
 use bayesdepth::{
-    DropoutMode, GpuContext, GpuImage, Model, Prediction, Predictor, PredictorConfig, RunOptions,
+    DropoutMode, GpuContext, Input, Model, ModelConfig, Prediction, RunOptions, Session,
 };
 use bayesdepth_eval::io::npy;
 
-use crate::common::{assert_close, assert_within_range, check_close, check_within_range, gpu};
+use crate::common::{
+    assert_close, assert_within_range, check_close, check_within_range, gpu, session,
+};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
@@ -30,8 +32,8 @@ fn ctx() -> Option<Arc<GpuContext>> {
     gpu().map(Arc::new)
 }
 
-fn predictor(ctx: &Arc<GpuContext>, models: &[Model], config: PredictorConfig) -> Predictor {
-    Predictor::new(ctx.clone(), models, config).unwrap()
+fn predictor(ctx: &Arc<GpuContext>, models: &[Model], config: ModelConfig) -> Session {
+    session(ctx.clone(), models, config).unwrap()
 }
 
 fn planes(p: &Prediction) -> Vec<f32> {
@@ -48,7 +50,7 @@ fn tiny_moments_over_8_passes_match_pytorch() {
         serde_json::from_str(&std::fs::read_to_string(fixtures().join("tiny.json")).unwrap())
             .unwrap();
     let seed = meta["moments"]["seed"].as_u64().unwrap();
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let got = p
         .predict(&image(), RunOptions::new(8).with_seed(seed))
         .unwrap();
@@ -92,13 +94,15 @@ fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     for (sites, mode) in cases {
         let mut model = tiny();
         model.meta.dropout.mode = mode;
-        let config = PredictorConfig::default()
+        let config = ModelConfig::default()
             .with_dropout_p(Some(0.4))
             .with_dropout_sites(Some(sites.clone()));
         let mut reuse = predictor(&ctx, std::slice::from_ref(&model), config.clone());
         let mut full = predictor(&ctx, &[model], config.with_reuse_prefix(false));
-        assert!(reuse.plan().repeat_from > 0 && full.plan().repeat_from == 0);
-        let split = reuse.plan().ops[reuse.plan().first_stochastic].kind.clone();
+        assert!(reuse.model().plan().repeat_from > 0 && full.model().plan().repeat_from == 0);
+        let split = reuse.model().plan().ops[reuse.model().plan().first_stochastic]
+            .kind
+            .clone();
         assert!(
             matches!(split, OpKind::Dropout { dropout, .. } if dropout.site == sites[0]),
             "sites {sites:?}: the first site is split off its conv"
@@ -137,7 +141,7 @@ fn the_64_bit_and_the_portable_philox_predict_the_same_bits() {
     ] {
         let mut model = tiny();
         model.meta.dropout.mode = mode;
-        let config = PredictorConfig::default()
+        let config = ModelConfig::default()
             .with_dropout_p(Some(0.4))
             .with_dropout_sites(Some(sites.clone()))
             .with_batch(Some(4));
@@ -159,10 +163,10 @@ fn the_64_bit_and_the_portable_philox_predict_the_same_bits() {
 fn same_seed_same_bits_other_seed_other_result() {
     let Some(ctx) = ctx() else { return };
     let opts = RunOptions::new(4).with_seed(7);
-    let mut one = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut one = predictor(&ctx, &[tiny()], ModelConfig::default());
     let a = one.predict(&image(), opts).unwrap();
     let again = one.predict(&image(), opts).unwrap();
-    let mut two = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut two = predictor(&ctx, &[tiny()], ModelConfig::default());
     let fresh = two.predict(&image(), opts).unwrap();
     assert!(
         a == again && a == fresh,
@@ -187,7 +191,7 @@ fn same_seed_same_bits_other_seed_other_result() {
 fn many_passes_equal_welford_over_single_passes() {
     let Some(ctx) = ctx() else { return };
     let (passes, seed) = (260u32, 99u64);
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let all = p
         .predict(&image(), RunOptions::new(passes).with_seed(seed))
         .unwrap();
@@ -212,7 +216,7 @@ fn many_passes_equal_welford_over_single_passes() {
 #[test]
 fn memory_does_not_grow_with_passes() {
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     p.predict(&image(), RunOptions::new(1).with_seed(0))
         .unwrap();
     let m1 = p.memory();
@@ -246,10 +250,10 @@ fn perturbed(model: &Model, factor: f32) -> Model {
 fn an_ensemble_is_the_moments_of_its_members() {
     let Some(ctx) = ctx() else { return };
     let members = [tiny(), perturbed(&tiny(), 1.5), perturbed(&tiny(), 0.5)];
-    let off = || PredictorConfig::default().with_dropout_sites(Some(vec![]));
+    let off = || ModelConfig::default().with_dropout_sites(Some(vec![]));
     let opts = RunOptions::new(1).with_seed(0);
     let mut ensemble = predictor(&ctx, &members, off());
-    assert_eq!(ensemble.member_count(), 3);
+    assert_eq!(ensemble.model().member_count(), 3);
     let got = ensemble.predict(&image(), opts).unwrap();
     assert_eq!(got.samples, 3);
     let mut acc = Accumulators::new(got.depth.len());
@@ -287,14 +291,14 @@ fn an_ensemble_is_the_moments_of_its_members() {
 #[test]
 fn bad_requests_are_clear_errors() {
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let err = p
         .predict(&image(), RunOptions::new(0).with_seed(0))
         .unwrap_err()
         .to_string();
     assert!(err.contains("passes") && err.contains("got 0"), "{err}");
 
-    let err = Predictor::new(ctx.clone(), &[], PredictorConfig::default())
+    let err = session(ctx.clone(), &[], ModelConfig::default())
         .err()
         .unwrap()
         .to_string();
@@ -303,7 +307,7 @@ fn bad_requests_are_clear_errors() {
     let mut other = tiny();
     other.widths.dec[0] = 7;
     other.path = PathBuf::from("other.safetensors");
-    let err = Predictor::new(ctx.clone(), &[tiny(), other], PredictorConfig::default())
+    let err = session(ctx.clone(), &[tiny(), other], ModelConfig::default())
         .err()
         .unwrap()
         .to_string();
@@ -317,7 +321,7 @@ fn bad_requests_are_clear_errors() {
     let mut deeper = tiny();
     deeper.meta.max_depth_m = 5.0;
     deeper.path = PathBuf::from("deeper.safetensors");
-    let err = Predictor::new(ctx.clone(), &[tiny(), deeper], PredictorConfig::default())
+    let err = session(ctx.clone(), &[tiny(), deeper], ModelConfig::default())
         .err()
         .unwrap();
     assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput);
@@ -328,40 +332,36 @@ fn bad_requests_are_clear_errors() {
     );
     let mut other_std = tiny();
     other_std.meta.std[1] = 0.3;
-    let err = Predictor::new(
-        ctx.clone(),
-        &[tiny(), other_std],
-        PredictorConfig::default(),
-    )
-    .err()
-    .unwrap()
-    .to_string();
+    let err = session(ctx.clone(), &[tiny(), other_std], ModelConfig::default())
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("`input.std`"), "{err}");
     let mut other_dropout = tiny();
     other_dropout.meta.dropout.p = 0.1;
-    Predictor::new(
+    session(
         ctx.clone(),
         &[tiny(), other_dropout],
-        PredictorConfig::default(),
+        ModelConfig::default(),
     )
     .expect("members may differ in dropout");
 
-    let bad_p = PredictorConfig::default().with_dropout_p(Some(1.0));
-    assert!(Predictor::new(ctx.clone(), &[tiny()], bad_p).is_err());
-    let bad_site = PredictorConfig::default().with_dropout_sites(Some(vec![30]));
-    let err = Predictor::new(ctx.clone(), &[tiny()], bad_site)
+    let bad_p = ModelConfig::default().with_dropout_p(Some(1.0));
+    assert!(session(ctx.clone(), &[tiny()], bad_p).is_err());
+    let bad_site = ModelConfig::default().with_dropout_sites(Some(vec![30]));
+    let err = session(ctx.clone(), &[tiny()], bad_site)
         .err()
         .unwrap()
         .to_string();
     assert!(err.contains("got 30"), "{err}");
-    let bad_c = PredictorConfig::default().with_aleatoric_c(0.0);
-    assert!(Predictor::new(ctx.clone(), &[tiny()], bad_c).is_err());
+    let bad_c = ModelConfig::default().with_aleatoric_c(0.0);
+    assert!(session(ctx.clone(), &[tiny()], bad_c).is_err());
 }
 
 #[test]
 fn images_of_any_size_come_back_at_their_size() {
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let opts = RunOptions::new(2).with_seed(3);
     for (w, h) in [(37u32, 23u32), (200, 130), (96, 64)] {
         let data: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
@@ -381,13 +381,22 @@ fn images_of_any_size_come_back_at_their_size() {
     }
 }
 
-/// An rgba8 texture with the image's pixels (alpha 255).
-fn texture_of(ctx: &GpuContext, image: &RgbImage, format: wgpu::TextureFormat) -> wgpu::Texture {
+/// A texture of `format` holding the image's pixels (alpha 255): 8-bit formats their bytes
+/// in the format's order, Rgba16Float the bytes k as k / 255; an sRGB format lists its
+/// non-sRGB view format where `view` says.
+fn texture_of(
+    ctx: &GpuContext,
+    image: &RgbImage,
+    format: wgpu::TextureFormat,
+    view: bool,
+) -> wgpu::Texture {
+    use wgpu::TextureFormat as F;
     let size = wgpu::Extent3d {
         width: image.width,
         height: image.height,
         depth_or_array_layers: 1,
     };
+    let linear = [format.remove_srgb_suffix()];
     let texture = ctx.device().create_texture(&wgpu::TextureDescriptor {
         label: Some("camera frame"),
         size,
@@ -396,19 +405,31 @@ fn texture_of(ctx: &GpuContext, image: &RgbImage, format: wgpu::TextureFormat) -
         dimension: wgpu::TextureDimension::D2,
         format,
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        view_formats: &[],
+        view_formats: if view { &linear } else { &[] },
     });
-    let rgba: Vec<u8> = image
-        .data
-        .chunks(3)
-        .flat_map(|p| [p[0], p[1], p[2], 255])
-        .collect();
+    let pixels = image.data.chunks(3);
+    let (bytes, texel): (Vec<u8>, u32) = match format {
+        F::Rgba8Unorm | F::Rgba8UnormSrgb => {
+            (pixels.flat_map(|p| [p[0], p[1], p[2], 255]).collect(), 4)
+        }
+        F::Bgra8Unorm | F::Bgra8UnormSrgb => {
+            (pixels.flat_map(|p| [p[2], p[1], p[0], 255]).collect(), 4)
+        }
+        F::Rgba16Float => (
+            pixels
+                .flat_map(|p| [p[0], p[1], p[2], 255])
+                .flat_map(|k| half::f16::from_f32(f32::from(k) / 255.0).to_le_bytes())
+                .collect(),
+            8,
+        ),
+        other => panic!("no test pixels for {other:?}"),
+    };
     ctx.queue().write_texture(
         texture.as_image_copy(),
-        &rgba,
+        &bytes,
         wgpu::TexelCopyBufferLayout {
             offset: 0,
-            bytes_per_row: Some(4 * image.width),
+            bytes_per_row: Some(texel * image.width),
             rows_per_image: Some(image.height),
         },
         size,
@@ -416,28 +437,39 @@ fn texture_of(ctx: &GpuContext, image: &RgbImage, format: wgpu::TextureFormat) -
     texture
 }
 
-/// A frame already on the device, as a texture or as a buffer of packed RGB, predicts the
-/// bits of the same pixels uploaded from the host, at the model's size and at another.
+/// A frame already on the device, as a texture of any float format a host has (the
+/// swapchain's Bgra8Unorm, Rgba16Float, sRGB through its linear view) or as a buffer of packed
+/// RGB, predicts the bits of the same pixels uploaded from the host, at the model's size and
+/// at another.
 #[test]
 fn gpu_inputs_predict_the_bits_of_the_host_image() {
+    use wgpu::TextureFormat as F;
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let opts = RunOptions::new(3).with_seed(9);
+    let want = p.predict(&image(), opts).unwrap();
     let odd: Vec<u8> = (0..37 * 23 * 3).map(|i| (i * 13 % 256) as u8).collect();
     for image in [image(), RgbImage::new(37, 23, odd).unwrap()] {
         let host = p.predict(&image, opts).unwrap();
-        let texture = texture_of(&ctx, &image, wgpu::TextureFormat::Rgba8Unorm);
-        let from_texture = p.predict_gpu(GpuImage::Texture(&texture), opts).unwrap();
-        assert_eq!(
-            from_texture, host,
-            "texture input at {}x{}",
-            image.width, image.height
-        );
+        for format in [
+            F::Rgba8Unorm,
+            F::Bgra8Unorm,
+            F::Rgba16Float,
+            F::Rgba8UnormSrgb,
+        ] {
+            let texture = texture_of(&ctx, &image, format, true);
+            let from_texture = p.predict(&texture, opts).unwrap();
+            assert_eq!(
+                from_texture, host,
+                "{format:?} texture input at {}x{}",
+                image.width, image.height
+            );
+        }
         let words = bayesdepth::kernels::preprocess::pack_rgb(&image.data);
         let buffer = ctx.storage_from("frame", &words).unwrap();
         let from_buffer = p
-            .predict_gpu(
-                GpuImage::Rgb8 {
+            .predict(
+                Input::Rgb8Buffer {
                     buffer: buffer.buffer(),
                     width: image.width,
                     height: image.height,
@@ -451,15 +483,32 @@ fn gpu_inputs_predict_the_bits_of_the_host_image() {
             image.width, image.height
         );
     }
-    // What the preprocessing cannot read is refused by name.
-    let srgb = texture_of(&ctx, &image(), wgpu::TextureFormat::Rgba8UnormSrgb);
-    let err = p.predict_gpu(GpuImage::Texture(&srgb), opts).unwrap_err();
+    // What the preprocessing cannot read is refused by name: an sRGB texture without its
+    // linear view format, an integer format, a buffer too short.
+    let srgb = texture_of(&ctx, &image(), F::Rgba8UnormSrgb, false);
+    let err = p.predict(&srgb, opts).unwrap_err();
+    assert!(err.to_string().contains("view_formats"), "{err}");
+    let uint = ctx.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("integer frame"),
+        size: wgpu::Extent3d {
+            width: 8,
+            height: 8,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: F::Rgba8Uint,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let err = p.predict(&uint, opts).unwrap_err();
     assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput, "{err}");
-    assert!(err.to_string().contains("Rgba8Unorm"), "{err}");
+    assert!(err.to_string().contains("samples as float"), "{err}");
     let short = ctx.storage_zeroed("short", 4).unwrap();
     let err = p
-        .predict_gpu(
-            GpuImage::Rgb8 {
+        .predict(
+            Input::Rgb8Buffer {
                 buffer: short.buffer(),
                 width: 96,
                 height: 64,
@@ -468,6 +517,8 @@ fn gpu_inputs_predict_the_bits_of_the_host_image() {
         )
         .unwrap_err();
     assert_eq!(err.kind(), bayesdepth::ErrorKind::InvalidInput, "{err}");
+    // The session still predicts the host image's bits after every refusal.
+    assert_eq!(p.predict(&image(), opts).unwrap(), want);
 }
 
 /// Two cameras of different sizes: after one frame of each, alternating between them
@@ -476,7 +527,7 @@ fn gpu_inputs_predict_the_bits_of_the_host_image() {
 #[test]
 fn alternating_image_sizes_reuse_their_buffers() {
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let opts = RunOptions::new(1);
     let frame = |w: u32, h: u32| {
         RgbImage::new(w, h, (0..w * h * 3).map(|i| (i % 251) as u8).collect()).unwrap()
@@ -512,7 +563,7 @@ fn alternating_image_sizes_reuse_their_buffers() {
         .map(|&w| bytes(w, 48))
         .sum::<u64>()
         + table;
-    assert_eq!(bayesdepth::IMAGE_SIZES_CACHED, 4);
+    assert_eq!(bayesdepth::diagnostics::IMAGE_SIZES_CACHED, 4);
     assert_eq!(p.memory().staging, want);
 }
 
@@ -521,7 +572,7 @@ fn alternating_image_sizes_reuse_their_buffers() {
 #[test]
 fn an_image_with_the_wrong_byte_count_is_refused() {
     let Some(ctx) = ctx() else { return };
-    let mut p = predictor(&ctx, &[tiny()], PredictorConfig::default());
+    let mut p = predictor(&ctx, &[tiny()], ModelConfig::default());
     let mut img = image();
     img.data.truncate(img.data.len() - 3);
     let err = p.predict(&img, RunOptions::new(1)).unwrap_err();
@@ -562,7 +613,7 @@ fn batched_samples_give_the_unbatched_bits() {
     for (ctx, sites, mode, passes, batch) in cases {
         let mut model = tiny();
         model.meta.dropout.mode = mode;
-        let config = PredictorConfig::default()
+        let config = ModelConfig::default()
             .with_dropout_p(Some(0.3))
             .with_dropout_sites(Some(sites.clone()));
         let mut one = predictor(
@@ -571,7 +622,7 @@ fn batched_samples_give_the_unbatched_bits() {
             config.clone().with_batch(Some(1)),
         );
         let mut many = predictor(ctx, &[model], config.with_batch(Some(batch)));
-        assert_eq!((one.batch(), many.batch()), (1, batch));
+        assert_eq!((one.model().batch(), many.model().batch()), (1, batch));
         let what = format!(
             "{:?} sites {:?}.., {mode:?}, M = {passes}, B = {batch}",
             ctx.conv_path(),
@@ -598,7 +649,7 @@ fn memory_grows_with_the_batch_not_with_passes() {
     let Some(ctx) = ctx() else { return };
     let mut reports = vec![];
     for batch in [1, 2, 4, 8] {
-        let config = PredictorConfig::default().with_batch(Some(batch));
+        let config = ModelConfig::default().with_batch(Some(batch));
         let mut p = predictor(&ctx, &[tiny()], config);
         p.predict(&image(), RunOptions::new(8).with_seed(0))
             .unwrap();
@@ -610,8 +661,9 @@ fn memory_grows_with_the_batch_not_with_passes() {
             p.memory(),
             "B = {batch}: M = 64 must hold the bytes of M = 8"
         );
-        assert_eq!(m8.activations, p.plan().slot_bytes(), "B = {batch}");
+        assert_eq!(m8.activations, p.model().plan().slot_bytes(), "B = {batch}");
         let repeated: u64 = p
+            .model()
             .plan()
             .tensors
             .iter()
@@ -619,6 +671,7 @@ fn memory_grows_with_the_batch_not_with_passes() {
             .map(|t| t.len as u64 * 4)
             .sum();
         let single: u64 = p
+            .model()
             .plan()
             .tensors
             .iter()
@@ -655,7 +708,7 @@ fn memory_grows_with_the_batch_not_with_passes() {
 #[test]
 fn progress_is_reported_and_a_prediction_can_be_stopped() {
     let Some(ctx) = ctx() else { return };
-    let config = PredictorConfig::default().with_batch(Some(1));
+    let config = ModelConfig::default().with_batch(Some(1));
     let mut p = predictor(&ctx, &[tiny()], config);
     let opts = RunOptions::new(600).with_seed(3);
     let mut seen = vec![];

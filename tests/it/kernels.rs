@@ -1,6 +1,7 @@
 //! Every kernel against its CPU reference, on several shapes including sizes that are not
 //! multiples of the workgroup or the tile and odd channel counts.
 
+use bayesdepth::diagnostics::ConvGeometry;
 use bayesdepth::gpu::{GpuContext, StorageBuffer};
 use bayesdepth::kernels::conv2d::{
     self, Activation, Conv2d, Conv2dIo, Conv2dSpec, Conv2dWeights, ConvBatch, Dropout, DropoutMode,
@@ -12,7 +13,7 @@ use bayesdepth::kernels::head::{
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvGeometry, ConvPath, ConvReads, Error};
+use bayesdepth::{ConvPath, ConvReads, Error};
 
 use crate::common::{assert_close, gpu, Rng};
 

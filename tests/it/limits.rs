@@ -11,12 +11,12 @@ use bayesdepth::kernels::maxpool::MaxPool;
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{Dispatch, PassInfo, WORKGROUP_1D};
 use bayesdepth::{
-    DropoutMode, DropoutSettings, Error, ErrorKind, GpuContext, Model, Predictor, PredictorConfig,
-    RgbImage, RunOptions, Widths,
+    DropoutMode, DropoutSettings, Error, ErrorKind, GpuContext, Model, ModelConfig, RgbImage,
+    RunOptions, Widths,
 };
 use bayesdepth_eval::io::npy;
 
-use crate::common::{check_within_range, gpu, Rng};
+use crate::common::{check_within_range, gpu, options, session, Rng};
 
 fn fixtures() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
@@ -35,7 +35,7 @@ fn device_with(limits: wgpu::Limits) -> Arc<GpuContext> {
         ..Default::default()
     }))
     .unwrap();
-    Arc::new(GpuContext::from_device(device, queue, adapter.get_info()))
+    Arc::new(GpuContext::from_device(device, queue, adapter.get_info(), &options()).unwrap())
 }
 
 fn tiny_image() -> RgbImage {
@@ -60,6 +60,93 @@ fn counts_at_the_loaders_largest_widths_do_not_overflow() {
     assert!(want > u64::from(u32::MAX));
     assert_eq!(pool.flops(), want);
     assert!(plan.flops().0 > want);
+}
+
+/// Every conv of the widest network at the largest input lays its workgroups within WebGPU's
+/// least `max_compute_workgroups_per_dimension` (65535) on every path, the tiled path's pixel
+/// blocks on a 2-D grid that covers them all with less than one row to spare.
+#[test]
+fn conv_grids_fit_the_workgroup_limit_at_the_loaders_largest_shapes() {
+    use bayesdepth::diagnostics::ConvGeometry;
+    use bayesdepth::kernels::conv2d::TILED_PIXELS;
+    let widths = Widths::new([8192; 5], [8192; 5]);
+    let dropout = DropoutSettings::variant("none", 0.0, DropoutMode::Element).unwrap();
+    let plan = Plan::new(&widths, 8192, 8192, &dropout, false).unwrap();
+    let geometries = [
+        ConvGeometry::PER_LANE,
+        ConvGeometry::subgroup(8),
+        ConvGeometry::subgroup(64),
+        ConvGeometry::tiled(64),
+        ConvGeometry::tiled(256),
+    ];
+    let mut rows_used = 0;
+    for op in &plan.ops {
+        let OpKind::Conv { spec, weights, .. } = &op.kind else {
+            continue;
+        };
+        for geometry in geometries {
+            let layout = spec.layout(geometry);
+            assert!(
+                layout.workgroups.iter().all(|&g| (1..=65535).contains(&g)),
+                "{weights} on {geometry:?}: {:?}",
+                layout.workgroups
+            );
+            if geometry.path == bayesdepth::ConvPath::Tiled {
+                let (h, w) = spec.out_size();
+                let blocks = (h * w).div_ceil(TILED_PIXELS);
+                let [x, y, _] = layout.workgroups;
+                assert!(
+                    x * y >= blocks && x * (y - 1) < blocks,
+                    "{weights}: {x} x {y} for {blocks}"
+                );
+                rows_used = rows_used.max(y);
+            }
+        }
+    }
+    // The stem's 4096 x 4096 outputs are 262144 blocks: more than one row.
+    assert!(rows_used > 1, "{rows_used}");
+}
+
+/// A context of bayesdepth's own requests the adapter's binding and buffer limits (up to
+/// what the largest device-side image needs) instead of WebGPU's defaults, so that the host
+/// fallback is left to devices that cannot hold an image.
+#[test]
+fn own_devices_request_the_adapters_limits() {
+    let Some(ctx) = gpu() else { return };
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+        .into_iter()
+        .find(|a| a.get_info().name == ctx.adapter_info().name)
+        .expect("the context's adapter is enumerated");
+    let offered = adapter.limits();
+    let cap = bayesdepth::diagnostics::DEVICE_BINDING_BYTES;
+    let default = wgpu::Limits::default();
+    let got = ctx.limits();
+    assert_eq!(
+        got.max_storage_buffer_binding_size,
+        offered
+            .max_storage_buffer_binding_size
+            .min(cap)
+            .max(default.max_storage_buffer_binding_size)
+    );
+    assert_eq!(
+        got.max_buffer_size,
+        offered
+            .max_buffer_size
+            .min(cap)
+            .max(default.max_buffer_size)
+    );
+    assert_eq!(
+        got.max_texture_dimension_2d,
+        offered.max_texture_dimension_2d
+    );
+    eprintln!(
+        "{}: bindings of {} B (WebGPU's default {} B)",
+        ctx.adapter_info().name,
+        got.max_storage_buffer_binding_size,
+        default.max_storage_buffer_binding_size
+    );
 }
 
 /// Kernels given shapes whose element counts pass u32 refuse them as shape errors (the
@@ -133,7 +220,7 @@ fn a_device_with_a_small_workgroup_limit_is_respected() {
     );
 
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
-    let err = Predictor::new(ctx, &[model], PredictorConfig::default())
+    let err = session(ctx, &[model], ModelConfig::default())
         .err()
         .expect("the tiny model's convs need more than 8 workgroups in y");
     assert_eq!(err.kind(), ErrorKind::DeviceLimit, "{err}");
@@ -152,7 +239,7 @@ fn a_failed_readback_leaves_the_predictor_usable() {
         return;
     };
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
-    let mut p = Predictor::new(ctx.clone(), &[model], PredictorConfig::default()).unwrap();
+    let mut p = session(ctx.clone(), &[model], ModelConfig::default()).unwrap();
     let opts = RunOptions::new(2).with_seed(5);
     let before = p.predict(&tiny_image(), opts).unwrap();
     let not_mappable = ctx.storage_zeroed("not mappable", 4).unwrap();
@@ -174,12 +261,7 @@ fn predictors_built_at_once_report_their_own_memory() {
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
     let image = tiny_image();
     let build = |ctx: Arc<GpuContext>| {
-        let mut p = Predictor::new(
-            ctx,
-            std::slice::from_ref(&model),
-            PredictorConfig::default(),
-        )
-        .unwrap();
+        let mut p = session(ctx, std::slice::from_ref(&model), ModelConfig::default()).unwrap();
         p.predict(&image, RunOptions::new(1)).unwrap();
         p.memory()
     };
@@ -220,10 +302,9 @@ fn images_past_the_binding_limit_are_predicted_through_the_host() {
     let image = RgbImage::new(w, h, data).unwrap();
     let model = || Model::load(fixtures().join("tiny.safetensors")).unwrap();
     let opts = RunOptions::new(3).with_seed(4);
-    let mut on_small = Predictor::new(small, &[model()], PredictorConfig::default()).unwrap();
+    let mut on_small = session(small, &[model()], ModelConfig::default()).unwrap();
     let got = on_small.predict(&image, opts).unwrap();
-    let mut on_full =
-        Predictor::new(Arc::new(full), &[model()], PredictorConfig::default()).unwrap();
+    let mut on_full = session(Arc::new(full), &[model()], ModelConfig::default()).unwrap();
     let want = on_full.predict(&image, opts).unwrap();
     assert_eq!((got.width, got.height, got.samples), (w, h, 3));
     for (name, g, e) in [

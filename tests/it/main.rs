@@ -1,5 +1,5 @@
 //! Integration tests, one binary with a module per area. GPU tests run on whatever adapter
-//! `GpuContext::new` finds (lavapipe in CI). Without one they say so loudly and return; with
+//! `GpuContext::new` finds with the environment's options (lavapipe in CI). Without one they say so loudly and return; with
 //! `BAYESDEPTH_REQUIRE_GPU=1` (set by .ci/run) they fail instead.
 
 mod arch;
@@ -9,5 +9,6 @@ mod kernels;
 mod limits;
 mod network;
 mod philox;
+mod session;
 mod shaders;
 mod weights;

@@ -4,14 +4,15 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use bayesdepth::diagnostics::texture_width;
 use bayesdepth::graph::OpKind;
 use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
 use bayesdepth::kernels::head;
-use bayesdepth::{texture_width, ConvPath, ConvReads, RgbImage};
-use bayesdepth::{Model, Predictor, PredictorConfig, RunOptions};
+use bayesdepth::{ConvPath, ConvReads, RgbImage};
+use bayesdepth::{Model, ModelConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
-use crate::common::{assert_within_range, gpu};
+use crate::common::{assert_within_range, gpu, session};
 
 /// Acceptance bound of the issue: max abs error < 1e-4 of the output's range.
 const FIXTURE_TOL: f32 = 1e-4;
@@ -67,11 +68,10 @@ fn check_fixture_cases(dir: &Path, prefix: &str, path: Option<ConvPath>) {
     let image = input_image(dir, prefix);
     for name in ["off", "cenc", "cdec"] {
         let c = case(&meta, name);
-        let config = PredictorConfig::default()
+        let config = ModelConfig::default()
             .with_dropout_p(Some(c.p))
             .with_dropout_sites(Some(c.sites.clone()));
-        let mut predictor =
-            Predictor::new(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
+        let mut predictor = session(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
         let pred = predictor
             .predict(
                 &image,
@@ -166,7 +166,7 @@ fn memory_report_matches_the_allocator() {
     let model = Model::load(fixtures().join("tiny.safetensors")).unwrap();
     let image = input_image(&fixtures(), "tiny");
     let before = ctx.device().generate_allocator_report();
-    let mut predictor = Predictor::new(ctx.clone(), &[model], PredictorConfig::default()).unwrap();
+    let mut predictor = session(ctx.clone(), &[model], ModelConfig::default()).unwrap();
     predictor
         .predict(&image, RunOptions::new(2).with_seed(1))
         .unwrap();
@@ -182,7 +182,7 @@ fn memory_report_matches_the_allocator() {
             .iter()
             .map(|(name, t)| {
                 if name == "dec.head0" {
-                    if head::reads_textures(&ctx, predictor.plan().width) {
+                    if head::reads_textures(&ctx, predictor.model().plan().width) {
                         // A texel per tap.
                         let texels = (t.c_in * 9) as usize;
                         (texels.next_multiple_of(texture_width(texels) as usize) * 16) as u64
@@ -214,7 +214,7 @@ fn memory_report_matches_the_allocator() {
     // The slots, and where convs read their inputs through textures one texture for the
     // largest input a (the head's input included) and one for the largest skip b of those
     // convs, in rows of 1024 texels.
-    let plan = predictor.plan();
+    let plan = predictor.model().plan();
     let geometry = ctx.conv_geometry();
     let (mut a, mut b) = (0usize, 0usize);
     for op in &plan.ops {

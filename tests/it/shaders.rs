@@ -1,9 +1,10 @@
 //! naga parses and validates every shader as it is composed at run time (no GPU needed).
 
+use bayesdepth::diagnostics::ConvGeometry;
 use bayesdepth::kernels::conv2d::{Activation, Conv2dSpec, Dropout, DropoutMode, Padding};
 use bayesdepth::kernels::philox::{self, dropout_mask_source, MaskDispatch};
 use bayesdepth::kernels::{dropout, finalize, head, maxpool, preprocess, welford_update};
-use bayesdepth::{ConvGeometry, ConvPath, ConvReads};
+use bayesdepth::{ConvPath, ConvReads};
 
 fn validate(name: &str, source: &str) {
     validate_with(name, source, naga::valid::Capabilities::empty());
@@ -236,14 +237,14 @@ fn conv2d_validates_on_every_subgroup_width() {
         Conv2dSpec::plain(1, 1, 0, 8, 8, 4, 4),
     ];
     let geometries = [
-        bayesdepth::ConvGeometry::PER_LANE,
-        bayesdepth::ConvGeometry::subgroup(8),
-        bayesdepth::ConvGeometry::subgroup(16),
-        bayesdepth::ConvGeometry::subgroup(32),
-        bayesdepth::ConvGeometry::subgroup(64),
-        bayesdepth::ConvGeometry::tiled(64),
-        bayesdepth::ConvGeometry::tiled(128),
-        bayesdepth::ConvGeometry::tiled(256),
+        bayesdepth::diagnostics::ConvGeometry::PER_LANE,
+        bayesdepth::diagnostics::ConvGeometry::subgroup(8),
+        bayesdepth::diagnostics::ConvGeometry::subgroup(16),
+        bayesdepth::diagnostics::ConvGeometry::subgroup(32),
+        bayesdepth::diagnostics::ConvGeometry::subgroup(64),
+        bayesdepth::diagnostics::ConvGeometry::tiled(64),
+        bayesdepth::diagnostics::ConvGeometry::tiled(128),
+        bayesdepth::diagnostics::ConvGeometry::tiled(256),
     ];
     for geometry in geometries {
         for spec in specs {

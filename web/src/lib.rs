@@ -13,7 +13,9 @@ use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
 
-use bayesdepth::{GpuContext, Model, Prediction, Predictor, PredictorConfig, RunOptions};
+use bayesdepth::{
+    ContextOptions, GpuContext, GpuModel, Model, ModelConfig, Prediction, RunOptions, Session,
+};
 use wasm_bindgen::prelude::*;
 
 /// Panics (bugs) go to the console with their message instead of a bare `unreachable`.
@@ -32,7 +34,7 @@ fn js_err(e: impl std::fmt::Display) -> JsError {
 #[wasm_bindgen]
 pub struct WebPredictor {
     /// None while a prediction has it (a second one at the same time is refused).
-    inner: Rc<RefCell<Option<Predictor>>>,
+    inner: Rc<RefCell<Option<Session>>>,
     ctx: Arc<GpuContext>,
     model: String,
 }
@@ -56,10 +58,18 @@ impl WebPredictor {
         // The core's API shares the context through an Arc; the web has one thread, on which
         // the context (holding the pending error scopes) stays.
         #[allow(clippy::arc_with_non_send_sync)]
-        let ctx = Arc::new(GpuContext::new_async().await.map_err(js_err)?);
-        let inner = Predictor::new_async(ctx.clone(), &[model], PredictorConfig::default())
-            .await
-            .map_err(js_err)?;
+        let ctx = Arc::new(
+            GpuContext::new_async(ContextOptions::default())
+                .await
+                .map_err(js_err)?,
+        );
+        #[allow(clippy::arc_with_non_send_sync)]
+        let model = Arc::new(
+            GpuModel::new_async(ctx.clone(), &[model], ModelConfig::default())
+                .await
+                .map_err(js_err)?,
+        );
+        let inner = model.session_async().await.map_err(js_err)?;
         Ok(WebPredictor {
             inner: Rc::new(RefCell::new(Some(inner))),
             ctx,
@@ -84,7 +94,7 @@ impl WebPredictor {
             "conv": self.ctx.conv_geometry(),
             "model": self.model,
             "dropout": { "variant": d.variant, "p": d.p, "sites": d.sites.len() },
-            "batch": p.batch(),
+            "batch": p.model().batch(),
             "limits": {
                 "max_storage_buffer_binding_size": self.ctx.limits().max_storage_buffer_binding_size,
                 "max_compute_workgroup_storage_size": self.ctx.limits().max_compute_workgroup_storage_size,

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{DropoutMode, DropoutSettings, Widths};
-use bayesdepth::{Model, Predictor, RgbImage, RunOptions};
+use bayesdepth::{Model, RgbImage, RunOptions};
 
 use super::common::{self, ModelArgs};
 
@@ -88,11 +88,11 @@ pub fn run(args: Args) -> Result<()> {
     let (h, w) = (models[0].meta.height, models[0].meta.width);
     let ctx = common::gpu()?;
     let adapter = ctx.adapter_info().name.clone();
-    let mut predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)?;
+    let mut predictor = common::session(ctx.clone(), &models, args.model.config()?)?;
     let img = RgbImage::new(w, h, (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect())?;
     predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
     let cold_s = start.elapsed().as_secs_f64();
-    let (flops, prefix_flops) = predictor.flops_per_pass();
+    let (flops, prefix_flops) = predictor.model().flops_per_pass();
     let info = ctx.adapter_info();
     let probe = args.probe || info.device_type == wgpu::DeviceType::Cpu;
     // The probe runs before and after the timings and the faster counts: a neighbour's load
@@ -128,7 +128,7 @@ pub fn run(args: Args) -> Result<()> {
             100.0 * gflops / fma
         );
     }
-    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.member_count(), predictor.widths().enc, predictor.widths().dec, predictor.dropout().variant, predictor.dropout().sites.len(), predictor.batch());
+    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.model().member_count(), predictor.model().widths().enc, predictor.model().widths().dec, predictor.model().dropout().variant, predictor.model().dropout().sites.len(), predictor.model().batch());
     println!(
         "one pass:     {:.2} GFLOP (deterministic prefix {:.2} GFLOP, computed once per image)",
         flops as f64 / 1e9,
@@ -164,8 +164,8 @@ pub fn run(args: Args) -> Result<()> {
         let total: f64 = times.iter().map(|t| t.seconds).sum();
         println!(
             "\nprofile of one {} (GPU timestamps), total {:.1} ms:",
-            if predictor.batch() > 1 {
-                format!("batch of {} samples", predictor.batch())
+            if predictor.model().batch() > 1 {
+                format!("batch of {} samples", predictor.model().batch())
             } else {
                 "pass".to_string()
             },
@@ -197,7 +197,7 @@ pub fn run(args: Args) -> Result<()> {
         let doc = serde_json::json!({
             "adapter": adapter, "driver": driver, "host_cpu": host, "fma_probe_gflops": fma, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
             "cold_start_s": cold_s, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
-            "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.batch(),
+            "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.model().batch(),
         });
         common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;
     }

@@ -53,12 +53,12 @@ impl ModelArgs {
         }
     }
 
-    pub fn config(&self) -> Result<bayesdepth::PredictorConfig> {
+    pub fn config(&self) -> Result<bayesdepth::ModelConfig> {
         let sites = match self.dropout_sites.as_deref() {
             None => None,
             Some(text) => Some(parse_sites(text)?),
         };
-        Ok(bayesdepth::PredictorConfig::default()
+        Ok(bayesdepth::ModelConfig::default()
             .with_aleatoric_c(self.aleatoric_c)
             .with_dropout_p(self.dropout_p)
             .with_dropout_sites(sites)
@@ -88,7 +88,7 @@ fn first_members(models: Vec<Model>, n: usize) -> Result<Vec<Model>> {
 }
 
 fn parse_sites(text: &str) -> Result<Vec<u32>> {
-    if let Some(sites) = bayesdepth::variant_sites(text) {
+    if let Some(sites) = bayesdepth::diagnostics::variant_sites(text) {
         return Ok(sites);
     }
     text.split(',')
@@ -102,8 +102,32 @@ fn parse_sites(text: &str) -> Result<Vec<u32>> {
         .collect()
 }
 
+/// The device, as the environment asks ([`bayesdepth::ContextOptions::from_env`]); the
+/// pipelines compile on one thread per core unless `BAYESDEPTH_COMPILE_THREADS` says.
 pub fn gpu() -> Result<Arc<GpuContext>> {
-    Ok(Arc::new(GpuContext::new().context("opening the gpu")?))
+    let mut options = bayesdepth::ContextOptions::from_env()?;
+    if std::env::var_os(bayesdepth::diagnostics::COMPILE_THREADS_ENV).is_none() {
+        options = options
+            .with_compile_threads(std::thread::available_parallelism().map_or(1, |n| n.get()));
+    }
+    let ctx = GpuContext::new(options).map_err(|e| match e.kind() {
+        // The fix is the machine's: say what to install where nothing was found.
+        bayesdepth::ErrorKind::NoAdapter => anyhow::anyhow!(
+            "{e} (on a machine without a gpu, install Mesa's lavapipe: \
+             `apt-get install mesa-vulkan-drivers` on Debian and Ubuntu)"
+        ),
+        _ => anyhow::Error::new(e),
+    });
+    Ok(Arc::new(ctx.context("opening the gpu")?))
+}
+
+/// `models` on `ctx` and one session on them.
+pub fn session(
+    ctx: Arc<GpuContext>,
+    models: &[bayesdepth::Model],
+    config: bayesdepth::ModelConfig,
+) -> bayesdepth::Result<bayesdepth::Session> {
+    Arc::new(bayesdepth::GpuModel::new(ctx, models, config)?).session()
 }
 
 /// Writes several files so that either all of them appear or none: each goes to a temporary

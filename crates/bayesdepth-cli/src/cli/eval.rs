@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{Predictor, RunOptions};
+use bayesdepth::RunOptions;
 use bayesdepth_eval::io::dataset::Dataset;
 use bayesdepth_eval::metrics::{
     DepthAccumulator, DepthMetrics, DepthRange, UncertaintyAccumulator, UncertaintyMetrics,
@@ -92,7 +92,7 @@ pub fn run(args: Args) -> Result<()> {
             .max_depth
             .unwrap_or(f64::from(models[0].meta.max_depth_m)),
     };
-    let mut predictor = Predictor::new(common::gpu()?, &models, args.model.config()?)?;
+    let mut predictor = common::session(common::gpu()?, &models, args.model.config()?)?;
     let frames = args.limit.unwrap_or(data.len()).min(data.len());
     let baseline = args
         .baseline_from

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{Prediction, Predictor, RunOptions};
+use bayesdepth::{Prediction, RunOptions};
 use bayesdepth_eval::icp::{
     estimate_normals, icp, lowest_variance, pose_error, DAffine3, IcpParams, Method,
 };
@@ -133,7 +133,7 @@ pub fn run(args: Args) -> Result<()> {
         .clone()
         .unwrap_or_else(|| super::eval::model_name(&models));
     let max_depth = f64::from(models[0].meta.max_depth_m);
-    let mut predictor = Predictor::new(common::gpu()?, &models, args.model.config()?)?;
+    let mut predictor = common::session(common::gpu()?, &models, args.model.config()?)?;
     let params = IcpParams {
         method,
         max_correspondence_distance: args.max_distance,

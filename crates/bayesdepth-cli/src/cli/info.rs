@@ -2,7 +2,6 @@
 //! kernels' geometry is chosen from, and the geometry each conv of a model gets.
 
 use anyhow::{Context, Result};
-use bayesdepth::Predictor;
 
 use super::common::{self, ModelArgs};
 
@@ -41,7 +40,7 @@ pub fn run(args: Args) -> Result<()> {
         if ctx.has_timestamps() { "yes" } else { "no" }
     );
     println!(
-        "profile:   {}, subgroups {}-{} lanes ({}), {} invocations and {} B of workgroup \
+        "profile:   {:?}, subgroups {}-{} lanes ({}), {} invocations and {} B of workgroup \
          storage per workgroup, shader-f16 {}",
         profile.device_type,
         profile.subgroup_sizes.0,
@@ -64,8 +63,9 @@ pub fn run(args: Args) -> Result<()> {
         } else {
             ""
         },
-        bayesdepth::CONV_PATH_ENV
+        bayesdepth::diagnostics::CONV_PATH_ENV
     );
+    println!("why:       {}", ctx.conv_reason());
     if geometry.path != bayesdepth::ConvPath::Tiled {
         println!(
             "reads:     {} ({}=storage|texture)",
@@ -74,7 +74,7 @@ pub fn run(args: Args) -> Result<()> {
                 bayesdepth::ConvReads::Texture =>
                     "weights and vec4 input rows through textures (textureLoad)",
             },
-            bayesdepth::CONV_READS_ENV
+            bayesdepth::diagnostics::CONV_READS_ENV
         );
     }
     println!(
@@ -85,18 +85,18 @@ pub fn run(args: Args) -> Result<()> {
             "portable 32-bit words"
         },
         if profile.shader_int64 { "yes" } else { "no" },
-        bayesdepth::PHILOX_ENV
+        bayesdepth::diagnostics::PHILOX_ENV
     );
     let models = args.model.load()?;
-    let predictor = Predictor::new(ctx.clone(), &models, args.model.config()?)
+    let predictor = common::session(ctx.clone(), &models, args.model.config()?)
         .context("building the predictor")?;
-    let layouts = predictor.conv_layouts();
+    let layouts = predictor.model().conv_layouts();
     println!(
         "convs of {} at {}x{} (lanes, tile x rows pixels per workgroup, channels per lane, \
          workgroups; vec4 rows: input rows loaded four columns at a time):",
         models[0].path.display(),
-        predictor.meta().height,
-        predictor.meta().width
+        predictor.model().meta().height,
+        predictor.model().meta().width
     );
     for (name, l) in &layouts {
         println!(

@@ -1,7 +1,7 @@
 //! `bayesdepth inspect FILE`: what a weight file holds.
 
 use anyhow::Result;
-use bayesdepth::site_name;
+use bayesdepth::diagnostics::site_name;
 use bayesdepth::Model;
 
 #[derive(clap::Args)]

@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{Prediction, Predictor, RunOptions};
+use bayesdepth::{Prediction, RunOptions, Session};
 use bayesdepth_eval::io::ply::{write_ply, Intrinsics, PlyPoint, DEFAULT_FOV_X_DEG};
 use bayesdepth_eval::io::{npy, png};
 
@@ -65,7 +65,7 @@ pub fn run(args: Args) -> Result<()> {
     let models = args.model.load()?;
     let ctx = common::gpu()?;
     let mut predictor =
-        Predictor::new(ctx, &models, args.model.config()?).context("building the predictor")?;
+        common::session(ctx, &models, args.model.config()?).context("building the predictor")?;
     let bars = indicatif::MultiProgress::new();
     let bar = bars.add(common::progress(args.images.len() as u64, "predict"));
     let mut summary = Vec::new();
@@ -136,7 +136,7 @@ fn is_cancelled(e: &anyhow::Error) -> bool {
 /// Reads, predicts and writes one image, reporting the passes to `progress` (false: stop);
 /// returns its entry of the JSON summary.
 fn predict_one(
-    predictor: &mut Predictor,
+    predictor: &mut Session,
     args: &Args,
     intrinsics: Option<Intrinsics>,
     path: &Path,
