@@ -16,15 +16,22 @@ pub enum Error {
     #[error("could not create a device on `{adapter}`: {reason}")]
     DeviceRequest { adapter: String, reason: String },
     /// The device ran out of memory (wgpu's `OutOfMemory`, captured by an error scope). A
-    /// caller can degrade: a smaller input, fewer ensemble members, another predictor freed.
-    #[error("gpu out of memory during {during}: {message}")]
-    OutOfMemory { during: String, message: String },
-    /// A wgpu validation or internal error captured by an error scope, or a lost device.
-    #[error("gpu error during {during}: {message}")]
+    /// caller can degrade: a smaller input, fewer ensemble members, another session freed.
+    /// wgpu's own error is the `source()`.
+    #[error("gpu out of memory during {during}")]
+    OutOfMemory {
+        during: String,
+        #[source]
+        cause: WgpuCause,
+    },
+    /// A wgpu validation or internal error captured by an error scope; wgpu's own error (and
+    /// its chain) is the `source()`.
+    #[error("gpu error during {during}")]
     Gpu {
         during: String,
         kind: GpuErrorKind,
-        message: String,
+        #[source]
+        cause: WgpuCause,
     },
     /// The device was lost (its device-lost callback fired, or a wait found it gone): every
     /// later call on it fails the same way; a caller recreates the context.
@@ -136,6 +143,60 @@ pub enum GpuErrorKind {
     Internal,
 }
 
+/// A wgpu error as its chain of causes, each its own message. (wgpu's error is `Send` but not
+/// `Sync`; this copy keeps every level of it and is both, so [`Error`] can be shared.)
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WgpuCause {
+    message: String,
+    source: Option<Box<WgpuCause>>,
+}
+
+impl WgpuCause {
+    /// A cause of one level.
+    pub(crate) fn new(message: impl Into<String>) -> Self {
+        Self {
+            message: message.into(),
+            source: None,
+        }
+    }
+
+    /// The chain of `e`, each level once (a level whose text its parent already repeats is
+    /// skipped), each message on one line.
+    pub(crate) fn of(e: &(dyn std::error::Error + 'static)) -> Self {
+        let mut levels: Vec<String> = Vec::new();
+        let mut next = Some(e);
+        while let Some(level) = next {
+            let text = one_line(&level.to_string());
+            if !levels.iter().any(|l| l.contains(&text)) && !text.is_empty() {
+                levels.push(text);
+            }
+            next = level.source();
+        }
+        let mut chain: Option<Box<WgpuCause>> = None;
+        for message in levels.into_iter().rev() {
+            chain = Some(Box::new(WgpuCause {
+                message,
+                source: chain,
+            }));
+        }
+        chain.map_or_else(|| WgpuCause::new("wgpu gave no message"), |c| *c)
+    }
+}
+
+impl std::fmt::Display for WgpuCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for WgpuCause {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.source
+            .as_deref()
+            .map(|s| s as &(dyn std::error::Error + 'static))
+    }
+}
+
 /// The library's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -157,21 +218,21 @@ impl Error {
         }
     }
 
-    /// A wgpu error caught while doing `during`, sorted by wgpu's own kind.
+    /// A wgpu error caught while doing `during`, sorted by wgpu's own kind, its chain kept.
     pub(crate) fn from_wgpu(during: &str, e: &wgpu::Error) -> Self {
-        let message = error_text(e);
+        let cause = WgpuCause::of(e);
         let during = during.to_string();
         match e {
-            wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory { during, message },
+            wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory { during, cause },
             wgpu::Error::Validation { .. } => Error::Gpu {
                 during,
                 kind: GpuErrorKind::Validation,
-                message,
+                cause,
             },
             _ => Error::Gpu {
                 during,
                 kind: GpuErrorKind::Internal,
-                message,
+                cause,
             },
         }
     }
@@ -203,18 +264,8 @@ impl Error {
     }
 }
 
-/// wgpu's Display gives the top line; the source chain holds the specifics. One line.
-fn error_text(e: &wgpu::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = std::error::Error::source(e);
-    while let Some(s) = source {
-        let s_text = s.to_string();
-        if !text.contains(&s_text) {
-            text.push_str(": ");
-            text.push_str(&s_text);
-        }
-        source = s.source();
-    }
+/// `text` on one line: its lines trimmed and joined by spaces.
+fn one_line(text: &str) -> String {
     text.lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
@@ -225,6 +276,45 @@ fn error_text(e: &wgpu::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An error with a chain, as wgpu's are.
+    #[derive(Debug)]
+    struct Level(&'static str, Option<Box<Level>>);
+
+    impl std::fmt::Display for Level {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str(self.0)
+        }
+    }
+
+    impl std::error::Error for Level {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            self.1.as_deref().map(|l| l as _)
+        }
+    }
+
+    #[test]
+    fn wgpu_causes_keep_every_level_once() {
+        let e = Level(
+            "Validation Error\n\nCaused by:\n  In a bind group",
+            Some(Box::new(Level(
+                "In a bind group",
+                Some(Box::new(Level("buffer `x` is too small", None))),
+            ))),
+        );
+        let cause = WgpuCause::of(&e);
+        let levels: Vec<String> =
+            std::iter::successors(Some(&cause as &dyn std::error::Error), |c| c.source())
+                .map(|c| c.to_string())
+                .collect();
+        assert_eq!(
+            levels,
+            [
+                "Validation Error Caused by: In a bind group",
+                "buffer `x` is too small"
+            ]
+        );
+    }
 
     #[test]
     fn kinds_sort_the_variants() {
@@ -247,8 +337,12 @@ mod tests {
         assert_eq!(Error::internal("a", "b").kind(), ErrorKind::Internal);
         let oom = Error::OutOfMemory {
             during: "d".into(),
-            message: "m".into(),
+            cause: WgpuCause::new("m"),
         };
         assert_eq!(oom.kind(), ErrorKind::OutOfMemory);
+        // The message is this layer's; the wgpu text is the source, once.
+        assert_eq!(oom.to_string(), "gpu out of memory during d");
+        let source = std::error::Error::source(&oom).map(|s| s.to_string());
+        assert_eq!(source.as_deref(), Some("m"));
     }
 }

@@ -56,11 +56,12 @@ pub use bayes::{
     GpuModel, ImageView, Input, MemoryReport, ModelConfig, PixelFormat, Prediction, RunOptions,
     Session,
 };
-pub use error::{Error, ErrorKind, GpuErrorKind, Result};
+pub use error::{Error, ErrorKind, GpuErrorKind, Result, WgpuCause};
 pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, StorageBuffer};
 pub use image::RgbImage;
 pub use kernels::conv2d::DropoutMode;
-pub use model::{DropoutSettings, Model, ModelMeta, Widths};
+pub use kernels::head::{DepthActivation, ScaleActivation};
+pub use model::{DropoutSettings, Model, ModelMeta, StoredDtype, Widths};
 
 /// What `bayesdepth info` and `bayesdepth bench` report, unstable: the device's profile and
 /// the conv geometry chosen from it, timings and per-kernel profiles, the automatic batch,

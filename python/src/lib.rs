@@ -468,7 +468,7 @@ impl Model {
         let d = PyDict::new(py);
         d.set_item("path", m.path.display().to_string())?;
         d.set_item("file_bytes", m.file_bytes)?;
-        d.set_item("stored_dtype", &m.stored_dtype)?;
+        d.set_item("stored_dtype", m.stored_dtype.to_string())?;
         d.set_item("members", m.member_count())?;
         d.set_item("encoder_widths", m.widths.enc.to_vec())?;
         d.set_item("decoder_widths", m.widths.dec.to_vec())?;

@@ -725,7 +725,7 @@ impl GpuContext {
             Err(e) => Err(Error::Gpu {
                 during: during.to_string(),
                 kind: GpuErrorKind::Internal,
-                message: e.to_string(),
+                cause: crate::error::WgpuCause::of(&e),
             }),
         }
     }

@@ -10,6 +10,7 @@ use crate::{Error, Result};
 
 /// Activation turning output channel 0 into depth.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum DepthActivation {
     Identity,
     Softplus,
@@ -23,6 +24,7 @@ pub enum DepthActivation {
 
 /// Activation turning output channel 1 into the Laplace scale b.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum ScaleActivation {
     Exp,
     Softplus,

@@ -46,8 +46,28 @@ pub struct Model {
     pub(crate) members: Vec<NetWeights>,
     /// Size of the file in bytes.
     pub file_bytes: u64,
-    /// The dtype the weights were stored in (`F32` or `F16`).
-    pub stored_dtype: String,
+    /// The dtype the weights were stored in (widened to f32 when loaded).
+    pub stored_dtype: StoredDtype,
+}
+
+/// The dtype a weight file stores its tensors in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum StoredDtype {
+    F32,
+    F16,
+    /// Some tensors in each.
+    Mixed,
+}
+
+impl std::fmt::Display for StoredDtype {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StoredDtype::F32 => "F32",
+            StoredDtype::F16 => "F16",
+            StoredDtype::Mixed => "F16+F32",
+        })
+    }
 }
 
 impl Model {
@@ -143,7 +163,11 @@ impl Model {
             widths: widths.ok_or_else(|| weights_err("no members".into()))?,
             members,
             file_bytes: bytes.len() as u64,
-            stored_dtype: dtypes.into_iter().collect::<Vec<_>>().join("+"),
+            stored_dtype: match (dtypes.contains("F16"), dtypes.contains("F32")) {
+                (true, true) => StoredDtype::Mixed,
+                (true, false) => StoredDtype::F16,
+                _ => StoredDtype::F32,
+            },
         })
     }
 

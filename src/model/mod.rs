@@ -6,7 +6,7 @@ mod load;
 mod meta;
 mod synthetic;
 
-pub use load::{conv_layout, Model, NetWeights};
+pub use load::{conv_layout, Model, NetWeights, StoredDtype};
 #[cfg(feature = "demo-model")]
 pub use load::{DEMO_MODEL, DEMO_MODEL_NAME};
 pub use meta::{DropoutSettings, ModelMeta};

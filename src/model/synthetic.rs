@@ -62,7 +62,7 @@ impl Model {
             widths,
             members: vec![NetWeights { convs }],
             file_bytes: 0,
-            stored_dtype: "F32".into(),
+            stored_dtype: super::StoredDtype::F32,
         }
     }
 }

@@ -26,8 +26,18 @@ pub fn start() {
     }));
 }
 
-fn js_err(e: impl std::fmt::Display) -> JsError {
-    JsError::new(&e.to_string())
+/// The error and its causes, each its own words ("a: b: c"), as the page shows it.
+fn js_err(e: impl std::error::Error) -> JsError {
+    let causes: Vec<String> =
+        std::iter::successors(Some(&e as &dyn std::error::Error), |e| e.source())
+            .map(|e| e.to_string())
+            .collect();
+    JsError::new(&causes.join(": "))
+}
+
+/// A message of the page's own.
+fn js_msg(message: impl std::fmt::Display) -> JsError {
+    JsError::new(&message.to_string())
 }
 
 /// MC dropout (or an ensemble) on the page's WebGPU adapter.
@@ -84,7 +94,7 @@ impl WebPredictor {
         let guard = self.inner.borrow();
         let p = guard
             .as_ref()
-            .ok_or_else(|| js_err("a prediction is running"))?;
+            .ok_or_else(|| js_msg("a prediction is running"))?;
         let d = p.dropout();
         serde_json::to_string(&serde_json::json!({
             "adapter": info.name,
@@ -116,7 +126,7 @@ impl WebPredictor {
             let mut predictor = inner
                 .borrow_mut()
                 .take()
-                .ok_or_else(|| js_err("a prediction is already running"))?;
+                .ok_or_else(|| js_msg("a prediction is already running"))?;
             let start = js_sys::Date::now();
             let result = predictor
                 .predict_async(&rgb, RunOptions::new(passes).with_seed(u64::from(seed)))
@@ -240,7 +250,7 @@ impl WebPrediction {
             "epistemic" => std(&self.p.epistemic),
             "aleatoric" => std(&self.p.aleatoric),
             other => {
-                return Err(js_err(format!(
+                return Err(js_msg(format!(
                     "no plane `{other}` (depth, total, epistemic, aleatoric)"
                 )))
             }
