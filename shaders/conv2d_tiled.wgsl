@@ -13,8 +13,11 @@
 // as 4 vec4 accumulators. The K dimension is walked BK = 16 at a time: the workgroup stages
 // the BK x BM patch tile (as vec4s of 4 pixels) and the BK x BN weight tile (vec4s of 4
 // channels) in workgroup memory (8 KiB at most, within WebGPU's 16 KiB), one barrier, then per
-// row of the tiles one vec4 of each and 4 vec4 FMAs per invocation, another barrier. Each invocation fills the same pixel column of the patch tile on
-// every step (so its pixel's coordinates are computed once) and one vec4 of the weight tile.
+// row of the tiles one vec4 of each and 4 vec4 FMAs per invocation, another barrier. Each
+// invocation fills the same pixel column of the patch tile on every step (so its pixel's
+// coordinates are computed once, and the im2col coordinates of its rows are stepped, not
+// divided out) and one vec4 of the weight tile. Each channel's 4 pixels go out as one vec4
+// where the output planes start on vec4s (`vec4_out`: h_out w_out a multiple of 4).
 // Neighbouring invocations read neighbouring pixels of a plane and store neighbouring pixels of
 // an output plane (coalesced); those of one y read the same weights (a broadcast).
 //
@@ -60,7 +63,23 @@ const A_STEP: u32 = THREADS / BM;
 @group(0) @binding(4) var<storage, read> weights: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
+//@if vec4_out
+@group(0) @binding(7) var<storage, read_write> dst: array<vec4<f32>>;
+// Stores the 4 pixels from flat element `at` (a multiple of 4 here, as M is) of which `left`
+// are inside the output plane.
+fn store(at: u32, left: u32, v: vec4<f32>) {
+    if (left >= 4u) {
+        dst[at / 4u] = v;
+    }
+}
+//@else
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
+fn store(at: u32, left: u32, v: vec4<f32>) {
+    for (var i = 0u; i < min(left, 4u); i = i + 1u) {
+        dst[at + i] = v[i];
+    }
+}
+//@end
 
 fn residual_at(sample: u32, e: u32) -> f32 {
     return residual[sample * params.r_sample + e];
@@ -70,23 +89,25 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 var<workgroup> patch_tile: array<vec4<f32>, BK * PX>;
 var<workgroup> weight_tile: array<vec4<f32>, BK * CH>;
 
-// The patch entry of row `kk` for the output pixel whose top-left tap is (iy0, ix0); 0 past
-// the last row, in the zero padding, and for a pixel past the output (`valid` 0).
-fn patch_entry(kk: u32, iy0: i32, ix0: i32, valid: bool, a_off: u32, b_off: u32) -> f32 {
-    let ci = min(kk / KK, params.c_in - 1u);
-    let tap = kk % KK;
+// The patch entry of input channel `ci`, tap `tap` (ky * K + kx) for the output pixel whose
+// top-left tap is (iy0, ix0); 0 past the last channel, in the zero padding, and for a pixel
+// past the output (`valid` false). `plane_in` and `plane_a` are the input's and src_a's
+// channel planes.
+fn patch_entry(ci_row: u32, tap: u32, iy0: i32, ix0: i32, valid: bool, a_off: u32, b_off: u32,
+               plane_in: u32, plane_a: u32) -> f32 {
+    let ci = min(ci_row, params.c_in - 1u);
     let h_in = i32(params.h_in);
     let w_in = i32(params.w_in);
     let iy = fold(iy0 + i32(tap / K), h_in);
     let ix = fold(ix0 + i32(tap % K), w_in);
-    let inside = valid && kk < params.c_in * KK && iy >= 0 && iy < h_in && ix >= 0 && ix < w_in;
+    let inside = valid && ci_row < params.c_in && iy >= 0 && iy < h_in && ix >= 0 && ix < w_in;
     let y = u32(clamp(iy, 0, h_in - 1));
     let x = u32(clamp(ix, 0, w_in - 1));
     var v: f32;
     if (SKIP == 1u && ci >= params.c_a) {
-        v = src_b[b_off + (ci - params.c_a) * params.h_in * params.w_in + y * params.w_in + x];
+        v = src_b[b_off + (ci - params.c_a) * plane_in + y * params.w_in + x];
     } else {
-        v = src_a[a_off + ci * params.h_a * params.w_a + (y >> UPSAMPLE) * params.w_a + (x >> UPSAMPLE)];
+        v = src_a[a_off + ci * plane_a + (y >> UPSAMPLE) * params.w_a + (x >> UPSAMPLE)];
     }
     return select(0.0, v, inside);
 }
@@ -124,10 +145,31 @@ fn main(
         acc[i] = b;
     }
     let k_total = params.c_in * KK;
+    let plane_in = params.h_in * params.w_in;
+    let plane_a = params.h_a * params.w_a;
+    // The im2col coordinates (input channel, tap) of each patch row this invocation loads,
+    // computed once and then stepped by BK rows per step: no division in the K loop.
+    var ci_of: array<u32, A_LOADS>;
+    var tap_of: array<u32, A_LOADS>;
+    for (var i = 0u; i < A_LOADS; i = i + 1u) {
+        let r = li / BM + i * A_STEP;
+        ci_of[i] = r / KK;
+        tap_of[i] = r % KK;
+    }
     for (var k0 = 0u; k0 < k_total; k0 = k0 + BK) {
         for (var i = 0u; i < A_LOADS; i = i + 1u) {
             let r = li / BM + i * A_STEP;
-            patch_tile[r * PX + col / 4u][col % 4u] = patch_entry(k0 + r, iy0, ix0, valid, a_off, b_off);
+            patch_tile[r * PX + col / 4u][col % 4u] =
+                patch_entry(ci_of[i], tap_of[i], iy0, ix0, valid, a_off, b_off, plane_in, plane_a);
+            // Row kk + BK: BK / KK channels and BK % KK taps on, carrying into the channel.
+            var tap = tap_of[i] + BK % KK;
+            var ci = ci_of[i] + BK / KK;
+            if (tap >= KK) {
+                tap = tap - KK;
+                ci = ci + 1u;
+            }
+            tap_of[i] = tap;
+            ci_of[i] = ci;
         }
         // One vec4 each: BK x CH = THREADS.
         weight_tile[li] = weights[(k0 + li / CH) * params.groups + cblock * CH + li % CH];
@@ -142,14 +184,18 @@ fn main(
         workgroupBarrier();
     }
 
-    for (var i = 0u; i < TM; i = i + 1u) {
-        let p = m0 + lid.x * TM + i;
-        for (var j = 0u; j < 4u; j = j + 1u) {
-            let co = quad * 4u + j;
-            if (p < m_total && co < params.c_out) {
-                let e = co * m_total + p;
-                dst[sample * params.c_out * m_total + e] = fused(e, co, sample, acc[i][j]);
+    // Each channel's TM = 4 pixels are neighbours in its output plane: one vec4 store where
+    // every plane starts on a vec4 (M a multiple of 4, VEC4_OUT), else one store per pixel.
+    let p0 = m0 + lid.x * TM;
+    let out_base = sample * params.c_out * m_total;
+    for (var j = 0u; j < 4u; j = j + 1u) {
+        let co = quad * 4u + j;
+        if (co < params.c_out) {
+            var v: vec4<f32>;
+            for (var i = 0u; i < TM; i = i + 1u) {
+                v[i] = fused(co * m_total + p0 + i, co, sample, acc[i][j]);
             }
+            store(out_base + co * m_total + p0, m_total - min(p0, m_total), v);
         }
     }
 }

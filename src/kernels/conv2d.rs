@@ -375,6 +375,10 @@ impl Conv2dSpec {
         values.extend([
             ("skip", flag(self.c_b > 0)),
             ("bn", u(tiled_channels(self.c_out, lanes))),
+            ("vec4_out", {
+                let (h, w) = self.out_size();
+                flag((h * w).is_multiple_of(4))
+            }),
         ]);
         fill(
             "conv2d_tiled.wgsl",

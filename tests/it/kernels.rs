@@ -291,6 +291,13 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
+    // Both stores of the tiled path: vec4s where the output plane is whole vec4s, one pixel
+    // at a time elsewhere.
+    let vec4_out = |c: &Conv2dSpec| {
+        let (h, w) = c.out_size();
+        (h * w) % 4 == 0
+    };
+    assert!(cases.iter().any(vec4_out) && !cases.iter().all(vec4_out));
     // Both weight reads of the direct paths (see ConvReads), whichever the device gets.
     let storage = direct(ConvReads::Storage);
     let texture = direct(ConvReads::Texture);
