@@ -132,7 +132,7 @@ fn main() -> Result<()> {
             },
             wgpu::BindGroupEntry {
                 binding: 1,
-                resource: planes.buffer().as_entire_binding(),
+                resource: planes.as_entire_binding(),
             },
             wgpu::BindGroupEntry {
                 binding: 2,

@@ -220,6 +220,7 @@ fn site_names() -> &'static [String] {
 }
 
 /// The name of site `id` (docs/specification.md section 3), e.g. 1 -> `enc.layer1.0.conv1`.
+#[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
 pub fn site_name(id: u32) -> Option<String> {
     site_names().get(id as usize).cloned()
 }

@@ -57,15 +57,16 @@ pub use bayes::{
     Session,
 };
 pub use error::{Error, ErrorKind, GpuErrorKind, Result, WgpuCause};
-pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, StorageBuffer};
+pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext};
 pub use image::RgbImage;
 pub use kernels::conv2d::DropoutMode;
 pub use kernels::head::{DepthActivation, ScaleActivation};
 pub use model::{DropoutSettings, Model, ModelMeta, StoredDtype, Widths};
 
-/// What `bayesdepth info` and `bayesdepth bench` report, unstable: the device's profile and
-/// the conv geometry chosen from it, timings and per-kernel profiles, the automatic batch,
-/// the environment variables [`ContextOptions::from_env`] reads.
+/// What `bayesdepth info` and `bayesdepth bench` report, unstable (the `diagnostics` feature):
+/// the device's profile and the conv geometry chosen from it, timings and per-kernel profiles,
+/// the automatic batch, the environment variables [`ContextOptions::from_env`] reads.
+#[cfg(feature = "diagnostics")]
 pub mod diagnostics {
     pub use crate::bayes::{
         auto_batch, KernelTime, Timing, AUTO_BATCH_BUDGET_BYTES, IMAGE_SIZES_CACHED,

@@ -10,8 +10,11 @@ mod profile;
 pub(crate) mod session;
 
 pub use input::{ImageView, Input, PixelFormat};
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use model::{auto_batch, GpuModel, ModelConfig, AUTO_BATCH_BUDGET_BYTES};
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use profile::{KernelTime, Timing};
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use session::{
     MemoryReport, Prediction, RunOptions, Session, IMAGE_SIZES_CACHED, PASSES_PER_SUBMISSION,
 };

@@ -316,6 +316,7 @@ impl GpuModel {
     }
 
     /// Every conv of the network with its geometry on this model's device.
+    #[cfg(feature = "diagnostics")]
     pub fn conv_layouts(&self) -> Vec<(String, crate::kernels::conv2d::ConvLayout)> {
         let geometry = self.ctx.conv_geometry();
         self.plan
@@ -331,6 +332,7 @@ impl GpuModel {
     }
 
     /// FLOPs of one pass, and of its deterministic prefix (computed once per image).
+    #[cfg(feature = "diagnostics")]
     pub fn flops_per_pass(&self) -> (u64, u64) {
         self.plan.flops()
     }

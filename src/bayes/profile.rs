@@ -2,7 +2,7 @@
 //! predictions, and per-kernel GPU times of one pass (`--profile`) from timestamp queries, each
 //! kernel in its own compute pass with begin and end timestamps.
 
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(all(not(target_arch = "wasm32"), feature = "diagnostics"))]
 use {
     crate::bayes::{Input, RunOptions, Session},
     crate::graph::OpKind,
@@ -15,6 +15,7 @@ use {
 /// Wall-clock latency of `predict` with a given number of passes, over several runs.
 #[derive(Clone, Debug, serde::Serialize)]
 #[non_exhaustive]
+#[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
 pub struct Timing {
     pub passes: u32,
     pub median_s: f64,
@@ -25,6 +26,7 @@ pub struct Timing {
 /// The GPU time of one kernel launch.
 #[derive(Clone, Debug, serde::Serialize)]
 #[non_exhaustive]
+#[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
 pub struct KernelTime {
     pub label: String,
     pub flops: u64,
@@ -32,7 +34,7 @@ pub struct KernelTime {
 }
 
 // Timing waits on the device between runs: native only.
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(all(not(target_arch = "wasm32"), feature = "diagnostics"))]
 impl Session {
     /// Times `runs` predictions of `passes` passes (seeds 1..=runs) after one warm-up
     /// prediction (seed 0), including upload, finalize and readback.

@@ -324,6 +324,7 @@ impl Session {
     /// step of a GPU input (kept while the same image comes again), and sets the number of
     /// samples the finalize step divides by.
     pub(crate) fn prepare(&mut self, input: Input<'_>, samples: u32) -> Result<()> {
+        self.ctx.check_lost("preparing a prediction")?;
         let (w, h) = input.size();
         if w == 0 || h == 0 {
             return Err(Error::invalid("image", format!("expected a non-empty image, got {w}x{h}")));
@@ -401,9 +402,9 @@ impl Session {
     /// `height x width` f32 (depth, epistemic, aleatoric, total), valid for work submitted
     /// after this call on the same queue, until the session's next call. A host image too
     /// large for the device's bindings is refused (see [`Session::predict`]).
-    pub fn run<'a>(&mut self, input: impl Into<Input<'a>>, opts: RunOptions) -> Result<&StorageBuffer> {
+    pub fn run<'a>(&mut self, input: impl Into<Input<'a>>, opts: RunOptions) -> Result<&wgpu::Buffer> {
         self.submit(input.into(), opts, false, None)?;
-        Ok(&self.current_io()?.out)
+        Ok(&self.current_io()?.out.buffer)
     }
 
     /// Records a whole prediction into the host's `encoder` without submitting it, and hands
@@ -416,7 +417,7 @@ impl Session {
         encoder: &mut wgpu::CommandEncoder,
         input: impl Into<Input<'a>>,
         opts: RunOptions,
-    ) -> Result<&StorageBuffer> {
+    ) -> Result<&wgpu::Buffer> {
         let samples = self.samples(opts)?;
         let most = self.samples_per_submission();
         if samples > most {
@@ -437,7 +438,7 @@ impl Session {
             self.record_chunk(encoder, opts, 0, samples, samples, Some((preprocess, io)), false);
             Ok(())
         })?;
-        Ok(&self.current_io()?.out)
+        Ok(&self.current_io()?.out.buffer)
     }
 
     /// Runs a prediction and reads it back. A host image whose upload or output planes the
@@ -634,6 +635,7 @@ impl Session {
         progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
     ) -> Result<u32> {
         let samples = self.samples(opts)?;
+        self.ctx.check_lost("preparing a prediction")?;
         let (w, h) = view.size();
         let (mh, mw) = (self.meta().height, self.meta().width);
         let input = preprocess::reference(&view.to_rgb(), h, w, mh, mw, self.normalization());

@@ -27,6 +27,7 @@ pub struct GpuContext {
     profile: DeviceProfile,
     conv: ConvGeometry,
     /// Why the conv path is what it is (`bayesdepth info` prints it).
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     conv_why: String,
     /// Threads [`GpuContext::prepare_pipelines`] may use ([`ContextOptions::compile_threads`];
     /// the web has none).
@@ -180,6 +181,7 @@ impl DeviceProfile {
     }
 
     /// The conv kernels' geometry on this device ([`DeviceProfile::conv_choice`]).
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub fn conv_geometry(&self) -> ConvGeometry {
         self.conv_choice().0
     }
@@ -409,6 +411,8 @@ impl TexelTexture {
     }
 }
 
+// The tests and benchmarks read these (through `internals`); the library its fields.
+#[cfg_attr(not(feature = "internals"), allow(dead_code))]
 impl StorageBuffer {
     /// The wgpu buffer (storage, copy source and destination).
     pub fn buffer(&self) -> &wgpu::Buffer {
@@ -589,18 +593,22 @@ impl GpuContext {
     }
 
     /// The device's facts the kernels' geometry comes from.
-    pub fn profile(&self) -> &DeviceProfile {
+    #[cfg_attr(feature = "diagnostics", visibility::make(pub))]
+    pub(crate) fn profile(&self) -> &DeviceProfile {
         &self.profile
     }
 
     /// The conv kernels' geometry on this device (from [`DeviceProfile::conv_choice`]
     /// unless forced by [`ContextOptions::conv_path`] or [`GpuContext::with_conv_path`]).
-    pub fn conv_geometry(&self) -> ConvGeometry {
+    #[cfg_attr(feature = "diagnostics", visibility::make(pub))]
+    pub(crate) fn conv_geometry(&self) -> ConvGeometry {
         self.conv
     }
 
     /// Why the conv path is the one it is (`bayesdepth info` prints it).
-    pub fn conv_reason(&self) -> &str {
+    #[cfg_attr(feature = "diagnostics", visibility::make(pub))]
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
+    pub(crate) fn conv_reason(&self) -> &str {
         &self.conv_why
     }
 
@@ -697,6 +705,7 @@ impl GpuContext {
 
     /// Waits until everything submitted so far has run (`during` names it in the error).
     #[cfg(not(target_arch = "wasm32"))]
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub(crate) fn wait(&self, during: &str) -> Result<()> {
         self.wait_for(None, None, during)
     }
@@ -722,11 +731,18 @@ impl GpuContext {
                 during: during.to_string(),
                 waited: timeout.unwrap_or_default(),
             }),
-            Err(e) => Err(Error::Gpu {
-                during: during.to_string(),
-                kind: GpuErrorKind::Internal,
-                cause: crate::error::WgpuCause::of(&e),
-            }),
+            Err(e) => {
+                // A submission that never ran (a destroyed or lost device refuses them): one
+                // more poll runs the device's maintenance, which calls the device-lost
+                // callback once nothing is queued.
+                let _ = self.device.poll(wgpu::PollType::Poll);
+                self.check_lost(during)?;
+                Err(Error::Gpu {
+                    during: during.to_string(),
+                    kind: GpuErrorKind::Internal,
+                    cause: crate::error::WgpuCause::of(&e),
+                })
+            }
         }
     }
 
@@ -973,6 +989,7 @@ impl GpuContext {
     /// Copies `len_bytes` of `buffer` from `offset` to the CPU, waiting for all work before it.
     #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub(crate) fn read_bytes(
         &self,
         buffer: &wgpu::Buffer,
@@ -994,7 +1011,7 @@ impl GpuContext {
         if len_bytes == 0 {
             return Ok(Vec::new());
         }
-        let staging = self.scoped("readback", || {
+        let (staging, copied) = self.scoped("readback", || {
             let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
                 size: len_bytes,
@@ -1005,9 +1022,13 @@ impl GpuContext {
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
             encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, len_bytes);
-            self.queue.submit([encoder.finish()]);
-            Ok(staging)
+            Ok((staging, self.queue.submit([encoder.finish()])))
         })?;
+        // What is read is ready when this copy is.
+        let wait = Wait {
+            index: Some(copied),
+            ..wait
+        };
         self.mapped(&staging, label, wait, |bytes| bytes.to_vec()).await
     }
 
@@ -1057,6 +1078,11 @@ impl GpuContext {
         #[cfg(not(target_arch = "wasm32"))]
         let answer = if wait.blocking {
             self.wait_for(wait.index, wait.timeout, what)?;
+            // The callback comes with the poll that sees the buffer's last use done: where
+            // that came after the submission waited for, wait for the rest too.
+            if !rx.is_answered() {
+                self.wait_for(None, wait.timeout, what)?;
+            }
             rx.await
         } else {
             let deadline = wait.timeout.map(|t| (std::time::Instant::now() + t, t));
@@ -1265,6 +1291,7 @@ impl GpuContext {
     /// scopes.
     #[cfg(not(target_arch = "wasm32"))]
     #[cfg_attr(feature = "internals", visibility::make(pub))]
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub(crate) fn run(&self, label: &str, f: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<()> {
         self.scoped(label, || {
             let mut encoder = self
@@ -1294,6 +1321,7 @@ pub(crate) struct Wait {
 #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
 impl Wait {
     /// Blocking, for the latest submission, as long as it takes.
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub(crate) fn blocking() -> Self {
         Self {
             blocking: true,

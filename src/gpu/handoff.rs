@@ -51,6 +51,17 @@ impl<T> Drop for Sender<T> {
     }
 }
 
+impl<T> Receiver<T> {
+    /// Whether the value was sent, or the sender dropped (a poll would be ready). Native
+    /// only: the web never waits but in the browser.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(crate) fn is_answered(&self) -> bool {
+        self.0
+            .lock()
+            .map_or(true, |slot| slot.value.is_some() || slot.dropped)
+    }
+}
+
 impl<T> Future for Receiver<T> {
     type Output = Option<T>;
 

@@ -8,10 +8,12 @@ mod handoff;
 mod options;
 
 pub(crate) use context::{TexelTexture, Wait};
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
     ACTIVATION_TEXTURE_WIDTH, WEIGHT_TEXTURE_WIDTH,
 };
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{
     ContextOptions, ADAPTER_ENV, COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_READS_ENV,
     DEVICE_BINDING_BYTES, PHILOX_ENV,

@@ -6,4 +6,5 @@ pub mod executor;
 pub mod plan;
 
 pub use executor::{MemberNet, MemberWeights, Workspace};
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use plan::{OpKind, Plan};

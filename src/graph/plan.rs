@@ -79,6 +79,7 @@ impl Op {
         }
     }
 
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub fn flops(&self) -> u64 {
         match &self.kind {
             OpKind::Conv { spec, .. } => spec.flops(),
@@ -250,6 +251,7 @@ impl Plan {
     }
 
     /// FLOPs of one pass (multiply-adds counted twice), and of the prefix alone.
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub fn flops(&self) -> (u64, u64) {
         let total = self.ops.iter().map(Op::flops).sum();
         let prefix = self.ops[..self.repeat_from].iter().map(Op::flops).sum();

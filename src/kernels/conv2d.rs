@@ -124,6 +124,7 @@ impl Conv2dSpec {
     }
 
     /// Multiply-adds of one application, times two.
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
     pub fn flops(&self) -> u64 {
         2 * self.out_len() as u64 * u64::from(self.c_in()) * u64::from(self.k * self.k)
     }

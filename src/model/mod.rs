@@ -13,6 +13,7 @@ pub use meta::{DropoutSettings, ModelMeta};
 
 use crate::kernels::conv2d::DropoutMode;
 
+#[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use crate::arch::{site_name, variant_sites, SITE_COUNT};
 
 /// Channel widths, read from the weight shapes: encoder E0..E4, decoder D0..D4.

@@ -79,7 +79,13 @@ fn assert_send<T: Send>(_: &T) {}
 
 #[test]
 fn the_async_prediction_is_a_send_future() {
+    // Every public future, built and dropped unpolled.
+    let options = bayesdepth::ContextOptions::default();
+    assert_send(&GpuContext::new_async(options));
     let Some(model) = model() else { return };
+    let ctx = model.context().clone();
+    assert_send(&GpuModel::new_async(ctx, &[], ModelConfig::default()));
+    assert_send(&model.session_async());
     let mut session = model.session().unwrap();
     let image = noise(32, 24, 1);
     let future = session.predict_async(&image, RunOptions::new(1));
@@ -207,7 +213,7 @@ fn a_prediction_recorded_into_the_hosts_encoder_gives_the_same_bits() {
     let want = session.predict(&image, opts).unwrap();
     let mut encoder = ctx.device().create_command_encoder(&Default::default());
     let planes = session.encode(&mut encoder, &image, opts).unwrap();
-    let buffer = planes.buffer().clone();
+    let buffer = planes.clone();
     ctx.queue().submit([encoder.finish()]);
     let n = 50 * 40;
     let got: Vec<f32> =
@@ -331,6 +337,20 @@ fn predicting_into_the_callers_planes_allocates_nothing_plane_sized() {
         host_b <= host_a + slack,
         "from the host: {host_a} B per call at the small size, {host_b} B at 4x"
     );
+}
+
+/// A device of bayesdepth's own that is lost (destroyed here) makes every later call fail
+/// with its own error kind, not a hang or a validation error.
+#[test]
+fn a_lost_device_is_its_own_error() {
+    let Some(model) = model() else { return };
+    let mut session = model.session().unwrap();
+    let image = noise(32, 24, 11);
+    session.predict(&image, RunOptions::new(1)).unwrap();
+    model.context().device().destroy();
+    let err = session.predict(&image, RunOptions::new(1)).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::DeviceLost, "{err}");
+    assert!(model.context().lost().is_some());
 }
 
 /// Members whose metadata differs in anything but dropout are refused by name.
