@@ -20,6 +20,14 @@ pub enum PixelFormat {
 }
 
 impl PixelFormat {
+    /// Every format.
+    pub const ALL: [PixelFormat; 4] = [
+        PixelFormat::Rgb8,
+        PixelFormat::Bgr8,
+        PixelFormat::Rgba8,
+        PixelFormat::Bgra8,
+    ];
+
     /// Bytes per pixel.
     pub fn bytes_per_pixel(self) -> usize {
         match self {
@@ -276,12 +284,7 @@ mod tests {
             .iter()
             .flat_map(|&r| [r, r + 100, r + 200])
             .collect();
-        for format in [
-            PixelFormat::Rgb8,
-            PixelFormat::Bgr8,
-            PixelFormat::Rgba8,
-            PixelFormat::Bgra8,
-        ] {
+        for format in PixelFormat::ALL {
             let bpp = format.bytes_per_pixel();
             let [ro, go, bo] = format.rgb_offsets();
             let mut data = vec![0xEEu8; 11 + 2 * bpp];

@@ -170,37 +170,28 @@ impl ContextOptions {
 /// and buffers up to [`DEVICE_BINDING_BYTES`].
 pub(crate) fn requested_limits(adapter: &wgpu::Limits) -> wgpu::Limits {
     let base = wgpu::Limits::default();
-    let raise_u64 = |ours: u64, theirs: u64, most: u64| ours.max(theirs.min(most));
-    wgpu::Limits {
-        max_storage_buffer_binding_size: raise_u64(
-            base.max_storage_buffer_binding_size,
-            adapter.max_storage_buffer_binding_size,
-            DEVICE_BINDING_BYTES,
-        ),
-        max_buffer_size: raise_u64(
-            base.max_buffer_size,
-            adapter.max_buffer_size,
-            DEVICE_BINDING_BYTES,
-        ),
-        max_texture_dimension_2d: base
-            .max_texture_dimension_2d
-            .max(adapter.max_texture_dimension_2d),
-        max_compute_workgroup_storage_size: base
-            .max_compute_workgroup_storage_size
-            .max(adapter.max_compute_workgroup_storage_size),
-        max_compute_invocations_per_workgroup: base
-            .max_compute_invocations_per_workgroup
-            .max(adapter.max_compute_invocations_per_workgroup),
-        max_compute_workgroup_size_x: base
-            .max_compute_workgroup_size_x
-            .max(adapter.max_compute_workgroup_size_x),
-        max_compute_workgroups_per_dimension: base
-            .max_compute_workgroups_per_dimension
-            .max(adapter.max_compute_workgroups_per_dimension),
-        ..base
+    let mut limits = base.clone();
+    limits.max_storage_buffer_binding_size = base
+        .max_storage_buffer_binding_size
+        .max(adapter.max_storage_buffer_binding_size.min(DEVICE_BINDING_BYTES));
+    limits.max_buffer_size = base
+        .max_buffer_size
+        .max(adapter.max_buffer_size.min(DEVICE_BINDING_BYTES));
+    // The rest up to the adapter's own.
+    macro_rules! raise {
+        ($($limit:ident),*) => {
+            $(limits.$limit = base.$limit.max(adapter.$limit);)*
+        };
     }
+    raise!(
+        max_texture_dimension_2d,
+        max_compute_workgroup_storage_size,
+        max_compute_invocations_per_workgroup,
+        max_compute_workgroup_size_x,
+        max_compute_workgroups_per_dimension
+    );
     // What the adapter lacks it cannot be given (a downlevel adapter below the defaults).
-    .or_worse_values_from(adapter)
+    limits.or_worse_values_from(adapter)
 }
 
 #[cfg(test)]

@@ -178,12 +178,7 @@ fn host_views_of_any_layout_predict_the_bits_of_the_rgb_image() {
     let image = noise(37, 23, 7);
     let opts = RunOptions::new(2).with_seed(3);
     let want = session.predict(&image, opts).unwrap();
-    for format in [
-        PixelFormat::Rgb8,
-        PixelFormat::Bgr8,
-        PixelFormat::Rgba8,
-        PixelFormat::Bgra8,
-    ] {
+    for format in PixelFormat::ALL {
         let bpp = format.bytes_per_pixel();
         let stride = 37 * bpp + 13;
         let mut data = vec![0x5Au8; stride * 23];
