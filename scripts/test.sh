@@ -43,3 +43,5 @@ bash scripts/python.sh > /dev/null
 bash scripts/test_web.sh
 # The host-application example: its own device, bayesdepth's output consumed on the GPU.
 cargo run --quiet --example host_app -- tests/fixtures/tiny.safetensors target/host_app_uncertainty.png
+# Two cameras on one model in two threads, the weights on the device once.
+cargo run --quiet --example two_cameras
