@@ -33,7 +33,7 @@ LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
 # runs here, so the tests that run the network run again with it forced on lavapipe (the
 # full-width fixture has a tiled case of its own in the first run).
 BAYESDEPTH_CONV_PATH=tiled cargo nextest run --no-fail-fast \
-  -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | package(bayesdepth-cli)'
+  -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
 # The Python package (python/): a wheel built with maturin, installed into the same
 # environment, tested against the CLI's npy files.
 bash scripts/python.sh > /dev/null
