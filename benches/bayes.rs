@@ -11,10 +11,10 @@
 
 use std::sync::Arc;
 
+use bayesdepth::meta::{DropoutMode, DropoutSettings, Widths};
 use bayesdepth::{
     ContextOptions, GpuContext, GpuModel, Model, ModelConfig, RgbImage, RunOptions, Session,
 };
-use bayesdepth::{DropoutMode, DropoutSettings, Widths};
 
 const H: u32 = 192;
 const W: u32 = 256;

@@ -48,20 +48,27 @@ macro_rules! internal_modules {
 
 internal_modules!(arch, bayes, gpu, graph, kernels, model);
 
-mod error;
+pub mod error;
 mod image;
 
-pub use arch::VARIANTS;
 pub use bayes::{
     GpuModel, ImageView, Input, MemoryReport, ModelConfig, PixelFormat, Prediction, RunOptions,
     Session,
 };
-pub use error::{Error, ErrorKind, GpuErrorKind, Result, WgpuCause};
+pub use error::{Error, ErrorKind, Result};
 pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext};
 pub use image::RgbImage;
-pub use kernels::conv2d::DropoutMode;
-pub use kernels::head::{DepthActivation, ScaleActivation};
-pub use model::{DropoutSettings, Model, ModelMeta, StoredDtype, Widths};
+pub use model::Model;
+
+/// What a model file says besides its weights: [`ModelMeta`](meta::ModelMeta) (input size and
+/// normalization, dropout, head activations, depth range), the channel widths, the dropout
+/// variants and the stored dtype.
+pub mod meta {
+    pub use crate::arch::VARIANTS;
+    pub use crate::kernels::conv2d::DropoutMode;
+    pub use crate::kernels::head::{DepthActivation, ScaleActivation};
+    pub use crate::model::{DropoutSettings, ModelMeta, StoredDtype, Widths};
+}
 
 /// What `bayesdepth info` and `bayesdepth bench` report, unstable (the `diagnostics` feature):
 /// the device's profile and the conv geometry chosen from it, timings and per-kernel profiles,

@@ -424,7 +424,7 @@ fn sites_arg(sites: &Bound<'_, PyAny>) -> PyResult<Vec<u32>> {
         return bayesdepth::diagnostics::variant_sites(&name).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "dropout_sites: `{name}` is no variant ({})",
-                bayesdepth::VARIANTS.join(", ")
+                bayesdepth::meta::VARIANTS.join(", ")
             ))
         });
     }

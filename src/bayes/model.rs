@@ -151,7 +151,7 @@ impl GpuModel {
             // What the runtime reads from one member's metadata for all of them: the
             // normalization, the heads' activations and the depth range. Dropout may differ
             // (an ensemble runs without it).
-            let shared = |meta: &crate::ModelMeta| {
+            let shared = |meta: &ModelMeta| {
                 [
                     ("input.mean", format!("{:?}", meta.mean)),
                     ("input.std", format!("{:?}", meta.std)),

@@ -7,7 +7,8 @@ use wgpu::util::DeviceExt;
 
 use super::options::{requested_limits, ContextOptions};
 use crate::kernels::philox;
-use crate::{Error, GpuErrorKind, Result};
+use crate::error::GpuErrorKind;
+use crate::{Error, Result};
 
 /// A wgpu device and queue plus what bayesdepth keeps per device (the pipeline cache).
 ///

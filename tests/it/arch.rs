@@ -2,7 +2,7 @@
 //! the same site list, the same variants, and the loader's tensor list read off it.
 
 use bayesdepth::arch::{site_name, variant_sites, Network, SITE_COUNT, VARIANTS};
-use bayesdepth::Widths;
+use bayesdepth::meta::Widths;
 
 /// weights_tools/model.py's `SITE_NAMES` and `VARIANTS`, printed by its own Python (the
 /// environment scripts/test.sh makes; `BAYESDEPTH_PYTHON` names its interpreter).

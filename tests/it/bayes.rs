@@ -5,10 +5,9 @@ use std::sync::Arc;
 
 use bayesdepth::graph::plan::OpKind;
 use bayesdepth::kernels::welford_update::Accumulators;
+use bayesdepth::meta::DropoutMode;
 use bayesdepth::RgbImage;
-use bayesdepth::{
-    DropoutMode, GpuContext, Input, Model, ModelConfig, Prediction, RunOptions, Session,
-};
+use bayesdepth::{GpuContext, Input, Model, ModelConfig, Prediction, RunOptions, Session};
 use bayesdepth_eval::io::npy;
 
 use crate::common::{

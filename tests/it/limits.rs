@@ -10,10 +10,8 @@ use bayesdepth::kernels::conv2d::Conv2dWeights;
 use bayesdepth::kernels::maxpool::MaxPool;
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{Dispatch, PassInfo, WORKGROUP_1D};
-use bayesdepth::{
-    DropoutMode, DropoutSettings, Error, ErrorKind, GpuContext, Model, ModelConfig, RgbImage,
-    RunOptions, Widths,
-};
+use bayesdepth::meta::{DropoutMode, DropoutSettings, Widths};
+use bayesdepth::{Error, ErrorKind, GpuContext, Model, ModelConfig, RgbImage, RunOptions};
 use bayesdepth_eval::io::npy;
 
 use crate::common::{check_within_range, gpu, options, session, Rng};

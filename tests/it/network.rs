@@ -141,7 +141,7 @@ fn full_width_model_matches_pytorch_fixtures_on_the_tiled_path() {
 #[test]
 fn full_width_activation_memory_is_at_most_half_the_tensors() {
     use bayesdepth::graph::Plan;
-    use bayesdepth::{DropoutMode, DropoutSettings, Widths};
+    use bayesdepth::meta::{DropoutMode, DropoutSettings, Widths};
     let widths = Widths::PAPER;
     for variant in ["none", "CEnc", "CDec", "LEnc", "LDec"] {
         let dropout = DropoutSettings::variant(variant, 0.3, DropoutMode::Element).unwrap();

@@ -375,7 +375,7 @@ fn f16_files_load_to_the_same_values_within_rounding() {
     }
     let m16 = load(&build(&t, Some(m.to_string()))).unwrap();
     let m32 = load(&build(&original, Some(m.to_string()))).unwrap();
-    assert_eq!(m16.stored_dtype, bayesdepth::StoredDtype::F16);
+    assert_eq!(m16.stored_dtype, bayesdepth::meta::StoredDtype::F16);
     for (name, a) in &m32.members()[0].convs {
         let b = &m16.members()[0].convs[name];
         for (x, y) in a.weight.iter().zip(&b.weight) {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{DropoutMode, DropoutSettings, Widths};
+use bayesdepth::meta::{DropoutMode, DropoutSettings, Widths};
 use bayesdepth::{Model, RgbImage, RunOptions};
 
 use super::common::{self, ModelArgs};
