@@ -675,6 +675,9 @@ fn the_conv_path_can_be_forced_from_the_environment() {
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(info["conv_path"], "Tiled");
+    // It says why: forced, not chosen from the device.
+    let why = info["conv_reason"].as_str().unwrap();
+    assert!(why.contains("asked for"), "{why}");
     let convs = info["convs"].as_array().unwrap();
     assert!(convs.len() >= 20, "{info}");
     for conv in convs {

@@ -126,6 +126,7 @@ pub fn run(args: Args) -> Result<()> {
             "timestamps": ctx.has_timestamps(),
             "subgroup_sizes": [info.subgroup_min_size, info.subgroup_max_size],
             "conv_path": format!("{:?}", ctx.conv_path()),
+            "conv_reason": ctx.conv_reason(),
             "profile": profile,
             "conv_geometry": geometry,
             "philox_int64": ctx.philox_int64(),
