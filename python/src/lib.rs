@@ -283,12 +283,9 @@ impl Predictor {
             };
             // The environment's options (as the CLI reads them), the pipelines compiled on one
             // thread per core unless BAYESDEPTH_COMPILE_THREADS says.
-            let mut options = ContextOptions::from_env()?;
-            if std::env::var_os(bayesdepth::diagnostics::COMPILE_THREADS_ENV).is_none() {
-                options = options.with_compile_threads(
-                    std::thread::available_parallelism().map_or(1, |n| n.get()),
-                );
-            }
+            let mut options = ContextOptions::default()
+                .with_compile_threads_per_core()
+                .with_env()?;
             if let Some(name) = adapter {
                 options = options.with_adapter(name);
             }

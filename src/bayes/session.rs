@@ -509,7 +509,6 @@ impl Session {
     ) -> Result<Started> {
         let (w, h) = input.size();
         if let Input::Host(view) = input {
-            view.check()?;
             if self.needs_host_io(w, h) {
                 let samples = self.start_host_io(view, opts, progress)?;
                 return Ok(Started::HostIo { samples, w, h });
@@ -636,13 +635,14 @@ impl Session {
     ) -> Result<u32> {
         let samples = self.samples(opts)?;
         self.ctx.check_lost("preparing a prediction")?;
+        view.check()?;
         let (w, h) = view.size();
         let (mh, mw) = (self.meta().height, self.meta().width);
         let input = preprocess::reference(&view.to_rgb(), h, w, mh, mw, self.normalization());
         self.ctx
             .queue
             .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
-        self.last = self.record_passes_with(opts, samples, None, false, progress)?;
+        self.last = self.record_passes(opts, samples, None, false, progress)?;
         Ok(samples)
     }
 
@@ -657,7 +657,7 @@ impl Session {
         self.prepare(input, samples)?;
         let io = self.current_io()?;
         let preprocess = io.preprocess(&input)?;
-        let last = self.record_passes_with(opts, samples, Some((preprocess, io)), readback, progress)?;
+        let last = self.record_passes(opts, samples, Some((preprocess, io)), readback, progress)?;
         self.last = last;
         Ok(samples)
     }
@@ -668,7 +668,7 @@ impl Session {
     /// accumulators are the result. With `progress`, each submission is waited for (at most
     /// `opts.timeout`) and reported; a false answer stops before the next. Returns the last
     /// submission.
-    fn record_passes_with(
+    fn record_passes(
         &self,
         opts: RunOptions,
         samples: u32,

@@ -74,22 +74,27 @@ impl Default for ContextOptions {
 }
 
 impl ContextOptions {
-    /// The options the environment asks for, where it says anything (an unset or empty
-    /// variable leaves the default): `WGPU_ADAPTER_NAME`, `WGPU_BACKEND`,
-    /// `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`, `BAYESDEPTH_PHILOX=portable` and
-    /// `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A value none of them takes is an
-    /// error naming the variable.
+    /// The options the environment asks for over the defaults: `Self::default().with_env()`.
     pub fn from_env() -> Result<Self> {
+        Self::default().with_env()
+    }
+
+    /// These options with what the environment asks for in their place, where it says
+    /// anything (an unset or empty variable keeps the option): `WGPU_ADAPTER_NAME`,
+    /// `WGPU_BACKEND`, `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`,
+    /// `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
+    /// value none of them takes is an error naming the variable.
+    pub fn with_env(self) -> Result<Self> {
         let var = |name: &str| {
             std::env::var(name)
                 .ok()
                 .map(|v| v.trim().to_string())
                 .filter(|v| !v.is_empty())
         };
-        let mut options = Self {
-            adapter: var(ADAPTER_ENV),
-            ..Self::default()
-        };
+        let mut options = self;
+        if let Some(name) = var(ADAPTER_ENV) {
+            options.adapter = Some(name);
+        }
         if let Some(backends) = wgpu::Backends::from_env() {
             options.backends = backends;
         }
@@ -110,7 +115,7 @@ impl ContextOptions {
         }
         if let Some(value) = var(COMPILE_THREADS_ENV) {
             options.compile_threads = match value.as_str() {
-                "auto" => std::thread::available_parallelism().map_or(1, |n| n.get()),
+                "auto" => cores(),
                 n => n.parse().ok().filter(|&n| n >= 1).ok_or_else(|| {
                     Error::invalid(
                         COMPILE_THREADS_ENV,
@@ -158,11 +163,21 @@ impl ContextOptions {
         self
     }
 
+    /// Compiles pipelines on one thread per core.
+    pub fn with_compile_threads_per_core(self) -> Self {
+        self.with_compile_threads(cores())
+    }
+
     /// Compiles pipelines on `threads` threads (at least 1).
     pub fn with_compile_threads(mut self, threads: usize) -> Self {
         self.compile_threads = threads.max(1);
         self
     }
+}
+
+/// The cores this process may run on (1 where that is unknown).
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// The limits a context of its own requests on an adapter with `adapter`'s limits: WebGPU's
@@ -228,6 +243,19 @@ mod tests {
         let got = requested_limits(&low);
         assert_eq!(got.max_storage_buffer_binding_size, low.max_storage_buffer_binding_size);
         assert_eq!(got.max_texture_dimension_2d, low.max_texture_dimension_2d);
+    }
+
+    #[test]
+    fn the_environment_overrides_only_what_it_sets() {
+        std::env::remove_var(COMPILE_THREADS_ENV);
+        let base = ContextOptions::default().with_compile_threads(3);
+        assert_eq!(base.clone().with_env().unwrap().compile_threads, 3);
+        std::env::set_var(COMPILE_THREADS_ENV, "2");
+        assert_eq!(base.clone().with_env().unwrap().compile_threads, 2);
+        std::env::set_var(COMPILE_THREADS_ENV, "many");
+        let err = base.with_env().unwrap_err().to_string();
+        assert!(err.contains(COMPILE_THREADS_ENV) && err.contains("many"), "{err}");
+        std::env::remove_var(COMPILE_THREADS_ENV);
     }
 
     #[test]

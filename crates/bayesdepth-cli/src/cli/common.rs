@@ -105,11 +105,9 @@ fn parse_sites(text: &str) -> Result<Vec<u32>> {
 /// The device, as the environment asks ([`bayesdepth::ContextOptions::from_env`]); the
 /// pipelines compile on one thread per core unless `BAYESDEPTH_COMPILE_THREADS` says.
 pub fn gpu() -> Result<Arc<GpuContext>> {
-    let mut options = bayesdepth::ContextOptions::from_env()?;
-    if std::env::var_os(bayesdepth::diagnostics::COMPILE_THREADS_ENV).is_none() {
-        options = options
-            .with_compile_threads(std::thread::available_parallelism().map_or(1, |n| n.get()));
-    }
+    let options = bayesdepth::ContextOptions::default()
+        .with_compile_threads_per_core()
+        .with_env()?;
     let ctx = GpuContext::new(options).map_err(|e| match e.kind() {
         // The fix is the machine's: say what to install where nothing was found.
         bayesdepth::ErrorKind::NoAdapter => anyhow::anyhow!(
