@@ -2,8 +2,9 @@
 # The whole test suite: the static checks (scripts/lint.sh: fmt, clippy, rustdoc), system
 # packages, the Python environment of weights_tools, the generated full-width fixtures, every
 # Rust test (cargo nextest), the weights_tools pytest
-# suite (Open3D reads the CLI's point clouds), the Python package's tests, then the browser
-# build's (scripts/test_web.sh).
+# suite (Open3D reads the CLI's point clouds), the GPU tests again at lavapipe's second SIMD
+# width, on Mesa 25 beside the system's 22.3 and on the tiled GPU path, the Python package's
+# tests, then the browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
@@ -28,6 +29,13 @@ fi
 # at 512 bits has subgroups of 16, so the convs run on workgroups of 16 lanes there (a GPU
 # driver ignores the variable).
 LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
+  -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
+# The second lavapipe: Mesa 25 (Debian's bookworm-backports 25.0.7, closer to what current
+# CI images and distributions run; it compiles and runs the same kernels very differently),
+# extracted beside the system's 22.3 by scripts/mesa25.sh and chosen with VK_ICD_FILENAMES:
+# the conv kernels, the PyTorch fixture and the predictor again on its own profile.
+BAYESDEPTH_EXPECT_MESA=25 VK_ICD_FILENAMES="$(bash scripts/mesa25.sh | tail -n 1)" \
+  cargo nextest run -p bayesdepth --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
 # The GPU path: discrete and integrated GPUs get the tiled conv kernel by default, which no GPU
 # runs here, so the tests that run the network run again with it forced on lavapipe (the

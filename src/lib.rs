@@ -81,8 +81,8 @@ pub mod diagnostics {
     };
     pub use crate::gpu::{
         texture_width, ConvGeometry, DeviceProfile, ACTIVATION_TEXTURE_WIDTH, ADAPTER_ENV,
-        COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES, PHILOX_ENV,
-        WEIGHT_TEXTURE_WIDTH,
+        COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES,
+        PHILOX_ENV, WEIGHT_TEXTURE_WIDTH,
     };
     pub use crate::kernels::conv2d::ConvLayout;
     pub use crate::model::{site_name, variant_sites, SITE_COUNT};

@@ -68,6 +68,21 @@ impl Session {
     /// a batch of B samples per dispatch, of one batch (the repeated ops compute B samples,
     /// their FLOPs counted B times).
     pub fn profile(&mut self, image: &RgbImage, seed: u64) -> Result<Vec<KernelTime>> {
+        // The pass runs twice and the second is timed: lavapipe compiles a pipeline at its
+        // first dispatch, so a kernel that the timed predictions before never dispatched
+        // would otherwise be timed with its compile.
+        self.profile_runs(image, seed, 2)
+    }
+
+    /// [`Session::profile`] of the session's very first pass, where a driver that compiles a
+    /// pipeline at its first dispatch (lavapipe) adds that compile to the kernel that first
+    /// dispatches it: where a cold start's time goes, shader by shader. Call it before any
+    /// prediction.
+    pub fn profile_first_pass(&mut self, image: &RgbImage, seed: u64) -> Result<Vec<KernelTime>> {
+        self.profile_runs(image, seed, 1)
+    }
+
+    fn profile_runs(&mut self, image: &RgbImage, seed: u64, runs: u32) -> Result<Vec<KernelTime>> {
         if !self.ctx.has_timestamps() {
             return Err(Error::invalid(
                 "profile",
@@ -121,10 +136,7 @@ impl Session {
             });
             Ok((set, resolve))
         })?;
-        // The pass runs twice and the second is timed: lavapipe compiles a pipeline at its
-        // first dispatch, so a kernel that the timed predictions before never dispatched
-        // would otherwise be timed with its compile.
-        for _ in 0..2 {
+        for _ in 0..runs {
             ctx.run("profiled pass", |enc| {
                 for k in 0..labels.len() as u32 {
                     // A conv's input copies go before its timed pass (they are not timed).

@@ -176,6 +176,20 @@ impl DeviceProfile {
         }
     }
 
+    /// Output pixels a lane of the direct conv paths computes per layer ([`ConvGeometry::pixels`]):
+    /// 16 on a CPU adapter of Mesa 23 or later, 64 elsewhere. Lavapipe compiles a pipeline
+    /// at its first dispatch, and on Mesa 25 that compile grows faster than the unrolled
+    /// pixels (LLVM's coroutine frame split and register allocation over every
+    /// accumulator): a cold start of 118 s at 64 pixels, 29 s at 16 on the AMD EPYC
+    /// (docs/performance.md). Mesa 22.3 compiles the same shaders about six times faster and
+    /// keeps 64. Mesa 23 and 24 are not measured; they are taken to be like 25.
+    pub fn direct_pixels(&self) -> u32 {
+        match self.mesa_version() {
+            Some(version) if self.is_cpu() && version >= (23, 0) => 16,
+            _ => ConvGeometry::DEFAULT_PIXELS,
+        }
+    }
+
     /// Whether the adapter is a CPU adapter (see [`DeviceProfile::device_type`]).
     pub fn is_cpu(&self) -> bool {
         self.device_type == wgpu::DeviceType::Cpu
@@ -225,13 +239,20 @@ impl DeviceProfile {
     pub fn geometry_of(&self, path: ConvPath) -> Option<ConvGeometry> {
         let (min, max) = self.subgroup_sizes;
         match path {
-            ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations)
-                .then_some(ConvGeometry::PER_LANE.with_reads(self.conv_reads())),
+            ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations).then_some(
+                ConvGeometry::PER_LANE
+                    .with_reads(self.conv_reads())
+                    .with_pixels(self.direct_pixels()),
+            ),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
                 && [8, 16, 32, 64].contains(&min)
                 && min <= self.max_invocations)
-                .then(|| ConvGeometry::subgroup(min).with_reads(self.conv_reads())),
+                .then(|| {
+                    ConvGeometry::subgroup(min)
+                        .with_reads(self.conv_reads())
+                        .with_pixels(self.direct_pixels())
+                }),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
                     .into_iter()
@@ -248,6 +269,18 @@ fn debug_name<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> std::res
     s.serialize_str(&format!("{v:?}"))
 }
 
+/// Refuses a pixel count [`ConvGeometry::pixels`] does not take.
+pub(crate) fn check_pixels(pixels: u32) -> Result<()> {
+    if ConvGeometry::PIXELS.contains(&pixels) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "conv pixels",
+            format!("{pixels} is none of 16, 32, 64"),
+        ))
+    }
+}
+
 /// Workgroup storage the tiled conv needs at most (16 x 64 patch entries and 16 x 64 weights).
 pub const TILED_WORKGROUP_BYTES: u32 = 8192;
 
@@ -261,6 +294,11 @@ pub struct ConvGeometry {
     /// Where the direct paths read their weights and input rows (the tiled path: always
     /// storage buffers).
     pub reads: ConvReads,
+    /// The direct paths: output pixels a lane computes per layer, 16, 32 or 64 (twice as
+    /// many for layers of 2 channels per lane, half for the 7x7 stem): fewer compile
+    /// faster, more share every weight load among more pixels. The tiled path: always
+    /// [`ConvGeometry::DEFAULT_PIXELS`] (its own tile).
+    pub pixels: u32,
 }
 
 /// Where the direct conv paths (per-lane and subgroup loads) read their weights and input
@@ -305,11 +343,18 @@ pub fn texture_width(texels: usize) -> u32 {
 }
 
 impl ConvGeometry {
+    /// The pixels a lane computes unless the device wants fewer ([`DeviceProfile::direct_pixels`]).
+    pub const DEFAULT_PIXELS: u32 = 64;
+
+    /// The values [`ConvGeometry::pixels`] takes (`BAYESDEPTH_CONV_PIXELS`).
+    pub const PIXELS: [u32; 3] = [16, 32, 64];
+
     /// Per-lane loads on workgroups of 8 (lavapipe's 256-bit SIMD width): any device.
     pub const PER_LANE: ConvGeometry = ConvGeometry {
         path: ConvPath::PerLane,
         lanes: 8,
         reads: ConvReads::Storage,
+        pixels: Self::DEFAULT_PIXELS,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -318,6 +363,7 @@ impl ConvGeometry {
             path: ConvPath::Subgroup,
             lanes,
             reads: ConvReads::Storage,
+            pixels: Self::DEFAULT_PIXELS,
         }
     }
 
@@ -327,6 +373,7 @@ impl ConvGeometry {
             path: ConvPath::Tiled,
             lanes,
             reads: ConvReads::Storage,
+            pixels: Self::DEFAULT_PIXELS,
         }
     }
 
@@ -338,6 +385,15 @@ impl ConvGeometry {
             _ => reads,
         };
         ConvGeometry { reads, ..self }
+    }
+
+    /// The same geometry computing `pixels` output pixels a lane (the tiled path ignores it).
+    pub const fn with_pixels(self, pixels: u32) -> ConvGeometry {
+        let pixels = match self.path {
+            ConvPath::Tiled => Self::DEFAULT_PIXELS,
+            _ => pixels,
+        };
+        ConvGeometry { pixels, ..self }
     }
 }
 
@@ -351,6 +407,7 @@ impl From<ConvPath> for ConvGeometry {
                 path,
                 lanes: 8,
                 reads: ConvReads::Storage,
+                pixels: ConvGeometry::DEFAULT_PIXELS,
             },
         }
     }
@@ -549,6 +606,10 @@ impl GpuContext {
         if let Some(reads) = options.conv_reads {
             conv = conv.with_reads(reads);
         }
+        if let Some(pixels) = options.conv_pixels {
+            check_pixels(pixels)?;
+            conv = conv.with_pixels(pixels);
+        }
         Ok(Self {
             device,
             queue,
@@ -651,13 +712,26 @@ impl GpuContext {
         }
     }
 
+    /// The same device with its direct conv paths computing `pixels` output pixels a lane
+    /// (16, 32 or 64, [`ConvGeometry::pixels`]) in every model built on it from now on
+    /// ([`ContextOptions::conv_pixels`] does the same when the context is made).
+    pub fn with_pixels(self, pixels: u32) -> Result<Self> {
+        check_pixels(pixels)?;
+        Ok(Self {
+            conv: self.conv.with_pixels(pixels),
+            ..self
+        })
+    }
+
     /// The same device with [`ConvGeometry::PER_LANE`] (its weights read where the device
     /// reads them) for every pipeline created from now on (the portable path, for tests and
     /// for comparing the two).
     #[cfg(feature = "internals")]
     pub fn without_subgroup_loads(self) -> Self {
         Self {
-            conv: ConvGeometry::PER_LANE.with_reads(self.conv.reads),
+            conv: ConvGeometry::PER_LANE
+                .with_reads(self.conv.reads)
+                .with_pixels(self.conv.pixels),
             ..self
         }
     }
@@ -685,6 +759,7 @@ impl GpuContext {
     /// tiled path 64, 128 or 256 lanes and its workgroup storage).
     #[cfg(feature = "internals")]
     pub fn with_conv_geometry(self, conv: ConvGeometry) -> Result<Self> {
+        check_pixels(conv.pixels)?;
         let (min, max) = self.profile.subgroup_sizes;
         let fits = match conv.path {
             ConvPath::PerLane => conv.lanes >= 1 && conv.lanes <= self.profile.max_invocations,
@@ -1470,6 +1545,34 @@ mod tests {
             ..old
         };
         assert_eq!(small.conv_reads(), ConvReads::Storage);
+    }
+
+    #[test]
+    fn lavapipe_after_mesa_22_computes_fewer_pixels_a_lane() {
+        let mesa = |driver: &str| DeviceProfile {
+            driver_info: driver.into(),
+            ..profile(true, 8, 8)
+        };
+        let old = mesa("Mesa 22.3.6 (LLVM 15.0.6)");
+        assert_eq!(old.direct_pixels(), 64);
+        assert_eq!(old.conv_geometry().pixels, 64);
+        for driver in ["Mesa 23.0.4", "Mesa 24.2.8-1ubuntu1", "Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)"] {
+            let new = mesa(driver);
+            assert_eq!(new.direct_pixels(), 16, "{driver}");
+            assert_eq!(new.conv_geometry().pixels, 16, "{driver}");
+            assert_eq!(new.geometry_of(ConvPath::PerLane).map(|g| g.pixels), Some(16));
+            // The tiled path has its own tile.
+            assert_eq!(new.geometry_of(ConvPath::Tiled).map(|g| g.pixels), Some(64));
+        }
+        // Not Mesa (SwiftShader), or Mesa on a GPU: 64.
+        assert_eq!(mesa("SwiftShader driver").direct_pixels(), 64);
+        let gpu = DeviceProfile {
+            device_type: wgpu::DeviceType::IntegratedGpu,
+            ..mesa("Mesa 25.0.7")
+        };
+        assert_eq!(gpu.direct_pixels(), 64);
+        assert_eq!(ConvGeometry::tiled(256).with_pixels(16).pixels, 64);
+        assert!(check_pixels(24).is_err() && check_pixels(16).is_ok());
     }
 
     #[test]

@@ -15,6 +15,6 @@ pub use context::{
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{
-    ContextOptions, ADAPTER_ENV, COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_READS_ENV,
+    ContextOptions, ADAPTER_ENV, COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV,
     DEVICE_BINDING_BYTES, PHILOX_ENV,
 };

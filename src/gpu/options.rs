@@ -2,7 +2,7 @@
 //! The library reads no environment variable on its own; [`ContextOptions::from_env`] is the
 //! one place that does, for callers (the CLI, the Python package, the tests) that ask it to.
 
-use super::context::{named, ConvPath, ConvReads};
+use super::context::{check_pixels, named, ConvPath, ConvReads};
 use crate::{Error, Result};
 
 /// The environment variable [`ContextOptions::from_env`] reads the adapter name from.
@@ -15,6 +15,10 @@ pub const CONV_PATH_ENV: &str = "BAYESDEPTH_CONV_PATH";
 /// The environment variable [`ContextOptions::from_env`] reads forced [`ConvReads`] from
 /// (`storage`, `texture`).
 pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
+
+/// The environment variable [`ContextOptions::from_env`] reads forced pixels a lane of the
+/// direct conv paths from (`16`, `32`, `64`).
+pub const CONV_PIXELS_ENV: &str = "BAYESDEPTH_CONV_PIXELS";
 
 /// The environment variable that, set to `portable`, makes [`ContextOptions::from_env`] ask
 /// for the portable Philox generator.
@@ -41,6 +45,9 @@ pub struct ContextOptions {
     /// Where the direct conv paths read instead of the device's choice (the tiled path always
     /// reads buffers).
     pub conv_reads: Option<ConvReads>,
+    /// Output pixels a lane of the direct conv paths computes instead of the device's choice
+    /// (16, 32 or 64; [`ConvGeometry::pixels`](super::ConvGeometry::pixels)).
+    pub conv_pixels: Option<u32>,
     /// Keep the Philox generator in 32-bit words on devices with 64-bit integers too (the same
     /// bits; to compare the two generators).
     pub portable_philox: bool,
@@ -66,6 +73,7 @@ impl Default for ContextOptions {
             backends: wgpu::Backends::all(),
             conv_path: None,
             conv_reads: None,
+            conv_pixels: None,
             portable_philox: false,
             limits: None,
             compile_threads: 1,
@@ -81,7 +89,7 @@ impl ContextOptions {
 
     /// These options with what the environment asks for in their place, where it says
     /// anything (an unset or empty variable keeps the option): `WGPU_ADAPTER_NAME`,
-    /// `WGPU_BACKEND`, `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`,
+    /// `WGPU_BACKEND`, `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`, `BAYESDEPTH_CONV_PIXELS`,
     /// `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
     /// value none of them takes is an error naming the variable.
     pub fn with_env(self) -> Result<Self> {
@@ -103,6 +111,16 @@ impl ContextOptions {
         }
         if let Some(name) = var(CONV_READS_ENV) {
             options.conv_reads = Some(named(&ConvReads::NAMES, CONV_READS_ENV, &name)?);
+        }
+        if let Some(value) = var(CONV_PIXELS_ENV) {
+            let pixels = value
+                .parse()
+                .ok()
+                .filter(|&p| check_pixels(p).is_ok())
+                .ok_or_else(|| {
+                    Error::invalid(CONV_PIXELS_ENV, format!("`{value}` is none of 16, 32, 64"))
+                })?;
+            options.conv_pixels = Some(pixels);
         }
         if let Some(value) = var(PHILOX_ENV) {
             if value != "portable" {
@@ -148,6 +166,13 @@ impl ContextOptions {
     /// Reads the direct conv paths' weights and inputs through `reads`.
     pub fn with_conv_reads(mut self, reads: ConvReads) -> Self {
         self.conv_reads = Some(reads);
+        self
+    }
+
+    /// `pixels` output pixels a lane of the direct conv paths (16, 32 or 64; checked when the
+    /// context is made).
+    pub fn with_conv_pixels(mut self, pixels: u32) -> Self {
+        self.conv_pixels = Some(pixels);
         self
     }
 
@@ -259,11 +284,23 @@ mod tests {
     }
 
     #[test]
+    fn conv_pixels_come_from_the_environment_and_bad_ones_are_named() {
+        std::env::set_var(CONV_PIXELS_ENV, "32");
+        assert_eq!(ContextOptions::from_env().unwrap().conv_pixels, Some(32));
+        std::env::set_var(CONV_PIXELS_ENV, "24");
+        let err = ContextOptions::from_env().unwrap_err().to_string();
+        assert!(err.contains(CONV_PIXELS_ENV) && err.contains("24"), "{err}");
+        std::env::remove_var(CONV_PIXELS_ENV);
+        assert_eq!(ContextOptions::from_env().unwrap().conv_pixels, None);
+    }
+
+    #[test]
     fn the_default_options_spawn_no_threads_and_force_nothing() {
         let options = ContextOptions::default();
         assert_eq!(options.compile_threads, 1);
         assert_eq!(options.conv_path, None);
         assert_eq!(options.conv_reads, None);
+        assert_eq!(options.conv_pixels, None);
         assert!(!options.portable_philox);
         assert_eq!(options.with_compile_threads(0).compile_threads, 1);
     }

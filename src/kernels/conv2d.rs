@@ -165,19 +165,31 @@ impl Conv2dSpec {
         Ok(())
     }
 
-    /// Output pixels per invocation and row: the widest tile that the output row fills, up to
-    /// 32 (every weight a lane loads serves `tile x rows` pixels), and 16 for the 7x7 stem,
-    /// whose 49 unrolled taps would otherwise double its compile time.
-    fn tile(&self) -> u32 {
-        let (_, w_out) = self.out_size();
-        if w_out >= 32 && self.k < 7 {
-            return 32;
+    /// Output pixels a lane computes on `geometry` (tile x rows, which share every weight
+    /// load): [`ConvGeometry::pixels`]; half of them for the 7x7 stem (compile time), and
+    /// twice as many for layers of 2 channels per lane, so that their lanes hold as many
+    /// accumulators as those of 4.
+    fn pixels(&self, geometry: ConvGeometry) -> u32 {
+        match (self.k, lane_channels(self.c_out, geometry.lanes)) {
+            (7, _) => geometry.pixels / 2,
+            (_, 2) => geometry.pixels * 2,
+            _ => geometry.pixels,
         }
-        match w_out {
+    }
+
+    /// Output pixels per invocation and row: the widest tile that the output row fills, up to
+    /// 32 (every weight a lane loads serves `tile x rows` pixels), 16 for the 7x7 stem,
+    /// whose 49 unrolled taps would otherwise double its compile time, and at most the
+    /// layer's [`Conv2dSpec::pixels`].
+    fn tile(&self, geometry: ConvGeometry) -> u32 {
+        let (_, w_out) = self.out_size();
+        let widest = match w_out {
+            w if w >= 32 && self.k < 7 => 32,
             w if w >= 16 => 16,
             w if w >= 8 => 8,
             _ => 4,
-        }
+        };
+        widest.min(self.pixels(geometry)).max(4)
     }
 
     /// Input columns between two entries of a loaded row: a 1x1 conv reads only the columns
@@ -191,8 +203,8 @@ impl Conv2dSpec {
     }
 
     /// Entries of one loaded input row: the tile's span, or its pixels' columns alone (1x1).
-    fn row_len(&self) -> u32 {
-        let tile = self.tile();
+    fn row_len(&self, geometry: ConvGeometry) -> u32 {
+        let tile = self.tile(geometry);
         if self.k == 1 {
             tile
         } else {
@@ -213,9 +225,9 @@ impl Conv2dSpec {
     /// Trips of the lane loop that load an input row as vec4s on `loaders` lanes, for part
     /// 0 (`up`: read through the upsample) or part 1: entry j of the row lies in vec4
     /// (4 + (j - pad) >> up) / 4, counted from the vec4 before the tile's.
-    fn vec4_trips(&self, up: bool, loaders: u32) -> u32 {
-        let last = 4 + ((self.row_len() as i32 - 1 - self.pad as i32) >> u32::from(up));
-        (last as u32 / 4 + 1).div_ceil(loaders)
+    fn vec4_trips(&self, up: bool, geometry: ConvGeometry) -> u32 {
+        let last = 4 + ((self.row_len(geometry) as i32 - 1 - self.pad as i32) >> u32::from(up));
+        (last as u32 / 4 + 1).div_ceil(Self::loaders(geometry))
     }
 
     /// Whether the direct paths load this conv's input rows as vec4s, four columns a trip
@@ -225,17 +237,19 @@ impl Conv2dSpec {
     /// their column step. Reflection (the decoder's) is mended at the two edge columns, so
     /// it needs stride 1, one column of padding and whole tiles. Read from a buffer, it must
     /// take fewer than half the trips, since a vec4 trip fills four vectors instead of one;
-    /// read from a texture (`textures`), where a load is one gather, it always pays.
-    fn vec4_rows(&self, loaders: u32, textures: bool) -> bool {
-        let span = self.tile() * self.stride;
+    /// read from a texture, where a load is one gather, it always pays.
+    fn vec4_rows(&self, geometry: ConvGeometry) -> bool {
+        let tile = self.tile(geometry);
+        let span = tile * self.stride;
         let (_, w_a) = self.a_size();
         let reflect_ok = self.padding == Padding::Zero
             || (self.stride == 1
                 && self.pad == 1
                 && self.k == 3
-                && self.out_size().1.is_multiple_of(self.tile()));
-        let scalar_trips = self.row_len().div_ceil(loaders);
-        let halves = |up| 2 * self.vec4_trips(up, loaders) < scalar_trips;
+                && self.out_size().1.is_multiple_of(tile));
+        let textures = texture_weights(geometry);
+        let scalar_trips = self.row_len(geometry).div_ceil(Self::loaders(geometry));
+        let halves = |up| 2 * self.vec4_trips(up, geometry) < scalar_trips;
         self.k > 1
             && self.pad <= 4
             && span.is_multiple_of(if self.upsample { 8 } else { 4 })
@@ -252,18 +266,11 @@ impl Conv2dSpec {
         texture_weights(geometry) && self.layout(geometry).vec4_rows
     }
 
-    /// Output rows per workgroup, which share every weight load: up to 64 pixels (tile x
-    /// rows) split evenly over the output's rows; 32 for the 7x7 stem (compile time), and 128
-    /// for layers of 2 channels per lane, so that their lanes hold as many accumulators as
-    /// those of 4.
-    fn rows(&self, lanes: u32) -> u32 {
+    /// Output rows per workgroup: the layer's [`Conv2dSpec::pixels`] over the tile's,
+    /// split evenly over the output's rows.
+    fn rows(&self, geometry: ConvGeometry) -> u32 {
         let h_out = self.out_size().0.max(1);
-        let pixels = match (self.k, lane_channels(self.c_out, lanes)) {
-            (7, _) => 32,
-            (_, 2) => 128,
-            _ => 64,
-        };
-        let most = (pixels / self.tile()).max(1);
+        let most = (self.pixels(geometry) / self.tile(geometry)).max(1);
         let blocks = h_out.div_ceil(most);
         h_out.div_ceil(blocks)
     }
@@ -292,12 +299,12 @@ impl Conv2dSpec {
             path: geometry.path,
             lanes,
             channels_per_lane: lane_channels(self.c_out, lanes),
-            tile: self.tile(),
-            rows: self.rows(lanes),
-            vec4_rows: self.vec4_rows(Self::loaders(geometry), texture_weights(geometry)),
+            tile: self.tile(geometry),
+            rows: self.rows(geometry),
+            vec4_rows: self.vec4_rows(geometry),
             workgroups: [
-                w_out.div_ceil(self.tile()),
-                h_out.div_ceil(self.rows(lanes)),
+                w_out.div_ceil(self.tile(geometry)),
+                h_out.div_ceil(self.rows(geometry)),
                 groups(self.c_out, lanes).div_ceil(lanes),
             ],
         }
@@ -313,7 +320,7 @@ impl Conv2dSpec {
             return self.tiled_source(geometry.lanes);
         }
         let lanes = geometry.lanes;
-        let tile = self.tile();
+        let tile = self.tile(geometry);
         let lane_ch = lane_channels(self.c_out, lanes);
         let (wtype, channel, texel) = match lane_ch {
             1 => ("f32", "v", "t.x"),
@@ -325,15 +332,15 @@ impl Conv2dSpec {
         let mut values = self.shared_values();
         values.extend([
                 ("tile", u(tile)),
-                ("rows", u(self.rows(lanes))),
+                ("rows", u(self.rows(geometry))),
                 ("quads", u(tile / 4)),
                 ("quads_out", flag(self.out_size().1.is_multiple_of(4))),
-                ("row", u(self.row_len())),
-                ("chunks", u(self.row_len().div_ceil(lanes))),
+                ("row", u(self.row_len(geometry))),
+                ("chunks", u(self.row_len(geometry).div_ceil(lanes))),
                 ("quad_rows", flag(quad_rows)),
                 ("loaders", u(loaders)),
-                ("qchunks0", u(self.vec4_trips(self.upsample, loaders))),
-                ("qchunks1", u(self.vec4_trips(false, loaders))),
+                ("qchunks0", u(self.vec4_trips(self.upsample, geometry))),
+                ("qchunks1", u(self.vec4_trips(false, geometry))),
                 ("colstep", u(self.col_step())),
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),

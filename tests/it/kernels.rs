@@ -312,12 +312,28 @@ fn conv2d_matches_reference() {
         .unwrap()
         .without_subgroup_loads()
         .with_reads(ConvReads::Texture);
+    // The pixels a lane computes (ConvGeometry::pixels): the device's, and another (16
+    // where the device takes 64, 32 where it takes fewer), which lays some cases out
+    // differently.
+    let pixels = texture.conv_geometry().pixels;
+    let other = if pixels == 64 { 16 } else { 32 };
+    let other_pixels = direct(ConvReads::Texture).with_pixels(other).unwrap();
+    let per_lane_other_pixels = gpu()
+        .unwrap()
+        .without_subgroup_loads()
+        .with_pixels(other)
+        .unwrap();
+    assert!(cases
+        .iter()
+        .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_pixels.conv_geometry())));
     for ctx in [
         &ctx,
         &storage,
         &texture,
         &per_lane,
         &per_lane_texture,
+        &other_pixels,
+        &per_lane_other_pixels,
         &tiled,
         &tiled_64,
     ] {
@@ -867,12 +883,24 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         assert_eq!(min, max, "lavapipe has one subgroup size");
         assert_eq!(
             geometry,
-            ConvGeometry::subgroup(min).with_reads(geometry.reads)
+            ConvGeometry::subgroup(min)
+                .with_reads(geometry.reads)
+                .with_pixels(geometry.pixels)
         );
-        // Lavapipe (Mesa 22.3 and 25 alike) reads through textures.
+        // Lavapipe (Mesa 22.3 and 25 alike) reads through textures; after 22.3 its lanes
+        // compute 16 pixels, for the compile at the first dispatch.
         let mesa = profile.mesa_version().expect("lavapipe is Mesa");
         if std::env::var_os("BAYESDEPTH_CONV_READS").is_none() {
             assert_eq!(geometry.reads, ConvReads::Texture, "{mesa:?}");
+        }
+        // scripts/test.sh's second Mesa names the release it means to run on, so that a
+        // VK_ICD_FILENAMES that did not take fails here instead of testing the system's.
+        if let Ok(want) = std::env::var("BAYESDEPTH_EXPECT_MESA") {
+            assert_eq!(mesa.0.to_string(), want, "{}", profile.driver_info);
+        }
+        if std::env::var_os("BAYESDEPTH_CONV_PIXELS").is_none() {
+            let want = if mesa >= (23, 0) { 16 } else { 64 };
+            assert_eq!(geometry.pixels, want, "{mesa:?}");
         }
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });

@@ -704,6 +704,46 @@ fn the_conv_path_can_be_forced_from_the_environment() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `BAYESDEPTH_CONV_PIXELS` sets the output pixels a lane of the direct paths computes
+/// (`info` reports it, and no conv's workgroup computes more than twice as many, the most a
+/// layer of 2 channels a lane gets), and a count it does not take is an error that names the
+/// variable.
+#[test]
+fn the_pixels_a_lane_can_be_forced_from_the_environment() {
+    let dir = temp_dir("conv-pixels");
+    let json = dir.join("info.json");
+    let Some(out) = gpu_output(
+        bin()
+            .env("BAYESDEPTH_CONV_PATH", "per-lane")
+            .env("BAYESDEPTH_CONV_PIXELS", "32")
+            .args(["info", "--json", json.to_str().unwrap()]),
+    ) else {
+        return;
+    };
+    assert_success(&out);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(info["conv_geometry"]["pixels"], 32, "{info}");
+    let convs = info["convs"].as_array().unwrap();
+    assert!(convs.len() >= 20, "{info}");
+    for conv in convs {
+        let layout = &conv["layout"];
+        let pixels = layout["tile"].as_u64().unwrap() * layout["rows"].as_u64().unwrap();
+        assert!(pixels <= 64, "{conv}");
+    }
+    let out = bin()
+        .env("BAYESDEPTH_CONV_PIXELS", "24")
+        .arg("info")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in ["BAYESDEPTH_CONV_PIXELS", "24", "16, 32, 64"] {
+        assert!(err.contains(want), "`{want}` missing from: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `BAYESDEPTH_PHILOX=portable` keeps the generator in 32-bit words (`info` says which one
 /// the device runs), and another value is an error that names the variable.
 #[test]

@@ -33,6 +33,12 @@ pub struct Args {
     /// Print the GPU time of every kernel of one pass (timestamp queries).
     #[arg(long)]
     profile: bool,
+    /// Profile the very first pass instead, before any warm-up: where the driver compiles a
+    /// pipeline at its first dispatch (lavapipe), each kernel's time then includes the
+    /// compile of the pipeline it is the first to use (with `--no-shader-cache`, a cold
+    /// start's compiles shader by shader).
+    #[arg(long)]
+    profile_first: bool,
     /// Disable Mesa's on-disk shader cache (MESA_SHADER_CACHE_DISABLE) for a truly cold start.
     #[arg(long)]
     no_shader_cache: bool,
@@ -89,8 +95,14 @@ pub fn run(args: Args) -> Result<()> {
     let ctx = common::gpu()?;
     let adapter = ctx.adapter_info().name.clone();
     let mut predictor = common::session(ctx.clone(), &models, args.model.config()?)?;
+    let setup_s = start.elapsed().as_secs_f64();
     let img = RgbImage::new(w, h, (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect())?;
-    predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
+    let first_profile = if args.profile_first {
+        Some(predictor.profile_first_pass(&img, 0)?)
+    } else {
+        predictor.predict(&img, RunOptions::new(1).with_seed(0))?;
+        None
+    };
     let cold_s = start.elapsed().as_secs_f64();
     let (flops, prefix_flops) = predictor.model().flops_per_pass();
     let info = ctx.adapter_info();
@@ -122,6 +134,11 @@ pub fn run(args: Args) -> Result<()> {
         "host cpu:     {}, {}, {} threads",
         host.model, host.isa, host.threads
     );
+    let geometry = ctx.conv_geometry();
+    println!(
+        "convs:        {:?} path, {} lanes, {:?} reads, {} pixels a lane",
+        geometry.path, geometry.lanes, geometry.reads, geometry.pixels
+    );
     if let Some(fma) = fma {
         println!(
             "fma probe:    {fma:.1} GFLOP/s (8 vec4 accumulators, workgroups of 8; the faster of one run before the timings and one after); the pass below at {:.0}% of it",
@@ -135,9 +152,15 @@ pub fn run(args: Args) -> Result<()> {
         prefix_flops as f64 / 1e9
     );
     println!(
-        "cold start:   {:.2} s (load, {} pipelines, first pass){}",
+        "cold start:   {:.2} s (load, {} pipelines, first {}: {:.2} s before the first){}",
         cold_s,
         ctx.pipeline_count(),
+        if args.profile_first {
+            "profiled pass"
+        } else {
+            "pass"
+        },
+        setup_s,
         if args.no_shader_cache {
             ", shader cache off"
         } else {
@@ -159,11 +182,19 @@ pub fn run(args: Args) -> Result<()> {
         "gpu memory:   weights {:.2} MiB, activations {:.2}, input textures {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
         mib(memory.weights), mib(memory.activations), mib(memory.input_textures), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
     );
-    let profile = if args.profile {
-        let times = predictor.profile(&img, 0)?;
+    let profile = if args.profile || args.profile_first {
+        let times = match first_profile {
+            Some(times) => times,
+            None => predictor.profile(&img, 0)?,
+        };
         let total: f64 = times.iter().map(|t| t.seconds).sum();
         println!(
-            "\nprofile of one {} (GPU timestamps), total {:.1} ms:",
+            "\nprofile of {} {} (GPU timestamps), total {:.1} ms:",
+            if args.profile_first {
+                "the first"
+            } else {
+                "one"
+            },
             if predictor.model().batch() > 1 {
                 format!("batch of {} samples", predictor.model().batch())
             } else {
@@ -195,8 +226,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     if let Some(path) = &args.json {
         let doc = serde_json::json!({
-            "adapter": adapter, "driver": driver, "host_cpu": host, "fma_probe_gflops": fma, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
-            "cold_start_s": cold_s, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
+            "adapter": adapter, "driver": driver, "conv_geometry": geometry, "host_cpu": host, "fma_probe_gflops": fma, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
+            "cold_start_s": cold_s, "setup_s": setup_s, "profile_first": args.profile_first, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
             "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.model().batch(),
         });
         common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;

@@ -76,6 +76,16 @@ pub fn run(args: Args) -> Result<()> {
             },
             bayesdepth::diagnostics::CONV_READS_ENV
         );
+        println!(
+            "pixels:    {} output pixels a lane per layer (twice for 2 channels a lane, half for the stem; {}=16|32|64){}",
+            geometry.pixels,
+            bayesdepth::diagnostics::CONV_PIXELS_ENV,
+            if geometry.pixels < bayesdepth::diagnostics::ConvGeometry::DEFAULT_PIXELS {
+                ": fewer than 64, for this driver's compile time at the first dispatch"
+            } else {
+                ""
+            }
+        );
     }
     println!(
         "philox:    {} (shader-int64 {}; {}=portable keeps 32-bit words)",
