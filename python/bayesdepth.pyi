@@ -80,12 +80,25 @@ class Predictor:
         when there is no adapter, ValueError and TypeError for bad arguments.
         """
 
-    def predict(self, image: ImageArg, *, passes: int = 16, seed: int = 0) -> Prediction:
+    def predict(
+        self,
+        image: ImageArg,
+        *,
+        passes: int = 16,
+        seed: int = 0,
+        budget_ms: float | None = None,
+        until_converged: float | None = None,
+    ) -> Prediction:
         """Depth and uncertainty of `image`: a uint8 array of shape (H, W, 3), RGB, or a path
         to a PNG or JPEG (decoded as the CLI decodes it, EXIF orientation applied).
 
         passes: MC dropout passes M (an ensemble: passes per member, usually 1).
         seed: seed of the dropout masks (the same seed gives the same result).
+        budget_ms: anytime MC dropout: as many of the passes as fit in this many
+            milliseconds, in whole batches (at least one); `samples` says how many ran, and
+            the result is that of `passes=samples`.
+        until_converged: anytime MC dropout: stop, in whole batches, once the mean relative
+            change of the per-pixel standard deviation over the latest batch is below this.
 
         Raises TypeError for an array that is not uint8, ValueError for a wrong shape or
         zero passes, DeviceError for a size the device cannot hold.

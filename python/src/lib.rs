@@ -305,22 +305,36 @@ impl Predictor {
     }
 
     /// Depth and uncertainty of `image` from `passes` samples (MC dropout) or `passes` per
-    /// member (an ensemble), dropout masks from `seed`.
-    #[pyo3(signature = (image, *, passes=16, seed=0))]
+    /// member (an ensemble), dropout masks from `seed`; with `budget_ms` or
+    /// `until_converged`, MC dropout that stops early in whole batches (`samples` says how
+    /// many ran).
+    #[pyo3(signature = (image, *, passes=16, seed=0, budget_ms=None, until_converged=None))]
     fn predict(
         &self,
         py: Python<'_>,
         image: &Bound<'_, PyAny>,
         passes: u32,
         seed: u64,
+        budget_ms: Option<f64>,
+        until_converged: Option<f32>,
     ) -> PyResult<Prediction> {
+        let mut opts = RunOptions::new(passes).with_seed(seed);
+        if let Some(ms) = budget_ms {
+            if !(ms.is_finite() && ms >= 0.0) {
+                return Err(PyValueError::new_err(format!(
+                    "budget_ms must be a number of milliseconds of at least 0, got {ms}"
+                )));
+            }
+            opts = opts.with_budget(std::time::Duration::from_secs_f64(ms / 1e3));
+        }
+        if let Some(tol) = until_converged {
+            opts = opts.with_until_converged(tol);
+        }
         let rgb = image_arg(py, image)?;
         let (p, seconds) = py.detach(|| {
             self.with(|pred| {
                 let start = Instant::now();
-                let p = pred
-                    .predict(&rgb, RunOptions::new(passes).with_seed(seed))
-                    .map_err(core_err)?;
+                let p = pred.predict(&rgb, opts).map_err(core_err)?;
                 Ok((p, start.elapsed().as_secs_f64()))
             })
         })?;

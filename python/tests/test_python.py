@@ -203,3 +203,20 @@ def test_closed_predictor_refuses_work():
         pass
     with pytest.raises(bayesdepth.BayesDepthError, match="closed"):
         p.predict(np.zeros((16, 16, 3), np.uint8))
+
+
+def test_anytime_predictions_stop_in_whole_batches_and_equal_that_many_passes(demo):
+    img = photo(60, 80, 5)
+    # A huge tolerance stops at the first comparison (after two batches), a zero budget after
+    # one batch: each equals a prediction of the passes it ran.
+    two = demo.predict(img, passes=64, seed=3, until_converged=1e9)
+    one = demo.predict(img, passes=64, seed=3, budget_ms=0)
+    assert 0 < one.samples < two.samples < 64 and two.samples == 2 * one.samples
+    for got in (one, two):
+        want = demo.predict(img, passes=got.samples, seed=3)
+        for k in PLANES:
+            assert np.array_equal(getattr(got, k), getattr(want, k)), k
+    with pytest.raises(ValueError, match="tolerance"):
+        demo.predict(img, passes=8, until_converged=float("nan"))
+    with pytest.raises(ValueError, match="budget_ms"):
+        demo.predict(img, passes=8, budget_ms=-1)

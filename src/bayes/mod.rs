@@ -4,6 +4,7 @@
 //! each pass into per-pixel Welford accumulators in place, and finalizes the predictive
 //! distribution at the image's size.
 
+mod anytime;
 mod input;
 mod model;
 mod profile;

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::bayes::anytime::StopRule;
 use crate::bayes::input::{texture_view, ImageView, Input};
 use crate::bayes::model::GpuModel;
 use crate::gpu::{GpuContext, StorageBuffer, Wait};
@@ -24,7 +25,7 @@ pub const PASSES_PER_SUBMISSION: u32 = 256;
 const PROGRESS_SECONDS: f64 = 0.5;
 
 /// Settings of one prediction: `RunOptions::new(passes).with_seed(seed)`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
 pub struct RunOptions {
     /// MC dropout: the number of passes M. Ensemble: passes per member (usually 1).
@@ -36,6 +37,14 @@ pub struct RunOptions {
     /// The longest a blocking call waits for the device (None, the default: as long as it
     /// takes); past it, [`Error::Timeout`] and the session stays usable.
     pub timeout: Option<Duration>,
+    /// Anytime MC dropout: stop, in whole batches, where one more batch would end past this
+    /// wall-clock time from the start of the prediction (at least one batch runs). `passes`
+    /// is then the most.
+    pub budget: Option<Duration>,
+    /// Anytime MC dropout: stop, in whole batches, once the mean relative change of the
+    /// per-pixel standard deviation (at the model's size) over the latest batch falls below
+    /// this (from the second batch on). `passes` is then the most.
+    pub until_converged: Option<f32>,
 }
 
 impl Default for RunOptions {
@@ -45,6 +54,8 @@ impl Default for RunOptions {
             seed: 0,
             first_pass: 0,
             timeout: None,
+            budget: None,
+            until_converged: None,
         }
     }
 }
@@ -75,6 +86,24 @@ impl RunOptions {
         self.timeout = Some(timeout);
         self
     }
+
+    /// As many MC samples of the `passes` as fit in `budget` ([`RunOptions::budget`]).
+    pub fn with_budget(mut self, budget: Duration) -> Self {
+        self.budget = Some(budget);
+        self
+    }
+
+    /// Samples until the per-pixel standard deviation settles within `tolerance`
+    /// ([`RunOptions::until_converged`]).
+    pub fn with_until_converged(mut self, tolerance: f32) -> Self {
+        self.until_converged = Some(tolerance);
+        self
+    }
+
+    /// Whether the prediction may stop before its passes.
+    pub fn is_anytime(&self) -> bool {
+        self.budget.is_some() || self.until_converged.is_some()
+    }
 }
 
 /// The predictive distribution at the image's size, read back to the CPU. Row-major planes.
@@ -84,7 +113,8 @@ impl RunOptions {
 pub struct Prediction {
     pub width: u32,
     pub height: u32,
-    /// Number of samples folded in (M, or members x passes).
+    /// Number of samples folded in (M, or members x passes; for an anytime prediction the
+    /// passes it ran, a whole number of batches unless it ran them all).
     pub samples: u32,
     /// Predictive mean depth, metres.
     pub depth: Vec<f32>,
@@ -191,7 +221,13 @@ pub struct Session {
     words: Vec<u32>,
     /// This session's latest submission: what its waits wait for.
     last: Option<wgpu::SubmissionIndex>,
+    /// What anytime predictions read the time from (None: a monotonic clock of the host).
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
+    clock: Option<Clock>,
 }
+
+/// A clock for anytime predictions: the time since some fixed instant.
+type Clock = Box<dyn Fn() -> Duration + Send + Sync>;
 
 impl Session {
     /// A session on `model` (see [`GpuModel::session`]).
@@ -220,7 +256,15 @@ impl Session {
             io: Vec::new(),
             words: Vec::new(),
             last: None,
+            clock: None,
         })
+    }
+
+    /// Reads the time of anytime predictions ([`RunOptions::budget`]) from `clock` instead of
+    /// the host's monotonic clock: for tests that must not depend on the machine's speed.
+    #[cfg(feature = "internals")]
+    pub fn set_clock(&mut self, clock: impl Fn() -> Duration + Send + Sync + 'static) {
+        self.clock = Some(Box::new(clock));
     }
 
     /// The model this session predicts with.
@@ -419,6 +463,7 @@ impl Session {
         opts: RunOptions,
     ) -> Result<&wgpu::Buffer> {
         let samples = self.samples(opts)?;
+        refuse_anytime(opts, "encode", "records without submitting")?;
         let most = self.samples_per_submission();
         if samples > most {
             return Err(Error::invalid(
@@ -435,7 +480,7 @@ impl Session {
         let preprocess = io.preprocess(&input)?;
         let ctx = self.ctx.clone();
         ctx.scoped("recording a prediction", || {
-            self.record_chunk(encoder, opts, 0, samples, samples, Some((preprocess, io)), false);
+            self.record_chunk(encoder, opts, 0, samples, true, Some((preprocess, io)), false);
             Ok(())
         })?;
         Ok(&self.current_io()?.out.buffer)
@@ -475,6 +520,7 @@ impl Session {
         input: impl Into<Input<'a>>,
         opts: RunOptions,
     ) -> Result<Prediction> {
+        refuse_anytime(opts, "predict_async", "does not wait between batches")?;
         let started = self.start(input.into(), opts, None)?;
         let mut out = Prediction::default();
         self.finish(started, opts, &mut out, false).await?;
@@ -594,6 +640,23 @@ impl Session {
             return Err(Error::invalid("passes", "expected at least 1, got 0"));
         }
         let members = self.members.len() as u32;
+        if opts.is_anytime() && members > 1 {
+            return Err(Error::invalid(
+                "anytime prediction",
+                format!(
+                    "a budget or a convergence tolerance stops MC dropout passes; this is an \
+                     ensemble of {members} members, which runs them all"
+                ),
+            ));
+        }
+        if let Some(tol) = opts.until_converged {
+            if !(tol.is_finite() && tol >= 0.0) {
+                return Err(Error::invalid(
+                    "convergence tolerance",
+                    format!("expected a finite value of at least 0, got {tol}"),
+                ));
+            }
+        }
         opts.passes
             .checked_mul(members)
             .filter(|s| opts.first_pass.checked_add(opts.passes).is_some() && *s < u32::MAX)
@@ -642,8 +705,9 @@ impl Session {
         self.ctx
             .queue
             .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
-        self.last = self.record_passes(opts, samples, None, false, progress)?;
-        Ok(samples)
+        let (last, done) = self.record_passes(opts, samples, None, false, progress)?;
+        self.last = last;
+        Ok(done)
     }
 
     fn submit(
@@ -657,17 +721,20 @@ impl Session {
         self.prepare(input, samples)?;
         let io = self.current_io()?;
         let preprocess = io.preprocess(&input)?;
-        let last = self.record_passes(opts, samples, Some((preprocess, io)), readback, progress)?;
+        let (last, done) =
+            self.record_passes(opts, samples, Some((preprocess, io)), readback, progress)?;
         self.last = last;
-        Ok(samples)
+        Ok(done)
     }
 
     /// Records and submits every pass of a prediction: with `gpu_io`, preprocessing before the
     /// first pass and the finalize step (and with `readback` the copy to the readback buffer)
     /// after the last; without, the input tensor must already hold the network input and the
     /// accumulators are the result. With `progress`, each submission is waited for (at most
-    /// `opts.timeout`) and reported; a false answer stops before the next. Returns the last
-    /// submission.
+    /// `opts.timeout`) and reported; a false answer stops before the next. An anytime
+    /// prediction ([`RunOptions::is_anytime`]) submits one batch at a time, waits for each and
+    /// stops where its [`StopRule`] says, then finalizes what ran. Returns the last submission
+    /// and the samples that ran.
     fn record_passes(
         &self,
         opts: RunOptions,
@@ -675,33 +742,43 @@ impl Session {
         gpu_io: Option<(&Preprocess, &ImageIo)>,
         readback: bool,
         mut progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
-    ) -> Result<Option<wgpu::SubmissionIndex>> {
+    ) -> Result<(Option<wgpu::SubmissionIndex>, u32)> {
         let ctx = self.ctx.clone();
         let batch = self.ws.plan.batch;
         let most = self.samples_per_submission();
+        let mut stop = self.stop_rule(opts)?;
         // Samples per submission, in whole batches (each starting at a pass of its own, so the
         // dispatches do not depend on it): the unit of progress reports and of stopping. With
         // progress, one batch first, then what the last submission's time per sample says fits
         // PROGRESS_SECONDS, so that a slow device still answers a stop within about that;
-        // without, the most the pass table holds.
-        let mut per_chunk = if progress.is_some() { batch } else { most };
-        let mut last = None;
-        let mut q = 0u32;
-        while q < samples {
-            let chunk_end = q.saturating_add(per_chunk).min(samples);
-            let started = progress.is_some().then(std::time::Instant::now);
-            let index = ctx.scoped("recording a prediction", || {
+        // anytime, one batch each; else the most the pass table holds.
+        let mut per_chunk = if progress.is_some() || stop.is_some() {
+            batch
+        } else {
+            most
+        };
+        let submit = |q: u32, chunk_end: u32, finish: bool| {
+            ctx.scoped("recording a prediction", || {
                 let mut enc = ctx
                     .device
                     .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                         label: Some("prediction"),
                     });
-                self.record_chunk(&mut enc, opts, q, chunk_end, samples, gpu_io, readback);
+                self.record_chunk(&mut enc, opts, q, chunk_end, finish, gpu_io, readback);
                 Ok(ctx.queue.submit([enc.finish()]))
-            })?;
+            })
+        };
+        let mut last = None;
+        let mut q = 0u32;
+        while q < samples {
+            let chunk_end = q.saturating_add(per_chunk).min(samples);
+            let started = progress.is_some().then(std::time::Instant::now);
+            let index = submit(q, chunk_end, chunk_end == samples)?;
             last = Some(index.clone());
-            if let (Some(report), Some(started)) = (progress.as_mut(), started) {
+            if progress.is_some() || stop.is_some() {
                 ctx.wait_for(Some(index), opts.timeout, "a submission of passes")?;
+            }
+            if let (Some(report), Some(started)) = (progress.as_mut(), started) {
                 if !report(chunk_end, samples) && chunk_end < samples {
                     return Err(Error::Cancelled {
                         done: chunk_end,
@@ -713,13 +790,82 @@ impl Session {
                 per_chunk = fit.clamp(batch, most);
             }
             q = chunk_end;
+            if let Some(rule) = stop.as_mut() {
+                per_chunk = batch;
+                if q < samples && self.stops_after(rule, q, opts)? {
+                    // The finalize step divides by the samples that ran, as a prediction of
+                    // that many passes does.
+                    if let Some((_, io)) = gpu_io {
+                        io.finalize.set_passes(&ctx, q);
+                    }
+                    last = Some(submit(q, q, true)?);
+                    return Ok((last, q));
+                }
+            }
         }
-        Ok(last)
+        Ok((last, samples))
+    }
+
+    /// The stop rule of an anytime prediction (None for one that runs all its passes).
+    fn stop_rule(&self, opts: RunOptions) -> Result<Option<StopRule>> {
+        if !opts.is_anytime() {
+            return Ok(None);
+        }
+        #[cfg(target_arch = "wasm32")]
+        return Err(Error::invalid(
+            "anytime prediction",
+            "the browser cannot wait between batches; run all the passes",
+        ));
+        #[cfg(not(target_arch = "wasm32"))]
+        Ok(Some(StopRule::new(
+            opts.budget,
+            opts.until_converged,
+            self.now(),
+        )))
+    }
+
+    /// The session's clock: [`Session::set_clock`]'s, or the host's monotonic one.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn now(&self) -> Duration {
+        static ORIGIN: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+        match &self.clock {
+            Some(clock) => clock(),
+            None => ORIGIN.get_or_init(std::time::Instant::now).elapsed(),
+        }
+    }
+
+    /// Asks `rule` whether to stop after `done` samples, which have run: with a tolerance,
+    /// the deviation comes from the accumulators' M2 plane, read back.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn stops_after(&self, rule: &mut StopRule, done: u32, opts: RunOptions) -> Result<bool> {
+        let deviation = if rule.needs_deviation() {
+            let n = self.ws.acc.len as u64 / 3;
+            let wait = Wait {
+                timeout: opts.timeout,
+                ..Wait::blocking()
+            };
+            let bytes = pollster::block_on(self.ctx.read_bytes_async(
+                &self.ws.acc.buffer,
+                n * 4,
+                n * 4,
+                wait,
+            ))?;
+            let m2: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+            Some(crate::bayes::anytime::deviation(&m2, done))
+        } else {
+            None
+        };
+        Ok(rule.after_batch(self.now(), deviation))
+    }
+
+    #[cfg(target_arch = "wasm32")]
+    fn stops_after(&self, _: &mut StopRule, _: u32, _: RunOptions) -> Result<bool> {
+        Err(Error::internal("anytime prediction", "not in the browser"))
     }
 
     /// Writes the pass table of samples `q..chunk_end` and records them into `enc`: the
-    /// prefix and the preprocessing with the first sample, the finalize step (and the
-    /// readback copy) with the last of `samples`.
+    /// prefix and the preprocessing with the first sample, and with `finish` (the last
+    /// samples) the finalize step and the readback copy.
     #[allow(clippy::too_many_arguments)]
     fn record_chunk(
         &self,
@@ -727,7 +873,7 @@ impl Session {
         opts: RunOptions,
         q: u32,
         chunk_end: u32,
-        samples: u32,
+        finish: bool,
         gpu_io: Option<(&Preprocess, &ImageIo)>,
         readback: bool,
     ) {
@@ -745,9 +891,11 @@ impl Session {
                 ..PassInfo::new(0, opts.seed)
             })
             .collect();
-        self.ctx
-            .queue
-            .write_buffer(&self.table, 0, bytemuck::cast_slice(&table));
+        if !table.is_empty() {
+            self.ctx
+                .queue
+                .write_buffer(&self.table, 0, bytemuck::cast_slice(&table));
+        }
         for (i, (s, info)) in starts.zip(&table).enumerate() {
             let member = (s / opts.passes) as usize;
             let entry = i as u64 * PASS_INFO_BYTES;
@@ -764,7 +912,7 @@ impl Session {
             }
             self.members[member].record(enc, repeat_from..n_ops, info.samples);
         }
-        if let (true, Some((_, io))) = (chunk_end == samples, gpu_io) {
+        if let (true, Some((_, io))) = (finish, gpu_io) {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("finalize"),
                 timestamp_writes: None,
@@ -787,6 +935,17 @@ impl ImageIo {
         };
         step.ok_or_else(|| Error::internal("session", "no preprocessing step"))
     }
+}
+
+/// Refuses an anytime prediction in `call`, which `why`.
+fn refuse_anytime(opts: RunOptions, call: &str, why: &str) -> Result<()> {
+    if opts.is_anytime() {
+        return Err(Error::invalid(
+            "anytime prediction",
+            format!("{call} {why}, so it cannot stop on a budget or on convergence; use predict"),
+        ));
+    }
+    Ok(())
 }
 
 /// Refills `dst` with `src`, keeping its allocation where it is large enough.

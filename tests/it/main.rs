@@ -2,6 +2,7 @@
 //! `GpuContext::new` finds with the environment's options (lavapipe in CI). Without one they say so loudly and return; with
 //! `BAYESDEPTH_REQUIRE_GPU=1` (set by .ci/run) they fail instead.
 
+mod anytime;
 mod arch;
 mod bayes;
 mod common;

@@ -872,3 +872,60 @@ fn ctrl_c_stops_a_long_prediction_and_writes_nothing() {
     assert!(left.is_empty(), "files left behind: {left:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `predict --until-converged` and `--budget-ms` stop MC dropout early in whole batches: the
+/// summary says how many samples ran, and the planes are those of `--passes` with that
+/// count. A budget of 0 runs one batch, a huge tolerance two (the first comparison).
+#[test]
+fn anytime_predictions_equal_the_passes_they_ran() {
+    let dir = temp_dir("anytime");
+    let img = format!("{}/rgb/000001.png", dataset());
+    let predict = |name: &str, extra: &[&str]| -> Option<(u64, Vec<f32>)> {
+        let out_dir = dir.join(name);
+        let json = out_dir.join("s.json");
+        let mut args = vec![
+            "predict",
+            &img,
+            "--seed",
+            "5",
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = run_gpu(&args)?;
+        assert_success(&out);
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let samples = doc["images"][0]["samples"].as_u64().unwrap();
+        let npy = bayesdepth_eval::io::npy::read_f32(out_dir.join("000001_epistemic.npy")).unwrap();
+        Some((samples, npy.data))
+    };
+    let Some((one, one_planes)) = predict("budget", &["--passes", "64", "--budget-ms", "0"]) else {
+        return;
+    };
+    let (two, two_planes) =
+        predict("converged", &["--passes", "64", "--until-converged", "1e9"]).unwrap();
+    assert!(one > 0 && two == 2 * one && two < 64, "{one} {two}");
+    for (samples, planes) in [(one, one_planes), (two, two_planes)] {
+        let passes = samples.to_string();
+        let (n, want) = predict(&format!("passes{samples}"), &["--passes", &passes]).unwrap();
+        assert_eq!(n, samples);
+        assert!(
+            planes
+                .iter()
+                .zip(&want)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{samples} samples"
+        );
+    }
+    let out = bin()
+        .args(["predict", &img, "--budget-ms=-3"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--budget-ms"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{GpuContext, Model};
+use bayesdepth::{GpuContext, Model, RunOptions};
 
 /// Model selection shared by every command that runs a network.
 #[derive(clap::Args, Clone, Debug)]
@@ -210,4 +210,23 @@ pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     }
     bar.set_message(what.to_string());
     bar
+}
+
+/// `opts` with the anytime options of `--budget-ms` and `--until-converged`, checked.
+pub fn anytime(
+    opts: RunOptions,
+    budget_ms: Option<f64>,
+    until_converged: Option<f32>,
+) -> Result<RunOptions> {
+    let mut opts = opts;
+    if let Some(ms) = budget_ms {
+        if !(ms.is_finite() && ms >= 0.0) {
+            bail!("`--budget-ms` must be a number of milliseconds of at least 0, got {ms}");
+        }
+        opts = opts.with_budget(std::time::Duration::from_secs_f64(ms / 1e3));
+    }
+    if let Some(tol) = until_converged {
+        opts = opts.with_until_converged(tol);
+    }
+    Ok(opts)
 }

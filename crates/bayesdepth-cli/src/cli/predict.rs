@@ -24,6 +24,16 @@ pub struct Args {
     /// Seed of the dropout masks.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Anytime MC dropout: run as many of the passes as fit in MS milliseconds of wall-clock
+    /// time per image, in whole batches (at least one). The JSON summary's `samples` says how
+    /// many ran; the result is that of `--passes` with that count.
+    #[arg(long, value_name = "MS")]
+    budget_ms: Option<f64>,
+    /// Anytime MC dropout: stop, in whole batches, once the mean relative change of the
+    /// per-pixel standard deviation over the latest batch falls below TOL (at most
+    /// `--passes`).
+    #[arg(long, value_name = "TOL")]
+    until_converged: Option<f32>,
     /// Output folder (created if missing).
     #[arg(long, default_value = "out")]
     out: PathBuf,
@@ -48,6 +58,12 @@ pub fn run(args: Args) -> Result<()> {
     if args.passes == 0 {
         bail!("`--passes` must be at least 1, got 0");
     }
+    // Checked before the device opens.
+    common::anytime(
+        RunOptions::new(args.passes),
+        args.budget_ms,
+        args.until_converged,
+    )?;
     // Ctrl-C only raises a flag: the prediction running stops after its current submission
     // of passes, nothing of an unfinished image is written, and the run ends with an error.
     let stop = Arc::new(AtomicBool::new(false));
@@ -146,7 +162,11 @@ fn predict_one(
     // The error names the image itself.
     let image = bayesdepth_eval::io::read_rgb(path)?;
     let start = std::time::Instant::now();
-    let opts = RunOptions::new(args.passes).with_seed(args.seed);
+    let opts = common::anytime(
+        RunOptions::new(args.passes).with_seed(args.seed),
+        args.budget_ms,
+        args.until_converged,
+    )?;
     let pred = predictor
         .predict_with_progress(&image, opts, progress)
         .with_context(|| format!("predicting `{}`", path.display()))?;
