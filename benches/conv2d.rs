@@ -83,6 +83,7 @@ fn bench(c: &mut Criterion) {
             s.c_out,
             s.c_in(),
             s.k,
+            bayesdepth::WeightPrecision::AsStored,
         )
         .unwrap();
         let pass_info = ctx.uniform("pass", &PassInfo::default()).unwrap();

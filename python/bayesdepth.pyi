@@ -62,6 +62,7 @@ class Predictor:
         aleatoric_c: float = 2.0,
         adapter: str | None = None,
         batch: int | None = None,
+        weights: str = "as-stored",
     ) -> None:
         """Loads the weights and builds every GPU pipeline.
 
@@ -75,6 +76,10 @@ class Predictor:
         adapter: the first adapter whose name contains this (e.g. "llvmpipe"); None: the
             best there is (a discrete GPU first), or WGPU_ADAPTER_NAME where it is set.
         batch: MC samples per dispatch (None: chosen from the device).
+        weights: how the conv weights are stored on the device where the kernels read them
+            through textures (lavapipe): "as-stored" (f16 where the file's values are f16:
+            half the memory, the same bits), "f32", or "f16" (every weight rounded to f16 on
+            load, on every device; for f32 files, at a small measured error).
 
         Raises ModelError for a bad weight file, OSError for an unreadable one, DeviceError
         when there is no adapter, ValueError and TypeError for bad arguments.

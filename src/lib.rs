@@ -56,7 +56,7 @@ pub use bayes::{
     Session,
 };
 pub use error::{Error, ErrorKind, Result};
-pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext};
+pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision};
 pub use image::RgbImage;
 pub use model::Model;
 

@@ -246,7 +246,8 @@ impl Predictor {
 #[pymethods]
 impl Predictor {
     #[new]
-    #[pyo3(signature = (models=None, *, dropout_p=None, dropout_sites=None, aleatoric_c=2.0, adapter=None, batch=None))]
+    #[pyo3(signature = (models=None, *, dropout_p=None, dropout_sites=None, aleatoric_c=2.0, adapter=None, batch=None, weights="as-stored"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         models: Option<&Bound<'_, PyAny>>,
@@ -255,7 +256,17 @@ impl Predictor {
         aleatoric_c: f32,
         adapter: Option<String>,
         batch: Option<u32>,
+        weights: &str,
     ) -> PyResult<Self> {
+        let precision = bayesdepth::WeightPrecision::NAMES
+            .iter()
+            .find(|(name, _)| *name == weights)
+            .map(|(_, p)| *p)
+            .ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "weights: `{weights}` is none of as-stored, f32, f16"
+                ))
+            })?;
         let sources = model_sources(models)?;
         let sites = match dropout_sites {
             None => None,
@@ -270,7 +281,8 @@ impl Predictor {
             .with_aleatoric_c(aleatoric_c)
             .with_dropout_p(dropout_p)
             .with_dropout_sites(sites)
-            .with_batch(batch);
+            .with_batch(batch)
+            .with_weights(precision);
         py.detach(move || {
             let models = if sources.is_empty() {
                 vec![CoreModel::demo()?]

@@ -220,3 +220,16 @@ def test_anytime_predictions_stop_in_whole_batches_and_equal_that_many_passes(de
         demo.predict(img, passes=8, until_converged=float("nan"))
     with pytest.raises(ValueError, match="budget_ms"):
         demo.predict(img, passes=8, budget_ms=-1)
+
+
+def test_f16_weights_halve_the_memory_at_the_same_bits():
+    img = photo(60, 80, 6)
+    with bayesdepth.Predictor(weights="as-stored") as half, bayesdepth.Predictor(weights="f32") as full:
+        a = half.predict(img, passes=4, seed=2)
+        b = full.predict(img, passes=4, seed=2)
+        for k in PLANES:
+            assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        if half.info()["conv"]["reads"] == "Texture":
+            assert half.memory()["weights"] < 0.6 * full.memory()["weights"]
+    with pytest.raises(ValueError, match="as-stored"):
+        bayesdepth.Predictor(weights="f8")

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use crate::bayes::session::Session;
-use crate::gpu::{DeviceProfile, GpuContext};
+use crate::gpu::{DeviceProfile, GpuContext, WeightPrecision};
 use crate::graph::{MemberWeights, Plan};
 use crate::kernels::head::HeadSpec;
 use crate::model::{DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
@@ -30,6 +30,10 @@ pub struct ModelConfig {
     /// [`auto_batch`]). GPU memory grows with it, never with M. Ensembles run one member per
     /// dispatch whatever it says.
     pub batch: Option<u32>,
+    /// How the conv and head weights are stored on the device ([`WeightPrecision`]): by
+    /// default f16 where the kernels read textures and the values are f16 (half the weight
+    /// memory, the same bits).
+    pub weights: WeightPrecision,
 }
 
 impl Default for ModelConfig {
@@ -40,6 +44,7 @@ impl Default for ModelConfig {
             dropout_sites: None,
             reuse_prefix: true,
             batch: None,
+            weights: WeightPrecision::AsStored,
         }
     }
 }
@@ -97,6 +102,12 @@ impl ModelConfig {
     /// MC samples per dispatch (None: from the device; Some(0) is refused).
     pub fn with_batch(mut self, batch: Option<u32>) -> Self {
         self.batch = batch;
+        self
+    }
+
+    /// Stores the weights on the device as `precision` says.
+    pub fn with_weights(mut self, precision: WeightPrecision) -> Self {
+        self.weights = precision;
         self
     }
 }
@@ -247,7 +258,7 @@ impl GpuModel {
         };
         let members = weights
             .iter()
-            .map(|w| MemberWeights::new(&ctx, &plan, w))
+            .map(|w| MemberWeights::new(&ctx, &plan, w, config.weights))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             ctx,

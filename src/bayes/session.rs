@@ -37,9 +37,10 @@ pub struct RunOptions {
     /// The longest a blocking call waits for the device (None, the default: as long as it
     /// takes); past it, [`Error::Timeout`] and the session stays usable.
     pub timeout: Option<Duration>,
-    /// Anytime MC dropout: stop, in whole batches, where one more batch would end past this
-    /// wall-clock time from the start of the prediction (at least one batch runs). `passes`
-    /// is then the most.
+    /// Anytime MC dropout: stop, in whole batches, where one more batch, as long as the
+    /// latest, would end past this wall-clock time from the first batch's submission (at
+    /// least one batch runs; the upload before and the finalize and readback after are not
+    /// counted). `passes` is then the most.
     pub budget: Option<Duration>,
     /// Anytime MC dropout: stop, in whole batches, once the mean relative change of the
     /// per-pixel standard deviation (at the model's size) over the latest batch falls below

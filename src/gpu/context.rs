@@ -429,6 +429,43 @@ pub(crate) struct TexelTexture {
     pub(crate) width: u32,
     /// Texels allocated, padding included.
     pub(crate) texels: u64,
+    /// Bytes a texel: 16 (`rgba32float`) or 8 (`rgba16float`).
+    pub(crate) texel_bytes: u64,
+}
+
+/// How the weights that kernels read through textures are stored on the device
+/// ([`ModelConfig::weights`](crate::ModelConfig::weights)). A texel of `rgba16float` reads as
+/// the f32 of its f16 value, exactly, so f16 textures give the bits of f32 ones holding the
+/// same values.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum WeightPrecision {
+    /// `rgba16float` for a tensor whose every value is an f16 exactly (always so for a
+    /// tensor the file stores as F16, as the shipped models do), else `rgba32float`: half
+    /// the memory at the same bits.
+    #[default]
+    AsStored,
+    /// Always `rgba32float`.
+    F32,
+    /// Every conv and head weight rounded to the nearest f16 (ties to even) when the model
+    /// is loaded, on every path: f16 textures where the kernels read textures, the rounded
+    /// values in f32 buffers elsewhere, so the bits are the same on both. A value past f16's
+    /// range is refused. For f32 files, an opt-in halving of the weights' memory at a
+    /// measured error (docs/performance.md).
+    F16,
+}
+
+impl WeightPrecision {
+    /// The names the CLI and the Python package take.
+    pub const NAMES: [(&'static str, WeightPrecision); 3] = [
+        ("as-stored", WeightPrecision::AsStored),
+        ("f32", WeightPrecision::F32),
+        ("f16", WeightPrecision::F16),
+    ];
+}
+
+/// Whether `v` is an f16 value exactly (its round trip through f16 keeps its bits).
+pub(crate) fn is_f16(v: f32) -> bool {
+    half::f16::from_f32(v).to_f32().to_bits() == v.to_bits()
 }
 
 impl TexelTexture {
@@ -917,7 +954,32 @@ impl GpuContext {
         let rows = self.texture_rows(label, texels.len() as u64, width)?;
         let mut data = texels.to_vec();
         data.resize(rows as usize * width as usize, [0.0; 4]);
-        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)))
+        let format = wgpu::TextureFormat::Rgba32Float;
+        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)), format)
+    }
+
+    /// A weight texture of `texels` stored as `precision` says: `rgba16float` where the
+    /// values are all f16 (they were rounded to f16 before for [`WeightPrecision::F16`]),
+    /// else as [`GpuContext::texture_from`].
+    pub(crate) fn weight_texture(
+        &self,
+        label: &str,
+        texels: &[[f32; 4]],
+        precision: WeightPrecision,
+    ) -> Result<TexelTexture> {
+        let half = precision != WeightPrecision::F32 && texels.iter().flatten().all(|&v| is_f16(v));
+        if !half {
+            return self.texture_from(label, texels);
+        }
+        let width = texture_width(texels.len());
+        let rows = self.texture_rows(label, texels.len() as u64, width)?;
+        let mut data: Vec<[u16; 4]> = texels
+            .iter()
+            .map(|t| t.map(|v| half::f16::from_f32(v).to_bits()))
+            .collect();
+        data.resize(rows as usize * width as usize, [0; 4]);
+        let format = wgpu::TextureFormat::Rgba16Float;
+        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)), format)
     }
 
     /// A zeroed `rgba32float` texture that holds `texels`, [`ACTIVATION_TEXTURE_WIDTH`]
@@ -925,7 +987,7 @@ impl GpuContext {
     pub(crate) fn input_texture(&self, label: &str, texels: u64) -> Result<TexelTexture> {
         let width = ACTIVATION_TEXTURE_WIDTH;
         let rows = self.texture_rows(label, texels, width)?;
-        self.texture(label, width, rows, None)
+        self.texture(label, width, rows, None, wgpu::TextureFormat::Rgba32Float)
     }
 
     /// Rows of `width` texels that hold `texels` (at least one), within the device's limit.
@@ -944,7 +1006,14 @@ impl GpuContext {
         Ok(rows as u32)
     }
 
-    fn texture(&self, label: &str, width: u32, rows: u32, data: Option<&[u8]>) -> Result<TexelTexture> {
+    fn texture(
+        &self,
+        label: &str,
+        width: u32,
+        rows: u32,
+        data: Option<&[u8]>,
+        format: wgpu::TextureFormat,
+    ) -> Result<TexelTexture> {
         let desc = wgpu::TextureDescriptor {
             label: Some(label),
             size: wgpu::Extent3d {
@@ -955,7 +1024,7 @@ impl GpuContext {
             mip_level_count: 1,
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
+            format,
             usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
             view_formats: &[],
         };
@@ -976,6 +1045,7 @@ impl GpuContext {
             view,
             width,
             texels: u64::from(width) * u64::from(rows),
+            texel_bytes: u64::from(format.block_copy_size(None).unwrap_or(16)),
         })
     }
 
@@ -984,7 +1054,7 @@ impl GpuContext {
         if let Some(d) = self.dummy_texture.get() {
             return Ok(d);
         }
-        let d = self.texture("unused texture input", 1, 1, None)?;
+        let d = self.texture("unused texture input", 1, 1, None, wgpu::TextureFormat::Rgba32Float)?;
         Ok(self.dummy_texture.get_or_init(|| d))
     }
 

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::ops::Range;
 
-use crate::gpu::{GpuContext, StorageBuffer};
+use crate::gpu::{GpuContext, StorageBuffer, WeightPrecision};
 use crate::graph::plan::{OpKind, Plan, TensorId};
 use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, InputTextures};
 use crate::kernels::dropout::DropoutOp;
@@ -107,7 +107,8 @@ enum Step {
     Conv(Conv2d),
     Pool(MaxPool),
     Dropout(DropoutOp),
-    Head(Head),
+    // One a member, and the largest by far.
+    Head(Box<Head>),
 }
 
 /// One member's weights on the device, packed for the context's conv geometry: every conv
@@ -123,7 +124,12 @@ impl MemberWeights {
     /// Uploads the weights of every conv (and the head) that `plan` runs, and creates every
     /// distinct conv pipeline the plan needs (on [`crate::ContextOptions::compile_threads`]
     /// threads), so that the sessions made later find them in the context's cache.
-    pub fn new(ctx: &GpuContext, plan: &Plan, weights: &NetWeights) -> Result<Self> {
+    pub fn new(
+        ctx: &GpuContext,
+        plan: &Plan,
+        weights: &NetWeights,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
         let sources = plan
             .ops
             .iter()
@@ -143,8 +149,9 @@ impl MemberWeights {
             match &op.kind {
                 OpKind::Conv { weights: name, .. } if !convs.contains_key(name) => {
                     let t = weights.conv(name).ok_or_else(|| missing(name))?;
-                    let w =
-                        Conv2dWeights::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k)?;
+                    let w = Conv2dWeights::new(
+                        ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k, precision,
+                    )?;
                     bytes += w.len_bytes();
                     convs.insert(name.clone(), w);
                 }
@@ -152,7 +159,14 @@ impl MemberWeights {
                     let t = weights
                         .conv("dec.head0")
                         .ok_or_else(|| missing("dec.head0"))?;
-                    let w = HeadWeights::new(ctx, "dec.head0.weight", &t.weight, *c_in, plan.width)?;
+                    let w = HeadWeights::new(
+                        ctx,
+                        "dec.head0.weight",
+                        &t.weight,
+                        *c_in,
+                        plan.width,
+                        precision,
+                    )?;
                     bytes += w.len_bytes();
                     head = Some((w, [t.bias[0], t.bias[1]]));
                 }
@@ -257,7 +271,7 @@ impl MemberNet {
                         c_in: *c_in,
                         ..head_spec
                     };
-                    Step::Head(Head::new(
+                    Step::Head(Box::new(Head::new(
                         ctx,
                         spec,
                         &ws.tensor(*src),
@@ -267,7 +281,7 @@ impl MemberNet {
                         &ws.acc,
                         &ws.pass_info,
                         ws.inputs.as_ref(),
-                    )?)
+                    )?))
                 }
             };
             steps.push(step);

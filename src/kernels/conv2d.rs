@@ -3,7 +3,7 @@
 //! `shaders/conv2d.wgsl` for the work split).
 
 use crate::gpu::{
-    ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture,
+    ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture, WeightPrecision,
     ACTIVATION_TEXTURE_WIDTH,
 };
 use crate::kernels::philox::{drop_threshold, keep_scale};
@@ -446,7 +446,7 @@ impl PackedWeights {
     pub(crate) fn len_bytes(&self) -> u64 {
         match self {
             PackedWeights::Storage(b) => b.len as u64 * 4,
-            PackedWeights::Texture(t) => t.texels * 16,
+            PackedWeights::Texture(t) => t.texels * t.texel_bytes,
         }
     }
 }
@@ -532,7 +532,9 @@ pub fn repack(oihw: &[f32], c_out: u32, c_in: u32, k: u32, geometry: ConvGeometr
 }
 
 impl Conv2dWeights {
-    /// Uploads OIHW weights and a bias (`c_out` values), packed for the context's geometry.
+    /// Uploads OIHW weights and a bias (`c_out` values), packed for the context's geometry,
+    /// the weights as `precision` says (the bias stays f32).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
         label: &str,
@@ -541,6 +543,7 @@ impl Conv2dWeights {
         c_out: u32,
         c_in: u32,
         k: u32,
+        precision: WeightPrecision,
     ) -> Result<Self> {
         check_len(
             &format!("`{label}` weights"),
@@ -552,8 +555,8 @@ impl Conv2dWeights {
         let (_, columns) = packed_shape(c_out, c_in, k, geometry);
         let mut padded_bias = bias.to_vec();
         padded_bias.resize(columns as usize, 0.0);
-        let packed = repack(oihw, c_out, c_in, k, geometry);
         let name = format!("{label}.weight");
+        let packed = repack(&rounded(&name, oihw, precision)?, c_out, c_in, k, geometry);
         let weights = if texture_weights(geometry) {
             // One texel per group of lane channels, zero-padded to four.
             let per = lane_channels(c_out, geometry.lanes) as usize;
@@ -561,7 +564,7 @@ impl Conv2dWeights {
                 .chunks(per)
                 .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
                 .collect();
-            PackedWeights::Texture(ctx.texture_from(&name, &texels)?)
+            PackedWeights::Texture(ctx.weight_texture(&name, &texels, precision)?)
         } else {
             PackedWeights::Storage(ctx.storage_from(&name, &packed)?)
         };
@@ -578,6 +581,28 @@ impl Conv2dWeights {
     pub fn len_bytes(&self) -> u64 {
         self.weights.len_bytes() + self.bias.len as u64 * 4
     }
+}
+
+/// `weights` as the kernels get them: rounded to f16 for [`WeightPrecision::F16`] (a value
+/// past f16's range refused, naming `label`), else as they are.
+pub(crate) fn rounded(label: &str, weights: &[f32], precision: WeightPrecision) -> Result<Vec<f32>> {
+    if precision != WeightPrecision::F16 {
+        return Ok(weights.to_vec());
+    }
+    weights
+        .iter()
+        .map(|&v| {
+            let h = half::f16::from_f32(v);
+            if h.is_finite() {
+                Ok(h.to_f32())
+            } else {
+                Err(Error::invalid(
+                    "f16 weights",
+                    format!("`{label}` holds {v}, past f16's range (65504)"),
+                ))
+            }
+        })
+        .collect()
 }
 
 /// The buffers one conv reads and writes.

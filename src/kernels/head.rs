@@ -1,8 +1,10 @@
 //! `head`: the full-resolution output conv (3x3, reflection, c_in -> 2), the depth and scale
 //! activations and the Welford update, fused: it writes only the accumulators.
 
-use crate::gpu::{ConvPath, ConvReads, GpuContext, StorageBuffer, ACTIVATION_TEXTURE_WIDTH};
-use crate::kernels::conv2d::{InputCopy, InputTextures, PackedWeights};
+use crate::gpu::{
+    ConvPath, ConvReads, GpuContext, StorageBuffer, WeightPrecision, ACTIVATION_TEXTURE_WIDTH,
+};
+use crate::kernels::conv2d::{rounded, InputCopy, InputTextures, PackedWeights};
 use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
@@ -129,13 +131,21 @@ pub struct HeadWeights {
 }
 
 impl HeadWeights {
-    /// Uploads OIHW head weights (2 x c_in x 3 x 3) for a head `w` pixels wide.
-    pub fn new(ctx: &GpuContext, label: &str, oihw: &[f32], c_in: u32, w: u32) -> Result<Self> {
+    /// Uploads OIHW head weights (2 x c_in x 3 x 3) for a head `w` pixels wide, as
+    /// `precision` says.
+    pub fn new(
+        ctx: &GpuContext,
+        label: &str,
+        oihw: &[f32],
+        c_in: u32,
+        w: u32,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
         check_len(label, oihw.len(), c_in as usize * 18)?;
-        let pairs = repack(oihw, c_in);
+        let pairs = repack(&rounded(label, oihw, precision)?, c_in);
         let packed = if reads_textures(ctx, w) {
             let texels: Vec<[f32; 4]> = pairs.chunks(2).map(|p| [p[0], p[1], 0.0, 0.0]).collect();
-            PackedWeights::Texture(ctx.texture_from(label, &texels)?)
+            PackedWeights::Texture(ctx.weight_texture(label, &texels, precision)?)
         } else {
             PackedWeights::Storage(ctx.storage_from(label, &pairs)?)
         };

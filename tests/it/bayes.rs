@@ -736,3 +736,55 @@ fn progress_is_reported_and_a_prediction_can_be_stopped() {
         "usable after a stop"
     );
 }
+
+/// The shipped model stores its weights as F16: where the kernels read textures they stay f16
+/// on the device (`WeightPrecision::AsStored`, the default), half the bytes of f32 textures,
+/// and an MC dropout prediction gives the bits of the same weights widened to f32. The
+/// allocator sees the difference too.
+#[test]
+fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
+    let Some(ctx) = ctx() else { return };
+    let demo = Model::demo().unwrap();
+    let img = image();
+    let run = |precision| {
+        let before = ctx
+            .device()
+            .generate_allocator_report()
+            .map(|r| r.total_allocated_bytes);
+        let mut p = predictor(
+            &ctx,
+            std::slice::from_ref(&demo),
+            ModelConfig::default().with_weights(precision),
+        );
+        let after = ctx
+            .device()
+            .generate_allocator_report()
+            .map(|r| r.total_allocated_bytes);
+        let pred = p.predict(&img, RunOptions::new(6).with_seed(9)).unwrap();
+        let grew = before.zip(after).map(|(b, a)| a - b);
+        (planes(&pred), p.memory().weights, grew)
+    };
+    let (half, half_bytes, half_grew) = run(bayesdepth::WeightPrecision::AsStored);
+    let (full, full_bytes, full_grew) = run(bayesdepth::WeightPrecision::F32);
+    assert!(
+        half.iter()
+            .zip(&full)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "f16 weights changed the prediction"
+    );
+    if ctx.conv_geometry().reads == bayesdepth::ConvReads::Texture {
+        // The textures halve; the biases (a few KiB) stay f32.
+        assert!(
+            10 * half_bytes < 6 * full_bytes,
+            "{half_bytes} vs {full_bytes}"
+        );
+        if let (Some(h), Some(f)) = (half_grew, full_grew) {
+            assert!(
+                f - h >= (full_bytes - half_bytes) / 2,
+                "allocator: {h} vs {f}"
+            );
+        }
+    } else {
+        assert_eq!(half_bytes, full_bytes);
+    }
+}

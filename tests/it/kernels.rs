@@ -13,7 +13,7 @@ use bayesdepth::kernels::head::{
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvPath, ConvReads, Error};
+use bayesdepth::{ConvPath, ConvReads, Error, WeightPrecision};
 
 use crate::common::{assert_close, gpu, Rng};
 
@@ -116,17 +116,39 @@ fn bind_conv(
     info: PassInfo,
     batch: ConvBatch,
 ) -> Conv2d {
+    let weights = Conv2dWeights::new(
+        ctx,
+        "w",
+        d.w,
+        d.bias,
+        spec.c_out,
+        spec.c_in(),
+        spec.k,
+        WeightPrecision::AsStored,
+    )
+    .unwrap();
+    bind_conv_weights(ctx, spec, d, &weights, dst, info, batch)
+}
+
+/// [`bind_conv`] with weights uploaded already.
+fn bind_conv_weights(
+    ctx: &GpuContext,
+    spec: Conv2dSpec,
+    d: &ConvData<'_>,
+    weights: &Conv2dWeights,
+    dst: &StorageBuffer,
+    info: PassInfo,
+    batch: ConvBatch,
+) -> Conv2d {
     let a = ctx.storage_from("a", d.a).unwrap();
     let b = ctx.storage_from("b", d.b).unwrap();
     let r = ctx.storage_from("residual", d.residual).unwrap();
-    let weights =
-        Conv2dWeights::new(ctx, "w", d.w, d.bias, spec.c_out, spec.c_in(), spec.k).unwrap();
     let pass_buf = pass_info(ctx, info);
     Conv2d::new(
         ctx,
         "conv",
         spec,
-        &weights,
+        weights,
         Conv2dIo {
             a: &a,
             b: (spec.c_b > 0).then_some(&b),
@@ -347,6 +369,126 @@ fn conv2d_matches_reference() {
             );
         }
     }
+}
+
+/// Weights whose values are all f16 (as a file storing F16 gives them) go to a weight texture
+/// as `rgba16float` (half the bytes) and give the bits of the same values in `rgba32float`;
+/// values that are not f16 keep `rgba32float`; `WeightPrecision::F16` rounds them to f16 on
+/// every path, so that a buffer-reading path gives the bits of the texture path, and it
+/// refuses a value past f16's range.
+#[test]
+fn f16_weight_textures_give_the_bits_of_f32_ones() {
+    let Some(_) = gpu() else { return };
+    let texture = direct(ConvReads::Texture);
+    let storage = direct(ConvReads::Storage);
+    let f16 = |v: f32| half::f16::from_f32(v).to_f32();
+    let cases = [
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            ..Conv2dSpec::plain(3, 1, 1, 9, 40, 6, 16)
+        },
+        Conv2dSpec::plain(7, 2, 3, 3, 8, 20, 64),
+        Conv2dSpec::plain(1, 2, 0, 6, 9, 17, 23),
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            upsample: true,
+            c_b: 3,
+            ..Conv2dSpec::plain(3, 1, 1, 4, 18, 6, 64)
+        },
+    ];
+    for (i, spec) in cases.into_iter().enumerate() {
+        let mut rng = Rng(300 + i as u64);
+        let (h_a, w_a) = spec.a_size();
+        let a = rng.vec((spec.c_a * h_a * w_a) as usize, -1.0, 1.0);
+        let b = rng.vec((spec.c_b * spec.h_in * spec.w_in) as usize, -1.0, 1.0);
+        let raw = rng.vec(
+            (spec.c_out * spec.c_in() * spec.k * spec.k) as usize,
+            -1.0,
+            1.0,
+        );
+        let w16: Vec<f32> = raw.iter().map(|&v| f16(v)).collect();
+        let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
+        let residual = rng.vec(spec.out_len(), -1.0, 1.0);
+        let info = PassInfo::new(3, 0x0123_4567);
+        let run = |ctx: &GpuContext, w: &[f32], precision| {
+            let weights = Conv2dWeights::new(
+                ctx,
+                "w",
+                w,
+                &bias,
+                spec.c_out,
+                spec.c_in(),
+                spec.k,
+                precision,
+            )
+            .unwrap();
+            let data = ConvData {
+                a: &a,
+                b: &b,
+                w,
+                bias: &bias,
+                residual: &residual,
+            };
+            let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
+            let conv = bind_conv_weights(ctx, spec, &data, &weights, &dst, info, ConvBatch::ONE);
+            run_conv_dispatch(ctx, &conv, 1);
+            (ctx.read_f32(&dst).unwrap(), weights.len_bytes())
+        };
+        let what = format!("{spec:?}");
+        let (half, half_bytes) = run(&texture, &w16, WeightPrecision::AsStored);
+        let (full, full_bytes) = run(&texture, &w16, WeightPrecision::F32);
+        let bias_bytes = (spec.c_out.next_multiple_of(4) * 4) as u64;
+        assert!(
+            half.iter()
+                .zip(&full)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{what}: f16 texture differs from f32"
+        );
+        // Half the texture's bytes (the bias buffer stays f32; its padding is at most 3).
+        assert!(
+            half_bytes < full_bytes,
+            "{what}: {half_bytes} vs {full_bytes}"
+        );
+        assert!(
+            2 * half_bytes <= full_bytes + 2 * bias_bytes,
+            "{what}: {half_bytes} vs {full_bytes}"
+        );
+        let want = conv2d::reference(&spec, &a, &b, &w16, &bias, &residual, info).unwrap();
+        check_conv(&what, &spec, &half, &want);
+        // Values that are not f16 stay f32 as stored.
+        let (_, raw_bytes) = run(&texture, &raw, WeightPrecision::AsStored);
+        assert_eq!(raw_bytes, full_bytes, "{what}");
+        // Rounded on load: the texture path and the buffer path agree bit for bit, and with
+        // the f16 values given as they are.
+        let (rounded, _) = run(&texture, &raw, WeightPrecision::F16);
+        let (rounded_storage, _) = run(&storage, &raw, WeightPrecision::F16);
+        for other in [&rounded, &rounded_storage] {
+            assert!(
+                other
+                    .iter()
+                    .zip(&half)
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{what}: rounded weights differ"
+            );
+        }
+    }
+    let err = Conv2dWeights::new(
+        &texture,
+        "big",
+        &[1e5; 9],
+        &[0.0],
+        1,
+        1,
+        3,
+        WeightPrecision::F16,
+    )
+    .err()
+    .unwrap();
+    assert!(
+        err.to_string().contains("big") && err.to_string().contains("65504"),
+        "{err}"
+    );
 }
 
 /// A batch of B = 4 samples, of which the first n = 1..4 are dispatched: sample s equals the
@@ -633,7 +775,8 @@ fn head_matches_reference_over_passes() {
             let bias = [0.2, -0.4];
             let plane = (h * w) as usize;
             let src_buf = ctx.storage_zeroed("src", c_in as usize * plane).unwrap();
-            let w_buf = HeadWeights::new(ctx, "w", &oihw, c_in, w).unwrap();
+            let w_buf =
+                HeadWeights::new(ctx, "w", &oihw, c_in, w, WeightPrecision::AsStored).unwrap();
             let acc_buf = ctx.storage_zeroed("acc", 3 * plane).unwrap();
             let pass_buf = pass_info(ctx, PassInfo::new(0, 1));
             let head_k = Head::new(
@@ -767,7 +910,17 @@ fn finalize_matches_reference() {
 fn mismatched_shapes_are_errors() {
     let Some(ctx) = gpu() else { return };
     let spec = Conv2dSpec::plain(3, 1, 1, 4, 8, 8, 8);
-    let weights = Conv2dWeights::new(&ctx, "w", &vec![0.0; 8 * 4 * 9], &[0.0; 8], 8, 4, 3).unwrap();
+    let weights = Conv2dWeights::new(
+        &ctx,
+        "w",
+        &vec![0.0; 8 * 4 * 9],
+        &[0.0; 8],
+        8,
+        4,
+        3,
+        WeightPrecision::AsStored,
+    )
+    .unwrap();
     let wrong_input = ctx.storage_zeroed("a", 4 * 8 * 7).unwrap();
     let dst = ctx.storage_zeroed("dst", spec.out_len()).unwrap();
     let pass_buf = pass_info(&ctx, PassInfo::default());
@@ -799,9 +952,18 @@ fn mismatched_shapes_are_errors() {
         "{err}"
     );
 
-    let err = Conv2dWeights::new(&ctx, "w", &[0.0; 10], &[0.0; 8], 8, 4, 3)
-        .err()
-        .expect("must fail");
+    let err = Conv2dWeights::new(
+        &ctx,
+        "w",
+        &[0.0; 10],
+        &[0.0; 8],
+        8,
+        4,
+        3,
+        WeightPrecision::AsStored,
+    )
+    .err()
+    .expect("must fail");
     assert!(matches!(err, Error::Shape { .. }), "{err}");
 
     let bad_p = Conv2dSpec {

@@ -157,9 +157,18 @@ fn kernels_refuse_shapes_past_u32_cleanly() {
         .err()
         .expect("must fail");
     assert!(matches!(err, Error::Shape { .. }), "{err}");
-    let err = Conv2dWeights::new(&ctx, "huge", &[0.0; 4], &[0.0], 8192, 8192, 7)
-        .err()
-        .expect("must fail");
+    let err = Conv2dWeights::new(
+        &ctx,
+        "huge",
+        &[0.0; 4],
+        &[0.0],
+        8192,
+        8192,
+        7,
+        bayesdepth::WeightPrecision::AsStored,
+    )
+    .err()
+    .expect("must fail");
     assert!(matches!(err, Error::Shape { .. }), "{err}");
 }
 

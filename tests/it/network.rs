@@ -8,7 +8,7 @@ use bayesdepth::diagnostics::texture_width;
 use bayesdepth::graph::OpKind;
 use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
 use bayesdepth::kernels::head;
-use bayesdepth::{ConvPath, ConvReads, RgbImage};
+use bayesdepth::{ConvPath, ConvReads, RgbImage, WeightPrecision};
 use bayesdepth::{Model, ModelConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
@@ -262,5 +262,89 @@ fn memory_report_matches_the_allocator() {
         );
     } else {
         eprintln!("this backend gives no allocator report");
+    }
+}
+
+/// The worst |got - want| over `want`'s range.
+fn range_error(got: &[f32], want: &[f32]) -> f32 {
+    let (lo, hi) = want
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let worst = got
+        .iter()
+        .zip(want)
+        .map(|(g, w)| (g - w).abs())
+        .fold(0.0f32, |m, e| {
+            if e.is_nan() || m.is_nan() {
+                f32::NAN
+            } else {
+                m.max(e)
+            }
+        });
+    worst / (hi - lo)
+}
+
+/// `WeightPrecision::F16` on an f32 file (the full-width fixture's): every conv and head
+/// weight rounded to f16 on load. Its error against the PyTorch outputs of the f32 weights,
+/// per case and plane, is printed (`cargo nextest run -E 'test(/f16_rounded/)'
+/// --no-capture`; docs/performance.md quotes it) and held under 1e-2 of the range; the
+/// weights' memory about halves where the kernels read textures.
+#[test]
+fn f16_rounded_weights_of_an_f32_file_stay_near_its_fixtures() {
+    let Some(dir) = full_fixture() else { return };
+    let Some(ctx) = gpu() else { return };
+    let ctx = Arc::new(ctx);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("full.json")).unwrap()).unwrap();
+    let model = Model::load(dir.join("full.safetensors")).unwrap();
+    let image = input_image(&dir, "full");
+    let mut bytes = Vec::new();
+    for precision in [WeightPrecision::F32, WeightPrecision::F16] {
+        for name in ["off", "cenc", "cdec"] {
+            let c = case(&meta, name);
+            let config = ModelConfig::default()
+                .with_dropout_p(Some(c.p))
+                .with_dropout_sites(Some(c.sites.clone()))
+                .with_weights(precision);
+            let mut s = session(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
+            if name == "off" {
+                bytes.push(s.memory().weights);
+            }
+            let pred = s
+                .predict(
+                    &image,
+                    RunOptions::new(1).with_seed(c.seed).with_first_pass(c.pass),
+                )
+                .unwrap();
+            let want_d = npy::read_f32(dir.join(format!("full_{name}_d.npy")))
+                .unwrap()
+                .data;
+            let want_b = npy::read_f32(dir.join(format!("full_{name}_b.npy")))
+                .unwrap()
+                .data;
+            let got_b: Vec<f32> = pred.aleatoric.iter().map(|v| (v / 2.0).sqrt()).collect();
+            let (ed, eb) = (
+                range_error(&pred.depth, &want_d),
+                range_error(&got_b, &want_b),
+            );
+            println!("{precision:?} weights, {name}: depth {ed:.3e}, scale {eb:.3e} of the range");
+            let bound = if precision == WeightPrecision::F16 {
+                1e-2
+            } else {
+                FIXTURE_TOL
+            };
+            assert!(ed < bound && eb < bound, "{precision:?} {name}: {ed} {eb}");
+        }
+    }
+    println!(
+        "weights on the device: f32 {} B, f16 {} B",
+        bytes[0], bytes[1]
+    );
+    if ctx.conv_geometry().reads == ConvReads::Texture {
+        assert!(10 * bytes[1] < 6 * bytes[0], "{bytes:?}");
+    } else {
+        assert_eq!(bytes[0], bytes[1]);
     }
 }

@@ -929,3 +929,48 @@ fn anytime_predictions_equal_the_passes_they_ran() {
     assert!(err.contains("--budget-ms"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--weights` picks how the weights are stored on the device: the shipped model's f16
+/// weights take half the memory of `--weights f32` where the kernels read textures, and a
+/// name it does not take is an error that lists the ones it does.
+#[test]
+fn the_weights_precision_can_be_chosen() {
+    let dir = temp_dir("weights");
+    let bench = |weights: &str| -> Option<serde_json::Value> {
+        let json = dir.join(format!("{weights}.json"));
+        let out = run_gpu(&[
+            "bench",
+            "--passes",
+            "1",
+            "--runs",
+            "1",
+            "--weights",
+            weights,
+            "--json",
+            json.to_str().unwrap(),
+        ])?;
+        assert_success(&out);
+        Some(serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap())
+    };
+    let Some(half) = bench("as-stored") else {
+        return;
+    };
+    let full = bench("f32").unwrap();
+    let (h, f) = (
+        half["memory"]["weights"].as_u64().unwrap(),
+        full["memory"]["weights"].as_u64().unwrap(),
+    );
+    if half["conv_geometry"]["reads"] == "Texture" {
+        assert!(10 * h < 6 * f, "{h} vs {f}");
+    } else {
+        assert_eq!(h, f);
+    }
+    let out = bin().args(["bench", "--weights", "f8"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("f8") && err.contains("as-stored, f32, f16"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -31,6 +31,20 @@ pub struct ModelArgs {
     /// an ensemble of N synthetic members.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub members: Option<u32>,
+    /// How the conv weights are stored on the device where the kernels read them through
+    /// textures (lavapipe): `as-stored` (f16 where the file's values are f16: half the
+    /// memory, the same bits), `f32`, or `f16` (every weight rounded to f16 on load, on every
+    /// device: for f32 files, at an error docs/performance.md measures).
+    #[arg(long, default_value = "as-stored", value_parser = parse_weights)]
+    pub weights: bayesdepth::WeightPrecision,
+}
+
+fn parse_weights(text: &str) -> std::result::Result<bayesdepth::WeightPrecision, String> {
+    bayesdepth::WeightPrecision::NAMES
+        .iter()
+        .find(|(name, _)| *name == text)
+        .map(|(_, p)| *p)
+        .ok_or_else(|| format!("`{text}` is none of as-stored, f32, f16"))
 }
 
 impl ModelArgs {
@@ -63,7 +77,8 @@ impl ModelArgs {
             .with_dropout_p(self.dropout_p)
             .with_dropout_sites(sites)
             .with_reuse_prefix(true)
-            .with_batch(self.batch))
+            .with_batch(self.batch)
+            .with_weights(self.weights))
     }
 }
 
