@@ -258,15 +258,7 @@ impl Predictor {
         batch: Option<u32>,
         weights: &str,
     ) -> PyResult<Self> {
-        let precision = bayesdepth::WeightPrecision::NAMES
-            .iter()
-            .find(|(name, _)| *name == weights)
-            .map(|(_, p)| *p)
-            .ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "weights: `{weights}` is none of as-stored, f32, f16"
-                ))
-            })?;
+        let precision = bayesdepth::WeightPrecision::from_name(weights).map_err(core_err)?;
         let sources = model_sources(models)?;
         let sites = match dropout_sites {
             None => None,

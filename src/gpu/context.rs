@@ -461,6 +461,11 @@ impl WeightPrecision {
         ("f32", WeightPrecision::F32),
         ("f16", WeightPrecision::F16),
     ];
+
+    /// The precision a name of [`WeightPrecision::NAMES`] stands for (an error lists them).
+    pub fn from_name(name: &str) -> Result<Self> {
+        named(&Self::NAMES, "weights", name)
+    }
 }
 
 /// Whether `v` is an f16 value exactly (its round trip through f16 keeps its bits).

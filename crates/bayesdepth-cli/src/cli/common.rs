@@ -40,11 +40,7 @@ pub struct ModelArgs {
 }
 
 fn parse_weights(text: &str) -> std::result::Result<bayesdepth::WeightPrecision, String> {
-    bayesdepth::WeightPrecision::NAMES
-        .iter()
-        .find(|(name, _)| *name == text)
-        .map(|(_, p)| *p)
-        .ok_or_else(|| format!("`{text}` is none of as-stored, f32, f16"))
+    bayesdepth::WeightPrecision::from_name(text).map_err(|e| e.to_string())
 }
 
 impl ModelArgs {
