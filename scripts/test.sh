@@ -33,10 +33,11 @@ LP_NATIVE_VECTOR_WIDTH=512 cargo nextest run -p bayesdepth --no-fail-fast \
 # The second lavapipe: Mesa 25 (Debian's bookworm-backports 25.0.7, closer to what current
 # CI images and distributions run; it compiles and runs the same kernels very differently),
 # extracted beside the system's 22.3 by scripts/mesa25.sh and chosen with VK_ICD_FILENAMES:
-# the conv kernels, the PyTorch fixture and the predictor again on its own profile.
+# the conv kernels, the network (the PyTorch fixtures, tiny and full width, and its memory)
+# and the predictor again on its own profile (the tiled path's reruns are the next step's).
 BAYESDEPTH_EXPECT_MESA=25 VK_ICD_FILENAMES="$(bash scripts/mesa25.sh | tail -n 1)" \
   cargo nextest run -p bayesdepth --no-fail-fast \
-  -E 'test(/kernels::/) | test(/network::tiny/) | test(/bayes::/)'
+  -E '(test(/kernels::/) | test(/network::/) | test(/bayes::/)) - test(/tiled/)'
 # The GPU path: discrete and integrated GPUs get the tiled conv kernel by default, which no GPU
 # runs here, so the tests that run the network run again with it forced on lavapipe (the
 # full-width fixture has a tiled case of its own in the first run).
