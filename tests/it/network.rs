@@ -52,6 +52,63 @@ fn check_plane(what: &str, got: &[f32], want: &[f32]) {
     assert_within_range(what, got, want, FIXTURE_TOL);
 }
 
+/// One single-pass case of a fixture: the prediction, the expected depth and scale, the
+/// scale got (from the aleatoric plane, c = 2), and the session's weight bytes.
+struct FixtureRun {
+    name: &'static str,
+    pred: bayesdepth::Prediction,
+    want_d: Vec<f32>,
+    want_b: Vec<f32>,
+    got_b: Vec<f32>,
+    weight_bytes: u64,
+}
+
+/// Runs every single-pass case of the fixture folder `dir` (`prefix`.json) on `ctx` with the
+/// weights stored as `precision`.
+fn run_fixture_cases(
+    ctx: &Arc<bayesdepth::GpuContext>,
+    dir: &Path,
+    prefix: &str,
+    precision: WeightPrecision,
+) -> Vec<FixtureRun> {
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{prefix}.json"))).unwrap())
+            .unwrap();
+    let model = Model::load(dir.join(format!("{prefix}.safetensors"))).unwrap();
+    let image = input_image(dir, prefix);
+    let read = |name: &str, plane: &str| {
+        npy::read_f32(dir.join(format!("{prefix}_{name}_{plane}.npy")))
+            .unwrap()
+            .data
+    };
+    ["off", "cenc", "cdec"]
+        .into_iter()
+        .map(|name| {
+            let c = case(&meta, name);
+            let config = ModelConfig::default()
+                .with_dropout_p(Some(c.p))
+                .with_dropout_sites(Some(c.sites.clone()))
+                .with_weights(precision);
+            let mut s = session(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
+            let pred = s
+                .predict(
+                    &image,
+                    RunOptions::new(1).with_seed(c.seed).with_first_pass(c.pass),
+                )
+                .unwrap();
+            let got_b = pred.aleatoric.iter().map(|v| (v / 2.0).sqrt()).collect();
+            FixtureRun {
+                name,
+                weight_bytes: s.memory().weights,
+                want_d: read(name, "d"),
+                want_b: read(name, "b"),
+                got_b,
+                pred,
+            }
+        })
+        .collect()
+}
+
 /// Runs every single-pass case of a fixture folder against its expected (d, b), on the
 /// device's own conv path or on `path`.
 fn check_fixture_cases(dir: &Path, prefix: &str, path: Option<ConvPath>) {
@@ -61,35 +118,17 @@ fn check_fixture_cases(dir: &Path, prefix: &str, path: Option<ConvPath>) {
         None => ctx,
     };
     let ctx = Arc::new(ctx);
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{prefix}.json"))).unwrap())
-            .unwrap();
-    let model = Model::load(dir.join(format!("{prefix}.safetensors"))).unwrap();
-    let image = input_image(dir, prefix);
-    for name in ["off", "cenc", "cdec"] {
-        let c = case(&meta, name);
-        let config = ModelConfig::default()
-            .with_dropout_p(Some(c.p))
-            .with_dropout_sites(Some(c.sites.clone()));
-        let mut predictor = session(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
-        let pred = predictor
-            .predict(
-                &image,
-                RunOptions::new(1).with_seed(c.seed).with_first_pass(c.pass),
-            )
-            .unwrap();
-        let want_d = npy::read_f32(dir.join(format!("{prefix}_{name}_d.npy")))
-            .unwrap()
-            .data;
-        let want_b = npy::read_f32(dir.join(format!("{prefix}_{name}_b.npy")))
-            .unwrap()
-            .data;
+    for run in run_fixture_cases(&ctx, dir, prefix, WeightPrecision::AsStored) {
+        let name = run.name;
         // One pass: mean = d, aleatoric = c b^2 with c = 2, epistemic = 0.
-        let got_b: Vec<f32> = pred.aleatoric.iter().map(|v| (v / 2.0).sqrt()).collect();
-        check_plane(&format!("{prefix} {name} depth"), &pred.depth, &want_d);
-        check_plane(&format!("{prefix} {name} scale"), &got_b, &want_b);
+        check_plane(
+            &format!("{prefix} {name} depth"),
+            &run.pred.depth,
+            &run.want_d,
+        );
+        check_plane(&format!("{prefix} {name} scale"), &run.got_b, &run.want_b);
         assert!(
-            pred.epistemic.iter().all(|&e| e == 0.0),
+            run.pred.epistemic.iter().all(|&e| e == 0.0),
             "one pass has no epistemic variance"
         );
     }
@@ -296,39 +335,14 @@ fn f16_rounded_weights_of_an_f32_file_stay_near_its_fixtures() {
     let Some(dir) = full_fixture() else { return };
     let Some(ctx) = gpu() else { return };
     let ctx = Arc::new(ctx);
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("full.json")).unwrap()).unwrap();
-    let model = Model::load(dir.join("full.safetensors")).unwrap();
-    let image = input_image(&dir, "full");
     let mut bytes = Vec::new();
     for precision in [WeightPrecision::F32, WeightPrecision::F16] {
-        for name in ["off", "cenc", "cdec"] {
-            let c = case(&meta, name);
-            let config = ModelConfig::default()
-                .with_dropout_p(Some(c.p))
-                .with_dropout_sites(Some(c.sites.clone()))
-                .with_weights(precision);
-            let mut s = session(ctx.clone(), std::slice::from_ref(&model), config).unwrap();
-            if name == "off" {
-                bytes.push(s.memory().weights);
-            }
-            let pred = s
-                .predict(
-                    &image,
-                    RunOptions::new(1).with_seed(c.seed).with_first_pass(c.pass),
-                )
-                .unwrap();
-            let want_d = npy::read_f32(dir.join(format!("full_{name}_d.npy")))
-                .unwrap()
-                .data;
-            let want_b = npy::read_f32(dir.join(format!("full_{name}_b.npy")))
-                .unwrap()
-                .data;
-            let got_b: Vec<f32> = pred.aleatoric.iter().map(|v| (v / 2.0).sqrt()).collect();
-            let (ed, eb) = (
-                range_error(&pred.depth, &want_d),
-                range_error(&got_b, &want_b),
-            );
+        let runs = run_fixture_cases(&ctx, &dir, "full", precision);
+        bytes.push(runs[0].weight_bytes);
+        for run in runs {
+            let ed = range_error(&run.pred.depth, &run.want_d);
+            let eb = range_error(&run.got_b, &run.want_b);
+            let name = run.name;
             println!("{precision:?} weights, {name}: depth {ed:.3e}, scale {eb:.3e} of the range");
             let bound = if precision == WeightPrecision::F16 {
                 1e-2
