@@ -324,12 +324,9 @@ impl Predictor {
     ) -> PyResult<Prediction> {
         let mut opts = RunOptions::new(passes).with_seed(seed);
         if let Some(ms) = budget_ms {
-            if !(ms.is_finite() && ms >= 0.0) {
-                return Err(PyValueError::new_err(format!(
-                    "budget_ms must be a number of milliseconds of at least 0, got {ms}"
-                )));
-            }
-            opts = opts.with_budget(std::time::Duration::from_secs_f64(ms / 1e3));
+            opts = opts
+                .with_budget_ms(ms)
+                .map_err(|e| PyValueError::new_err(format!("budget_ms: {e}")))?;
         }
         if let Some(tol) = until_converged {
             opts = opts.with_until_converged(tol);

@@ -94,6 +94,18 @@ impl RunOptions {
         self
     }
 
+    /// [`RunOptions::with_budget`] from a number of milliseconds, as the CLI and the Python
+    /// package take it: a negative, NaN or infinite one is an error, not a panic.
+    pub fn with_budget_ms(self, ms: f64) -> Result<Self> {
+        if !(ms.is_finite() && ms >= 0.0) {
+            return Err(Error::invalid(
+                "budget",
+                format!("expected a number of milliseconds of at least 0, got {ms}"),
+            ));
+        }
+        Ok(self.with_budget(Duration::from_secs_f64(ms / 1e3)))
+    }
+
     /// Samples until the per-pixel standard deviation settles within `tolerance`
     /// ([`RunOptions::until_converged`]).
     pub fn with_until_converged(mut self, tolerance: f32) -> Self {

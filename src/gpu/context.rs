@@ -955,12 +955,20 @@ impl GpuContext {
     /// An `rgba32float` texture of `texels`, laid row after row [`texture_width`] texels wide
     /// (the last row zero-padded), for `textureLoad` (see [`ConvReads`]).
     pub(crate) fn texture_from(&self, label: &str, texels: &[[f32; 4]]) -> Result<TexelTexture> {
+        self.filled_texture(label, texels.to_vec(), wgpu::TextureFormat::Rgba32Float)
+    }
+
+    /// A texture of `format` holding `texels` ([`texture_width`] a row, zero past them).
+    fn filled_texture<T: bytemuck::Pod + Default>(
+        &self,
+        label: &str,
+        mut texels: Vec<T>,
+        format: wgpu::TextureFormat,
+    ) -> Result<TexelTexture> {
         let width = texture_width(texels.len());
         let rows = self.texture_rows(label, texels.len() as u64, width)?;
-        let mut data = texels.to_vec();
-        data.resize(rows as usize * width as usize, [0.0; 4]);
-        let format = wgpu::TextureFormat::Rgba32Float;
-        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)), format)
+        texels.resize(rows as usize * width as usize, T::default());
+        self.texture(label, width, rows, Some(bytemuck::cast_slice(&texels)), format)
     }
 
     /// A weight texture of `texels` stored as `precision` says: `rgba16float` where the
@@ -976,15 +984,11 @@ impl GpuContext {
         if !half {
             return self.texture_from(label, texels);
         }
-        let width = texture_width(texels.len());
-        let rows = self.texture_rows(label, texels.len() as u64, width)?;
-        let mut data: Vec<[u16; 4]> = texels
+        let bits: Vec<[u16; 4]> = texels
             .iter()
             .map(|t| t.map(|v| half::f16::from_f32(v).to_bits()))
             .collect();
-        data.resize(rows as usize * width as usize, [0; 4]);
-        let format = wgpu::TextureFormat::Rgba16Float;
-        self.texture(label, width, rows, Some(bytemuck::cast_slice(&data)), format)
+        self.filled_texture(label, bits, wgpu::TextureFormat::Rgba16Float)
     }
 
     /// A zeroed `rgba32float` texture that holds `texels`, [`ACTIVATION_TEXTURE_WIDTH`]

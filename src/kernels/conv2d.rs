@@ -585,9 +585,13 @@ impl Conv2dWeights {
 
 /// `weights` as the kernels get them: rounded to f16 for [`WeightPrecision::F16`] (a value
 /// past f16's range refused, naming `label`), else as they are.
-pub(crate) fn rounded(label: &str, weights: &[f32], precision: WeightPrecision) -> Result<Vec<f32>> {
+pub(crate) fn rounded<'a>(
+    label: &str,
+    weights: &'a [f32],
+    precision: WeightPrecision,
+) -> Result<std::borrow::Cow<'a, [f32]>> {
     if precision != WeightPrecision::F16 {
-        return Ok(weights.to_vec());
+        return Ok(std::borrow::Cow::Borrowed(weights));
     }
     weights
         .iter()
@@ -602,7 +606,8 @@ pub(crate) fn rounded(label: &str, weights: &[f32], precision: WeightPrecision) 
                 ))
             }
         })
-        .collect()
+        .collect::<Result<Vec<f32>>>()
+        .map(std::borrow::Cow::Owned)
 }
 
 /// The buffers one conv reads and writes.

@@ -231,10 +231,7 @@ pub fn anytime(
 ) -> Result<RunOptions> {
     let mut opts = opts;
     if let Some(ms) = budget_ms {
-        if !(ms.is_finite() && ms >= 0.0) {
-            bail!("`--budget-ms` must be a number of milliseconds of at least 0, got {ms}");
-        }
-        opts = opts.with_budget(std::time::Duration::from_secs_f64(ms / 1e3));
+        opts = opts.with_budget_ms(ms).context("`--budget-ms`")?;
     }
     if let Some(tol) = until_converged {
         opts = opts.with_until_converged(tol);

@@ -59,8 +59,8 @@ pub fn run(args: Args) -> Result<()> {
         bail!("`--passes` must be at least 1, got 0");
     }
     // Checked before the device opens.
-    common::anytime(
-        RunOptions::new(args.passes),
+    let opts = common::anytime(
+        RunOptions::new(args.passes).with_seed(args.seed),
         args.budget_ms,
         args.until_converged,
     )?;
@@ -100,7 +100,15 @@ pub fn run(args: Args) -> Result<()> {
             passes.set_position(u64::from(done));
             !stop.load(Ordering::SeqCst)
         };
-        let result = predict_one(&mut predictor, &args, intrinsics, path, stem, &mut report);
+        let result = predict_one(
+            &mut predictor,
+            &args,
+            opts,
+            intrinsics,
+            path,
+            stem,
+            &mut report,
+        );
         passes.finish_and_clear();
         bars.remove(&passes);
         match result {
@@ -149,11 +157,12 @@ fn is_cancelled(e: &anyhow::Error) -> bool {
     })
 }
 
-/// Reads, predicts and writes one image, reporting the passes to `progress` (false: stop);
-/// returns its entry of the JSON summary.
+/// Reads, predicts (with `opts`) and writes one image, reporting the passes to `progress`
+/// (false: stop); returns its entry of the JSON summary.
 fn predict_one(
     predictor: &mut Session,
     args: &Args,
+    opts: RunOptions,
     intrinsics: Option<Intrinsics>,
     path: &Path,
     stem: &str,
@@ -162,11 +171,6 @@ fn predict_one(
     // The error names the image itself.
     let image = bayesdepth_eval::io::read_rgb(path)?;
     let start = std::time::Instant::now();
-    let opts = common::anytime(
-        RunOptions::new(args.passes).with_seed(args.seed),
-        args.budget_ms,
-        args.until_converged,
-    )?;
     let pred = predictor
         .predict_with_progress(&image, opts, progress)
         .with_context(|| format!("predicting `{}`", path.display()))?;
