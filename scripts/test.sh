@@ -4,7 +4,7 @@
 # Rust test (cargo nextest), the weights_tools pytest
 # suite (Open3D reads the CLI's point clouds), the GPU tests again at lavapipe's second SIMD
 # width, on Mesa 25 beside the system's 22.3 and on the tiled GPU path, the Python package's
-# tests, then the browser build's (scripts/test_web.sh).
+# tests (its Ray module on a local cluster), then the browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
 set -euo pipefail
@@ -44,9 +44,10 @@ BAYESDEPTH_EXPECT_MESA=25 VK_ICD_FILENAMES="$(bash scripts/mesa25.sh | tail -n 1
 BAYESDEPTH_CONV_PATH=tiled cargo nextest run --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
 # The Python package (python/): a wheel built with maturin, installed into the same
-# environment, tested against the CLI's npy files.
+# environment, tested against the CLI's npy files; its Ray module on a local cluster of two
+# workers (ray is in the environment: a missing one fails the test rather than skipping it).
 bash scripts/python.sh > /dev/null
-"$python" -m pytest -q python/tests
+BAYESDEPTH_REQUIRE_RAY=1 "$python" -m pytest -q python/tests
 # The browser build: web/index.html in headless Chromium (WebGPU on SwiftShader) against
 # the native CLI's npy files.
 bash scripts/test_web.sh

@@ -1,9 +1,15 @@
-//! The Python module `bayesdepth`: the crate's [`bayesdepth::Session`] behind numpy arrays.
+//! The extension module `bayesdepth._native` behind the Python package `bayesdepth`
+//! (python/bayesdepth/, which re-exports it and adds the Ray module): the crate's
+//! [`bayesdepth::Session`] behind numpy arrays, and in `eval` the dataset folders, metrics
+//! and output files of the CLI.
 //!
 //! Nothing here computes: images go in as they are (uint8 HxWx3 arrays, or files decoded by
 //! `bayesdepth_eval::read_rgb` as the CLI decodes them), the four planes come back as the
 //! runtime wrote them. The GIL is released while files load and while the GPU works. Errors
-//! become Python exceptions carrying the runtime's message (bayesdepth.pyi lists them).
+//! become Python exceptions carrying the runtime's message (bayesdepth/_native.pyi lists
+//! them).
+
+mod eval;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -211,6 +217,14 @@ struct Prediction {
 
 #[pymethods]
 impl Prediction {
+    /// Writes the files `bayesdepth predict --out OUT` writes for an image of stem `stem`
+    /// (OUT/STEM_depth.png, _depth.npy, _epistemic.npy, _aleatoric.npy, _total.npy,
+    /// _depth_color.png, _uncertainty_color.png), the same bytes, all of them or none.
+    /// Creates `out` where it is missing; returns the paths written.
+    fn save(&self, py: Python<'_>, out: PathBuf, stem: &str) -> PyResult<Vec<PathBuf>> {
+        eval::save(self, py, out, stem)
+    }
+
     fn __repr__(&self, py: Python<'_>) -> String {
         let shape = self.depth.bind(py).shape().to_vec();
         format!(
@@ -227,6 +241,8 @@ struct Predictor {
     inner: Mutex<Option<bayesdepth::Session>>,
     ctx: Arc<GpuContext>,
     names: Vec<String>,
+    /// The name of its rows in `bayesdepth eval`: the file stem, or `ensemble(N)`.
+    name: String,
 }
 
 impl Predictor {
@@ -298,11 +314,13 @@ impl Predictor {
                 .iter()
                 .map(|m| m.path.display().to_string())
                 .collect();
+            let name = bayesdepth_eval::metrics::model_name(&models);
             let inner = Arc::new(GpuModel::new(ctx.clone(), &models, config)?).session()?;
             Ok(Predictor {
                 inner: Mutex::new(Some(inner)),
                 ctx,
                 names,
+                name,
             })
         })
         .map_err(core_err)
@@ -369,6 +387,7 @@ impl Predictor {
         d.set_item("profile", json_value(py, &self.ctx.profile())?)?;
         d.set_item("conv", json_value(py, &self.ctx.conv_geometry())?)?;
         d.set_item("models", &self.names)?;
+        d.set_item("name", &self.name)?;
         self.with(|p| {
             let drop = p.dropout();
             let dropout = PyDict::new(py);
@@ -506,11 +525,14 @@ impl Model {
 }
 
 #[pymodule]
-#[pyo3(name = "bayesdepth")]
+#[pyo3(name = "_native")]
 fn bayesdepth_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Predictor>()?;
     m.add_class::<Prediction>()?;
     m.add_class::<Model>()?;
+    m.add_class::<eval::Dataset>()?;
+    m.add_class::<eval::EvalAccumulator>()?;
+    m.add_function(wrap_pyfunction!(eval::adapters, m)?)?;
     m.add("BayesDepthError", m.py().get_type::<BayesDepthError>())?;
     m.add("ModelError", m.py().get_type::<ModelError>())?;
     m.add("DeviceError", m.py().get_type::<DeviceError>())?;

@@ -233,3 +233,30 @@ def test_f16_weights_halve_the_memory_at_the_same_bits():
             assert half.memory()["weights"] < 0.6 * full.memory()["weights"]
     with pytest.raises(ValueError, match="as-stored"):
         bayesdepth.Predictor(weights="f8")
+
+
+def test_eval_accumulators_merge_pickle_and_refuse_bad_input(tmp_path):
+    import pickle
+
+    data = bayesdepth.Dataset(ROOT / "tests" / "fixtures" / "dataset")
+    assert len(data) == 6 and data.frames == sorted(data.frames)
+    gt = data.depth(0)
+    assert gt.dtype == np.float32 and gt.shape == data.rgb(0).shape[:2]
+    pred, var = gt * 1.05 + 0.01, np.full_like(gt, 0.02)
+    whole, a, b = (bayesdepth.EvalAccumulator() for _ in range(3))
+    for acc in (whole, whole, a):
+        acc.add(gt, pred, var)
+    b.add(gt, pred, var)
+    a.merge(pickle.loads(pickle.dumps(b)))
+    assert a.images == 2 and a.finish() == whole.finish()
+    assert bayesdepth.EvalAccumulator().finish() is None
+    with pytest.raises(ValueError, match="marker"):
+        bayesdepth.EvalAccumulator.from_bytes(b"\x00" * 64)
+    with pytest.raises(ValueError, match="differ in shape"):
+        a.add(gt, pred[:, 1:], var)
+    with pytest.raises(ValueError, match="range"):
+        a.merge(bayesdepth.EvalAccumulator(0.5, 10.0))
+    with pytest.raises(ValueError, match="min_depth < max_depth"):
+        bayesdepth.EvalAccumulator(2.0, 1.0)
+    with pytest.raises(IndexError, match="frame 6 of a dataset of 6"):
+        data.rgb(6)

@@ -535,7 +535,8 @@ impl GpuContext {
     /// environment is not read: [`ContextOptions::from_env`] reads it where a caller wants it).
     ///
     /// The adapter: the first whose name contains [`ContextOptions::adapter`]
-    /// (case-insensitive), else an error listing the adapters there are; without a name, the
+    /// (case-insensitive) or whose PCI bus id it is, else an error listing the adapters there
+    /// are; without a name, the
     /// best of those wgpu enumerates, a discrete GPU before an integrated one before a virtual
     /// one before a CPU adapter such as lavapipe ("llvmpipe").
     #[cfg(not(target_arch = "wasm32"))]
@@ -543,16 +544,23 @@ impl GpuContext {
         pollster::block_on(Self::new_async(options))
     }
 
+    /// What wgpu enumerates on `backends`, in its order: the adapters
+    /// [`ContextOptions::with_adapter`] chooses from (by name or by
+    /// [`wgpu::AdapterInfo::device_pci_bus_id`], which tells identical GPUs apart).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn adapters(backends: wgpu::Backends) -> Vec<wgpu::AdapterInfo> {
+        pollster::block_on(instance(backends).enumerate_adapters(backends))
+            .iter()
+            .map(wgpu::Adapter::get_info)
+            .collect()
+    }
+
     /// [`GpuContext::new`] without blocking: the only way on the web, where the browser's
     /// WebGPU offers one adapter (`navigator.gpu.requestAdapter()`).
     pub async fn new_async(options: ContextOptions) -> Result<Self> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = options.backends;
-        // The validation layers are slow and print to stderr; keep only wgpu's own validation.
-        desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
-        desc.flags.remove(wgpu::InstanceFlags::DEBUG);
-        let instance = wgpu::Instance::new(desc);
-        let adapters = instance.enumerate_adapters(options.backends).await;
+        let adapters = instance(options.backends)
+            .enumerate_adapters(options.backends)
+            .await;
         if adapters.is_empty() {
             let why = if cfg!(target_arch = "wasm32") {
                 "this browser offers no WebGPU adapter (navigator.gpu is missing, or \
@@ -1538,14 +1546,36 @@ impl<T> std::future::Future for PollUntil<'_, T> {
     }
 }
 
-/// The adapter whose name contains `wanted`, else the best by device type.
+/// A wgpu instance on `backends` without the validation layers (slow, and they print to
+/// stderr): wgpu's own validation stays.
+fn instance(backends: wgpu::Backends) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = backends;
+    desc.flags.remove(wgpu::InstanceFlags::VALIDATION);
+    desc.flags.remove(wgpu::InstanceFlags::DEBUG);
+    wgpu::Instance::new(desc)
+}
+
+/// Whether `wanted` names the adapter: its name contains it (case-insensitive), or it is the
+/// adapter's PCI bus id (`0000:01:00.0`), which tells identical GPUs apart.
+fn names_adapter(info: &wgpu::AdapterInfo, wanted: &str) -> bool {
+    names(&info.name, &info.device_pci_bus_id, wanted)
+}
+
+/// [`names_adapter`] of an adapter's name and PCI bus id ("" where the driver does not say).
+fn names(name: &str, pci_bus_id: &str, wanted: &str) -> bool {
+    let wanted = wanted.to_lowercase();
+    name.to_lowercase().contains(&wanted)
+        || (!pci_bus_id.is_empty() && pci_bus_id.to_lowercase() == wanted)
+}
+
+/// The adapter that `wanted` names ([`names_adapter`]), else the best by device type.
 fn pick_adapter(adapters: Vec<wgpu::Adapter>, wanted: Option<&str>) -> Result<wgpu::Adapter> {
     let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
     if let Some(wanted) = wanted {
-        let wanted_lc = wanted.to_lowercase();
         return adapters
             .into_iter()
-            .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
+            .find(|a| names_adapter(&a.get_info(), wanted))
             .ok_or_else(|| {
                 Error::NoAdapter(format!(
                     "the adapter asked for is `{wanted}` but the adapters are {names:?}"
@@ -1584,6 +1614,17 @@ mod tests {
             driver_info: String::new(),
             max_texture_dim: 8192,
         }
+    }
+
+    #[test]
+    fn an_adapter_is_named_by_part_of_its_name_or_by_its_whole_pci_bus_id() {
+        let h100 = "NVIDIA H100 80GB HBM3";
+        let (a, b) = ("0000:1B:00.0", "0000:9a:00.0");
+        assert!(names(h100, a, "h100") && names(h100, b, "H100"));
+        assert!(names(h100, a, "0000:1b:00.0") && !names(h100, b, "0000:1b:00.0"));
+        // A bus id is matched whole, never as a part.
+        assert!(!names(h100, a, "1b:00"));
+        assert!(!names(h100, "", "0000:1b:00.0"), "an unknown bus id is no match");
     }
 
     #[test]

@@ -34,7 +34,8 @@ pub const COMPILE_THREADS_ENV: &str = "BAYESDEPTH_COMPILE_THREADS";
 #[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
 pub struct ContextOptions {
-    /// The first adapter whose name contains this (case-insensitive); None: the best one
+    /// The first adapter whose name contains this (case-insensitive) or whose PCI bus id
+    /// (`0000:01:00.0`, [`GpuContext::adapters`](super::GpuContext::adapters)) it is; None: the best one
     /// (a discrete GPU before an integrated one before a virtual one before a CPU adapter).
     /// Ignored by [`GpuContext::from_device`](super::GpuContext::from_device).
     pub adapter: Option<String>,
@@ -145,7 +146,8 @@ impl ContextOptions {
         Ok(options)
     }
 
-    /// The first adapter whose name contains `name` (case-insensitive).
+    /// The first adapter whose name contains `name` (case-insensitive) or whose PCI bus id
+    /// it is.
     pub fn with_adapter(mut self, name: impl Into<String>) -> Self {
         self.adapter = Some(name.into());
         self

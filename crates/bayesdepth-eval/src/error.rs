@@ -14,6 +14,13 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// Writing (or renaming into) an output file failed; nothing of its set was left behind.
+    #[error("writing `{path}`")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     /// An image could not be decoded or encoded.
     #[error("image `{path}`: {reason}")]
     Image { path: PathBuf, reason: String },

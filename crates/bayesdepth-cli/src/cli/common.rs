@@ -142,73 +142,7 @@ pub fn session(
 /// Writes several files so that either all of them appear or none: each goes to a temporary
 /// name in the same folder first, and only when every write succeeded are they renamed.
 pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
-    let mut set = AllOrNothing::default();
-    for (path, bytes) in files {
-        set.add(path.clone(), bytes)?;
-    }
-    set.commit().map(|_| ())
-}
-
-/// Files that appear together or not at all. [`AllOrNothing::add`] writes each to a temporary
-/// name in its folder at once, so that its bytes need not stay in memory (a 48 MP prediction's
-/// outputs are over 1 GB); [`AllOrNothing::commit`] renames them all. Dropped before the
-/// commit, it removes the temporaries.
-#[derive(Default)]
-pub struct AllOrNothing {
-    /// (temporary, final) paths.
-    files: Vec<(PathBuf, PathBuf)>,
-}
-
-impl AllOrNothing {
-    pub fn add(&mut self, path: PathBuf, bytes: &[u8]) -> Result<()> {
-        self.add_with(path, |w| w.write_all(bytes))
-    }
-
-    /// [`AllOrNothing::add`] of a file that `write` streams into a buffered writer, so that
-    /// its bytes are never all in memory (a point cloud).
-    pub fn add_with(
-        &mut self,
-        path: PathBuf,
-        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
-    ) -> Result<()> {
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-        let tmp = path.with_file_name(format!(".{name}.partial"));
-        let written = std::fs::File::create(&tmp).and_then(|file| {
-            let mut out = std::io::BufWriter::new(file);
-            write(&mut out)?;
-            std::io::Write::flush(&mut out)
-        });
-        if let Err(e) = written {
-            let _ = std::fs::remove_file(&tmp);
-            bail!("writing `{}`: {e}", path.display());
-        }
-        self.files.push((tmp, path));
-        Ok(())
-    }
-
-    /// Renames every file to its final name; returns the final paths.
-    pub fn commit(mut self) -> Result<Vec<PathBuf>> {
-        let files = std::mem::take(&mut self.files);
-        let mut done = Vec::with_capacity(files.len());
-        for (i, (tmp, path)) in files.iter().enumerate() {
-            if let Err(e) = std::fs::rename(tmp, path) {
-                for (t, _) in &files[i..] {
-                    let _ = std::fs::remove_file(t);
-                }
-                bail!("renaming into `{}`: {e}", path.display());
-            }
-            done.push(path.clone());
-        }
-        Ok(done)
-    }
-}
-
-impl Drop for AllOrNothing {
-    fn drop(&mut self) {
-        for (tmp, _) in &self.files {
-            let _ = std::fs::remove_file(tmp);
-        }
-    }
+    Ok(bayesdepth_eval::io::outputs::write_all_or_nothing(files)?)
 }
 
 /// A progress bar on a terminal; hidden when stderr is not one.

@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use bayesdepth::RunOptions;
 use bayesdepth_eval::io::dataset::Dataset;
 use bayesdepth_eval::metrics::{
-    DepthAccumulator, DepthMetrics, DepthRange, UncertaintyAccumulator, UncertaintyMetrics,
+    DepthAccumulator, DepthMetrics, DepthRange, SetAccumulator, UncertaintyMetrics,
 };
 
 use super::common::{self, ModelArgs};
@@ -103,8 +103,7 @@ pub fn run(args: Args) -> Result<()> {
     let bar = common::progress((frames * args.passes.len()) as u64, "eval");
     let mut rows = Vec::new();
     for &passes in &args.passes {
-        let mut depth = DepthAccumulator::default();
-        let mut unc = UncertaintyAccumulator::new(range);
+        let mut set = SetAccumulator::new(range);
         let mut samples = 0;
         for i in 0..frames {
             let rgb = data.rgb(i)?;
@@ -119,14 +118,13 @@ pub fn run(args: Args) -> Result<()> {
             }
             let p = predictor.predict(&rgb, RunOptions::new(passes).with_seed(args.seed))?;
             samples = p.samples;
-            depth.add(&gt, &p.depth, range);
-            unc.add(&gt, &p.depth, &p.total);
+            set.add(&gt, &p.depth, &p.total)?;
             if let (Some(b), true) = (baseline, rows.is_empty()) {
                 baseline_acc.add(&gt, &vec![b as f32; gt.len()], range);
             }
             bar.inc(1);
         }
-        let (Some(d), Some(u)) = (depth.mean(), unc.finish()) else {
+        let Some(metrics) = set.finish() else {
             bail!(
                 "no valid ground-truth pixel in `{}` (range {} .. {} m)",
                 args.data.display(),
@@ -138,9 +136,9 @@ pub fn run(args: Args) -> Result<()> {
             model: name.clone(),
             passes,
             samples,
-            images: depth.images,
-            depth: d,
-            uncertainty: u,
+            images: metrics.images,
+            depth: metrics.depth,
+            uncertainty: metrics.uncertainty,
         });
     }
     bar.finish_and_clear();
@@ -171,17 +169,9 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// The model's name in tables: the file stem, or `ensemble(N)`.
 pub fn model_name(models: &[bayesdepth::Model]) -> String {
-    let members: usize = models.iter().map(|m| m.member_count()).sum();
-    if members > 1 {
-        return format!("ensemble({members})");
-    }
-    models[0]
-        .path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("model")
-        .to_string()
+    bayesdepth_eval::metrics::model_name(models)
 }
 
 /// The paper's table layout.

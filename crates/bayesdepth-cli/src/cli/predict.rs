@@ -5,9 +5,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use bayesdepth::{Prediction, RunOptions, Session};
-use bayesdepth_eval::io::ply::{write_ply, Intrinsics, PlyPoint, DEFAULT_FOV_X_DEG};
-use bayesdepth_eval::io::{npy, png};
+use bayesdepth::{RunOptions, Session};
+use bayesdepth_eval::io::outputs::{write_prediction, AllOrNothing, Planes, Ply};
+use bayesdepth_eval::io::ply::{Intrinsics, DEFAULT_FOV_X_DEG};
 
 use super::common::{self, ModelArgs};
 
@@ -196,8 +196,8 @@ fn predict_one(
     });
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating `{}`", args.out.display()))?;
-    let mut set = common::AllOrNothing::default();
-    write_outputs(&mut set, &args.out, stem, &pred, ply)?;
+    let mut set = AllOrNothing::default();
+    write_prediction(&mut set, &args.out, stem, Planes::of(&pred), ply)?;
     let files = set.commit()?;
     Ok(serde_json::json!({
         "image": path,
@@ -209,15 +209,6 @@ fn predict_one(
         "mean_total_std_m": mean(&pred.total.iter().map(|v| v.sqrt()).collect::<Vec<_>>()),
         "files": files,
     }))
-}
-
-/// What the point cloud of one image is made of.
-struct Ply<'a> {
-    intrinsics: &'a Intrinsics,
-    /// The input's RGB bytes, at the prediction's size.
-    rgb: &'a [u8],
-    /// Fraction of the valid points kept, lowest total variance first.
-    keep: f64,
 }
 
 fn parse_fraction(text: &str) -> std::result::Result<f64, String> {
@@ -251,103 +242,4 @@ fn stems(images: &[PathBuf]) -> Result<Vec<String>> {
         out.push(stem);
     }
     Ok(out)
-}
-
-/// Every file of one prediction, each encoded and handed to `set` in turn (so that only one
-/// encoded file is in memory at a time).
-fn write_outputs(
-    set: &mut common::AllOrNothing,
-    dir: &Path,
-    stem: &str,
-    p: &Prediction,
-    ply: Option<Ply<'_>>,
-) -> Result<()> {
-    let (w, h) = (p.width, p.height);
-    let shape = [h as usize, w as usize];
-    let path = |suffix: &str| dir.join(format!("{stem}_{suffix}"));
-    set.add(path("depth.png"), &png::encode_depth_mm(w, h, &p.depth)?)?;
-    set.add(path("depth.npy"), &npy::encode_f32(&shape, &p.depth))?;
-    set.add(
-        path("epistemic.npy"),
-        &npy::encode_f32(&shape, &p.epistemic),
-    )?;
-    set.add(
-        path("aleatoric.npy"),
-        &npy::encode_f32(&shape, &p.aleatoric),
-    )?;
-    set.add(path("total.npy"), &npy::encode_f32(&shape, &p.total))?;
-    let (rgb, lo, hi) = png::colorize(&p.depth);
-    set.add(
-        path("depth_color.png"),
-        &png::encode_rgb(w, h, &rgb, &range_text("depth", "m", lo, hi))?,
-    )?;
-    drop(rgb);
-    let std: Vec<f32> = p.total.iter().map(|v| v.max(0.0).sqrt()).collect();
-    let (rgb, lo, hi) = png::colorize(&std);
-    drop(std);
-    set.add(
-        path("uncertainty_color.png"),
-        &png::encode_rgb(
-            w,
-            h,
-            &rgb,
-            &range_text("total standard deviation", "m", lo, hi),
-        )?,
-    )?;
-    drop(rgb);
-    if let Some(ply) = ply {
-        let (count, keep) = ply_points(p, ply.keep);
-        let points = (0..p.depth.len()).filter(|&i| keep(i)).map(|i| {
-            let (u, v) = ((i % w as usize) as u32, (i / w as usize) as u32);
-            PlyPoint {
-                xyz: ply.intrinsics.back_project(u, v, f64::from(p.depth[i])),
-                rgb: [ply.rgb[3 * i], ply.rgb[3 * i + 1], ply.rgb[3 * i + 2]],
-                variance: p.total[i],
-            }
-        });
-        set.add_with(dir.join(format!("{stem}.ply")), |out| {
-            write_ply(out, count, points)
-        })?;
-    }
-    Ok(())
-}
-
-/// Which pixels the point cloud keeps, as their count and a test by pixel index, so that the
-/// cloud can be streamed in pixel order: the valid ones (finite, positive depth and a finite
-/// variance), and with `keep` < 1 only the fraction `keep` of them with the lowest total
-/// variance (ties in pixel order).
-fn ply_points(p: &Prediction, keep: f64) -> (usize, impl Fn(usize) -> bool + '_) {
-    let valid = |i: usize| p.depth[i].is_finite() && p.depth[i] > 0.0 && p.total[i].is_finite();
-    let order = |a: usize, b: usize| p.total[a].total_cmp(&p.total[b]).then(a.cmp(&b));
-    let n_valid = (0..p.depth.len()).filter(|&i| valid(i)).count();
-    let kept = if keep < 1.0 {
-        ((keep * n_valid as f64).round() as usize).min(n_valid)
-    } else {
-        n_valid
-    };
-    // The last pixel kept in (variance, index) order, found without sorting them all; None
-    // keeps every valid pixel.
-    let last = (kept < n_valid && kept > 0).then(|| {
-        let mut pixels: Vec<usize> = (0..p.depth.len()).filter(|&i| valid(i)).collect();
-        *pixels
-            .select_nth_unstable_by(kept - 1, |&a, &b| order(a, b))
-            .1
-    });
-    let test = move |i: usize| {
-        valid(i) && kept > 0 && last.is_none_or(|l| order(i, l) != std::cmp::Ordering::Greater)
-    };
-    (kept, test)
-}
-
-fn range_text(quantity: &str, unit: &str, lo: f32, hi: f32) -> Vec<(&'static str, String)> {
-    vec![
-        ("bayesdepth.quantity", quantity.to_string()),
-        ("bayesdepth.unit", unit.to_string()),
-        ("bayesdepth.min", format!("{lo}")),
-        ("bayesdepth.max", format!("{hi}")),
-        (
-            "bayesdepth.colormap",
-            "linear from min (dark blue) to max (yellow), clamped".to_string(),
-        ),
-    ]
 }

@@ -1,8 +1,9 @@
-//! Files in and out: images, npy arrays, PNG outputs, PLY clouds, the dataset folder. Pure
-//! CPU code.
+//! Files in and out: images, npy arrays, PNG outputs, PLY clouds, the dataset folder, the
+//! files of a prediction (written all or nothing). Pure CPU code.
 
 pub mod dataset;
 pub mod npy;
+pub mod outputs;
 pub mod ply;
 pub mod png;
 

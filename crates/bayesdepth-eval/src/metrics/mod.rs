@@ -11,6 +11,14 @@
 //!   2^24 = 16.8 M pixels, 128 MiB, e.g. 870 images of 160x120); past that it keeps a uniform
 //!   reservoir sample of `capacity` pixels (Algorithm R, fixed seed), and AUSE becomes an
 //!   estimate (`ause_exact` says which).
+//! - Accumulators merge ([`DepthAccumulator::merge`], [`UncertaintyAccumulator::merge`]):
+//!   sums, counts and the kept pixels add up, so that a set evaluated in parts (the Python
+//!   package's Ray module, one part per worker) gives the metrics of the whole, never an
+//!   average of averages. [`SetAccumulator`] holds both and travels as bytes.
+
+mod set;
+
+pub use set::{model_name, SetAccumulator, SetMetrics};
 
 use serde::Serialize;
 
@@ -130,6 +138,15 @@ impl DepthAccumulator {
             }
             None => self.images_without_valid_pixels += 1,
         }
+    }
+
+    /// Folds in the images of `other`, as if they had been added here.
+    pub fn merge(&mut self, other: &DepthAccumulator) {
+        for (s, o) in self.sum.iter_mut().zip(other.sum) {
+            *s += o;
+        }
+        self.images += other.images;
+        self.images_without_valid_pixels += other.images_without_valid_pixels;
     }
 
     pub fn mean(&self) -> Option<DepthMetrics> {
@@ -314,13 +331,79 @@ impl UncertaintyAccumulator {
             return;
         }
         // Algorithm R: replace a random kept pixel with probability capacity / seen.
-        self.rng ^= self.rng << 13;
-        self.rng ^= self.rng >> 7;
-        self.rng ^= self.rng << 17;
-        let j = self.rng % self.seen;
+        let j = self.next_random() % self.seen;
         if (j as usize) < self.capacity {
             self.pairs[j as usize] = (sigma, e2);
         }
+    }
+
+    /// xorshift64.
+    fn next_random(&mut self) -> u64 {
+        self.rng ^= self.rng << 13;
+        self.rng ^= self.rng >> 7;
+        self.rng ^= self.rng << 17;
+        self.rng
+    }
+
+    /// Folds in the pixels of `other` (of the same range and capacity), as if they had been
+    /// added here. The counters add up. While the two sets' pixels fit in the capacity, the
+    /// kept pixels are all of them, and the metrics equal those of one accumulator that saw
+    /// every image (AUSE sorts the pixels, so their order does not matter). Past it, the
+    /// kept pixels become a uniform sample of the union: how many come from each side is
+    /// drawn as from an urn of both sets' pixels, and those are drawn uniformly from that
+    /// side's (uniform) sample.
+    pub fn merge(&mut self, other: &UncertaintyAccumulator) -> crate::Result<()> {
+        if self.range != other.range || self.capacity != other.capacity {
+            return Err(crate::Error::invalid(
+                "uncertainty accumulators to merge",
+                format!(
+                    "range {:?} and capacity {} against range {:?} and capacity {}",
+                    self.range, self.capacity, other.range, other.capacity
+                ),
+            ));
+        }
+        for (a, b) in self.inside_gauss.iter_mut().zip(&other.inside_gauss) {
+            *a += b;
+        }
+        for (a, b) in self.inside_laplace.iter_mut().zip(&other.inside_laplace) {
+            *a += b;
+        }
+        let seen = self.seen + other.seen;
+        if seen as usize <= self.capacity {
+            self.pairs.extend_from_slice(&other.pairs);
+            self.seen = seen;
+            return Ok(());
+        }
+        let mut mine = std::mem::take(&mut self.pairs);
+        let mut theirs = other.pairs.clone();
+        // The urn: `left_a` of A's pixels and `left_b` of B's; each draw takes one at random.
+        let (mut left_a, mut left_b) = (self.seen, other.seen);
+        let mut from_a = 0usize;
+        for _ in 0..self.capacity {
+            if self.next_random() % (left_a + left_b) < left_a {
+                left_a -= 1;
+                from_a += 1;
+            } else {
+                left_b -= 1;
+            }
+        }
+        let from_b = self.capacity - from_a;
+        self.pick_uniform(&mut mine, from_a);
+        self.pick_uniform(&mut theirs, from_b);
+        mine.extend_from_slice(&theirs);
+        self.pairs = mine;
+        self.seen = seen;
+        Ok(())
+    }
+
+    /// Keeps `k` of `pairs`, chosen uniformly (a partial Fisher-Yates shuffle).
+    fn pick_uniform(&mut self, pairs: &mut Vec<(f32, f32)>, k: usize) {
+        let k = k.min(pairs.len());
+        for i in 0..k {
+            let j = i + (self.next_random() % (pairs.len() - i) as u64) as usize;
+            pairs.swap(i, j);
+        }
+        pairs.truncate(k);
     }
 
     /// The metrics; None without a valid pixel.

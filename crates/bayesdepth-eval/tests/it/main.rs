@@ -1,4 +1,6 @@
-//! Integration tests of the metrics and ICP against numpy and Open3D fixtures (one binary).
+//! Integration tests of the metrics (whole and merged from parts) and ICP against numpy and
+//! Open3D fixtures (one binary).
 
 mod icp;
+mod merge;
 mod metrics;

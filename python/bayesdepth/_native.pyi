@@ -1,15 +1,6 @@
-"""Bayesian single-view depth on the GPU (wgpu): MC dropout or a deep ensemble over a
-ResNet18 U-Net, with epistemic and aleatoric uncertainty. numpy in, numpy out.
-
-    import bayesdepth, numpy as np
-    with bayesdepth.Predictor() as p:            # the built-in demo model
-        r = p.predict(image_u8_hxwx3, passes=16, seed=0)
-        r.depth                                  # float32 (H, W), metres
-        r.epistemic, r.aleatoric, r.total        # float32 (H, W) variances, m^2
-
-The same runtime as the `bayesdepth` CLI: for the same image, model, passes and seed the
-arrays equal the CLI's npy files bit for bit. The GIL is released while files load and while
-the GPU works.
+"""The extension module behind the package `bayesdepth` (which re-exports all of it): the
+predictor, the CLI's dataset folders, metrics and output files. The GIL is released while
+files load and while the GPU works.
 """
 
 import os
@@ -48,6 +39,12 @@ class Prediction:
     timings: dict[str, float]
     """Wall-clock `seconds` of the call and `seconds_per_sample`."""
 
+    def save(self, out: Union[str, os.PathLike[str]], stem: str) -> list[str]:
+        """Writes the files `bayesdepth predict --out OUT` writes for an image of this stem:
+        OUT/STEM_depth.png (16-bit mm), _depth.npy, _epistemic.npy, _aleatoric.npy,
+        _total.npy (float32), _depth_color.png and _uncertainty_color.png, the same bytes,
+        all of them or none (OUT is created where missing). Returns the paths written."""
+
 class Predictor:
     """MC dropout over one model, or a deep ensemble over several, on a GPU device of its
     own. A context manager: leaving the `with` block frees the GPU memory (as close() does).
@@ -73,8 +70,9 @@ class Predictor:
         dropout_sites: replaces the file's dropout sites: a variant name ("CEnc", "CDec",
             ...), "none", or a list of site ids (docs/specification.md section 3).
         aleatoric_c: c in the aleatoric variance c b^2 (2: the Laplace variance).
-        adapter: the first adapter whose name contains this (e.g. "llvmpipe"); None: the
-            best there is (a discrete GPU first), or WGPU_ADAPTER_NAME where it is set.
+        adapter: the first adapter whose name contains this (e.g. "llvmpipe") or whose PCI
+            bus id it is (see adapters()); None: the best there is (a discrete GPU first), or
+            WGPU_ADAPTER_NAME where it is set.
         batch: MC samples per dispatch (None: chosen from the device).
         weights: how the conv weights are stored on the device where the kernels read them
             through textures (lavapipe): "as-stored" (f16 where the file's values are f16:
@@ -111,7 +109,8 @@ class Predictor:
 
     def info(self) -> dict[str, Any]:
         """The adapter (name, backend, device type, driver), its profile (limits,
-        subgroups), the conv kernels' geometry, the models, dropout, members and batch."""
+        subgroups), the conv kernels' geometry, the models, their `name` in eval tables
+        (the file stem, or "ensemble(N)"), dropout, members and batch."""
 
     def memory(self) -> dict[str, int]:
         """GPU bytes held: weights, activations, accumulators, staging, uniforms, total."""
@@ -127,3 +126,44 @@ class Model:
     def inspect(model: ModelArg | None = None) -> dict[str, Any]:
         """What a weight file holds (a path or bytes; None: the built-in demo model):
         members, widths, input size, normalization, heads, dropout, parameter count."""
+
+class Dataset:
+    """A dataset folder (intrinsics.json, rgb/*.png|jpg, depth/*.png in 16-bit millimetres),
+    read as `bayesdepth eval --data` reads it."""
+
+    def __init__(self, root: Union[str, os.PathLike[str]]) -> None:
+        """Opens the folder; OSError or ValueError name what is missing or malformed."""
+    root: str
+    frames: list[str]
+    """File names in rgb/, sorted: the order the CLI evaluates them in."""
+    def __len__(self) -> int: ...
+    def rgb(self, i: int) -> npt.NDArray[np.uint8]:
+        """Frame i's image, uint8 (H, W, 3), decoded as the CLI decodes it."""
+    def depth(self, i: int) -> npt.NDArray[np.float32]:
+        """Frame i's ground truth, float32 (H, W) metres (0: no measurement)."""
+
+class EvalAccumulator:
+    """The metrics of a set of images for one model and one M, as `bayesdepth eval`
+    computes them: depth metrics averaged over images, AUCE and AUSE pooled over every valid
+    pixel. Parts accumulated apart merge into the metrics of the whole (sums, counts and
+    kept pixels add up); to_bytes() and pickling carry one between processes."""
+
+    def __init__(self, min_depth: float = 1e-3, max_depth: float = 10.0, *, capacity: int = 1 << 24) -> None:
+        """Valid ground truth lies strictly between min_depth and max_depth (metres); AUSE
+        is exact up to `capacity` pixels (past it, from a uniform sample of them)."""
+    def add(self, gt: npt.NDArray[np.float32], depth: npt.NDArray[np.float32], total: npt.NDArray[np.float32]) -> None:
+        """Adds an image: ground truth, predicted depth and total variance, float32 (H, W)."""
+    def merge(self, other: "EvalAccumulator") -> None:
+        """Folds in another part of the set (same range and capacity)."""
+    images: int
+    def finish(self) -> dict[str, Any] | None:
+        """`images`, `depth` and `uncertainty` as a row of `bayesdepth eval --json` has them;
+        None while no image had a valid pixel."""
+    def to_bytes(self) -> bytes: ...
+    @staticmethod
+    def from_bytes(data: bytes) -> "EvalAccumulator":
+        """The accumulator to_bytes() wrote; ValueError for other bytes."""
+
+def adapters() -> list[dict[str, str]]:
+    """The adapters wgpu enumerates: name, backend, device_type ("DiscreteGpu", "Cpu", ...),
+    driver and pci_bus_id ("" where the driver does not say)."""
