@@ -60,6 +60,7 @@ class Predictor:
         adapter: str | None = None,
         batch: int | None = None,
         weights: str = "as-stored",
+        resident: int | None = None,
     ) -> None:
         """Loads the weights and builds every GPU pipeline.
 
@@ -78,6 +79,9 @@ class Predictor:
             through textures (lavapipe): "as-stored" (f16 where the file's values are f16:
             half the memory, the same bits), "f32", or "f16" (every weight rounded to f16 on
             load, on every device; for f32 files, at a small measured error).
+        resident: an ensemble's members whose weights stay on the device (None: all); with
+            fewer, each member is written into one of that many slots per image from host
+            memory: GPU memory stops growing with the members, the results are the same bits.
 
         Raises ModelError for a bad weight file, OSError for an unreadable one, DeviceError
         when there is no adapter, ValueError and TypeError for bad arguments.
@@ -110,7 +114,7 @@ class Predictor:
     def info(self) -> dict[str, Any]:
         """The adapter (name, backend, device type, driver), its profile (limits,
         subgroups), the conv kernels' geometry, the models, their `name` in eval tables
-        (the file stem, or "ensemble(N)"), dropout, members and batch."""
+        (the file stem, or "ensemble(N)"), dropout, members, resident_members and batch."""
 
     def memory(self) -> dict[str, int]:
         """GPU bytes held: weights, activations, accumulators, staging, uniforms, total."""

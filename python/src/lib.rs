@@ -262,7 +262,7 @@ impl Predictor {
 #[pymethods]
 impl Predictor {
     #[new]
-    #[pyo3(signature = (models=None, *, dropout_p=None, dropout_sites=None, aleatoric_c=2.0, adapter=None, batch=None, weights="as-stored"))]
+    #[pyo3(signature = (models=None, *, dropout_p=None, dropout_sites=None, aleatoric_c=2.0, adapter=None, batch=None, weights="as-stored", resident=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -273,6 +273,7 @@ impl Predictor {
         adapter: Option<String>,
         batch: Option<u32>,
         weights: &str,
+        resident: Option<u32>,
     ) -> PyResult<Self> {
         let precision = bayesdepth::WeightPrecision::from_name(weights).map_err(core_err)?;
         let sources = model_sources(models)?;
@@ -280,6 +281,11 @@ impl Predictor {
             None => None,
             Some(s) => Some(sites_arg(s)?),
         };
+        if resident == Some(0) {
+            return Err(PyValueError::new_err(
+                "resident: expected at least 1 member's weights on the device, got 0",
+            ));
+        }
         if batch == Some(0) {
             return Err(PyValueError::new_err(
                 "batch: expected at least 1 sample per dispatch, got 0",
@@ -290,7 +296,8 @@ impl Predictor {
             .with_dropout_p(dropout_p)
             .with_dropout_sites(sites)
             .with_batch(batch)
-            .with_weights(precision);
+            .with_weights(precision)
+            .with_resident(resident);
         py.detach(move || {
             let models = if sources.is_empty() {
                 vec![CoreModel::demo()?]
@@ -397,6 +404,7 @@ impl Predictor {
             dropout.set_item("mode", format!("{:?}", drop.mode).to_lowercase())?;
             d.set_item("dropout", dropout)?;
             d.set_item("members", p.model().member_count())?;
+            d.set_item("resident_members", p.model().resident_members())?;
             d.set_item("batch", p.model().batch())?;
             Ok(())
         })?;

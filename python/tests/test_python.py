@@ -260,3 +260,17 @@ def test_eval_accumulators_merge_pickle_and_refuse_bad_input(tmp_path):
         bayesdepth.EvalAccumulator(2.0, 1.0)
     with pytest.raises(IndexError, match="frame 6 of a dataset of 6"):
         data.rgb(6)
+
+
+def test_a_streamed_ensemble_equals_the_resident_one(tmp_path):
+    img = photo(48, 64, 2)
+    with bayesdepth.Predictor([DEMO, CDEC]) as p:
+        want = p.predict(img, passes=1, seed=0)
+        resident_bytes = p.memory()["weights"]
+    with bayesdepth.Predictor([DEMO, CDEC], resident=1) as p:
+        assert p.info()["members"] == 2 and p.info()["resident_members"] == 1
+        got = p.predict(img, passes=1, seed=0)
+        assert 2 * p.memory()["weights"] == resident_bytes
+    assert_same(got, {k: getattr(want, k) for k in PLANES})
+    with pytest.raises(ValueError, match="resident"):
+        bayesdepth.Predictor([DEMO, CDEC], resident=0)

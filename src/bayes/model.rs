@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use crate::bayes::session::Session;
 use crate::gpu::{DeviceProfile, GpuContext, WeightPrecision};
-use crate::graph::{MemberWeights, Plan};
+use crate::graph::{prepare_pipelines, HostMember, MemberWeights, Plan};
 use crate::kernels::head::HeadSpec;
 use crate::model::{DropoutSettings, Model, ModelMeta, Widths, SITE_COUNT};
 use crate::{Error, Result};
@@ -34,6 +34,12 @@ pub struct ModelConfig {
     /// default f16 where the kernels read textures and the values are f16 (half the weight
     /// memory, the same bits).
     pub weights: WeightPrecision,
+    /// Members of an ensemble whose weights stay on the device (None: all, the default).
+    /// With Some(k) for fewer than the members, each session holds k weight slots and writes
+    /// every member into one in turn for each image, from packed copies in host memory: GPU
+    /// memory does not grow with the members, at the time of the uploads, and the results
+    /// are the resident ensemble's bit for bit. MC dropout has one member: no effect.
+    pub resident: Option<u32>,
 }
 
 impl Default for ModelConfig {
@@ -45,6 +51,7 @@ impl Default for ModelConfig {
             reuse_prefix: true,
             batch: None,
             weights: WeightPrecision::AsStored,
+            resident: None,
         }
     }
 }
@@ -110,6 +117,23 @@ impl ModelConfig {
         self.weights = precision;
         self
     }
+
+    /// Keeps at most `members` ensemble members' weights on the device per session,
+    /// streaming the others in per image (None: all resident; Some(0) is refused); see
+    /// [`ModelConfig::resident`].
+    pub fn with_resident(mut self, members: Option<u32>) -> Self {
+        self.resident = members;
+        self
+    }
+}
+
+/// An ensemble whose members are written into a few weight slots per image
+/// ([`ModelConfig::resident`]).
+pub(crate) struct Streamed {
+    pub(crate) members: Vec<HostMember>,
+    /// Weight slots of each session (fewer than the members).
+    pub(crate) slots: u32,
+    pub(crate) precision: WeightPrecision,
 }
 
 /// A model on the device: every member's weights, packed for the context's conv path, and
@@ -118,7 +142,10 @@ impl ModelConfig {
 /// however many sessions there are.
 pub struct GpuModel {
     pub(crate) ctx: Arc<GpuContext>,
+    /// Every member's weights on the device; empty when they are streamed.
     pub(crate) members: Vec<MemberWeights>,
+    /// A streamed ensemble's members, packed in host memory, and the slots per session.
+    pub(crate) streamed: Option<Streamed>,
     meta: ModelMeta,
     widths: Widths,
     dropout: DropoutSettings,
@@ -256,13 +283,38 @@ impl GpuModel {
             scale: meta.scale,
             aleatoric_c: config.aleatoric_c,
         };
-        let members = weights
-            .iter()
-            .map(|w| MemberWeights::new(&ctx, &plan, w, config.weights))
-            .collect::<Result<Vec<_>>>()?;
+        let (members, streamed) = match config.resident {
+            Some(0) => {
+                return Err(Error::invalid(
+                    "resident members",
+                    "expected at least 1 member's weights on the device, got 0",
+                ))
+            }
+            Some(k) if (k as usize) < weights.len() => {
+                prepare_pipelines(&ctx, &plan)?;
+                let hosts = weights
+                    .iter()
+                    .map(|w| HostMember::new(&ctx, &plan, w, config.weights))
+                    .collect::<Result<Vec<_>>>()?;
+                let streamed = Streamed {
+                    members: HostMember::for_slots(hosts, config.weights),
+                    slots: k,
+                    precision: config.weights,
+                };
+                (Vec::new(), Some(streamed))
+            }
+            _ => (
+                weights
+                    .iter()
+                    .map(|w| MemberWeights::new(&ctx, &plan, w, config.weights))
+                    .collect::<Result<Vec<_>>>()?,
+                None,
+            ),
+        };
         Ok(Self {
             ctx,
             members,
+            streamed,
             meta,
             widths: first.widths,
             dropout,
@@ -312,10 +364,24 @@ impl GpuModel {
 
     /// Number of ensemble members (1 for MC dropout).
     pub fn member_count(&self) -> usize {
-        self.members.len()
+        match &self.streamed {
+            Some(s) => s.members.len(),
+            None => self.members.len(),
+        }
     }
 
-    /// Bytes of the weights on the device (counted once, however many sessions).
+    /// Members whose weights each session has on the device at once: all of them, or the
+    /// slots of a streamed ensemble ([`ModelConfig::resident`]).
+    pub fn resident_members(&self) -> usize {
+        match &self.streamed {
+            Some(s) => s.slots as usize,
+            None => self.members.len(),
+        }
+    }
+
+    /// Bytes of the weights the model holds on the device (counted once, however many
+    /// sessions); a streamed ensemble's are in its sessions' slots instead
+    /// ([`crate::MemoryReport::weights`] counts them).
     pub fn weight_bytes(&self) -> u64 {
         self.members.iter().map(|m| m.bytes).sum()
     }

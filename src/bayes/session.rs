@@ -8,7 +8,7 @@ use crate::bayes::anytime::StopRule;
 use crate::bayes::input::{texture_view, ImageView, Input};
 use crate::bayes::model::GpuModel;
 use crate::gpu::{GpuContext, StorageBuffer, Wait};
-use crate::graph::{MemberNet, Workspace};
+use crate::graph::{MemberNet, MemberWeights, Workspace};
 use crate::kernels::elements;
 use crate::kernels::finalize::{self, Finalize};
 use crate::kernels::preprocess::{self, Normalization, Preprocess, Source};
@@ -145,7 +145,8 @@ pub struct Prediction {
 #[non_exhaustive]
 pub struct MemoryReport {
     /// Weights of every member, as repacked for the kernels: the model's, shared by all its
-    /// sessions.
+    /// sessions; for a streamed ensemble ([`crate::ModelConfig::resident`]), the session's
+    /// own weight slots.
     pub weights: u64,
     /// Activation slots after reuse.
     pub activations: u64,
@@ -226,7 +227,11 @@ pub struct Session {
     model: Arc<GpuModel>,
     pub(crate) ctx: Arc<GpuContext>,
     pub(crate) ws: Workspace,
+    /// One net per member, bound to the model's weights; or, for a streamed ensemble, one
+    /// per weight slot of `slots`.
     pub(crate) members: Vec<MemberNet>,
+    /// A streamed ensemble's weight slots, the session's own (empty otherwise).
+    slots: Vec<MemberWeights>,
     table: wgpu::Buffer,
     /// Most recently used last; at most [`IMAGE_SIZES_CACHED`].
     pub(crate) io: Vec<ImageIo>,
@@ -247,8 +252,18 @@ impl Session {
     pub fn new(model: Arc<GpuModel>) -> Result<Self> {
         let ctx = model.ctx.clone();
         let ws = Workspace::new(&ctx, model.plan.clone())?;
-        let members = model
-            .members
+        let slots = match &model.streamed {
+            Some(streamed) => (0..streamed.slots)
+                .map(|_| MemberWeights::upload(&ctx, &streamed.members[0], streamed.precision))
+                .collect::<Result<Vec<_>>>()?,
+            None => Vec::new(),
+        };
+        let weights = if slots.is_empty() {
+            &model.members
+        } else {
+            &slots
+        };
+        let members = weights
             .iter()
             .map(|w| MemberNet::new(&ctx, &ws, w, model.head))
             .collect::<Result<Vec<_>>>()?;
@@ -265,6 +280,7 @@ impl Session {
             ctx,
             ws,
             members,
+            slots,
             table,
             io: Vec::new(),
             words: Vec::new(),
@@ -314,8 +330,9 @@ impl Session {
             }
         }
         let member_uniforms: u64 = self.members.iter().map(|m| m.uniform_bytes).sum();
+        let slots: u64 = self.slots.iter().map(|s| s.bytes).sum();
         MemoryReport {
-            weights: self.model.weight_bytes(),
+            weights: self.model.weight_bytes() + slots,
             activations: self.ws.activation_bytes(),
             input_textures: self.ws.input_texture_bytes(),
             accumulators: self.ws.accumulator_bytes(),
@@ -477,6 +494,14 @@ impl Session {
     ) -> Result<&wgpu::Buffer> {
         let samples = self.samples(opts)?;
         refuse_anytime(opts, "encode", "records without submitting")?;
+        if self.model.streamed.is_some() {
+            return Err(Error::invalid(
+                "encode",
+                "a streamed ensemble writes each member's weights into its slot between \
+                 submissions, which one encoder cannot hold (use run, or keep the members \
+                 resident)",
+            ));
+        }
         let most = self.samples_per_submission();
         if samples > most {
             return Err(Error::invalid(
@@ -652,7 +677,7 @@ impl Session {
         if opts.passes == 0 {
             return Err(Error::invalid("passes", "expected at least 1, got 0"));
         }
-        let members = self.members.len() as u32;
+        let members = self.model.member_count() as u32;
         if opts.is_anytime() && members > 1 {
             return Err(Error::invalid(
                 "anytime prediction",
@@ -784,7 +809,23 @@ impl Session {
         let mut last = None;
         let mut q = 0u32;
         while q < samples {
-            let chunk_end = q.saturating_add(per_chunk).min(samples);
+            let mut chunk_end = q.saturating_add(per_chunk).min(samples);
+            if let Some(streamed) = &self.model.streamed {
+                // A member's samples are submitted after its weights are written into its
+                // slot, and never with another member's.
+                let member = q / opts.passes;
+                chunk_end = chunk_end.min((member + 1) * opts.passes);
+                if q.is_multiple_of(opts.passes) {
+                    let slot = (member % streamed.slots) as usize;
+                    let host = &streamed.members[member as usize];
+                    ctx.scoped("writing a member into its weight slot", || {
+                        self.slots[slot].write(&ctx, host)
+                    })?;
+                    if let Some(bias) = host.head_bias() {
+                        self.members[slot].set_head_bias(&ctx, bias);
+                    }
+                }
+            }
             let started = progress.is_some().then(std::time::Instant::now);
             let index = submit(q, chunk_end, chunk_end == samples)?;
             last = Some(index.clone());
@@ -909,8 +950,10 @@ impl Session {
                 .queue
                 .write_buffer(&self.table, 0, bytemuck::cast_slice(&table));
         }
+        // A streamed ensemble's member runs on the net of its slot.
+        let nets = self.members.len() as u32;
         for (i, (s, info)) in starts.zip(&table).enumerate() {
-            let member = (s / opts.passes) as usize;
+            let member = ((s / opts.passes) % nets) as usize;
             let entry = i as u64 * PASS_INFO_BYTES;
             enc.copy_buffer_to_buffer(&self.table, entry, &self.ws.pass_info, 0, PASS_INFO_BYTES);
             if s == 0 {

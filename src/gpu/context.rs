@@ -331,6 +331,13 @@ pub const WEIGHT_TEXTURE_WIDTH: u32 = 1024;
 /// copy's rows need; 8192 rows of them hold 128 MiB, the storage binding limit).
 pub const ACTIVATION_TEXTURE_WIDTH: u32 = 1024;
 
+/// Texels of a weight texture of `texels` with its last row padded: whole rows of
+/// [`texture_width`].
+pub(crate) fn texel_rows(texels: usize) -> usize {
+    let width = texture_width(texels) as usize;
+    texels.max(1).div_ceil(width) * width
+}
+
 /// Texels a row of the weight texture of `texels`: a power of two (the kernel splits a flat
 /// index with a shift and a mask), [`WEIGHT_TEXTURE_WIDTH`] at most, and at most a quarter
 /// of them, so that a small layer is a few short rows rather than one long one (lavapipe
@@ -997,6 +1004,76 @@ impl GpuContext {
             .map(|t| t.map(|v| half::f16::from_f32(v).to_bits()))
             .collect();
         self.filled_texture(label, bits, wgpu::TextureFormat::Rgba16Float)
+    }
+
+    /// A weight texture of `texels` texels whose `bytes` are already in `format`'s layout,
+    /// [`texture_width`] texels a row, padded to whole rows (see [`texel_rows`]): what a
+    /// streamed ensemble's slot is made from.
+    pub(crate) fn texture_of_bytes(
+        &self,
+        label: &str,
+        texels: usize,
+        bytes: &[u8],
+        format: wgpu::TextureFormat,
+    ) -> Result<TexelTexture> {
+        let width = texture_width(texels);
+        let rows = self.texture_rows(label, texels as u64, width)?;
+        self.texture(label, width, rows, Some(bytes), format)
+    }
+
+    /// Rewrites a weight texture with `bytes` of its whole layout (another ensemble member's
+    /// weights, streamed into a slot, in the slot's format). The write lands before the next
+    /// submission's work and after everything submitted before.
+    pub(crate) fn write_texture_bytes(&self, t: &TexelTexture, bytes: &[u8]) -> Result<()> {
+        if bytes.len() as u64 != t.texels * t.texel_bytes {
+            return Err(Error::internal(
+                "weight slot",
+                format!(
+                    "{} bytes for a slot of {} texels of {} bytes",
+                    bytes.len(),
+                    t.texels,
+                    t.texel_bytes
+                ),
+            ));
+        }
+        let rows = (t.texels / u64::from(t.width)) as u32;
+        self.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &t.texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            bytes,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(t.width * t.texel_bytes as u32),
+                rows_per_image: Some(rows),
+            },
+            wgpu::Extent3d {
+                width: t.width,
+                height: rows,
+                depth_or_array_layers: 1,
+            },
+        );
+        Ok(())
+    }
+
+    /// Rewrites a buffer of [`GpuContext::storage_from`] with as many f32 values (another
+    /// member's weights, streamed into a slot), ordered as
+    /// [`GpuContext::write_weight_texture`] is.
+    pub(crate) fn write_storage(&self, b: &StorageBuffer, data: &[f32]) -> Result<()> {
+        if data.len() != b.len {
+            return Err(Error::internal(
+                "weight slot",
+                format!("{} values for a slot of {}", data.len(), b.len),
+            ));
+        }
+        if !data.is_empty() {
+            self.queue
+                .write_buffer(&b.buffer, 0, bytemuck::cast_slice(data));
+        }
+        Ok(())
     }
 
     /// A zeroed `rgba32float` texture that holds `texels`, [`ACTIVATION_TEXTURE_WIDTH`]

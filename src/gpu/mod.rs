@@ -7,7 +7,7 @@ mod context;
 mod handoff;
 mod options;
 
-pub(crate) use context::{TexelTexture, Wait};
+pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,

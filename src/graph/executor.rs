@@ -9,9 +9,9 @@ use std::ops::Range;
 
 use crate::gpu::{GpuContext, StorageBuffer, WeightPrecision};
 use crate::graph::plan::{OpKind, Plan, TensorId};
-use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, InputTextures};
+use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, HostConv, InputTextures};
 use crate::kernels::dropout::DropoutOp;
-use crate::kernels::head::{self, Head, HeadSpec, HeadWeights};
+use crate::kernels::head::{self, Head, HeadSpec, HeadWeights, HostHead};
 use crate::kernels::maxpool::MaxPool;
 use crate::kernels::PASS_INFO_BYTES;
 use crate::model::NetWeights;
@@ -111,8 +111,96 @@ enum Step {
     Head(Box<Head>),
 }
 
+/// One member's weights packed on the host for the context's conv geometry, as they are
+/// uploaded: every conv of a plan by name, and the head's. A streamed ensemble keeps its
+/// members this way and writes one at a time into a [`MemberWeights`] slot.
+pub struct HostMember {
+    convs: BTreeMap<String, HostConv>,
+    head: Option<(HostHead, [f32; 2])>,
+}
+
+impl HostMember {
+    /// Packs the weights of every conv (and the head) that `plan` runs, rounded as
+    /// `precision` says.
+    pub fn new(
+        ctx: &GpuContext,
+        plan: &Plan,
+        weights: &NetWeights,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
+        let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
+        let mut convs = BTreeMap::new();
+        let mut head = None;
+        for op in &plan.ops {
+            match &op.kind {
+                OpKind::Conv { weights: name, .. } if !convs.contains_key(name) => {
+                    let t = weights.conv(name).ok_or_else(|| missing(name))?;
+                    let w =
+                        HostConv::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k, precision)?;
+                    convs.insert(name.clone(), w);
+                }
+                OpKind::Head { c_in, .. } if head.is_none() => {
+                    let t = weights
+                        .conv("dec.head0")
+                        .ok_or_else(|| missing("dec.head0"))?;
+                    let w = HostHead::new(ctx, "dec.head0.weight", &t.weight, *c_in, plan.width, precision)?;
+                    head = Some((w, [t.bias[0], t.bias[1]]));
+                }
+                _ => {}
+            }
+        }
+        Ok(Self { convs, head })
+    }
+
+    /// `members` as a streamed ensemble keeps them: each weight texture as the bytes of the
+    /// format all of them share, `rgba16float` where `precision` allows it and every
+    /// member's values there are f16, else `rgba32float` (written into a slot as they are).
+    pub fn for_slots(members: Vec<HostMember>, precision: WeightPrecision) -> Vec<HostMember> {
+        let narrow = precision != WeightPrecision::F32;
+        let half: BTreeMap<String, bool> = members
+            .first()
+            .map(|first| {
+                first
+                    .convs
+                    .keys()
+                    .map(|name| {
+                        let all = members
+                            .iter()
+                            .all(|m| m.convs.get(name).is_some_and(HostConv::all_f16));
+                        (name.clone(), narrow && all)
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let head_half = narrow
+            && members
+                .iter()
+                .all(|m| m.head.as_ref().is_some_and(|(h, _)| h.all_f16()));
+        members
+            .into_iter()
+            .map(|m| HostMember {
+                convs: m
+                    .convs
+                    .into_iter()
+                    .map(|(name, c)| {
+                        let h = half.get(&name).copied().unwrap_or(false);
+                        (name, c.into_bytes(h))
+                    })
+                    .collect(),
+                head: m.head.map(|(h, bias)| (h.into_bytes(head_half), bias)),
+            })
+            .collect()
+    }
+
+    /// The head's bias (None: the plan has no head).
+    pub fn head_bias(&self) -> Option<[f32; 2]> {
+        self.head.as_ref().map(|(_, b)| *b)
+    }
+}
+
 /// One member's weights on the device, packed for the context's conv geometry: every conv
-/// of `plan` by name, and the head's.
+/// of `plan` by name, and the head's. Resident (one per member, uploaded once), or a slot that
+/// the members of a streamed ensemble are written into in turn.
 pub struct MemberWeights {
     convs: BTreeMap<String, Conv2dWeights>,
     head: Option<(HeadWeights, [f32; 2])>,
@@ -130,51 +218,62 @@ impl MemberWeights {
         weights: &NetWeights,
         precision: WeightPrecision,
     ) -> Result<Self> {
-        let sources = plan
-            .ops
-            .iter()
-            .filter_map(|op| match &op.kind {
-                OpKind::Conv { spec, .. } => {
-                    Some(spec.source(ctx.conv_geometry()).map(|s| ("conv2d", s)))
-                }
-                _ => None,
-            })
-            .collect::<Result<Vec<_>>>()?;
-        ctx.prepare_pipelines(&sources)?;
-        let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
+        prepare_pipelines(ctx, plan)?;
+        let host = HostMember::new(ctx, plan, weights, precision)?;
+        Self::upload(ctx, &host, precision)
+    }
+
+    /// Uploads `member`'s packed weights (textures as `precision` says, or in the format
+    /// [`HostMember::for_slots`] gave them: then any member of its set can be written in).
+    pub fn upload(ctx: &GpuContext, member: &HostMember, precision: WeightPrecision) -> Result<Self> {
         let mut convs = BTreeMap::new();
-        let mut head = None;
         let mut bytes = 0;
-        for op in &plan.ops {
-            match &op.kind {
-                OpKind::Conv { weights: name, .. } if !convs.contains_key(name) => {
-                    let t = weights.conv(name).ok_or_else(|| missing(name))?;
-                    let w = Conv2dWeights::new(
-                        ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k, precision,
-                    )?;
-                    bytes += w.len_bytes();
-                    convs.insert(name.clone(), w);
-                }
-                OpKind::Head { c_in, .. } if head.is_none() => {
-                    let t = weights
-                        .conv("dec.head0")
-                        .ok_or_else(|| missing("dec.head0"))?;
-                    let w = HeadWeights::new(
-                        ctx,
-                        "dec.head0.weight",
-                        &t.weight,
-                        *c_in,
-                        plan.width,
-                        precision,
-                    )?;
-                    bytes += w.len_bytes();
-                    head = Some((w, [t.bias[0], t.bias[1]]));
-                }
-                _ => {}
-            }
+        for (name, host) in &member.convs {
+            let w = Conv2dWeights::upload(ctx, host, precision)?;
+            bytes += w.len_bytes();
+            convs.insert(name.clone(), w);
         }
+        let head = match &member.head {
+            Some((host, bias)) => {
+                let w = HeadWeights::upload(ctx, host, precision)?;
+                bytes += w.len_bytes();
+                Some((w, *bias))
+            }
+            None => None,
+        };
         Ok(Self { convs, head, bytes })
     }
+
+    /// Writes `member`'s weights into this slot (its layout; the head's bias goes to the
+    /// [`MemberNet`] bound to it, [`MemberNet::set_head_bias`]). Lands before the next
+    /// submission's work and after all submitted before.
+    pub fn write(&self, ctx: &GpuContext, member: &HostMember) -> Result<()> {
+        for (name, w) in &self.convs {
+            let host = member.convs.get(name).ok_or_else(|| {
+                Error::internal("weight slot", format!("the member has no `{name}`"))
+            })?;
+            w.write(ctx, host)?;
+        }
+        if let (Some((w, _)), Some((host, _))) = (&self.head, &member.head) {
+            w.write(ctx, host)?;
+        }
+        Ok(())
+    }
+}
+
+/// Creates every distinct conv pipeline `plan` needs (on
+/// [`crate::ContextOptions::compile_threads`] threads), so that the sessions made later find
+/// them in the context's cache.
+pub fn prepare_pipelines(ctx: &GpuContext, plan: &Plan) -> Result<()> {
+    let sources = plan
+        .ops
+        .iter()
+        .filter_map(|op| match &op.kind {
+            OpKind::Conv { spec, .. } => Some(spec.source(ctx.conv_geometry()).map(|s| ("conv2d", s))),
+            _ => None,
+        })
+        .collect::<Result<Vec<_>>>()?;
+    ctx.prepare_pipelines(&sources)
 }
 
 /// One member's kernels, bound to its [`MemberWeights`] and a session's [`Workspace`].
@@ -299,6 +398,15 @@ impl MemberNet {
             steps,
             uniform_bytes,
         })
+    }
+
+    /// Rewrites its head's bias: the member streamed into the weights it is bound to.
+    pub fn set_head_bias(&self, ctx: &GpuContext, bias: [f32; 2]) {
+        for step in &self.steps {
+            if let Step::Head(h) = step {
+                h.set_bias(ctx, bias);
+            }
+        }
     }
 
     /// Records ops `range` of the plan into `enc`, the repeated ones for the first `samples`

@@ -5,6 +5,6 @@
 pub mod executor;
 pub mod plan;
 
-pub use executor::{MemberNet, MemberWeights, Workspace};
+pub use executor::{prepare_pipelines, HostMember, MemberNet, MemberWeights, Workspace};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use plan::{OpKind, Plan};

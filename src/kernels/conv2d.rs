@@ -449,6 +449,165 @@ impl PackedWeights {
             PackedWeights::Texture(t) => t.texels * t.texel_bytes,
         }
     }
+
+    /// Rewrites them with `host` (another member's weights, in this slot's layout).
+    pub(crate) fn write(&self, ctx: &GpuContext, host: &HostPacked) -> Result<()> {
+        match (self, host) {
+            (PackedWeights::Texture(t), HostPacked::Bytes { bytes, .. }) => {
+                ctx.write_texture_bytes(t, bytes)
+            }
+            (PackedWeights::Storage(b), HostPacked::Words(words)) => ctx.write_storage(b, words),
+            _ => Err(Error::internal(
+                "weight slot",
+                "a member packed for other reads than the slot's",
+            )),
+        }
+    }
+}
+
+/// Packed weights on the host, as they are uploaded: vec4 texels for a texture, f32 words
+/// for a storage buffer; or a texture's bytes in a fixed format, whole rows, which a
+/// streamed ensemble keeps of every member and writes into its slot per image without
+/// converting or copying them again.
+#[derive(Clone, Debug)]
+pub(crate) enum HostPacked {
+    Texels(Vec<[f32; 4]>),
+    Bytes {
+        texels: usize,
+        bytes: Vec<u8>,
+        format: wgpu::TextureFormat,
+    },
+    Words(Vec<f32>),
+}
+
+impl HostPacked {
+    /// Whether every value is an f16 (what lets a texture be `rgba16float`; storage buffers
+    /// stay f32).
+    pub(crate) fn all_f16(&self) -> bool {
+        match self {
+            HostPacked::Texels(t) => t.iter().flatten().all(|&v| crate::gpu::is_f16(v)),
+            HostPacked::Bytes { format, .. } => *format == wgpu::TextureFormat::Rgba16Float,
+            HostPacked::Words(_) => false,
+        }
+    }
+
+    /// Texels as the bytes of a texture in `rgba16float` where `half` (every value must be
+    /// an f16) else `rgba32float`, padded to whole rows; the other forms as they are.
+    pub(crate) fn into_bytes(self, half: bool) -> Self {
+        let HostPacked::Texels(mut texels) = self else {
+            return self;
+        };
+        let n = texels.len();
+        texels.resize(crate::gpu::texel_rows(n), [0.0; 4]);
+        let (bytes, format) = if half {
+            let bits: Vec<[u16; 4]> = texels
+                .iter()
+                .map(|t| t.map(|v| half::f16::from_f32(v).to_bits()))
+                .collect();
+            (bytemuck::cast_slice(&bits).to_vec(), wgpu::TextureFormat::Rgba16Float)
+        } else {
+            (bytemuck::cast_slice(&texels).to_vec(), wgpu::TextureFormat::Rgba32Float)
+        };
+        HostPacked::Bytes {
+            texels: n,
+            bytes,
+            format,
+        }
+    }
+
+    /// Uploads them: texels as `precision` says, bytes in their format, words to a storage
+    /// buffer.
+    pub(crate) fn upload(
+        &self,
+        ctx: &GpuContext,
+        label: &str,
+        precision: WeightPrecision,
+    ) -> Result<PackedWeights> {
+        Ok(match self {
+            HostPacked::Texels(t) => PackedWeights::Texture(ctx.weight_texture(label, t, precision)?),
+            HostPacked::Bytes {
+                texels,
+                bytes,
+                format,
+            } => PackedWeights::Texture(ctx.texture_of_bytes(label, *texels, bytes, *format)?),
+            HostPacked::Words(w) => PackedWeights::Storage(ctx.storage_from(label, w)?),
+        })
+    }
+}
+
+/// A conv's weights packed on the host for the context's geometry (see [`HostPacked`]).
+#[derive(Clone, Debug)]
+pub(crate) struct HostConv {
+    label: String,
+    weights: HostPacked,
+    /// The bias, zero-padded to the packed columns.
+    bias: Vec<f32>,
+    c_out: u32,
+    c_in: u32,
+    k: u32,
+    geometry: ConvGeometry,
+}
+
+impl HostConv {
+    /// Packs OIHW weights and a bias (`c_out` values) for the context's geometry, the weights
+    /// rounded as `precision` says (the bias stays f32).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        ctx: &GpuContext,
+        label: &str,
+        oihw: &[f32],
+        bias: &[f32],
+        c_out: u32,
+        c_in: u32,
+        k: u32,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
+        check_len(
+            &format!("`{label}` weights"),
+            oihw.len(),
+            elements(&[c_out, c_in, k, k]),
+        )?;
+        check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
+        let geometry = ctx.conv_geometry();
+        let (_, columns) = packed_shape(c_out, c_in, k, geometry);
+        let mut padded_bias = bias.to_vec();
+        padded_bias.resize(columns as usize, 0.0);
+        let name = format!("{label}.weight");
+        let packed = repack(&rounded(&name, oihw, precision)?, c_out, c_in, k, geometry);
+        let weights = if texture_weights(geometry) {
+            // One texel per group of lane channels, zero-padded to four.
+            let per = lane_channels(c_out, geometry.lanes) as usize;
+            HostPacked::Texels(
+                packed
+                    .chunks(per)
+                    .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
+                    .collect(),
+            )
+        } else {
+            HostPacked::Words(packed)
+        };
+        Ok(Self {
+            label: label.to_string(),
+            weights,
+            bias: padded_bias,
+            c_out,
+            c_in,
+            k,
+            geometry,
+        })
+    }
+
+    pub(crate) fn all_f16(&self) -> bool {
+        self.weights.all_f16()
+    }
+
+    /// [`HostPacked::into_bytes`] of its weights.
+    pub(crate) fn into_bytes(self, half: bool) -> Self {
+        Self {
+            weights: self.weights.into_bytes(half),
+            ..self
+        }
+    }
 }
 
 /// Output channels per lane on workgroups of `lanes`: 4 (one vec4) where that leaves a group
@@ -535,6 +694,8 @@ impl Conv2dWeights {
     /// Uploads OIHW weights and a bias (`c_out` values), packed for the context's geometry,
     /// the weights as `precision` says (the bias stays f32).
     #[allow(clippy::too_many_arguments)]
+    // The network packs on the host first (HostMember); kernel tests and benches upload directly.
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn new(
         ctx: &GpuContext,
         label: &str,
@@ -545,37 +706,36 @@ impl Conv2dWeights {
         k: u32,
         precision: WeightPrecision,
     ) -> Result<Self> {
-        check_len(
-            &format!("`{label}` weights"),
-            oihw.len(),
-            elements(&[c_out, c_in, k, k]),
-        )?;
-        check_len(&format!("`{label}` bias"), bias.len(), c_out as usize)?;
-        let geometry = ctx.conv_geometry();
-        let (_, columns) = packed_shape(c_out, c_in, k, geometry);
-        let mut padded_bias = bias.to_vec();
-        padded_bias.resize(columns as usize, 0.0);
-        let name = format!("{label}.weight");
-        let packed = repack(&rounded(&name, oihw, precision)?, c_out, c_in, k, geometry);
-        let weights = if texture_weights(geometry) {
-            // One texel per group of lane channels, zero-padded to four.
-            let per = lane_channels(c_out, geometry.lanes) as usize;
-            let texels: Vec<[f32; 4]> = packed
-                .chunks(per)
-                .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
-                .collect();
-            PackedWeights::Texture(ctx.weight_texture(&name, &texels, precision)?)
-        } else {
-            PackedWeights::Storage(ctx.storage_from(&name, &packed)?)
-        };
+        let host = HostConv::new(ctx, label, oihw, bias, c_out, c_in, k, precision)?;
+        Self::upload(ctx, &host, precision)
+    }
+
+    /// Uploads weights packed on the host, the texture as `precision` says.
+    pub(crate) fn upload(ctx: &GpuContext, host: &HostConv, precision: WeightPrecision) -> Result<Self> {
+        let name = format!("{}.weight", host.label);
         Ok(Self {
-            weights,
-            bias: ctx.storage_from(&format!("{label}.bias"), &padded_bias)?,
-            c_out,
-            c_in,
-            k,
-            geometry,
+            weights: host.weights.upload(ctx, &name, precision)?,
+            bias: ctx.storage_from(&format!("{}.bias", host.label), &host.bias)?,
+            c_out: host.c_out,
+            c_in: host.c_in,
+            k: host.k,
+            geometry: host.geometry,
         })
+    }
+
+    /// Rewrites them with another member's weights of the same shape (a streamed ensemble's
+    /// slot).
+    pub(crate) fn write(&self, ctx: &GpuContext, host: &HostConv) -> Result<()> {
+        if (host.c_out, host.c_in, host.k, host.geometry)
+            != (self.c_out, self.c_in, self.k, self.geometry)
+        {
+            return Err(Error::internal(
+                "weight slot",
+                format!("`{}` packed for another shape than the slot's", host.label),
+            ));
+        }
+        self.weights.write(ctx, &host.weights)?;
+        ctx.write_storage(&self.bias, &host.bias)
     }
 
     pub fn len_bytes(&self) -> u64 {

@@ -4,7 +4,7 @@
 use crate::gpu::{
     ConvPath, ConvReads, GpuContext, StorageBuffer, WeightPrecision, ACTIVATION_TEXTURE_WIDTH,
 };
-use crate::kernels::conv2d::{rounded, InputCopy, InputTextures, PackedWeights};
+use crate::kernels::conv2d::{rounded, HostPacked, InputCopy, InputTextures, PackedWeights};
 use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
@@ -133,7 +133,52 @@ pub struct HeadWeights {
 impl HeadWeights {
     /// Uploads OIHW head weights (2 x c_in x 3 x 3) for a head `w` pixels wide, as
     /// `precision` says.
+    // The network packs on the host first (HostMember); kernel tests and benches upload directly.
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn new(
+        ctx: &GpuContext,
+        label: &str,
+        oihw: &[f32],
+        c_in: u32,
+        w: u32,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
+        Self::upload(ctx, &HostHead::new(ctx, label, oihw, c_in, w, precision)?, precision)
+    }
+
+    /// Uploads head weights packed on the host, the texture as `precision` says.
+    pub(crate) fn upload(ctx: &GpuContext, host: &HostHead, precision: WeightPrecision) -> Result<Self> {
+        Ok(Self {
+            packed: host.packed.upload(ctx, &host.label, precision)?,
+            c_in: host.c_in,
+        })
+    }
+
+    /// Rewrites them with another member's head weights (a streamed ensemble's slot).
+    pub(crate) fn write(&self, ctx: &GpuContext, host: &HostHead) -> Result<()> {
+        if host.c_in != self.c_in {
+            return Err(Error::internal("weight slot", "a head of another width than the slot's"));
+        }
+        self.packed.write(ctx, &host.packed)
+    }
+
+    pub fn len_bytes(&self) -> u64 {
+        self.packed.len_bytes()
+    }
+}
+
+/// Head weights packed on the host for the device's reads (see [`HostPacked`]).
+#[derive(Clone, Debug)]
+pub(crate) struct HostHead {
+    label: String,
+    packed: HostPacked,
+    c_in: u32,
+}
+
+impl HostHead {
+    /// Packs OIHW head weights (2 x c_in x 3 x 3) for a head `w` pixels wide, rounded as
+    /// `precision` says.
+    pub(crate) fn new(
         ctx: &GpuContext,
         label: &str,
         oihw: &[f32],
@@ -144,16 +189,27 @@ impl HeadWeights {
         check_len(label, oihw.len(), c_in as usize * 18)?;
         let pairs = repack(&rounded(label, oihw, precision)?, c_in);
         let packed = if reads_textures(ctx, w) {
-            let texels: Vec<[f32; 4]> = pairs.chunks(2).map(|p| [p[0], p[1], 0.0, 0.0]).collect();
-            PackedWeights::Texture(ctx.weight_texture(label, &texels, precision)?)
+            HostPacked::Texels(pairs.chunks(2).map(|p| [p[0], p[1], 0.0, 0.0]).collect())
         } else {
-            PackedWeights::Storage(ctx.storage_from(label, &pairs)?)
+            HostPacked::Words(pairs)
         };
-        Ok(Self { packed, c_in })
+        Ok(Self {
+            label: label.to_string(),
+            packed,
+            c_in,
+        })
     }
 
-    pub fn len_bytes(&self) -> u64 {
-        self.packed.len_bytes()
+    pub(crate) fn all_f16(&self) -> bool {
+        self.packed.all_f16()
+    }
+
+    /// [`HostPacked::into_bytes`] of its weights.
+    pub(crate) fn into_bytes(self, half: bool) -> Self {
+        Self {
+            packed: self.packed.into_bytes(half),
+            ..self
+        }
     }
 }
 
@@ -173,6 +229,9 @@ pub fn repack(oihw: &[f32], c_in: u32) -> Vec<f32> {
 pub struct Head {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
+    /// Its parameters and their uniform (the bias changes with a streamed ensemble's member).
+    values: Params,
+    params: wgpu::Buffer,
     /// Its input's copy into a texture before it runs (where it reads textures), all the
     /// samples it reads.
     copy: Option<InputCopy>,
@@ -258,7 +317,8 @@ impl Head {
             ));
         }
         let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured)?)?;
-        let params = ctx.uniform("head params", &params)?;
+        let values = params;
+        let params = ctx.uniform("head params", &values)?;
         let own;
         let mut copy = None;
         let src_binding = if textured {
@@ -289,10 +349,24 @@ impl Head {
         Ok(Self {
             pipeline,
             bind_group,
+            values,
+            uniform_bytes: params.size(),
+            params,
             copy,
             dispatch: Dispatch::on(ctx, "head", spec.w.div_ceil(PIXELS) * spec.h)?,
-            uniform_bytes: params.size(),
         })
+    }
+
+    /// Rewrites the bias of the two output channels (another member's, streamed into the
+    /// weights it is bound to); lands before the next submission's work.
+    pub(crate) fn set_bias(&self, ctx: &GpuContext, bias: [f32; 2]) {
+        let values = Params {
+            bias0: bias[0],
+            bias1: bias[1],
+            ..self.values
+        };
+        ctx.queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&values));
     }
 
     /// Bytes of its parameter uniform (memory accounting).

@@ -788,3 +788,134 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
         assert_eq!(half_bytes, full_bytes);
     }
 }
+
+/// A copy of `model` whose conv weights are on a grid of 2^-10 (every one an f16, as in a
+/// file stored as f16: the textures of lavapipe are then rgba16float), or scaled off it by
+/// `off` != 1 (no f16: f32 textures).
+fn quantized(model: &Model, off: f32) -> Model {
+    let mut m = model.clone();
+    for t in m.members_mut()[0].convs.values_mut() {
+        t.weight
+            .iter_mut()
+            .for_each(|w| *w = (*w * 1024.0).round() / 1024.0 * off);
+    }
+    m
+}
+
+fn bits(p: &Prediction) -> Vec<u32> {
+    planes(p).iter().map(|v| v.to_bits()).collect()
+}
+
+#[test]
+fn a_streamed_ensemble_equals_the_resident_one_bit_for_bit_in_constant_memory() {
+    let Some(ctx) = ctx() else { return };
+    let off = || ModelConfig::default().with_dropout_sites(Some(vec![]));
+    // Two passes a member: a member's samples span more than one dispatch.
+    let opts = RunOptions::new(2).with_seed(4);
+    let f16 = |m: &Model| quantized(m, 1.0);
+    // Members all of f16 values (the slots' textures f16), and one that is not among them
+    // (the slots f32 where a member needs it).
+    let sets = [
+        [
+            f16(&tiny()),
+            f16(&perturbed(&tiny(), 1.5)),
+            f16(&perturbed(&tiny(), 0.5)),
+        ],
+        [
+            f16(&tiny()),
+            f16(&perturbed(&tiny(), 1.5)),
+            quantized(&perturbed(&tiny(), 0.5), 1.000_123),
+        ],
+    ];
+    for (set, members) in sets.iter().enumerate() {
+        let mut resident = predictor(&ctx, members, off());
+        let want = resident.predict(&image(), opts).unwrap();
+        assert_eq!(want.samples, 6);
+        assert!(
+            want.epistemic.iter().any(|&e| e > 1e-6),
+            "members must disagree"
+        );
+        for slots in [1, 2] {
+            let mut streamed = predictor(&ctx, members, off().with_resident(Some(slots)));
+            assert_eq!(streamed.model().member_count(), 3);
+            assert_eq!(streamed.model().resident_members(), slots as usize);
+            // Twice: the slots hold the last members of the first image when the second
+            // starts.
+            for round in 0..2 {
+                let got = streamed.predict(&image(), opts).unwrap();
+                assert_eq!(got.samples, 6);
+                assert!(
+                    bits(&got) == bits(&want),
+                    "set {set}, {slots} slot(s), image {round}"
+                );
+            }
+            // Submissions of one pass each, reported: the same bits.
+            let mut calls = 0;
+            let got = streamed
+                .predict_with_progress(&image(), opts, &mut |_, _| {
+                    calls += 1;
+                    true
+                })
+                .unwrap();
+            assert!(calls >= 3, "a member per submission at least: {calls}");
+            assert!(
+                bits(&got) == bits(&want),
+                "set {set}, {slots} slot(s) with progress"
+            );
+        }
+        // The mutation the comparison must catch: a member left out.
+        let mut two = predictor(&ctx, &members[..2], off().with_resident(Some(1)));
+        assert!(bits(&two.predict(&image(), opts).unwrap()) != bits(&want));
+
+        // GPU weight memory is the slots', whatever the members: for one slot, that of the
+        // widest member resident (f32 where any member needs it).
+        let single = predictor(&ctx, &members[2..], off()).memory().weights;
+        let one_slot = |n: usize| {
+            predictor(&ctx, &members[..n], off().with_resident(Some(1)))
+                .memory()
+                .weights
+        };
+        assert_eq!(one_slot(3), single, "set {set}");
+        if set == 0 {
+            assert_eq!(one_slot(2), one_slot(3), "O(1) in the members");
+        }
+        let two_slots = predictor(&ctx, members, off().with_resident(Some(2))).memory();
+        assert_eq!(two_slots.weights, 2 * single);
+        assert_eq!(resident.memory().activations, two_slots.activations);
+        // As many slots as members, or more: resident.
+        let all = predictor(&ctx, members, off().with_resident(Some(3)));
+        assert_eq!(all.memory().weights, resident.memory().weights);
+    }
+}
+
+#[test]
+fn a_streamed_ensemble_refuses_what_it_cannot_do() {
+    let Some(ctx) = ctx() else { return };
+    let members = [tiny(), perturbed(&tiny(), 1.5)];
+    let Err(err) = session(
+        ctx.clone(),
+        &members,
+        ModelConfig::default().with_resident(Some(0)),
+    ) else {
+        panic!("no slot for the members was accepted");
+    };
+    let err = err.to_string();
+    assert!(
+        err.contains("resident members") && err.contains("got 0"),
+        "{err}"
+    );
+    let mut streamed = predictor(
+        &ctx,
+        &members,
+        ModelConfig::default().with_resident(Some(1)),
+    );
+    let mut encoder = ctx.device().create_command_encoder(&Default::default());
+    let err = streamed
+        .encode(&mut encoder, &image(), RunOptions::new(1))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("streamed ensemble") && err.contains("use run"),
+        "{err}"
+    );
+}

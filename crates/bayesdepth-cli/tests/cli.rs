@@ -974,3 +974,46 @@ fn the_weights_precision_can_be_chosen() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_streamed_ensemble_writes_the_resident_ones_files() {
+    let dir = temp_dir("resident");
+    let ensemble = format!(
+        "{}/../../models/ensemble.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let img = format!(
+        "{}/../../examples/images/room_000003.png",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let predict = |name: &str, extra: &[&str]| {
+        let out_dir = dir.join(name);
+        let mut args = vec!["predict", &img, "--model", &ensemble, "--passes", "1"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out_dir.to_str().unwrap()]);
+        run_gpu(&args).map(|out| {
+            assert_success(&out);
+            out_dir
+        })
+    };
+    let Some(resident) = predict("resident", &[]) else {
+        return;
+    };
+    let streamed = predict("streamed", &["--resident", "1"]).unwrap();
+    for plane in ["depth", "epistemic", "aleatoric", "total"] {
+        let file = format!("room_000003_{plane}.npy");
+        let (a, b) = (
+            std::fs::read(resident.join(&file)).unwrap(),
+            std::fs::read(streamed.join(&file)).unwrap(),
+        );
+        assert!(a == b, "{file} differs");
+    }
+    let out = bin()
+        .args(["predict", &img, "--model", &ensemble, "--resident", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--resident"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -145,7 +145,15 @@ pub fn run(args: Args) -> Result<()> {
             100.0 * gflops / fma
         );
     }
-    println!("model:        {} ({} member(s)), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.model().member_count(), predictor.model().widths().enc, predictor.model().widths().dec, predictor.model().dropout().variant, predictor.model().dropout().sites.len(), predictor.model().batch());
+    let resident = if predictor.model().resident_members() < predictor.model().member_count() {
+        format!(
+            ", {} resident (streamed)",
+            predictor.model().resident_members()
+        )
+    } else {
+        String::new()
+    };
+    println!("model:        {} ({} member(s){resident}), widths {:?} / {:?}, input {h}x{w}, dropout {} at {} sites, batch {} sample(s) per dispatch", super::eval::model_name(&models), predictor.model().member_count(), predictor.model().widths().enc, predictor.model().widths().dec, predictor.model().dropout().variant, predictor.model().dropout().sites.len(), predictor.model().batch());
     println!(
         "one pass:     {:.2} GFLOP (deterministic prefix {:.2} GFLOP, computed once per image)",
         flops as f64 / 1e9,
@@ -229,6 +237,7 @@ pub fn run(args: Args) -> Result<()> {
             "adapter": adapter, "driver": driver, "conv_geometry": geometry, "host_cpu": host, "fma_probe_gflops": fma, "height": h, "width": w, "flops_per_pass": flops, "prefix_flops": prefix_flops,
             "cold_start_s": cold_s, "setup_s": setup_s, "profile_first": args.profile_first, "shader_cache": !args.no_shader_cache, "pass": pass, "gflops": gflops,
             "predictions": predictions, "memory": memory, "profile": profile, "batch": predictor.model().batch(),
+            "members": predictor.model().member_count(), "resident_members": predictor.model().resident_members(),
         });
         common::write_all_or_nothing(&[(path.clone(), serde_json::to_vec_pretty(&doc)?)])?;
     }

@@ -37,6 +37,11 @@ pub struct ModelArgs {
     /// device: for f32 files, at an error docs/performance.md measures).
     #[arg(long, default_value = "as-stored", value_parser = parse_weights)]
     pub weights: bayesdepth::WeightPrecision,
+    /// Ensembles: keep only K members' weights on the device, writing each member into one
+    /// of K slots per image from host memory (GPU memory then does not grow with the
+    /// members; the results are the same bits). Default: every member resident.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..))]
+    pub resident: Option<u32>,
 }
 
 fn parse_weights(text: &str) -> std::result::Result<bayesdepth::WeightPrecision, String> {
@@ -74,7 +79,8 @@ impl ModelArgs {
             .with_dropout_sites(sites)
             .with_reuse_prefix(true)
             .with_batch(self.batch)
-            .with_weights(self.weights))
+            .with_weights(self.weights)
+            .with_resident(self.resident))
     }
 }
 
