@@ -21,7 +21,8 @@
 // Neighbouring invocations read neighbouring pixels of a plane and store neighbouring pixels of
 // an output plane (coalesced); those of one y read the same weights (a broadcast).
 //
-// Weights are packed [kk][co] as vec4s of 4 channels, kk padded with zeros to a multiple of BK
+// Weights are packed [kk][co] as vec4s of 4 channels (or, where all are f16, each vec4 as two
+// words of f16 pairs read with unpack2x16float), kk padded with zeros to a multiple of BK
 // and co to a multiple of BN (`groups` vec4s per row), so that the tile loads need no bounds.
 // Workgroup (PX, CH, 1); dispatch (tiles_x, rows, zblocks x samples): the ceil(M / BM) pixel
 // blocks on a 2-D grid (block wid.y * tiles_x + wid.x, tiles_x at most 65535, workgroups past
@@ -60,7 +61,19 @@ const A_STEP: u32 = THREADS / BM;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
 @group(0) @binding(2) var<storage, read> src_a: array<f32>;
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
+//@if halfw
+// All f16: each vec4 of 4 channels as two words of f16 pairs (half the bytes, the same values).
+@group(0) @binding(4) var<storage, read> weights: array<vec2<u32>>;
+fn weight(i: u32) -> vec4<f32> {
+    let p = weights[i];
+    return vec4<f32>(unpack2x16float(p.x), unpack2x16float(p.y));
+}
+//@else
 @group(0) @binding(4) var<storage, read> weights: array<vec4<f32>>;
+fn weight(i: u32) -> vec4<f32> {
+    return weights[i];
+}
+//@end
 @group(0) @binding(5) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
 //@if vec4_out
@@ -172,7 +185,7 @@ fn main(
             ci_of[i] = ci;
         }
         // One vec4 each: BK x CH = THREADS.
-        weight_tile[li] = weights[(k0 + li / CH) * params.groups + cblock * CH + li % CH];
+        weight_tile[li] = weight((k0 + li / CH) * params.groups + cblock * CH + li % CH);
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk = kk + 1u) {
             let w = weight_tile[kk * CH + lid.y];

@@ -65,10 +65,18 @@ fn weight(i: u32) -> vec2<f32> {
     return textureLoad(weights, vec2<u32>(x, i >> params.wtex_shift), 0).xy;
 }
 //@else
+//@if halfw
+// All f16: a pair a word (unpack2x16float), half the bytes, the same values.
+@group(0) @binding(3) var<storage, read> weights: array<u32>;
+fn weight(i: u32) -> vec2<f32> {
+    return unpack2x16float(weights[i]);
+}
+//@else
 @group(0) @binding(3) var<storage, read> weights: array<vec2<f32>>;
 fn weight(i: u32) -> vec2<f32> {
     return weights[i];
 }
+//@end
 //@end
 @group(0) @binding(4) var<storage, read_write> acc: array<f32>;
 

@@ -291,13 +291,14 @@ impl GpuModel {
                 ))
             }
             Some(k) if (k as usize) < weights.len() => {
-                prepare_pipelines(&ctx, &plan)?;
                 let hosts = weights
                     .iter()
                     .map(|w| HostMember::new(&ctx, &plan, w, config.weights))
                     .collect::<Result<Vec<_>>>()?;
+                let hosts = HostMember::for_slots(hosts, config.weights);
+                prepare_pipelines(&ctx, &plan, &hosts[0])?;
                 let streamed = Streamed {
-                    members: HostMember::for_slots(hosts, config.weights),
+                    members: hosts,
                     slots: k,
                     precision: config.weights,
                 };

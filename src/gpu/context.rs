@@ -133,6 +133,9 @@ pub struct DeviceProfile {
     pub driver_info: String,
     /// `max_texture_dimension_2d`, texels.
     pub max_texture_dim: u32,
+    /// Whether shaders may unpack f16 pairs (`unpack2x16float`, core WGSL; wgpu's GL backend
+    /// may lack it, `DownlevelFlags::SHADER_F16_IN_F32`): the storage reads of f16 weights.
+    pub f16_pairs: bool,
 }
 
 impl DeviceProfile {
@@ -150,6 +153,9 @@ impl DeviceProfile {
             shader_int64: device.features().contains(wgpu::Features::SHADER_INT64),
             driver_info: info.driver_info.clone(),
             max_texture_dim: limits.max_texture_dimension_2d,
+            // No adapter to ask for its downlevel flags where the host lends its device: every
+            // backend but GL has it.
+            f16_pairs: info.backend != wgpu::Backend::Gl,
         }
     }
 
@@ -1059,19 +1065,19 @@ impl GpuContext {
         Ok(())
     }
 
-    /// Rewrites a buffer of [`GpuContext::storage_from`] with as many f32 values (another
+    /// Rewrites a buffer of [`GpuContext::storage_from`] with as many 4-byte values (another
     /// member's weights, streamed into a slot), ordered as
     /// [`GpuContext::write_weight_texture`] is.
-    pub(crate) fn write_storage(&self, b: &StorageBuffer, data: &[f32]) -> Result<()> {
-        if data.len() != b.len {
+    pub(crate) fn write_storage<T: bytemuck::Pod>(&self, b: &StorageBuffer, data: &[T]) -> Result<()> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        if bytes.len() != b.len * 4 {
             return Err(Error::internal(
                 "weight slot",
-                format!("{} values for a slot of {}", data.len(), b.len),
+                format!("{} bytes for a slot of {} words", bytes.len(), b.len),
             ));
         }
-        if !data.is_empty() {
-            self.queue
-                .write_buffer(&b.buffer, 0, bytemuck::cast_slice(data));
+        if !bytes.is_empty() {
+            self.queue.write_buffer(&b.buffer, 0, bytes);
         }
         Ok(())
     }
@@ -1690,6 +1696,7 @@ mod tests {
             // Not Mesa: buffer reads (the Mesa test below sets its own).
             driver_info: String::new(),
             max_texture_dim: 8192,
+            f16_pairs: true,
         }
     }
 
@@ -1739,6 +1746,7 @@ mod tests {
         assert_eq!(gpu.conv_reads(), ConvReads::Storage);
         let small = DeviceProfile {
             max_texture_dim: WEIGHT_TEXTURE_WIDTH - 1,
+            f16_pairs: true,
             ..old
         };
         assert_eq!(small.conv_reads(), ConvReads::Storage);
@@ -1851,6 +1859,7 @@ mod tests {
             shader_int64: false,
             driver_info: String::new(),
             max_texture_dim: limits.max_texture_dimension_2d,
+            f16_pairs: true,
         };
         for sizes in [(0, 0), (4, 128), (32, 32)] {
             let gpu = browser(wgpu::DeviceType::Other, sizes);

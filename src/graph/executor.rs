@@ -218,8 +218,8 @@ impl MemberWeights {
         weights: &NetWeights,
         precision: WeightPrecision,
     ) -> Result<Self> {
-        prepare_pipelines(ctx, plan)?;
         let host = HostMember::new(ctx, plan, weights, precision)?;
+        prepare_pipelines(ctx, plan, &host)?;
         Self::upload(ctx, &host, precision)
     }
 
@@ -261,15 +261,18 @@ impl MemberWeights {
     }
 }
 
-/// Creates every distinct conv pipeline `plan` needs (on
+/// Creates every distinct conv pipeline `plan` needs for weights packed as `member`'s (on
 /// [`crate::ContextOptions::compile_threads`] threads), so that the sessions made later find
 /// them in the context's cache.
-pub fn prepare_pipelines(ctx: &GpuContext, plan: &Plan) -> Result<()> {
+pub fn prepare_pipelines(ctx: &GpuContext, plan: &Plan, member: &HostMember) -> Result<()> {
     let sources = plan
         .ops
         .iter()
         .filter_map(|op| match &op.kind {
-            OpKind::Conv { spec, .. } => Some(spec.source(ctx.conv_geometry()).map(|s| ("conv2d", s))),
+            OpKind::Conv { spec, weights, .. } => {
+                let half = member.convs.get(weights).is_some_and(HostConv::half_storage);
+                Some(spec.source_with(ctx.conv_geometry(), half).map(|s| ("conv2d", s)))
+            }
             _ => None,
         })
         .collect::<Result<Vec<_>>>()?;

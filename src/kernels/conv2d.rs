@@ -319,10 +319,24 @@ impl Conv2dSpec {
     /// compiles, and what the naga test validates). A bare [`ConvPath`] means workgroups of 8
     /// lanes. Lanes per workgroup are the same for every layer of a device (its SIMD width, or
     /// one subgroup), so that layers of different widths share pipelines.
+    // The network asks source_with (its weights decide); tests and diagnostics ask this.
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn source(&self, geometry: impl Into<ConvGeometry>) -> Result<String> {
+        self.source_with(geometry, false)
+    }
+
+    /// [`Conv2dSpec::source`] for weights in f16 pairs where `half_weights` (the tiled
+    /// path's storage reads; the direct paths take none).
+    pub fn source_with(&self, geometry: impl Into<ConvGeometry>, half_weights: bool) -> Result<String> {
         let geometry: ConvGeometry = geometry.into();
         if geometry.path == ConvPath::Tiled {
-            return self.tiled_source(geometry.lanes);
+            return self.tiled_source(geometry.lanes, half_weights);
+        }
+        if half_weights {
+            return Err(Error::internal(
+                "conv2d",
+                "f16 storage weights are the tiled path's only",
+            ));
         }
         let lanes = geometry.lanes;
         let tile = self.tile(geometry);
@@ -383,9 +397,10 @@ impl Conv2dSpec {
 
     /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on workgroups of at most
     /// `lanes` invocations.
-    fn tiled_source(&self, lanes: u32) -> Result<String> {
+    fn tiled_source(&self, lanes: u32, half_weights: bool) -> Result<String> {
         let mut values = self.shared_values();
         values.extend([
+            ("halfw", flag(half_weights)),
             ("skip", flag(self.c_b > 0)),
             ("bn", u(tiled_channels(self.c_out, lanes))),
             ("vec4_out", {
@@ -432,20 +447,23 @@ pub struct Conv2dWeights {
 /// Where a conv's packed weights live (see [`ConvReads`]).
 pub(crate) enum PackedWeights {
     Storage(StorageBuffer),
+    /// A storage buffer of f16 pairs (`unpack2x16float`): the tiled path's and the head's
+    /// storage reads of weights that are all f16.
+    HalfStorage(StorageBuffer),
     Texture(TexelTexture),
 }
 
 impl PackedWeights {
     pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
         match self {
-            PackedWeights::Storage(b) => b.buffer.as_entire_binding(),
+            PackedWeights::Storage(b) | PackedWeights::HalfStorage(b) => b.buffer.as_entire_binding(),
             PackedWeights::Texture(t) => wgpu::BindingResource::TextureView(&t.view),
         }
     }
 
     pub(crate) fn len_bytes(&self) -> u64 {
         match self {
-            PackedWeights::Storage(b) => b.len as u64 * 4,
+            PackedWeights::Storage(b) | PackedWeights::HalfStorage(b) => b.len as u64 * 4,
             PackedWeights::Texture(t) => t.texels * t.texel_bytes,
         }
     }
@@ -457,6 +475,9 @@ impl PackedWeights {
                 ctx.write_texture_bytes(t, bytes)
             }
             (PackedWeights::Storage(b), HostPacked::Words(words)) => ctx.write_storage(b, words),
+            (PackedWeights::HalfStorage(b), HostPacked::HalfWords(words)) => {
+                ctx.write_storage(b, words)
+            }
             _ => Err(Error::internal(
                 "weight slot",
                 "a member packed for other reads than the slot's",
@@ -478,6 +499,47 @@ pub(crate) enum HostPacked {
         format: wgpu::TextureFormat,
     },
     Words(Vec<f32>),
+    /// f16 pairs, two values a word (`unpack2x16float` order: the first in the low half).
+    HalfWords(Vec<u32>),
+}
+
+/// `values` (all f16, an even count) as f16 pairs, two a word.
+fn half_words(values: &[f32]) -> Vec<u32> {
+    values
+        .chunks(2)
+        .map(|p| {
+            let lo = half::f16::from_f32(p[0]).to_bits();
+            let hi = half::f16::from_f32(p.get(1).copied().unwrap_or(0.0)).to_bits();
+            u32::from(lo) | (u32::from(hi) << 16)
+        })
+        .collect()
+}
+
+/// f16 pairs back to their f32 values.
+fn unpacked_words(words: &[u32]) -> Vec<f32> {
+    words
+        .iter()
+        .flat_map(|&w| {
+            [w as u16, (w >> 16) as u16].map(|b| half::f16::from_bits(b).to_f32())
+        })
+        .collect()
+}
+
+impl HostPacked {
+    /// Storage words as the kernels read them: f16 pairs where `precision` allows it, the
+    /// device unpacks them ([`crate::diagnostics::DeviceProfile::f16_pairs`]) and every value
+    /// is an f16 (half the bytes, the same values), else f32.
+    pub(crate) fn storage(ctx: &GpuContext, values: Vec<f32>, precision: WeightPrecision) -> Self {
+        if precision != WeightPrecision::F32
+            && ctx.profile().f16_pairs
+            && values.len().is_multiple_of(2)
+            && values.iter().all(|&v| crate::gpu::is_f16(v))
+        {
+            HostPacked::HalfWords(half_words(&values))
+        } else {
+            HostPacked::Words(values)
+        }
+    }
 }
 
 impl HostPacked {
@@ -488,14 +550,18 @@ impl HostPacked {
             HostPacked::Texels(t) => t.iter().flatten().all(|&v| crate::gpu::is_f16(v)),
             HostPacked::Bytes { format, .. } => *format == wgpu::TextureFormat::Rgba16Float,
             HostPacked::Words(_) => false,
+            HostPacked::HalfWords(_) => true,
         }
     }
 
     /// Texels as the bytes of a texture in `rgba16float` where `half` (every value must be
     /// an f16) else `rgba32float`, padded to whole rows; the other forms as they are.
     pub(crate) fn into_bytes(self, half: bool) -> Self {
-        let HostPacked::Texels(mut texels) = self else {
-            return self;
+        let mut texels = match self {
+            HostPacked::Texels(texels) => texels,
+            // A member of f16 pairs among members that need f32: widened (exactly).
+            HostPacked::HalfWords(words) if !half => return HostPacked::Words(unpacked_words(&words)),
+            other => return other,
         };
         let n = texels.len();
         texels.resize(crate::gpu::texel_rows(n), [0.0; 4]);
@@ -531,6 +597,7 @@ impl HostPacked {
                 format,
             } => PackedWeights::Texture(ctx.texture_of_bytes(label, *texels, bytes, *format)?),
             HostPacked::Words(w) => PackedWeights::Storage(ctx.storage_from(label, w)?),
+            HostPacked::HalfWords(w) => PackedWeights::HalfStorage(ctx.storage_from(label, w)?),
         })
     }
 }
@@ -583,6 +650,9 @@ impl HostConv {
                     .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
                     .collect(),
             )
+        } else if geometry.path == ConvPath::Tiled {
+            // Its vec4s of 4 channels as two words of f16 pairs where the values allow.
+            HostPacked::storage(ctx, packed, precision)
         } else {
             HostPacked::Words(packed)
         };
@@ -599,6 +669,11 @@ impl HostConv {
 
     pub(crate) fn all_f16(&self) -> bool {
         self.weights.all_f16()
+    }
+
+    /// Whether its weights are f16 pairs for a storage buffer.
+    pub(crate) fn half_storage(&self) -> bool {
+        matches!(self.weights, HostPacked::HalfWords(_))
     }
 
     /// [`HostPacked::into_bytes`] of its weights.
@@ -736,6 +811,11 @@ impl Conv2dWeights {
         }
         self.weights.write(ctx, &host.weights)?;
         ctx.write_storage(&self.bias, &host.bias)
+    }
+
+    /// Whether the weights are f16 pairs in a storage buffer ([`Conv2dSpec::source_with`]).
+    pub(crate) fn half_storage(&self) -> bool {
+        matches!(self.weights, PackedWeights::HalfStorage(_))
     }
 
     pub fn len_bytes(&self) -> u64 {
@@ -1073,11 +1153,11 @@ impl Conv2d {
             zblocks,
             wtex_shift: match &weights.weights {
                 PackedWeights::Texture(t) => t.width.trailing_zeros(),
-                PackedWeights::Storage(_) => 0,
+                PackedWeights::Storage(_) | PackedWeights::HalfStorage(_) => 0,
             },
             _pad: [0; 2],
         };
-        let pipeline = ctx.pipeline("conv2d", &spec.source(geometry)?)?;
+        let pipeline = ctx.pipeline("conv2d", &spec.source_with(geometry, weights.half_storage())?)?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
         let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));

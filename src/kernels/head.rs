@@ -97,8 +97,9 @@ pub fn quads(w: u32) -> bool {
 }
 
 /// The composed WGSL: input rows loaded as vec4s with `quads`, else one value at a time;
-/// with `textures` (quads only) the input and the weights read through textures.
-pub fn source(quads: bool, textures: bool) -> Result<String> {
+/// with `textures` (quads only) the input and the weights read through textures, else the
+/// weights from a storage buffer, of f16 pairs where `half_weights`.
+pub fn source(quads: bool, textures: bool, half_weights: bool) -> Result<String> {
     fill(
         "head.wgsl",
         include_str!("../../shaders/head.wgsl"),
@@ -110,6 +111,7 @@ pub fn source(quads: bool, textures: bool) -> Result<String> {
             ("cols", u(PIXELS + 2)),
             ("quads", flag(quads)),
             ("tex", flag(quads && textures)),
+            ("halfw", flag(half_weights && !(quads && textures))),
             ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
@@ -191,7 +193,7 @@ impl HostHead {
         let packed = if reads_textures(ctx, w) {
             HostPacked::Texels(pairs.chunks(2).map(|p| [p[0], p[1], 0.0, 0.0]).collect())
         } else {
-            HostPacked::Words(pairs)
+            HostPacked::storage(ctx, pairs, precision)
         };
         Ok(Self {
             label: label.to_string(),
@@ -306,7 +308,7 @@ impl Head {
             },
             wtex_shift: match &weights.packed {
                 PackedWeights::Texture(t) => t.width.trailing_zeros(),
-                PackedWeights::Storage(_) => 0,
+                PackedWeights::Storage(_) | PackedWeights::HalfStorage(_) => 0,
             },
         };
         let textured = reads_textures(ctx, spec.w);
@@ -316,7 +318,8 @@ impl Head {
                 "weights packed for other reads than the device's",
             ));
         }
-        let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured)?)?;
+        let half = matches!(weights.packed, PackedWeights::HalfStorage(_));
+        let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured, half)?)?;
         let values = params;
         let params = ctx.uniform("head params", &values)?;
         let own;

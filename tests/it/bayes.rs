@@ -772,8 +772,11 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
             .all(|(a, b)| a.to_bits() == b.to_bits()),
         "f16 weights changed the prediction"
     );
-    if ctx.conv_geometry().reads == bayesdepth::ConvReads::Texture {
-        // The textures halve; the biases (a few KiB) stay f32.
+    let geometry = ctx.conv_geometry();
+    if geometry.reads == bayesdepth::ConvReads::Texture
+        || geometry.path == bayesdepth::ConvPath::Tiled
+    {
+        // The textures halve, or the tiled path's f16 pairs; the biases (a few KiB) stay f32.
         assert!(
             10 * half_bytes < 6 * full_bytes,
             "{half_bytes} vs {full_bytes}"

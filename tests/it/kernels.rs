@@ -381,6 +381,7 @@ fn f16_weight_textures_give_the_bits_of_f32_ones() {
     let Some(_) = gpu() else { return };
     let texture = direct(ConvReads::Texture);
     let storage = direct(ConvReads::Storage);
+    let tiled = gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap();
     let f16 = |v: f32| half::f16::from_f32(v).to_f32();
     let cases = [
         Conv2dSpec {
@@ -456,6 +457,29 @@ fn f16_weight_textures_give_the_bits_of_f32_ones() {
         );
         let want = conv2d::reference(&spec, &a, &b, &w16, &bias, &residual, info).unwrap();
         check_conv(&what, &spec, &half, &want);
+        // The tiled path (GPUs): a storage buffer of f16 pairs read with unpack2x16float,
+        // the same bits as its f32 buffer and as the textures, in half the bytes.
+        let (tiled_half, tiled_half_bytes) = run(&tiled, &w16, WeightPrecision::AsStored);
+        let (tiled_full, tiled_full_bytes) = run(&tiled, &w16, WeightPrecision::F32);
+        assert!(
+            tiled_half
+                .iter()
+                .zip(&tiled_full)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{what}: f16 pairs differ from f32 on the tiled path"
+        );
+        check_conv(&format!("{what}, tiled f16"), &spec, &tiled_half, &want);
+        let tiled_bias = (spec.c_out.next_multiple_of(64) * 4) as u64;
+        assert!(
+            2 * tiled_half_bytes <= tiled_full_bytes + 2 * tiled_bias
+                && tiled_half_bytes < tiled_full_bytes,
+            "{what}: tiled {tiled_half_bytes} vs {tiled_full_bytes}"
+        );
+        let (_, tiled_raw_bytes) = run(&tiled, &raw, WeightPrecision::AsStored);
+        assert_eq!(
+            tiled_raw_bytes, tiled_full_bytes,
+            "{what}: not f16, stays f32"
+        );
         // Values that are not f16 stay f32 as stored.
         let (_, raw_bytes) = run(&texture, &raw, WeightPrecision::AsStored);
         assert_eq!(raw_bytes, full_bytes, "{what}");
@@ -759,8 +783,10 @@ fn head_matches_reference_over_passes() {
     // The device's own reads and both reads of a direct path (the input through a texture
     // where rows are whole vec4s, see ConvReads).
     let (storage, texture) = (direct(ConvReads::Storage), direct(ConvReads::Texture));
+    // And the tiled path's storage reads, where even cases' f16 weights become f16 pairs.
+    let tiled = gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap();
     let mut textured = 0;
-    for ctx in [&ctx, &storage, &texture] {
+    for ctx in [&ctx, &storage, &texture, &tiled] {
         for (i, (c_in, h, w, depth, scale, aleatoric_c)) in cases.into_iter().enumerate() {
             let spec = HeadSpec {
                 c_in,
@@ -771,7 +797,12 @@ fn head_matches_reference_over_passes() {
                 aleatoric_c,
             };
             let mut rng = Rng(7 + i as u64);
-            let oihw = rng.vec((2 * c_in * 9) as usize, -0.3, 0.3);
+            let mut oihw = rng.vec((2 * c_in * 9) as usize, -0.3, 0.3);
+            if i % 2 == 0 {
+                // All f16: an f16 texture, or f16 pairs in a storage buffer.
+                oihw.iter_mut()
+                    .for_each(|v| *v = half::f16::from_f32(*v).to_f32());
+            }
             let bias = [0.2, -0.4];
             let plane = (h * w) as usize;
             let src_buf = ctx.storage_zeroed("src", c_in as usize * plane).unwrap();

@@ -26,9 +26,21 @@ fn every_fixed_shader_validates() {
     validate("dropout", &dropout::source(false).unwrap());
     validate("dropout, 4 per invocation", &dropout::source(true).unwrap());
     validate("preprocess", &preprocess::source().unwrap());
-    validate("head", &head::source(false, false).unwrap());
-    validate("head quads", &head::source(true, false).unwrap());
-    validate("head textures", &head::source(true, true).unwrap());
+    validate("head", &head::source(false, false, false).unwrap());
+    validate("head quads", &head::source(true, false, false).unwrap());
+    // unpack2x16float: naga asks for SHADER_FLOAT16_IN_FLOAT32 (every backend but GL has it).
+    let f16_pairs = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
+    validate_with(
+        "head quads, f16 weights",
+        &head::source(true, false, true).unwrap(),
+        f16_pairs,
+    );
+    validate_with(
+        "head, f16 weights",
+        &head::source(false, false, true).unwrap(),
+        f16_pairs,
+    );
+    validate("head textures", &head::source(true, true, false).unwrap());
     validate("finalize", &finalize::source().unwrap());
     validate("welford_update", &welford_update::source().unwrap());
     validate("philox_fill", &philox::fill_source().unwrap());
@@ -96,6 +108,16 @@ fn every_conv2d_specialization_validates() {
                             let geometry = ConvGeometry::from(loads).with_reads(reads);
                             let name = format!("conv2d {geometry:?} {spec:?}");
                             let source = spec.source(geometry).unwrap();
+                            if loads == ConvPath::Tiled && reads == ConvReads::Storage {
+                                // f16 pairs of weights (unpack2x16float): the tiled path's.
+                                let half = spec.source_with(geometry, true).unwrap();
+                                assert_ne!(half, source);
+                                validate_with(
+                                    &format!("{name}, f16 weights"),
+                                    &half,
+                                    naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32,
+                                );
+                            }
                             match loads {
                                 ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),
                                 ConvPath::Subgroup => validate_with(
@@ -157,7 +179,7 @@ fn uniform_layouts_match_their_rust_structs() {
                 spec.source(ConvPath::PerLane).unwrap()
             }
             "finalize" => finalize::source().unwrap(),
-            "head" => head::source(true, false).unwrap(),
+            "head" => head::source(true, false, false).unwrap(),
             "maxpool" => maxpool::source(true).unwrap(),
             "dropout" => dropout::source(true).unwrap(),
             "preprocess" => preprocess::source().unwrap(),

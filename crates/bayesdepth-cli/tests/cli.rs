@@ -960,7 +960,8 @@ fn the_weights_precision_can_be_chosen() {
         half["memory"]["weights"].as_u64().unwrap(),
         full["memory"]["weights"].as_u64().unwrap(),
     );
-    if half["conv_geometry"]["reads"] == "Texture" {
+    // Halved through f16 textures (lavapipe) and f16 pairs (the tiled path).
+    if half["conv_geometry"]["reads"] == "Texture" || half["conv_geometry"]["path"] == "Tiled" {
         assert!(10 * h < 6 * f, "{h} vs {f}");
     } else {
         assert_eq!(h, f);
