@@ -37,6 +37,9 @@ mkdir -p web/pkg/examples
 cp examples/images/*.png web/pkg/examples/
 (cd web/pkg/examples && ls *.png | awk 'BEGIN { printf "[" } { printf "%s\"%s\"", (NR > 1 ? ", " : ""), $0 } END { print "]" }') \
   > web/pkg/examples.json
+# The shipped ensemble, for the page's model choice (the demo model is built in).
+mkdir -p web/pkg/models
+cp models/ensemble.safetensors web/pkg/models/
 echo "built web/pkg ($(du -k web/pkg/bayesdepth_web_bg.wasm | cut -f1) KiB of wasm)" >&2
 if [ "$build_only" = 1 ]; then
   exit 0

@@ -1,6 +1,10 @@
 // The demo page: picks an image, runs bayesdepth's WebGPU predictor on it and draws the
 // input, depth and the standard deviations (total, epistemic, aleatoric) with their ranges.
-// window.bayesdepthPage.last is the latest prediction (scripts/test_web.sh reads its planes).
+// The model (the built-in demo or the shipped ensemble), the weights' precision and the
+// ensemble's resident members are chosen in the second form (Load rebuilds the predictor);
+// a budget or a convergence tolerance makes the prediction anytime.
+// window.bayesdepthPage.last is the latest prediction and .info the predictor's (adapter,
+// model, memory): scripts/test_web.sh reads them.
 import init, { WebPredictor, colorbar } from "./pkg/bayesdepth_web.js";
 
 const $ = (id) => document.getElementById(id);
@@ -40,6 +44,10 @@ function range(id, min, max, unit) {
   box.append(lo, bar, hi);
 }
 
+function mib(bytes) {
+  return `${(bytes / 2 ** 20).toFixed(2)} MiB`;
+}
+
 function show(r, passes) {
   draw($("input"), r.width, r.height, r.input_rgba);
   $("input-range").textContent = `${r.width} x ${r.height} pixels`;
@@ -51,8 +59,9 @@ function show(r, passes) {
   $("results").hidden = false;
   const perPass = (1000 * r.seconds) / r.samples;
   const share = 100 * r.epistemic_share;
+  const ran = r.samples === passes ? `M = ${passes} passes` : `${r.samples} samples (M = ${passes} at most)`;
   $("stats").textContent =
-    `M = ${passes} passes in ${r.seconds.toFixed(2)} s: ${perPass.toFixed(0)} ms per pass. ` +
+    `${ran} in ${r.seconds.toFixed(2)} s: ${perPass.toFixed(0)} ms per sample. ` +
     `Of the total variance, ${share.toFixed(1)}% is epistemic (the model's doubt, the spread of ` +
     `the passes) and ${(100 - share).toFixed(1)}% aleatoric (the noise the network predicts).`;
 }
@@ -70,10 +79,24 @@ async function imageBytes() {
   return { name, bytes: new Uint8Array(await response.arrayBuffer()) };
 }
 
+// An optional number field: undefined where empty, else a finite number of at least 0.
+function optional(id, what) {
+  const text = $(id).value.trim();
+  if (text === "") return undefined;
+  const v = Number(text);
+  if (!Number.isFinite(v) || v < 0) throw new Error(`${what} must be a number of at least 0, not ${text}`);
+  return v;
+}
+
+function busy(yes) {
+  $("run").disabled = yes;
+  $("load").disabled = yes;
+}
+
 async function run(event) {
   event.preventDefault();
   $("error").hidden = true;
-  $("run").disabled = true;
+  busy(true);
   const passes = Number($("passes").value);
   const seed = Number($("seed").value);
   let name = "the image";
@@ -81,22 +104,86 @@ async function run(event) {
     if (!Number.isInteger(seed) || seed < 0 || seed > 4294967295) {
       throw new Error(`the seed must be a whole number from 0 to 4294967295, not ${$("seed").value}`);
     }
+    const budget = optional("budget", "the budget (ms)");
+    const tolerance = optional("tolerance", "the convergence tolerance");
     const image = await imageBytes();
     name = image.name;
     setState("running", `Predicting ${name} with M = ${passes}…`);
-    const r = await page.predictor.predict(image.bytes, name, passes, seed);
+    const r = await page.predictor.predict(image.bytes, name, passes, seed, budget, tolerance);
     page.last = r;
     show(r, passes);
-    setState("done", `Done: ${name}, M = ${passes}, seed ${seed}.`);
+    setState("done", `Done: ${name}, ${r.samples} samples, seed ${seed}.`);
   } catch (e) {
     fail(`Could not predict ${name}: ${message(e)}`);
   } finally {
-    $("run").disabled = false;
+    busy(false);
   }
+}
+
+// The model the second form names, as bytes (undefined: the built-in demo).
+async function modelBytes() {
+  const name = $("model").value;
+  if (!name) return { name: "the demo model", bytes: undefined };
+  const response = await fetch(`pkg/models/${name}`);
+  if (!response.ok) throw new Error(`the model ${name} could not be fetched (HTTP ${response.status})`);
+  return { name, bytes: new Uint8Array(await response.arrayBuffer()) };
+}
+
+function describe() {
+  const i = page.info;
+  $("adapter").textContent =
+    `Adapter: ${i.adapter || "(the browser gives no name)"} (${i.backend}, ${i.device_type}); ` +
+    `conv kernels: ${i.conv.path} on workgroups of ${i.conv.lanes}; ${i.batch} samples per ` +
+    `dispatch; model: ${i.model}, ${i.members} member${i.members > 1 ? "s" : ""}, ` +
+    `${i.dropout.variant} p = ${Number(i.dropout.p.toPrecision(6))}.`;
+  const streamed = i.resident_members < i.members
+    ? `, ${i.resident_members} of ${i.members} members resident (the others streamed in per image)`
+    : "";
+  $("memory").textContent =
+    `GPU memory: weights ${mib(i.memory.weights)} (${i.weights}${streamed}), ${mib(i.memory.total)} in all.`;
+}
+
+// Builds the predictor the second form describes (the first time: the defaults).
+async function load(event) {
+  if (event) event.preventDefault();
+  $("error").hidden = true;
+  busy(true);
+  let name = "the model";
+  try {
+    const resident = optional("resident", "the resident members");
+    if (resident !== undefined && (!Number.isInteger(resident) || resident < 1)) {
+      throw new Error(`the resident members must be a whole number of at least 1, not ${resident}`);
+    }
+    const model = await modelBytes();
+    name = model.name;
+    setState("loading", `Loading ${name}…`);
+    const predictor = await WebPredictor.create(model.bytes, $("weights").value, resident);
+    if (page.predictor) page.predictor.free();
+    page.predictor = predictor;
+    page.info = JSON.parse(predictor.info());
+  } catch (e) {
+    fail(`The model did not load on this device: ${name}: ${message(e)}`);
+    // The predictor before it, if any, still runs.
+    $("load").disabled = false;
+    $("run").disabled = !page.predictor;
+    return false;
+  }
+  if (!page.info.adapter) {
+    // wgpu names the adapter by its description, which browsers may leave empty; the
+    // vendor and architecture say what it is.
+    const a = await navigator.gpu.requestAdapter().catch(() => null);
+    const ai = a && a.info;
+    page.info.adapter = ai ? [ai.vendor, ai.architecture, ai.device].filter(Boolean).join(" ") : "";
+  }
+  describe();
+  busy(false);
+  setState("ready", "Ready: choose an image and M, then Run.");
+  return true;
 }
 
 async function main() {
   $("controls").addEventListener("submit", run);
+  $("model-controls").addEventListener("submit", load);
   try {
     const examples = await (await fetch("pkg/examples.json")).json();
     for (const name of examples) {
@@ -118,27 +205,7 @@ async function main() {
     fail(`The WebAssembly module did not load: ${message(e)}`);
     return;
   }
-  try {
-    page.predictor = await WebPredictor.create();
-  } catch (e) {
-    fail(`The model did not load on this device: ${message(e)}`);
-    return;
-  }
-  page.info = JSON.parse(page.predictor.info());
-  const i = page.info;
-  if (!i.adapter) {
-    // wgpu names the adapter by its description, which browsers may leave empty; the
-    // vendor and architecture say what it is.
-    const a = await navigator.gpu.requestAdapter().catch(() => null);
-    const ai = a && a.info;
-    i.adapter = ai ? [ai.vendor, ai.architecture, ai.device].filter(Boolean).join(" ") : "";
-  }
-  $("adapter").textContent =
-    `Adapter: ${i.adapter || "(the browser gives no name)"} (${i.backend}, ${i.device_type}); ` +
-    `conv kernels: ${i.conv.path} on workgroups of ${i.conv.lanes}; ${i.batch} samples per ` +
-    `dispatch; model: ${i.model}, ${i.dropout.variant} p = ${Number(i.dropout.p.toPrecision(6))}.`;
-  $("run").disabled = false;
-  setState("ready", "Ready: choose an image and M, then Run.");
+  await load();
 }
 
 main();

@@ -240,7 +240,6 @@ pub struct Session {
     /// This session's latest submission: what its waits wait for.
     last: Option<wgpu::SubmissionIndex>,
     /// What anytime predictions read the time from (None: a monotonic clock of the host).
-    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
     clock: Option<Clock>,
 }
 
@@ -289,9 +288,10 @@ impl Session {
         })
     }
 
-    /// Reads the time of anytime predictions ([`RunOptions::budget`]) from `clock` instead of
-    /// the host's monotonic clock: for tests that must not depend on the machine's speed.
-    #[cfg(feature = "internals")]
+    /// Reads the time of anytime predictions ([`RunOptions::budget`]) from `clock`, the time
+    /// since some fixed instant, instead of the host's monotonic clock: for tests that must not
+    /// depend on the machine's speed, and in the browser, which has no clock of the standard
+    /// library's (there a budget needs one: `performance.now()` or `Date.now()`).
     pub fn set_clock(&mut self, clock: impl Fn() -> Duration + Send + Sync + 'static) {
         self.clock = Some(Box::new(clock));
     }
@@ -477,7 +477,16 @@ impl Session {
     /// after this call on the same queue, until the session's next call. A host image too
     /// large for the device's bindings is refused (see [`Session::predict`]).
     pub fn run<'a>(&mut self, input: impl Into<Input<'a>>, opts: RunOptions) -> Result<&wgpu::Buffer> {
-        self.submit(input.into(), opts, false, None)?;
+        let submitted = self.submit(input.into(), opts, false, NO_PROGRESS, true);
+        #[cfg(not(target_arch = "wasm32"))]
+        pollster::block_on(submitted)?;
+        // The browser cannot block: what waits between batches is refused there.
+        #[cfg(target_arch = "wasm32")]
+        {
+            refuse_anytime(opts, "run", "cannot wait in the browser")?;
+            ready(submitted)
+                .ok_or_else(|| Error::internal("run", "a prediction waited in the browser"))??;
+        }
         Ok(&self.current_io()?.out.buffer)
     }
 
@@ -543,12 +552,15 @@ impl Session {
         opts: RunOptions,
         out: &mut Prediction,
     ) -> Result<()> {
-        let started = self.start(input.into(), opts, None)?;
-        pollster::block_on(self.finish(started, opts, out, true))
+        pollster::block_on(async {
+            let started = self.start(input.into(), opts, NO_PROGRESS, true).await?;
+            self.finish(started, opts, out, true).await
+        })
     }
 
-    /// [`Session::predict`] as a `Send` future: the same passes and the same bits. On the web
-    /// the browser answers the readback and wakes it. Natively it never blocks the calling
+    /// [`Session::predict`] as a `Send` future: the same passes and the same bits, anytime
+    /// predictions included (the waits between their batches are awaited). On the web the
+    /// browser answers the readback and wakes it. Natively it never blocks the calling
     /// thread: each poll polls the device once and asks to be polled again, so the executor
     /// spins on it while the device works; on a CPU adapter, which computes on the host's
     /// cores, that spinning takes a core from it, and a blocking [`Session::predict`] on a
@@ -558,8 +570,7 @@ impl Session {
         input: impl Into<Input<'a>>,
         opts: RunOptions,
     ) -> Result<Prediction> {
-        refuse_anytime(opts, "predict_async", "does not wait between batches")?;
-        let started = self.start(input.into(), opts, None)?;
+        let started = self.start(input.into(), opts, NO_PROGRESS, false).await?;
         let mut out = Prediction::default();
         self.finish(started, opts, &mut out, false).await?;
         Ok(out)
@@ -577,28 +588,31 @@ impl Session {
         opts: RunOptions,
         progress: &mut dyn FnMut(u32, u32) -> bool,
     ) -> Result<Prediction> {
-        let started = self.start(input.into(), opts, Some(progress))?;
         let mut out = Prediction::default();
-        pollster::block_on(self.finish(started, opts, &mut out, true))?;
+        pollster::block_on(async {
+            let started = self.start(input.into(), opts, Some(progress), true).await?;
+            self.finish(started, opts, &mut out, true).await
+        })?;
         Ok(out)
     }
 
     /// Records and submits a prediction, on the device where it fits, else through the
-    /// host-side resize.
-    fn start(
+    /// host-side resize; waits between batches (progress, anytime) block with `blocking`.
+    async fn start<P: FnMut(u32, u32) -> bool>(
         &mut self,
         input: Input<'_>,
         opts: RunOptions,
-        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+        progress: Option<P>,
+        blocking: bool,
     ) -> Result<Started> {
         let (w, h) = input.size();
         if let Input::Host(view) = input {
             if self.needs_host_io(w, h) {
-                let samples = self.start_host_io(view, opts, progress)?;
+                let samples = self.start_host_io(view, opts, progress, blocking).await?;
                 return Ok(Started::HostIo { samples, w, h });
             }
         }
-        let samples = self.submit(input, opts, true, progress)?;
+        let samples = self.submit(input, opts, true, progress, blocking).await?;
         Ok(Started::Device { samples })
     }
 
@@ -728,11 +742,12 @@ impl Session {
     /// on the GPU as always; [`Session::finish`] reads the model-size accumulators back and
     /// resizes them to the image on the host (`finalize::reference_planes`). Host memory:
     /// the image, the 4 output planes and one f32 plane of the image during the resize.
-    fn start_host_io(
+    async fn start_host_io<P: FnMut(u32, u32) -> bool>(
         &mut self,
         view: ImageView<'_>,
         opts: RunOptions,
-        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+        progress: Option<P>,
+        blocking: bool,
     ) -> Result<u32> {
         let samples = self.samples(opts)?;
         self.ctx.check_lost("preparing a prediction")?;
@@ -743,24 +758,28 @@ impl Session {
         self.ctx
             .queue
             .write_buffer(&self.ws.input().buffer, 0, bytemuck::cast_slice(&input));
-        let (last, done) = self.record_passes(opts, samples, None, false, progress)?;
+        let (last, done) = self
+            .record_passes(opts, samples, None, false, progress, blocking)
+            .await?;
         self.last = last;
         Ok(done)
     }
 
-    fn submit(
+    async fn submit<P: FnMut(u32, u32) -> bool>(
         &mut self,
         input: Input<'_>,
         opts: RunOptions,
         readback: bool,
-        progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+        progress: Option<P>,
+        blocking: bool,
     ) -> Result<u32> {
         let samples = self.samples(opts)?;
         self.prepare(input, samples)?;
         let io = self.current_io()?;
         let preprocess = io.preprocess(&input)?;
-        let (last, done) =
-            self.record_passes(opts, samples, Some((preprocess, io)), readback, progress)?;
+        let (last, done) = self
+            .record_passes(opts, samples, Some((preprocess, io)), readback, progress, blocking)
+            .await?;
         self.last = last;
         Ok(done)
     }
@@ -771,15 +790,16 @@ impl Session {
     /// accumulators are the result. With `progress`, each submission is waited for (at most
     /// `opts.timeout`) and reported; a false answer stops before the next. An anytime
     /// prediction ([`RunOptions::is_anytime`]) submits one batch at a time, waits for each and
-    /// stops where its [`StopRule`] says, then finalizes what ran. Returns the last submission
-    /// and the samples that ran.
-    fn record_passes(
+    /// stops where its [`StopRule`] says, then finalizes what ran. The waits block with
+    /// `blocking`, else they are awaited. Returns the last submission and the samples that ran.
+    async fn record_passes<P: FnMut(u32, u32) -> bool>(
         &self,
         opts: RunOptions,
         samples: u32,
         gpu_io: Option<(&Preprocess, &ImageIo)>,
         readback: bool,
-        mut progress: Option<&mut dyn FnMut(u32, u32) -> bool>,
+        mut progress: Option<P>,
+        blocking: bool,
     ) -> Result<(Option<wgpu::SubmissionIndex>, u32)> {
         let ctx = self.ctx.clone();
         let batch = self.ws.plan.batch;
@@ -826,11 +846,20 @@ impl Session {
                     }
                 }
             }
+            // Progress comes through the native blocking calls alone.
+            #[cfg(not(target_arch = "wasm32"))]
             let started = progress.is_some().then(std::time::Instant::now);
+            #[cfg(target_arch = "wasm32")]
+            let started: Option<std::time::Instant> = None;
             let index = submit(q, chunk_end, chunk_end == samples)?;
             last = Some(index.clone());
             if progress.is_some() || stop.is_some() {
-                ctx.wait_for(Some(index), opts.timeout, "a submission of passes")?;
+                let wait = Wait {
+                    index: Some(index),
+                    timeout: opts.timeout,
+                    blocking,
+                };
+                ctx.finished(wait, "a submission of passes").await?;
             }
             if let (Some(report), Some(started)) = (progress.as_mut(), started) {
                 if !report(chunk_end, samples) && chunk_end < samples {
@@ -846,7 +875,7 @@ impl Session {
             q = chunk_end;
             if let Some(rule) = stop.as_mut() {
                 per_chunk = batch;
-                if q < samples && self.stops_after(rule, q, opts)? {
+                if q < samples && self.stops_after(rule, q, opts, blocking).await? {
                     // The finalize step divides by the samples that ran, as a prediction of
                     // that many passes does.
                     if let Some((_, io)) = gpu_io {
@@ -866,11 +895,12 @@ impl Session {
             return Ok(None);
         }
         #[cfg(target_arch = "wasm32")]
-        return Err(Error::invalid(
-            "anytime prediction",
-            "the browser cannot wait between batches; run all the passes",
-        ));
-        #[cfg(not(target_arch = "wasm32"))]
+        if opts.budget.is_some() && self.clock.is_none() {
+            return Err(Error::invalid(
+                "anytime prediction",
+                "a budget in the browser needs the page's clock (Session::set_clock)",
+            ));
+        }
         Ok(Some(StopRule::new(
             opts.budget,
             opts.until_converged,
@@ -878,43 +908,47 @@ impl Session {
         )))
     }
 
-    /// The session's clock: [`Session::set_clock`]'s, or the host's monotonic one.
-    #[cfg(not(target_arch = "wasm32"))]
+    /// The session's clock: [`Session::set_clock`]'s, or the host's monotonic one (in the
+    /// browser, without a clock set, always zero: only a budget reads it, and it is refused).
     fn now(&self) -> Duration {
-        static ORIGIN: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
-        match &self.clock {
-            Some(clock) => clock(),
-            None => ORIGIN.get_or_init(std::time::Instant::now).elapsed(),
+        if let Some(clock) = &self.clock {
+            return clock();
         }
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            static ORIGIN: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+            ORIGIN.get_or_init(std::time::Instant::now).elapsed()
+        }
+        #[cfg(target_arch = "wasm32")]
+        Duration::ZERO
     }
 
     /// Asks `rule` whether to stop after `done` samples, which have run: with a tolerance,
     /// the deviation comes from the accumulators' M2 plane, read back.
-    #[cfg(not(target_arch = "wasm32"))]
-    fn stops_after(&self, rule: &mut StopRule, done: u32, opts: RunOptions) -> Result<bool> {
+    async fn stops_after(
+        &self,
+        rule: &mut StopRule,
+        done: u32,
+        opts: RunOptions,
+        blocking: bool,
+    ) -> Result<bool> {
         let deviation = if rule.needs_deviation() {
             let n = self.ws.acc.len as u64 / 3;
             let wait = Wait {
+                index: None,
                 timeout: opts.timeout,
-                ..Wait::blocking()
+                blocking,
             };
-            let bytes = pollster::block_on(self.ctx.read_bytes_async(
-                &self.ws.acc.buffer,
-                n * 4,
-                n * 4,
-                wait,
-            ))?;
+            let bytes = self
+                .ctx
+                .read_bytes_async(&self.ws.acc.buffer, n * 4, n * 4, wait)
+                .await?;
             let m2: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
             Some(crate::bayes::anytime::deviation(&m2, done))
         } else {
             None
         };
         Ok(rule.after_batch(self.now(), deviation))
-    }
-
-    #[cfg(target_arch = "wasm32")]
-    fn stops_after(&self, _: &mut StopRule, _: u32, _: RunOptions) -> Result<bool> {
-        Err(Error::internal("anytime prediction", "not in the browser"))
     }
 
     /// Writes the pass table of samples `q..chunk_end` and records them into `enc`: the
@@ -990,6 +1024,20 @@ impl ImageIo {
             _ => self.gpu.as_ref().map(|(_, p)| p),
         };
         step.ok_or_else(|| Error::internal("session", "no preprocessing step"))
+    }
+}
+
+/// No progress callback (the calls without one).
+const NO_PROGRESS: Option<fn(u32, u32) -> bool> = None;
+
+/// The output of a future that finishes without waiting, polled once (None where it would
+/// wait): the browser's [`Session::run`], which must not block.
+#[cfg(target_arch = "wasm32")]
+fn ready<F: std::future::Future>(future: F) -> Option<F::Output> {
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    match std::pin::pin!(future).poll(&mut cx) {
+        std::task::Poll::Ready(out) => Some(out),
+        std::task::Poll::Pending => None,
     }
 }
 

@@ -7,7 +7,6 @@ use wgpu::util::DeviceExt;
 
 use super::options::{requested_limits, ContextOptions};
 use crate::kernels::philox;
-use crate::error::GpuErrorKind;
 use crate::{Error, Result};
 
 /// A wgpu device and queue plus what bayesdepth keeps per device (the pipeline cache).
@@ -851,7 +850,8 @@ impl GpuContext {
 
     /// Waits until submission `index` (None: the latest) has run, at most `timeout` (None:
     /// as long as it takes): [`Error::Timeout`] past it, [`Error::DeviceLost`] where the
-    /// device went away.
+    /// device went away. Native only: the browser cannot block.
+    #[cfg(not(target_arch = "wasm32"))]
     pub(crate) fn wait_for(
         &self,
         index: Option<wgpu::SubmissionIndex>,
@@ -878,7 +878,7 @@ impl GpuContext {
                 self.check_lost(during)?;
                 Err(Error::Gpu {
                     during: during.to_string(),
-                    kind: GpuErrorKind::Internal,
+                    kind: crate::error::GpuErrorKind::Internal,
                     cause: crate::error::WgpuCause::of(&e),
                 })
             }
@@ -1355,6 +1355,36 @@ impl GpuContext {
             .map_err(|e| fail(e.to_string()));
         drop(guard);
         out
+    }
+
+    /// Waits, as `wait` says, until the work submitted so far has run: blocking natively
+    /// through [`GpuContext::wait_for`]; not blocking, until the queue's work-done callback
+    /// answers (natively each poll of the future polls the device once, as
+    /// [`GpuContext::mapped`] does; on the web the browser answers it). `what` names the
+    /// work in errors.
+    pub(crate) async fn finished(&self, wait: Wait, what: &str) -> Result<()> {
+        #[cfg(not(target_arch = "wasm32"))]
+        if wait.blocking {
+            return self.wait_for(wait.index, wait.timeout, what);
+        }
+        self.settle().await?;
+        self.check_lost(what)?;
+        let (tx, rx) = super::handoff::handoff();
+        self.queue.on_submitted_work_done(move || tx.send(()));
+        #[cfg(not(target_arch = "wasm32"))]
+        let answer = PollUntil {
+            ctx: self,
+            rx,
+            deadline: wait.timeout.map(|t| (std::time::Instant::now() + t, t)),
+            what,
+        }
+        .await?;
+        #[cfg(target_arch = "wasm32")]
+        let answer = {
+            let _ = wait;
+            rx.await
+        };
+        answer.ok_or_else(|| Error::internal(what, "the work-done callback was dropped unanswered"))
     }
 
     /// Reads a whole f32 storage buffer back.

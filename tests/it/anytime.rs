@@ -83,6 +83,16 @@ fn a_budget_runs_the_batches_that_fit_and_equals_that_many_passes() {
     );
     let want = s.predict(&img, with_passes(opts, 3 * BATCH)).unwrap();
     same_bits("budget of 3 batches", &got, &want);
+    // The async call awaits the same batches (the clock read as often) and gives the same bits.
+    reads.store(0, Ordering::SeqCst);
+    let budget = opts.with_budget(Duration::from_millis(3500));
+    let awaited = pollster::block_on(s.predict_async(&img, budget)).unwrap();
+    assert_eq!(
+        reads.load(Ordering::SeqCst),
+        4,
+        "the async call's clock reads"
+    );
+    same_bits("budget of 3 batches, awaited", &awaited, &want);
     // A budget shorter than a batch still runs one; one longer than all the passes runs them
     // all (64, not a whole number of anything but batches of 2).
     let one = s.predict(&img, opts.with_budget(Duration::ZERO)).unwrap();
@@ -155,6 +165,9 @@ fn convergence_stops_at_the_first_batch_whose_change_is_under_the_tolerance() {
     );
     let want = s.predict(&img, with_passes(opts, batches * BATCH)).unwrap();
     same_bits("converged", &got, &want);
+    let awaited =
+        pollster::block_on(s.predict_async(&img, opts.with_until_converged(tol))).unwrap();
+    same_bits("converged, awaited", &awaited, &want);
     // A tolerance of 0 never stops early; a huge one stops at the first comparison.
     let all = s.predict(&img, opts.with_until_converged(0.0)).unwrap();
     assert_eq!(all.samples, 40);
@@ -167,8 +180,6 @@ fn anytime_predictions_are_refused_where_they_cannot_stop() {
     let Some(mut s) = session(1) else { return };
     let img = image(&s, 3);
     let anytime = RunOptions::new(8).with_budget(Duration::from_secs(1));
-    let err = pollster::block_on(s.predict_async(&img, anytime)).unwrap_err();
-    assert!(err.to_string().contains("predict_async"), "{err}");
     let ctx = s.context().clone();
     let mut encoder = ctx
         .device()

@@ -6,6 +6,11 @@
 //! const p = await WebPredictor.create();              // the built-in demo model
 //! const r = await p.predict(fileBytes, "room.png", 4, 7);
 //! r.depth; r.epistemic; r.aleatoric; r.total;          // Float32Array, H*W, row-major
+//! // An ensemble file with one member's weights on the device at a time, f32 weights:
+//! const e = await WebPredictor.create(ensembleBytes, "f32", 1);
+//! // Anytime MC dropout: at most 64 passes, as many as 2 s hold, or until the deviation settles:
+//! const a = await p.predict(fileBytes, "room.png", 64, 7, 2000, 0.01);
+//! a.samples;                                          // the passes that ran
 //! ```
 
 use std::cell::RefCell;
@@ -13,8 +18,11 @@ use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
 
+use std::time::Duration;
+
 use bayesdepth::{
     ContextOptions, GpuContext, GpuModel, Model, ModelConfig, Prediction, RunOptions, Session,
+    WeightPrecision,
 };
 use wasm_bindgen::prelude::*;
 
@@ -47,14 +55,31 @@ pub struct WebPredictor {
     inner: Rc<RefCell<Option<Session>>>,
     ctx: Arc<GpuContext>,
     model: String,
+    /// The weights' precision asked for ("as-stored", "f32", "f16").
+    weights: String,
 }
 
 #[wasm_bindgen]
 impl WebPredictor {
     /// Opens the browser's WebGPU adapter and builds a predictor over `model`, a safetensors
-    /// file's bytes (undefined: the built-in demo model). Rejects with a message that names
-    /// what failed: no WebGPU, a model that does not load, a device error.
-    pub async fn create(model: Option<Vec<u8>>) -> Result<WebPredictor, JsError> {
+    /// file's bytes (undefined: the built-in demo model; a file may hold an ensemble's
+    /// members). `weights` is the precision the kernels read the weights in: "as-stored"
+    /// (undefined), "f32" or "f16", as the CLI's `--weights`. `resident`, for an ensemble,
+    /// keeps that many members' weights on the device and streams the others in per image
+    /// (undefined: all resident), as the CLI's `--resident`. Rejects with a message that
+    /// names what failed: no WebGPU, a model that does not load, a bad option, a device error.
+    pub async fn create(
+        model: Option<Vec<u8>>,
+        weights: Option<String>,
+        resident: Option<u32>,
+    ) -> Result<WebPredictor, JsError> {
+        let weights = weights.unwrap_or_else(|| "as-stored".to_string());
+        let precision = WeightPrecision::from_name(&weights).map_err(js_err)?;
+        if resident == Some(0) {
+            return Err(js_msg(
+                "resident: expected at least 1 member's weights on the device, got 0",
+            ));
+        }
         let (model, name) = match model {
             Some(bytes) => (
                 Model::from_bytes(&bytes, Path::new("the chosen model")).map_err(js_err)?,
@@ -75,15 +100,24 @@ impl WebPredictor {
         );
         #[allow(clippy::arc_with_non_send_sync)]
         let model = Arc::new(
-            GpuModel::new_async(ctx.clone(), &[model], ModelConfig::default())
-                .await
-                .map_err(js_err)?,
+            GpuModel::new_async(
+                ctx.clone(),
+                &[model],
+                ModelConfig::default()
+                    .with_weights(precision)
+                    .with_resident(resident),
+            )
+            .await
+            .map_err(js_err)?,
         );
-        let inner = model.session_async().await.map_err(js_err)?;
+        let mut inner = model.session_async().await.map_err(js_err)?;
+        // The browser has no clock of the standard library's: budgets read the page's.
+        inner.set_clock(|| Duration::from_secs_f64(js_sys::Date::now() / 1e3));
         Ok(WebPredictor {
             inner: Rc::new(RefCell::new(Some(inner))),
             ctx,
             model: name,
+            weights,
         })
     }
 
@@ -96,6 +130,8 @@ impl WebPredictor {
             .as_ref()
             .ok_or_else(|| js_msg("a prediction is running"))?;
         let d = p.dropout();
+        let memory = p.memory();
+        let model = p.model();
         serde_json::to_string(&serde_json::json!({
             "adapter": info.name,
             "backend": format!("{:?}", info.backend),
@@ -104,7 +140,11 @@ impl WebPredictor {
             "conv": self.ctx.conv_geometry(),
             "model": self.model,
             "dropout": { "variant": d.variant, "p": d.p, "sites": d.sites.len() },
-            "batch": p.model().batch(),
+            "batch": model.batch(),
+            "members": model.member_count(),
+            "resident_members": model.resident_members(),
+            "weights": self.weights,
+            "memory": { "weights": memory.weights, "total": memory.total() },
             "limits": {
                 "max_storage_buffer_binding_size": self.ctx.limits().max_storage_buffer_binding_size,
                 "max_compute_workgroup_storage_size": self.ctx.limits().max_compute_workgroup_storage_size,
@@ -116,21 +156,40 @@ impl WebPredictor {
     }
 
     /// Decodes `image` (a PNG or JPEG file's bytes; `name` names it in errors) and predicts
-    /// depth and uncertainty from `passes` MC dropout passes with the masks of `seed`.
-    /// Resolves to a [`WebPrediction`]; rejects with the reason (an unreadable image, zero
-    /// passes, a device error, a prediction already running).
-    pub fn predict(&self, image: Vec<u8>, name: String, passes: u32, seed: u32) -> js_sys::Promise {
+    /// depth and uncertainty from `passes` MC dropout passes (each member's, for an
+    /// ensemble) with the masks of `seed`. With `budget_ms` or `until_converged` it is an
+    /// anytime prediction, as the CLI's `--budget-ms` and `--until-converged`: at most
+    /// `passes`, stopping in whole batches once one more would end past the budget or the
+    /// per-pixel standard deviation has settled within the tolerance; the result's `samples`
+    /// says how many ran, and its planes are those of `passes` set to that count. Resolves to
+    /// a [`WebPrediction`]; rejects with the reason (an unreadable image, zero passes, a bad
+    /// budget or tolerance, an ensemble with a budget, a device error, a prediction already
+    /// running).
+    pub fn predict(
+        &self,
+        image: Vec<u8>,
+        name: String,
+        passes: u32,
+        seed: u32,
+        budget_ms: Option<f64>,
+        until_converged: Option<f32>,
+    ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
+            let mut opts = RunOptions::new(passes).with_seed(u64::from(seed));
+            if let Some(ms) = budget_ms {
+                opts = opts.with_budget_ms(ms).map_err(js_err)?;
+            }
+            if let Some(tol) = until_converged {
+                opts = opts.with_until_converged(tol);
+            }
             let rgb = bayesdepth_eval::io::decode_rgb(&image, Path::new(&name)).map_err(js_err)?;
             let mut predictor = inner
                 .borrow_mut()
                 .take()
                 .ok_or_else(|| js_msg("a prediction is already running"))?;
             let start = js_sys::Date::now();
-            let result = predictor
-                .predict_async(&rgb, RunOptions::new(passes).with_seed(u64::from(seed)))
-                .await;
+            let result = predictor.predict_async(&rgb, opts).await;
             *inner.borrow_mut() = Some(predictor);
             let p = result.map_err(js_err)?;
             let seconds = (js_sys::Date::now() - start) / 1000.0;

@@ -1,5 +1,8 @@
 // Drives web/index.html in headless Chromium (WebGPU on SwiftShader) and compares the page's
-// four planes with the native CLI's npy files for the same image, passes and seed.
+// four planes with the native CLI's npy files for the same image, passes and seed. Then the
+// page's other controls: anytime predictions (a budget, a convergence tolerance) give the bits
+// of that many passes; the shipped ensemble streamed through one weight slot gives the bits of
+// the resident ensemble; f32 weights give the bits of the weights as stored.
 //
 //   node web/test/test_web.mjs --native DIR --image NAME --passes M --seed S [--screenshot PNG]
 //
@@ -73,6 +76,114 @@ function serve() {
     }
   });
   return new Promise((ok) => server.listen(0, "127.0.0.1", () => ok(server)));
+}
+
+// Runs the form as it stands and waits for the outcome: the page's state and message.
+async function submit(page, button) {
+  await page.click(button);
+  await page.waitForFunction(
+    () => ["done", "ready", "error"].includes(document.body.dataset.state) && !document.querySelector("#load").disabled,
+    { timeout: 300_000 },
+  );
+  const state = await page.$eval("body", (b) => b.dataset.state);
+  const error = await page.$eval("#error", (e) => (e.hidden ? "" : e.textContent));
+  return { state, error };
+}
+
+async function expectOk(page, button, what) {
+  const r = await submit(page, button);
+  if (r.state === "error") throw new Error(`${what}: ${r.error}`);
+}
+
+// The latest prediction's samples and a digest of its planes' bits (every float's bits, in
+// order), and the predictor's info.
+function latest(page) {
+  return page.evaluate((planes) => {
+    const r = window.bayesdepthPage.last;
+    let h = 0x811c9dc5 >>> 0;
+    for (const p of planes) {
+      const bits = new Uint32Array(new Float32Array(r[p]).buffer);
+      for (const b of bits) h = Math.imul(h ^ b, 0x01000193) >>> 0;
+    }
+    return { samples: r.samples, bits: h, info: window.bayesdepthPage.info };
+  }, PLANES);
+}
+
+// The same image and seed through the page's API with `passes` and no stopping: the
+// reference for an anytime prediction that ran that many.
+function reference(page, image, passes, seed) {
+  return page.evaluate(async (image, passes, seed, planes) => {
+    const bytes = new Uint8Array(await (await fetch(`pkg/examples/${image}`)).arrayBuffer());
+    const r = await window.bayesdepthPage.predictor.predict(bytes, image, passes, seed);
+    let h = 0x811c9dc5 >>> 0;
+    for (const p of planes) {
+      const bits = new Uint32Array(new Float32Array(r[p]).buffer);
+      for (const b of bits) h = Math.imul(h ^ b, 0x01000193) >>> 0;
+    }
+    return { samples: r.samples, bits: h };
+  }, image, passes, seed, PLANES);
+}
+
+async function setField(page, id, value) {
+  await page.$eval(id, (e, v) => { e.value = v; }, value);
+}
+
+// Anytime predictions, the streamed ensemble and the weights' precision through the page's
+// controls; returns what was shown, in words.
+async function checkControls(page, opt) {
+  await page.$eval("#file", (e) => { e.value = ""; });
+  await page.select("#example", opt.image);
+  await setField(page, "#seed", String(opt.seed));
+  const batch = (await latest(page)).info.batch;
+  await page.select("#passes", "32");
+  // A zero budget runs one batch; a huge tolerance stops at the first comparison (2 batches).
+  const stops = [];
+  for (const [field, value, want] of [["#budget", "0", batch], ["#tolerance", "1e9", 2 * batch]]) {
+    await setField(page, "#budget", "");
+    await setField(page, "#tolerance", "");
+    await setField(page, field, value);
+    await expectOk(page, "#run", `anytime ${field} ${value}`);
+    const got = await latest(page);
+    if (got.samples !== want) throw new Error(`${field} ${value}: ${got.samples} samples, expected ${want} (batch ${batch})`);
+    const ref = await reference(page, opt.image, got.samples, opt.seed);
+    if (ref.bits !== got.bits) throw new Error(`${field} ${value}: the planes differ from ${got.samples} passes'`);
+    stops.push(`${field.slice(1)} ${value}: ${got.samples} of 32 samples, the bits of ${got.samples} passes`);
+  }
+  await setField(page, "#budget", "");
+  await setField(page, "#tolerance", "");
+  // The ensemble: all members resident, then one resident (streamed), then f32 weights.
+  await page.select("#passes", "1");
+  const runs = {};
+  for (const [key, resident, weights] of [["resident", "", "as-stored"], ["streamed", "1", "as-stored"], ["f32", "1", "f32"]]) {
+    await page.select("#model", "ensemble.safetensors");
+    await setField(page, "#resident", resident);
+    await page.select("#weights", weights);
+    await expectOk(page, "#load", `loading the ensemble (${key})`);
+    await expectOk(page, "#run", `the ensemble (${key})`);
+    runs[key] = await latest(page);
+  }
+  const { resident, streamed, f32 } = runs;
+  if (resident.info.members !== 3 || resident.info.resident_members !== 3 || streamed.info.resident_members !== 1) {
+    throw new Error(`members ${resident.info.members}, resident ${resident.info.resident_members} and ${streamed.info.resident_members}`);
+  }
+  if (streamed.samples !== 3 || streamed.bits !== resident.bits) throw new Error("the streamed ensemble's planes differ from the resident one's");
+  if (!(streamed.info.memory.weights < resident.info.memory.weights)) {
+    throw new Error(`streamed weights ${streamed.info.memory.weights} B, not under the resident ${resident.info.memory.weights} B`);
+  }
+  if (f32.bits !== streamed.bits) throw new Error("f32 weights give other planes than the weights as stored");
+  if (!(f32.info.memory.weights >= streamed.info.memory.weights)) throw new Error("f32 weights take less memory than f16 ones");
+  // An ensemble's samples are its members: a budget is refused in words, the page stays usable.
+  await setField(page, "#budget", "100");
+  const refused = await submit(page, "#run");
+  if (refused.state !== "error" || !refused.error.includes("ensemble")) {
+    throw new Error(`a budget on an ensemble was not refused by name (state ${refused.state}, "${refused.error}")`);
+  }
+  await setField(page, "#budget", "");
+  const mib = (b) => `${(b / 2 ** 20).toFixed(2)} MiB`;
+  return `${stops.join("; ")}; the 3-member ensemble streamed through 1 slot gives the resident ` +
+    `one's bits with weights ${mib(streamed.info.memory.weights)} against ${mib(resident.info.memory.weights)}; ` +
+    `f32 weights give the same bits (${mib(f32.info.memory.weights)} against ${mib(streamed.info.memory.weights)} as stored); ` +
+    `a budget on the ensemble was refused: "${refused.error}"`;
 }
 
 async function main() {
@@ -151,6 +262,7 @@ async function main() {
     if ((await state()) !== "error" || !refusal.includes("bayesdepth-not-an-image.png")) {
       throw new Error(`a file that is no image was not refused by name on the page (state ${await state()}, message "${refusal}")`);
     }
+    const controls = await checkControls(page, opt);
     const bad = PLANES.filter((p) => !(worst[p].rel <= TOLERANCE));
     const detail = PLANES.map((p) => `${p} ${worst[p].rel.toExponential(1)}`).join(", ");
     const largest = Math.max(...PLANES.map((p) => worst[p].rel));
@@ -162,7 +274,7 @@ async function main() {
       `web: ${opt.image}, M = ${opt.passes}, seed ${opt.seed} in headless Chromium on ${adapter}: ` +
       `the 4 planes (${got.width}x${got.height}, ${got.samples} samples) match the native CLI's npy files, ` +
       `largest difference ${largest.toExponential(2)} of a plane's range (${detail}; tolerance ${TOLERANCE})` +
-      `; a file that is no image was refused on the page: "${refusal}"` +
+      `; a file that is no image was refused on the page: "${refusal}"; ${controls}` +
       (opt.screenshot ? `; screenshot ${opt.screenshot}` : ""),
     );
   } catch (e) {
