@@ -103,7 +103,8 @@ fn load_b(i: u32) -> vec4<f32> {
 @group(0) @binding(3) var<storage, read> src_b: array<f32>;
 //@end
 // The weights: a storage buffer of W, or (WTEX) an rgba32float texture of one texel per W,
-// 2^wtex_shift texels a row, read with textureLoad where storage loads are slow.
+// 2^wtex_shift texels a row, read with textureLoad where storage loads are slow, or (HALFW)
+// a storage buffer of f16 pairs where every value is an f16 (half the bytes, the same values).
 //@if wtex
 @group(0) @binding(4) var weights: texture_2d<f32>;
 fn weight(i: u32) -> W {
@@ -112,10 +113,17 @@ fn weight(i: u32) -> W {
     return {{ texel }};
 }
 //@else
+//@if halfw
+@group(0) @binding(4) var<storage, read> weights: array<{{ half_word }}>;
+fn weight(i: u32) -> W {
+    {{ half_load }}
+}
+//@else
 @group(0) @binding(4) var<storage, read> weights: array<W>;
 fn weight(i: u32) -> W {
     return weights[i];
 }
+//@end
 //@end
 @group(0) @binding(5) var<storage, read> bias: array<W>;
 // Viewed as vec4s where the outputs are (QUADS_OUT): the residual has the output's shape.

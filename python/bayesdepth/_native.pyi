@@ -75,10 +75,10 @@ class Predictor:
             bus id it is (see adapters()); None: the best there is (a discrete GPU first), or
             WGPU_ADAPTER_NAME where it is set.
         batch: MC samples per dispatch (None: chosen from the device).
-        weights: how the conv weights are stored on the device where the kernels read them
-            through textures (lavapipe): "as-stored" (f16 where the file's values are f16:
-            half the memory, the same bits), "f32", or "f16" (every weight rounded to f16 on
-            load, on every device; for f32 files, at a small measured error).
+        weights: how the conv weights are stored on the device: "as-stored" (f16 where the
+            file's values are f16, as f16 textures or f16 pairs in storage buffers: half the
+            memory, the same bits), "f32", or "f16" (every weight rounded to f16 on load; for
+            f32 files, at a small measured error).
         resident: an ensemble's members whose weights stay on the device (None: all); with
             fewer, each member is written into one of that many slots per image from host
             memory: GPU memory stops growing with the members, the results are the same bits.

@@ -325,17 +325,17 @@ impl Conv2dSpec {
         self.source_with(geometry, false)
     }
 
-    /// [`Conv2dSpec::source`] for weights in f16 pairs where `half_weights` (the tiled
-    /// path's storage reads; the direct paths take none).
+    /// [`Conv2dSpec::source`] for weights in f16 pairs where `half_weights` (storage reads;
+    /// weight textures take none).
     pub fn source_with(&self, geometry: impl Into<ConvGeometry>, half_weights: bool) -> Result<String> {
         let geometry: ConvGeometry = geometry.into();
         if geometry.path == ConvPath::Tiled {
             return self.tiled_source(geometry.lanes, half_weights);
         }
-        if half_weights {
+        if half_weights && texture_weights(geometry) {
             return Err(Error::internal(
                 "conv2d",
-                "f16 storage weights are the tiled path's only",
+                "f16 pairs are for storage weights, not weight textures",
             ));
         }
         let lanes = geometry.lanes;
@@ -345,6 +345,15 @@ impl Conv2dSpec {
             1 => ("f32", "v", "t.x"),
             2 => ("vec2<f32>", "v[i]", "t.xy"),
             _ => ("vec4<f32>", "v[i]", "t"),
+        };
+        // f16 pairs: a W of one value is half a word, of two a word, of four two words.
+        let (half_word, half_load) = match lane_ch {
+            1 => ("u32", "return unpack2x16float(weights[i >> 1u])[i & 1u];"),
+            2 => ("u32", "return unpack2x16float(weights[i]);"),
+            _ => (
+                "vec2<u32>",
+                "let p = weights[i];\n    return vec4<f32>(unpack2x16float(p.x), unpack2x16float(p.y));",
+            ),
         };
         let quad_rows = self.layout(geometry).vec4_rows;
         let loaders = Self::loaders(geometry);
@@ -369,6 +378,9 @@ impl Conv2dSpec {
                 ("channel", channel.to_string()),
                 ("texel", texel.to_string()),
                 ("wtex", flag(texture_weights(geometry))),
+                ("halfw", flag(half_weights)),
+                ("half_word", half_word.to_string()),
+                ("half_load", half_load.to_string()),
                 ("atex", flag(self.input_textures(geometry))),
                 ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ]);
@@ -650,11 +662,11 @@ impl HostConv {
                     .map(|g| std::array::from_fn(|i| g.get(i).copied().unwrap_or(0.0)))
                     .collect(),
             )
-        } else if geometry.path == ConvPath::Tiled {
-            // Its vec4s of 4 channels as two words of f16 pairs where the values allow.
-            HostPacked::storage(ctx, packed, precision)
         } else {
-            HostPacked::Words(packed)
+            // f16 pairs where the values allow: the tiled path's vec4s of 4 channels as two
+            // words, the direct paths' groups of lane channels as one or two words, or two
+            // groups of one channel to a word.
+            HostPacked::storage(ctx, packed, precision)
         };
         Ok(Self {
             label: label.to_string(),

@@ -773,10 +773,10 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
         "f16 weights changed the prediction"
     );
     let geometry = ctx.conv_geometry();
-    if geometry.reads == bayesdepth::ConvReads::Texture
-        || geometry.path == bayesdepth::ConvPath::Tiled
-    {
-        // The textures halve, or the tiled path's f16 pairs; the biases (a few KiB) stay f32.
+    let textures = geometry.reads == bayesdepth::ConvReads::Texture
+        && geometry.path != bayesdepth::ConvPath::Tiled;
+    if textures || ctx.profile().f16_pairs {
+        // The textures halve, or the storage reads' f16 pairs; the biases (a few KiB) stay f32.
         assert!(
             10 * half_bytes < 6 * full_bytes,
             "{half_bytes} vs {full_bytes}"

@@ -457,29 +457,33 @@ fn f16_weight_textures_give_the_bits_of_f32_ones() {
         );
         let want = conv2d::reference(&spec, &a, &b, &w16, &bias, &residual, info).unwrap();
         check_conv(&what, &spec, &half, &want);
-        // The tiled path (GPUs): a storage buffer of f16 pairs read with unpack2x16float,
-        // the same bits as its f32 buffer and as the textures, in half the bytes.
-        let (tiled_half, tiled_half_bytes) = run(&tiled, &w16, WeightPrecision::AsStored);
-        let (tiled_full, tiled_full_bytes) = run(&tiled, &w16, WeightPrecision::F32);
-        assert!(
-            tiled_half
-                .iter()
-                .zip(&tiled_full)
-                .all(|(x, y)| x.to_bits() == y.to_bits()),
-            "{what}: f16 pairs differ from f32 on the tiled path"
-        );
-        check_conv(&format!("{what}, tiled f16"), &spec, &tiled_half, &want);
-        let tiled_bias = (spec.c_out.next_multiple_of(64) * 4) as u64;
-        assert!(
-            2 * tiled_half_bytes <= tiled_full_bytes + 2 * tiled_bias
-                && tiled_half_bytes < tiled_full_bytes,
-            "{what}: tiled {tiled_half_bytes} vs {tiled_full_bytes}"
-        );
-        let (_, tiled_raw_bytes) = run(&tiled, &raw, WeightPrecision::AsStored);
-        assert_eq!(
-            tiled_raw_bytes, tiled_full_bytes,
-            "{what}: not f16, stays f32"
-        );
+        // Storage reads, of the tiled path (GPUs) and of the direct path (SwiftShader, any
+        // device whose textures are slow): a buffer of f16 pairs read with unpack2x16float,
+        // the same bits as its f32 buffer and as the textures, in half the bytes. The direct
+        // path's cases take groups of 4 lane channels (c_out 64 at 8 lanes), of 2 and of 1.
+        for (path, on) in [("tiled", &tiled), ("storage", &storage)] {
+            let (pairs, pairs_bytes) = run(on, &w16, WeightPrecision::AsStored);
+            let (wide, wide_bytes) = run(on, &w16, WeightPrecision::F32);
+            assert!(
+                pairs
+                    .iter()
+                    .zip(&wide)
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{what}: f16 pairs differ from f32 on the {path} path"
+            );
+            check_conv(&format!("{what}, {path} f16"), &spec, &pairs, &want);
+            // The bias stays f32, padded at most to the tiled path's 64 columns.
+            let bias = (spec.c_out.next_multiple_of(64) * 4) as u64;
+            assert!(
+                2 * pairs_bytes <= wide_bytes + 2 * bias && pairs_bytes < wide_bytes,
+                "{what}: {path} {pairs_bytes} vs {wide_bytes}"
+            );
+            let (_, raw_bytes) = run(on, &raw, WeightPrecision::AsStored);
+            assert_eq!(
+                raw_bytes, wide_bytes,
+                "{what}: not f16, stays f32 on {path}"
+            );
+        }
         // Values that are not f16 stay f32 as stored.
         let (_, raw_bytes) = run(&texture, &raw, WeightPrecision::AsStored);
         assert_eq!(raw_bytes, full_bytes, "{what}");

@@ -329,7 +329,7 @@ fn range_error(got: &[f32], want: &[f32]) -> f32 {
 /// weight rounded to f16 on load. Its error against the PyTorch outputs of the f32 weights,
 /// per case and plane, is printed (`cargo nextest run -E 'test(/f16_rounded/)'
 /// --no-capture`; docs/performance.md quotes it) and held under 1e-2 of the range; the
-/// weights' memory about halves where the kernels read textures.
+/// weights' memory about halves (f16 textures, or f16 pairs in storage buffers).
 #[test]
 fn f16_rounded_weights_of_an_f32_file_stay_near_its_fixtures() {
     let Some(dir) = full_fixture() else { return };
@@ -356,7 +356,8 @@ fn f16_rounded_weights_of_an_f32_file_stay_near_its_fixtures() {
         "weights on the device: f32 {} B, f16 {} B",
         bytes[0], bytes[1]
     );
-    if ctx.conv_geometry().reads == ConvReads::Texture {
+    // Textures of f16, or f16 pairs in storage buffers where the device unpacks them.
+    if ctx.conv_geometry().reads == ConvReads::Texture || ctx.profile().f16_pairs {
         assert!(10 * bytes[1] < 6 * bytes[0], "{bytes:?}");
     } else {
         assert_eq!(bytes[0], bytes[1]);

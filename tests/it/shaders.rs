@@ -108,15 +108,21 @@ fn every_conv2d_specialization_validates() {
                             let geometry = ConvGeometry::from(loads).with_reads(reads);
                             let name = format!("conv2d {geometry:?} {spec:?}");
                             let source = spec.source(geometry).unwrap();
-                            if loads == ConvPath::Tiled && reads == ConvReads::Storage {
-                                // f16 pairs of weights (unpack2x16float): the tiled path's.
+                            if reads == ConvReads::Storage || loads == ConvPath::Tiled {
+                                // f16 pairs of storage weights (unpack2x16float), with W of
+                                // 1, 2 and 4 lane channels on the direct paths.
                                 let half = spec.source_with(geometry, true).unwrap();
                                 assert_ne!(half, source);
-                                validate_with(
-                                    &format!("{name}, f16 weights"),
-                                    &half,
-                                    naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32,
-                                );
+                                let caps = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32
+                                    | if loads == ConvPath::Subgroup {
+                                        naga::valid::Capabilities::SUBGROUP
+                                    } else {
+                                        naga::valid::Capabilities::empty()
+                                    };
+                                validate_with(&format!("{name}, f16 weights"), &half, caps);
+                            } else {
+                                // Weight textures take no f16 pairs.
+                                assert!(spec.source_with(geometry, true).is_err(), "{name}");
                             }
                             match loads {
                                 ConvPath::PerLane | ConvPath::Tiled => validate(&name, &source),

@@ -960,12 +960,9 @@ fn the_weights_precision_can_be_chosen() {
         half["memory"]["weights"].as_u64().unwrap(),
         full["memory"]["weights"].as_u64().unwrap(),
     );
-    // Halved through f16 textures (lavapipe) and f16 pairs (the tiled path).
-    if half["conv_geometry"]["reads"] == "Texture" || half["conv_geometry"]["path"] == "Tiled" {
-        assert!(10 * h < 6 * f, "{h} vs {f}");
-    } else {
-        assert_eq!(h, f);
-    }
+    // Halved through f16 textures (lavapipe) or f16 pairs in storage buffers (every path's
+    // storage reads, on every backend but GL; these tests run on Vulkan).
+    assert!(10 * h < 6 * f, "{h} vs {f}");
     let out = bin().args(["bench", "--weights", "f8"]).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);

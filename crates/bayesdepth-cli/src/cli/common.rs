@@ -31,10 +31,10 @@ pub struct ModelArgs {
     /// an ensemble of N synthetic members.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub members: Option<u32>,
-    /// How the conv weights are stored on the device where the kernels read them through
-    /// textures (lavapipe): `as-stored` (f16 where the file's values are f16: half the
-    /// memory, the same bits), `f32`, or `f16` (every weight rounded to f16 on load, on every
-    /// device: for f32 files, at an error docs/performance.md measures).
+    /// How the conv weights are stored on the device: `as-stored` (f16 where the file's
+    /// values are f16, as f16 textures or f16 pairs in storage buffers: half the memory, the
+    /// same bits), `f32`, or `f16` (every weight rounded to f16 on load: for f32 files, at an
+    /// error docs/performance.md measures).
     #[arg(long, default_value = "as-stored", value_parser = parse_weights)]
     pub weights: bayesdepth::WeightPrecision,
     /// Ensembles: keep only K members' weights on the device, writing each member into one
