@@ -171,7 +171,11 @@ async function checkControls(page, opt) {
     throw new Error(`streamed weights ${streamed.info.memory.weights} B, not under the resident ${resident.info.memory.weights} B`);
   }
   if (f32.bits !== streamed.bits) throw new Error("f32 weights give other planes than the weights as stored");
-  if (!(f32.info.memory.weights >= streamed.info.memory.weights)) throw new Error("f32 weights take less memory than f16 ones");
+  // The shipped models store F16: as stored they stay f16 on the device (textures or f16
+  // pairs, whichever the path reads), so f32 takes more.
+  if (!(f32.info.memory.weights > streamed.info.memory.weights)) {
+    throw new Error(`f32 weights ${f32.info.memory.weights} B, not over the f16 ones' ${streamed.info.memory.weights} B`);
+  }
   // An ensemble's samples are its members: a budget is refused in words, the page stays usable.
   await setField(page, "#budget", "100");
   const refused = await submit(page, "#run");
