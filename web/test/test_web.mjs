@@ -95,33 +95,32 @@ async function expectOk(page, button, what) {
   if (r.state === "error") throw new Error(`${what}: ${r.error}`);
 }
 
-// The latest prediction's samples and a digest of its planes' bits (every float's bits, in
-// order), and the predictor's info.
-function latest(page) {
-  return page.evaluate((planes) => {
-    const r = window.bayesdepthPage.last;
+// The samples and a digest of the planes' bits (every float's bits, in order) of the page's
+// prediction `key` ("last": the latest the page made), and the predictor's info.
+function digest(page, key) {
+  return page.evaluate((key, planes) => {
+    const r = window.bayesdepthPage[key];
     let h = 0x811c9dc5 >>> 0;
     for (const p of planes) {
       const bits = new Uint32Array(new Float32Array(r[p]).buffer);
       for (const b of bits) h = Math.imul(h ^ b, 0x01000193) >>> 0;
     }
     return { samples: r.samples, bits: h, info: window.bayesdepthPage.info };
-  }, PLANES);
+  }, key, PLANES);
+}
+
+function latest(page) {
+  return digest(page, "last");
 }
 
 // The same image and seed through the page's API with `passes` and no stopping: the
 // reference for an anytime prediction that ran that many.
-function reference(page, image, passes, seed) {
-  return page.evaluate(async (image, passes, seed, planes) => {
+async function reference(page, image, passes, seed) {
+  await page.evaluate(async (image, passes, seed) => {
     const bytes = new Uint8Array(await (await fetch(`pkg/examples/${image}`)).arrayBuffer());
-    const r = await window.bayesdepthPage.predictor.predict(bytes, image, passes, seed);
-    let h = 0x811c9dc5 >>> 0;
-    for (const p of planes) {
-      const bits = new Uint32Array(new Float32Array(r[p]).buffer);
-      for (const b of bits) h = Math.imul(h ^ b, 0x01000193) >>> 0;
-    }
-    return { samples: r.samples, bits: h };
-  }, image, passes, seed, PLANES);
+    window.bayesdepthPage.reference = await window.bayesdepthPage.predictor.predict(bytes, image, passes, seed);
+  }, image, passes, seed);
+  return digest(page, "reference");
 }
 
 async function setField(page, id, value) {
