@@ -846,11 +846,9 @@ impl Session {
                     }
                 }
             }
-            // Progress comes through the native blocking calls alone.
-            #[cfg(not(target_arch = "wasm32"))]
+            // Progress comes through the native blocking calls alone (the browser's clock is
+            // not the standard library's).
             let started = progress.is_some().then(std::time::Instant::now);
-            #[cfg(target_arch = "wasm32")]
-            let started: Option<std::time::Instant> = None;
             let index = submit(q, chunk_end, chunk_end == samples)?;
             last = Some(index.clone());
             if progress.is_some() || stop.is_some() {

@@ -75,11 +75,6 @@ impl WebPredictor {
     ) -> Result<WebPredictor, JsError> {
         let weights = weights.unwrap_or_else(|| "as-stored".to_string());
         let precision = WeightPrecision::from_name(&weights).map_err(js_err)?;
-        if resident == Some(0) {
-            return Err(js_msg(
-                "resident: expected at least 1 member's weights on the device, got 0",
-            ));
-        }
         let (model, name) = match model {
             Some(bytes) => (
                 Model::from_bytes(&bytes, Path::new("the chosen model")).map_err(js_err)?,
