@@ -1,7 +1,9 @@
 //! conv2d throughput on the adapter `GpuContext::new` picks (lavapipe on a machine without a
-//! GPU), at the three shapes the issue names and the first with the epilogue of an encoder
-//! block (residual, relu, dropout). Prints GFLOP/s per shape after criterion's own
-//! report. Run: `cargo bench --bench conv2d`.
+//! GPU) with the environment's options (`BAYESDEPTH_WINOGRAD=f4` runs the 3x3 stride-1
+//! shapes as Winograd convs), at layer shapes of the network, one with the epilogue of an
+//! encoder block (residual, relu, dropout) and a Winograd GEMM's shape. Prints the median and
+//! the least of 15 runs per shape after criterion's own report (on a noisy machine the least
+//! is the steadier). Run: `cargo bench --bench conv2d`.
 
 use std::time::{Duration, Instant};
 
@@ -19,6 +21,27 @@ struct Shape {
 
 fn shapes() -> Vec<Shape> {
     vec![
+        // Layer 1's convs at 192x256, and layer 4's (the narrowest).
+        Shape {
+            name: "3x3 64->64 48x64",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(3, 1, 1, 64, 64, 48, 64)
+            },
+        },
+        Shape {
+            name: "3x3 256->256 6x8",
+            spec: Conv2dSpec {
+                act: Activation::Relu,
+                ..Conv2dSpec::plain(3, 1, 1, 256, 256, 6, 8)
+            },
+        },
+        // The GEMM of a Winograd F(4x4) conv of layer 1 as one 1x1 conv: 36 taps of 12 x 16
+        // tiles stacked.
+        Shape {
+            name: "1x1 64->64 432x16",
+            spec: Conv2dSpec::plain(1, 1, 0, 64, 64, 432, 16),
+        },
         Shape {
             name: "3x3 64->64 96x128",
             spec: Conv2dSpec {
@@ -75,14 +98,12 @@ fn bench(c: &mut Criterion) {
         let a = ctx.storage_from("a", &vec![0.5f32; n_in]).unwrap();
         let dst = ctx.storage_zeroed("dst", s.out_len()).unwrap();
         let dst_residual = ctx.storage_zeroed("residual", s.out_len()).unwrap();
-        let w = Conv2dWeights::new(
+        let w = Conv2dWeights::for_conv(
             &ctx,
             "w",
             &vec![0.01f32; n_w],
             &vec![0.0; s.c_out as usize],
-            s.c_out,
-            s.c_in(),
-            s.k,
+            &s,
             bayesdepth::WeightPrecision::AsStored,
         )
         .unwrap();
@@ -100,6 +121,7 @@ fn bench(c: &mut Criterion) {
                 pass_info: &pass_info,
                 batch: ConvBatch::ONE,
                 textures: None,
+                scratch: None,
             },
         )
         .unwrap();
@@ -115,8 +137,8 @@ fn bench(c: &mut Criterion) {
         run_once();
         group.throughput(Throughput::Elements(s.flops()));
         group.bench_function(shape.name, |b| b.iter(run_once));
-        // A direct median for the printed GFLOP/s line.
-        let mut times: Vec<f64> = (0..7)
+        // A direct median (and least) for the printed GFLOP/s line.
+        let mut times: Vec<f64> = (0..15)
             .map(|_| {
                 let t = Instant::now();
                 run_once();
@@ -124,15 +146,16 @@ fn bench(c: &mut Criterion) {
             })
             .collect();
         times.sort_by(f64::total_cmp);
-        summary.push((shape.name, s.flops(), times[3]));
+        summary.push((shape.name, s.flops(), times[7], times[0]));
     }
     group.finish();
     println!("\nconv2d on {}:", ctx.adapter_info().name);
-    for (name, flops, t) in summary {
+    for (name, flops, t, min) in summary {
         println!(
-            "  {name:<24} {:8.2} ms  {:6.2} GFLOP/s",
+            "  {name:<24} {:8.2} ms  {:6.2} GFLOP/s  (min {:.2} ms)",
             t * 1e3,
-            flops as f64 / t / 1e9
+            flops as f64 / t / 1e9,
+            min * 1e3
         );
     }
 }

@@ -58,6 +58,10 @@ const QCHUNKS0: u32 = {{ qchunks0 }};
 const QCHUNKS1: u32 = {{ qchunks1 }};
 const QCHUNKS: u32 = max(QCHUNKS0, QCHUNKS1);
 const LANE_CH: u32 = {{ lanech }};
+// Input channels a trip of the channel loop: 1x1 convs take up to 4 (CSTEP dividing c_a and
+// c_b), so that each spilled accumulator is loaded and stored once for CSTEP multiply-adds
+// instead of one (as a 3x3 conv's K taps); 1 for larger kernels.
+const CSTEP: u32 = {{ cstep }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
 // The channels of one lane: vec4<f32>, vec2<f32> or f32.
@@ -132,11 +136,18 @@ fn weight(i: u32) -> W {
 //@else
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
 //@end
-// Viewed as vec4s where every output row is a whole number of them (QUADS_OUT).
+// Viewed as vec4s where every output row is a whole number of them (QUADS_OUT), or (DTEX) a
+// texture of 2^DTEX_SHIFT texels a row, texel i = vec4 i (a Winograd GEMM's sums, which the
+// output transform reads with textureLoad where storage loads are slow).
+//@if dtex
+@group(0) @binding(7) var dst: texture_storage_2d<rgba32float, write>;
+const DTEX_SHIFT: u32 = {{ dtex_shift }};
+//@else
 //@if quads_out
 @group(0) @binding(7) var<storage, read_write> dst: array<vec4<f32>>;
 //@else
 @group(0) @binding(7) var<storage, read_write> dst: array<f32>;
+//@end
 //@end
 
 @compute @workgroup_size(WG, 1, 1)
@@ -149,6 +160,8 @@ fn main(
 ) {
     // Batch sample `sample` (workgroup_id z: zblocks blocks of channel groups per sample).
     let sample = wid.z / params.zblocks;
+    // Its weight set (a Winograd GEMM's transformed tap; else 0).
+    let wset = sample % params.wsets;
     let lane_group = (wid.z % params.zblocks) * WG + lid.x;
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;
@@ -236,15 +249,18 @@ fn main(
     // Part 0: channels 0..c_a of src_a; part 1 (only where there is a skip): c_a..c_in of
     // src_b. Two loops instead of a branch per channel (a branch here cost 25% of the time).
     //@unroll part < parts
-    for (var ci = select(0u, params.c_a, part == 1u); ci < select(params.c_a, params.c_in, part == 1u); ci = ci + 1u) {
+    for (var ci = select(0u, params.c_a, part == 1u); ci < select(params.c_a, params.c_in, part == 1u); ci = ci + CSTEP) {
         // Kernel rows unrolled too: every loop level costs lavapipe mask bookkeeping per trip
         // (3x3 convs 12-25% faster; the 7x7 stem 15% slower, which is one layer).
         //@unroll ky < k
         {
-            // This kernel row's weights, shared by the ROWS output rows.
-            let w_base = (ci * K + ky) * K * params.groups + group;
+            // This kernel row's weights, shared by the ROWS output rows (of CSTEP input
+            // channels: 1x1 convs take several a trip, see CSTEP).
+            //@unroll cs < cstep
+            let w_base@cs = ((wset * params.c_in + ci + cs) * K + ky) * K * params.groups + group;
             //@unroll kx < k
-            let w@kx = weight(w_base + kx * params.groups);
+            let w@cs@kx = weight(w_base@cs + kx * params.groups);
+            //@end
             //@end
             //@unroll r < rows
             {
@@ -258,73 +274,83 @@ fn main(
                 // lane, even where every lane reads the same address, so with subgroups each
                 // lane loads its own columns and the row is assembled by broadcasts (one lane
                 // loop per WG columns instead of one per column: 3x3 convs 1.8x faster).
-                var row: array<f32, ROW>;
-                //@if quad_rows
-                // Four columns a trip of the lane loop: entry j of the row is component
-                // rel % 4 of vec4 rel / 4 counted from q0, rel = 4 + (j - PAD) (halved,
-                // rounding down, where part 0 is upsampled).
-                var quads: array<vec4<f32>, QCHUNKS>;
-                if (part == 0u) {
-                    let base = (a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a) / 4u;
-                    //@unroll t < qchunks0
-                    quads[t] = load_a(base + xq0[t]) * (xm0[t] * ym);
-                    //@end
-                } else {
-                    let base = (b_off + (ci - params.c_a) * plane_b + iy * params.w_in) / 4u;
-                    //@unroll t < qchunks1
-                    quads[t] = load_b(base + xq1[t]) * (xm1[t] * ym);
-                    //@end
-                }
-                //@unroll j < row
+                //@unroll cs < cstep
+                var row@cs: array<f32, ROW>;
+                //@end
+                //@unroll cs < cstep
                 {
-                    const rel = u32(4 + ((i32(j) - i32(PAD)) >> (UPSAMPLE * (1u - part))));
-                    //@if subgroups
-                    row[j] = subgroupBroadcast(quads[rel / 4u / WG][rel % 4u], (rel / 4u) % WG);
+                    let ch = ci + cs;
+                    //@if quad_rows
+                    // Four columns a trip of the lane loop: entry j of the row is component
+                    // rel % 4 of vec4 rel / 4 counted from q0, rel = 4 + (j - PAD) (halved,
+                    // rounding down, where part 0 is upsampled).
+                    var quads: array<vec4<f32>, QCHUNKS>;
+                    if (part == 0u) {
+                        let base = (a_off + ch * plane_a + (iy >> UPSAMPLE) * params.w_a) / 4u;
+                        //@unroll t < qchunks0
+                        quads[t] = load_a(base + xq0[t]) * (xm0[t] * ym);
+                        //@end
+                    } else {
+                        let base = (b_off + (ch - params.c_a) * plane_b + iy * params.w_in) / 4u;
+                        //@unroll t < qchunks1
+                        quads[t] = load_b(base + xq1[t]) * (xm1[t] * ym);
+                        //@end
+                    }
+                    //@unroll j < row
+                    {
+                        const rel = u32(4 + ((i32(j) - i32(PAD)) >> (UPSAMPLE * (1u - part))));
+                        //@if subgroups
+                        row@cs[j] = subgroupBroadcast(quads[rel / 4u / WG][rel % 4u], (rel / 4u) % WG);
+                        //@else
+                        row@cs[j] = quads[rel / 4u][rel % 4u];
+                        //@end
+                    }
+                    //@end
+                    // Reflection (stride 1, one column of padding, whole tiles only): columns -1
+                    // and w_in are columns 1 and w_in - 2.
+                    if (REFLECT == 1u) {
+                        row@cs[0] = select(row@cs[0], row@cs[2], ox0 == 0u);
+                        row@cs[ROW - 1u] = select(row@cs[ROW - 1u], row@cs[ROW - 3u], ox0 + TILE == params.w_out);
+                    }
                     //@else
-                    row[j] = quads[rel / 4u][rel % 4u];
+                    //@if subgroups
+                    var mine: array<f32, CHUNKS>;
+                    //@unroll t < chunks
+                    if (part == 0u) {
+                        mine[t] = src_a[a_off + ch * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
+                    } else {
+                        mine[t] = src_b[b_off + (ch - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
+                    }
                     //@end
-                }
-                //@end
-                // Reflection (stride 1, one column of padding, whole tiles only): columns -1
-                // and w_in are columns 1 and w_in - 2.
-                if (REFLECT == 1u) {
-                    row[0] = select(row[0], row[2], ox0 == 0u);
-                    row[ROW - 1u] = select(row[ROW - 1u], row[ROW - 3u], ox0 + TILE == params.w_out);
-                }
-                //@else
-                //@if subgroups
-                var mine: array<f32, CHUNKS>;
-                //@unroll t < chunks
-                if (part == 0u) {
-                    mine[t] = src_a[a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a + (xi[t] >> UPSAMPLE)] * (xm[t] * ym);
-                } else {
-                    mine[t] = src_b[b_off + (ci - params.c_a) * plane_b + iy * params.w_in + xi[t]] * (xm[t] * ym);
-                }
-                //@end
-                //@unroll j < row
-                row[j] = subgroupBroadcast(mine[j / WG], j % WG);
-                //@end
-                //@else
-                if (part == 0u) {
-                    let base = a_off + ci * plane_a + (iy >> UPSAMPLE) * params.w_a;
                     //@unroll j < row
-                    row[j] = src_a[base + (xi[j] >> UPSAMPLE)] * (xm[j] * ym);
+                    row@cs[j] = subgroupBroadcast(mine[j / WG], j % WG);
                     //@end
-                } else {
-                    let base = b_off + (ci - params.c_a) * plane_b + iy * params.w_in;
-                    //@unroll j < row
-                    row[j] = src_b[base + xi[j]] * (xm[j] * ym);
+                    //@else
+                    if (part == 0u) {
+                        let base = a_off + ch * plane_a + (iy >> UPSAMPLE) * params.w_a;
+                        //@unroll j < row
+                        row@cs[j] = src_a[base + (xi[j] >> UPSAMPLE)] * (xm[j] * ym);
+                        //@end
+                    } else {
+                        let base = b_off + (ch - params.c_a) * plane_b + iy * params.w_in;
+                        //@unroll j < row
+                        row@cs[j] = src_b[base + xi[j]] * (xm[j] * ym);
+                        //@end
+                    }
+                    //@end
                     //@end
                 }
-                //@end
                 //@end
                 // The K taps of one pixel back to back, pixel after pixel: one load and
                 // one store of each (spilled) accumulator per row instead of K. Every
-                // accumulator still adds its taps in the order ci, ky, kx.
+                // accumulator still adds its taps in the order ci, ky, kx (CSTEP channels
+                // one after another).
                 //@unroll q < quads
                 //@unroll c < 4
+                //@unroll cs < cstep
                 //@unroll kx < k
-                acc@r@q@c = fma(W(row[(q * 4u + c) * (STRIDE / COL_STEP) + kx]), w@kx, acc@r@q@c);
+                acc@r@q@c = fma(W(row@cs[(q * 4u + c) * (STRIDE / COL_STEP) + kx]), w@cs@kx, acc@r@q@c);
+                //@end
                 //@end
                 //@end
                 //@end
@@ -401,7 +427,12 @@ fn at(sample: u32, e: u32) -> u32 {
 // Four pixels from `ox`.
 fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
     if (inside(co, oy, ox)) {
+        //@if dtex
+        let i = at(sample, element(co, oy, ox)) / 4u;
+        textureStore(dst, vec2<u32>(i & ((1u << DTEX_SHIFT) - 1u), i >> DTEX_SHIFT), v);
+        //@else
         dst[at(sample, element(co, oy, ox)) / 4u] = v;
+        //@end
     }
 }
 
@@ -412,6 +443,14 @@ fn residual_at(sample: u32, e: u32) -> f32 {
     return residual[i / 4u][i % 4u];
 }
 
+//@if dtex
+// A Winograd GEMM stores its sums alone (the Rust side gives it no epilogue); the residual
+// and the pass info stay in the pipeline's layout.
+fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
+    _ = residual[0];
+    _ = pass_info.index;
+}
+//@else
 // Residual, activation and dropout of the 4 output elements from `ox`, in place: one vec4
 // load of the residual (a sample's residual starts on a vec4, as its rows are whole vec4s).
 fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
@@ -430,6 +469,7 @@ fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
     //@end
     dst[d] = v;
 }
+//@end
 //@else
 fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (inside(co, oy, ox)) {

@@ -140,6 +140,8 @@ fn main(
     }
     let cblock = wid.z % params.zblocks;
     let sample = wid.z / params.zblocks;
+    // Its weight set (a Winograd GEMM's transformed tap; else 0).
+    let wset = sample % params.wsets;
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;
     let quad = cblock * CH + lid.y;
@@ -185,7 +187,7 @@ fn main(
             ci_of[i] = ci;
         }
         // One vec4 each: BK x CH = THREADS.
-        weight_tile[li] = weight((k0 + li / CH) * params.groups + cblock * CH + li % CH);
+        weight_tile[li] = weight((wset * k_total + k0 + li / CH) * params.groups + cblock * CH + li % CH);
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk = kk + 1u) {
             let w = weight_tile[kk * CH + lid.y];

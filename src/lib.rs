@@ -56,7 +56,7 @@ pub use bayes::{
     Session,
 };
 pub use error::{Error, ErrorKind, Result};
-pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision};
+pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision, Winograd};
 pub use image::RgbImage;
 pub use model::Model;
 
@@ -82,7 +82,7 @@ pub mod diagnostics {
     pub use crate::gpu::{
         texture_width, ConvGeometry, DeviceProfile, ACTIVATION_TEXTURE_WIDTH, ADAPTER_ENV,
         COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES,
-        PHILOX_ENV, WEIGHT_TEXTURE_WIDTH,
+        PHILOX_ENV, WEIGHT_TEXTURE_WIDTH, WINOGRAD_ENV,
     };
     pub use crate::kernels::conv2d::ConvLayout;
     pub use crate::model::{site_name, variant_sites, SITE_COUNT};

@@ -418,6 +418,7 @@ impl Predictor {
         d.set_item("weights", m.weights)?;
         d.set_item("activations", m.activations)?;
         d.set_item("input_textures", m.input_textures)?;
+        d.set_item("winograd", m.winograd)?;
         d.set_item("accumulators", m.accumulators)?;
         d.set_item("staging", m.staging)?;
         d.set_item("uniforms", m.uniforms)?;

@@ -188,7 +188,7 @@ def test_info_memory_and_inspect(demo):
     assert info["profile"]["max_invocations"] >= 64
     mem = demo.memory()
     assert mem["total"] == sum(
-        mem[k] for k in ("weights", "activations", "input_textures", "accumulators", "staging", "uniforms")
+        mem[k] for k in ("weights", "activations", "input_textures", "winograd", "accumulators", "staging", "uniforms")
     )
     assert mem["weights"] > 0
     meta = bayesdepth.Model.inspect(DEMO)

@@ -1,4 +1,5 @@
-// What both conv kernels (conv2d.wgsl, conv2d_tiled.wgsl) share: their parameters (`Params`
+// What the conv kernels (conv2d.wgsl, conv2d_tiled.wgsl, winograd_input.wgsl,
+// winograd_output.wgsl) share: their parameters (`Params`
 // in src/kernels/conv2d.rs), the padding fold and the fused epilogue. The kernel including
 // it declares the bindings `params` and `pass_info`, the constants REFLECT and DROPOUT, and
 // `residual_at(sample, e)`, element e of sample `sample`'s residual.
@@ -35,8 +36,11 @@ struct Params {
     zblocks: u32,
     // log2 of the weight texture's width (conv2d with WTEX).
     wtex_shift: u32,
-    _pad1: u32,
-    _pad2: u32,
+    // Weight sets: sample s reads set s % wsets (a Winograd conv's GEMM, one set per
+    // transformed tap; 1 for every other conv).
+    wsets: u32,
+    // The Winograd transforms: tile columns (a multiple of 4); 0 elsewhere.
+    tile_cols: u32,
 }
 
 // Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).

@@ -400,9 +400,11 @@ impl GpuModel {
         self.plan
             .ops
             .iter()
-            .filter_map(|op| match &op.kind {
+            .enumerate()
+            .filter_map(|(i, op)| match &op.kind {
                 crate::graph::OpKind::Conv { weights, spec, .. } => {
-                    Some((weights.clone(), spec.layout(geometry)))
+                    let tile = spec.winograd_on(&self.ctx, self.plan.samples_of(i));
+                    Some((weights.clone(), spec.running_layout(geometry, tile)))
                 }
                 _ => None,
             })

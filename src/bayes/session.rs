@@ -153,6 +153,9 @@ pub struct MemoryReport {
     /// The two textures convs copy their inputs into where the device reads through
     /// textures ([`crate::ConvReads::Texture`]); 0 elsewhere.
     pub input_textures: u64,
+    /// The transformed inputs and GEMM sums between a Winograd conv's kernels, one pair for
+    /// every Winograd conv of the network ([`crate::Winograd`]); 0 where none runs.
+    pub winograd: u64,
     /// The per-pixel accumulators (3 floats per pixel at the model's size).
     pub accumulators: u64,
     /// Image upload, output planes, readback staging and the pass table.
@@ -167,6 +170,7 @@ impl MemoryReport {
         self.weights
             + self.activations
             + self.input_textures
+            + self.winograd
             + self.accumulators
             + self.staging
             + self.uniforms
@@ -335,6 +339,7 @@ impl Session {
             weights: self.model.weight_bytes() + slots,
             activations: self.ws.activation_bytes(),
             input_textures: self.ws.input_texture_bytes(),
+            winograd: self.ws.winograd_bytes(),
             accumulators: self.ws.accumulator_bytes(),
             staging: io_bytes + u64::from(PASSES_PER_SUBMISSION) * PASS_INFO_BYTES,
             uniforms: member_uniforms + PASS_INFO_BYTES + io_uniforms,

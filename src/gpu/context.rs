@@ -304,6 +304,29 @@ pub struct ConvGeometry {
     /// faster, more share every weight load among more pixels. The tiled path: always
     /// [`ConvGeometry::DEFAULT_PIXELS`] (its own tile).
     pub pixels: u32,
+    /// Which 3x3 stride-1 convs run as Winograd convolutions, and with which tile.
+    pub winograd: Winograd,
+}
+
+/// Whether the 3x3 stride-1 convs run as Winograd convolutions (src/kernels/winograd.rs): an
+/// input transform, one GEMM per transformed tap (the direct kernel as a 1x1 conv) and an
+/// output transform with the fused epilogue. `Off` leaves every conv direct.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Winograd {
+    Off,
+    /// F(2x2, 3x3): 4x4 input tiles, 2.25x fewer multiplications.
+    F2,
+    /// F(4x4, 3x3): 6x6 input tiles, 4x fewer multiplications.
+    F4,
+}
+
+impl Winograd {
+    /// The names `BAYESDEPTH_WINOGRAD` takes.
+    pub const NAMES: [(&'static str, Winograd); 3] = [
+        ("off", Winograd::Off),
+        ("f2", Winograd::F2),
+        ("f4", Winograd::F4),
+    ];
 }
 
 /// Where the direct conv paths (per-lane and subgroup loads) read their weights and input
@@ -367,6 +390,7 @@ impl ConvGeometry {
         lanes: 8,
         reads: ConvReads::Storage,
         pixels: Self::DEFAULT_PIXELS,
+        winograd: Winograd::Off,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -376,6 +400,7 @@ impl ConvGeometry {
             lanes,
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
+            winograd: Winograd::Off,
         }
     }
 
@@ -386,6 +411,7 @@ impl ConvGeometry {
             lanes,
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
+            winograd: Winograd::Off,
         }
     }
 
@@ -397,6 +423,11 @@ impl ConvGeometry {
             _ => reads,
         };
         ConvGeometry { reads, ..self }
+    }
+
+    /// The same geometry running its 3x3 stride-1 convs as `winograd` says.
+    pub const fn with_winograd(self, winograd: Winograd) -> ConvGeometry {
+        ConvGeometry { winograd, ..self }
     }
 
     /// The same geometry computing `pixels` output pixels a lane (the tiled path ignores it).
@@ -420,6 +451,7 @@ impl From<ConvPath> for ConvGeometry {
                 lanes: 8,
                 reads: ConvReads::Storage,
                 pixels: ConvGeometry::DEFAULT_PIXELS,
+                winograd: Winograd::Off,
             },
         }
     }
@@ -672,6 +704,9 @@ impl GpuContext {
             check_pixels(pixels)?;
             conv = conv.with_pixels(pixels);
         }
+        if let Some(winograd) = options.winograd {
+            conv = conv.with_winograd(winograd);
+        }
         Ok(Self {
             device,
             queue,
@@ -774,6 +809,16 @@ impl GpuContext {
         }
     }
 
+    /// The same device running its 3x3 stride-1 convs as `winograd` says in every model
+    /// built on it from now on ([`ContextOptions::winograd`] does the same when the context is
+    /// made).
+    pub fn with_winograd(self, winograd: Winograd) -> Self {
+        Self {
+            conv: self.conv.with_winograd(winograd),
+            ..self
+        }
+    }
+
     /// The same device with its direct conv paths computing `pixels` output pixels a lane
     /// (16, 32 or 64, [`ConvGeometry::pixels`]) in every model built on it from now on
     /// ([`ContextOptions::conv_pixels`] does the same when the context is made).
@@ -793,7 +838,8 @@ impl GpuContext {
         Self {
             conv: ConvGeometry::PER_LANE
                 .with_reads(self.conv.reads)
-                .with_pixels(self.conv.pixels),
+                .with_pixels(self.conv.pixels)
+                .with_winograd(self.conv.winograd),
             ..self
         }
     }
@@ -1106,6 +1152,15 @@ impl GpuContext {
         Ok(rows as u32)
     }
 
+    /// An `rgba32float` texture of at least `texels` texels in rows of
+    /// [`ACTIVATION_TEXTURE_WIDTH`] that a kernel writes with `textureStore` and the next
+    /// reads with `textureLoad` (a Winograd conv's transformed input).
+    pub(crate) fn storage_texture(&self, label: &str, texels: u64) -> Result<TexelTexture> {
+        let width = ACTIVATION_TEXTURE_WIDTH;
+        let rows = self.texture_rows(label, texels, width)?;
+        self.texture_with(label, width, rows, None, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::STORAGE_BINDING)
+    }
+
     fn texture(
         &self,
         label: &str,
@@ -1113,6 +1168,18 @@ impl GpuContext {
         rows: u32,
         data: Option<&[u8]>,
         format: wgpu::TextureFormat,
+    ) -> Result<TexelTexture> {
+        self.texture_with(label, width, rows, data, format, wgpu::TextureUsages::empty())
+    }
+
+    fn texture_with(
+        &self,
+        label: &str,
+        width: u32,
+        rows: u32,
+        data: Option<&[u8]>,
+        format: wgpu::TextureFormat,
+        usage: wgpu::TextureUsages,
     ) -> Result<TexelTexture> {
         let desc = wgpu::TextureDescriptor {
             label: Some(label),
@@ -1125,7 +1192,7 @@ impl GpuContext {
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
             format,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST | usage,
             view_formats: &[],
         };
         let texture = self.scoped(&format!("creating `{label}`"), || {

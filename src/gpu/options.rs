@@ -2,7 +2,7 @@
 //! The library reads no environment variable on its own; [`ContextOptions::from_env`] is the
 //! one place that does, for callers (the CLI, the Python package, the tests) that ask it to.
 
-use super::context::{check_pixels, named, ConvPath, ConvReads};
+use super::context::{check_pixels, named, ConvPath, ConvReads, Winograd};
 use crate::{Error, Result};
 
 /// The environment variable [`ContextOptions::from_env`] reads the adapter name from.
@@ -19,6 +19,10 @@ pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
 /// The environment variable [`ContextOptions::from_env`] reads forced pixels a lane of the
 /// direct conv paths from (`16`, `32`, `64`).
 pub const CONV_PIXELS_ENV: &str = "BAYESDEPTH_CONV_PIXELS";
+
+/// The environment variable [`ContextOptions::from_env`] reads forced [`Winograd`] convs
+/// from (`off`, `f2`, `f4`).
+pub const WINOGRAD_ENV: &str = "BAYESDEPTH_WINOGRAD";
 
 /// The environment variable that, set to `portable`, makes [`ContextOptions::from_env`] ask
 /// for the portable Philox generator.
@@ -49,6 +53,9 @@ pub struct ContextOptions {
     /// Output pixels a lane of the direct conv paths computes instead of the device's choice
     /// (16, 32 or 64; [`ConvGeometry::pixels`](super::ConvGeometry::pixels)).
     pub conv_pixels: Option<u32>,
+    /// Whether the 3x3 stride-1 convs run as Winograd convolutions instead of the device's
+    /// choice.
+    pub winograd: Option<Winograd>,
     /// Keep the Philox generator in 32-bit words on devices with 64-bit integers too (the same
     /// bits; to compare the two generators).
     pub portable_philox: bool,
@@ -75,6 +82,7 @@ impl Default for ContextOptions {
             conv_path: None,
             conv_reads: None,
             conv_pixels: None,
+            winograd: None,
             portable_philox: false,
             limits: None,
             compile_threads: 1,
@@ -91,7 +99,7 @@ impl ContextOptions {
     /// These options with what the environment asks for in their place, where it says
     /// anything (an unset or empty variable keeps the option): `WGPU_ADAPTER_NAME`,
     /// `WGPU_BACKEND`, `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`, `BAYESDEPTH_CONV_PIXELS`,
-    /// `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
+    /// `BAYESDEPTH_WINOGRAD`, `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
     /// value none of them takes is an error naming the variable.
     pub fn with_env(self) -> Result<Self> {
         let var = |name: &str| {
@@ -122,6 +130,9 @@ impl ContextOptions {
                     Error::invalid(CONV_PIXELS_ENV, format!("`{value}` is none of 16, 32, 64"))
                 })?;
             options.conv_pixels = Some(pixels);
+        }
+        if let Some(name) = var(WINOGRAD_ENV) {
+            options.winograd = Some(named(&Winograd::NAMES, WINOGRAD_ENV, &name)?);
         }
         if let Some(value) = var(PHILOX_ENV) {
             if value != "portable" {
@@ -168,6 +179,12 @@ impl ContextOptions {
     /// Reads the direct conv paths' weights and inputs through `reads`.
     pub fn with_conv_reads(mut self, reads: ConvReads) -> Self {
         self.conv_reads = Some(reads);
+        self
+    }
+
+    /// Runs the 3x3 stride-1 convs as `winograd` says instead of the device's choice.
+    pub fn with_winograd(mut self, winograd: Winograd) -> Self {
+        self.winograd = Some(winograd);
         self
     }
 

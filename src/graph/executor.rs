@@ -13,6 +13,7 @@ use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, HostCon
 use crate::kernels::dropout::DropoutOp;
 use crate::kernels::head::{self, Head, HeadSpec, HeadWeights, HostHead};
 use crate::kernels::maxpool::MaxPool;
+use crate::kernels::winograd::WinogradScratch;
 use crate::kernels::PASS_INFO_BYTES;
 use crate::model::NetWeights;
 use crate::{Error, Result};
@@ -28,6 +29,9 @@ pub struct Workspace {
     /// The textures convs copy their inputs into where the device reads through textures
     /// (none where no conv does).
     inputs: Option<InputTextures>,
+    /// The buffers between a Winograd conv's kernels, sized for the largest (none where no
+    /// conv runs Winograd).
+    winograd: Option<WinogradScratch>,
 }
 
 impl Workspace {
@@ -50,9 +54,14 @@ impl Workspace {
         // Sized for the largest input of each kind that a conv reads through a texture.
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);
-        for op in &plan.ops {
+        for (i, op) in plan.ops.iter().enumerate() {
             match &op.kind {
-                OpKind::Conv { spec, a, b, .. } if spec.input_textures(geometry) => {
+                // (A Winograd conv's input transform reads them there too.)
+                OpKind::Conv { spec, a, b, .. }
+                    if spec.input_textures(geometry)
+                        || (spec.winograd_on(ctx, plan.samples_of(i)) != crate::Winograd::Off
+                            && spec.winograd_scratch(geometry, 1).2) =>
+                {
                     a_floats = a_floats.max(plan.tensors[*a].len);
                     b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
                 }
@@ -65,12 +74,29 @@ impl Workspace {
         let inputs = (a_floats > 0)
             .then(|| InputTextures::new(ctx, a_floats, b_floats))
             .transpose()?;
+        // Sized for the largest Winograd conv of a batch (the prefix's run one sample).
+        let (mut v_floats, mut sum_floats, mut texture) = (0, 0, false);
+        for (i, op) in plan.ops.iter().enumerate() {
+            if let OpKind::Conv { spec, .. } = &op.kind {
+                if spec.winograd_on(ctx, plan.samples_of(i)) == crate::Winograd::Off {
+                    continue;
+                }
+                let (v, sums, tex) = spec.winograd_scratch(geometry, plan.samples_of(i));
+                v_floats = v_floats.max(v);
+                sum_floats = sum_floats.max(sums);
+                texture |= tex && v > 0;
+            }
+        }
+        let winograd = (v_floats > 0)
+            .then(|| WinogradScratch::new(ctx, v_floats, sum_floats, texture))
+            .transpose()?;
         Ok(Self {
             plan,
             slots,
             acc,
             pass_info,
             inputs,
+            winograd,
         })
     }
 
@@ -95,6 +121,11 @@ impl Workspace {
     /// Bytes of the textures convs copy their inputs into.
     pub fn input_texture_bytes(&self) -> u64 {
         self.inputs.as_ref().map_or(0, InputTextures::len_bytes)
+    }
+
+    /// Bytes of the Winograd convs' scratch.
+    pub fn winograd_bytes(&self) -> u64 {
+        self.winograd.as_ref().map_or(0, WinogradScratch::len_bytes)
     }
 
     /// Bytes of the accumulators.
@@ -131,12 +162,18 @@ impl HostMember {
         let missing = |name: &str| Error::internal("network", format!("no weights for `{name}`"));
         let mut convs = BTreeMap::new();
         let mut head = None;
-        for op in &plan.ops {
+        for (i, op) in plan.ops.iter().enumerate() {
             match &op.kind {
-                OpKind::Conv { weights: name, .. } if !convs.contains_key(name) => {
+                OpKind::Conv {
+                    weights: name,
+                    spec,
+                    ..
+                } if !convs.contains_key(name) => {
                     let t = weights.conv(name).ok_or_else(|| missing(name))?;
-                    let w =
-                        HostConv::new(ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k, precision)?;
+                    let winograd = spec.winograd_on(ctx, plan.samples_of(i));
+                    let w = HostConv::new(
+                        ctx, name, &t.weight, &t.bias, t.c_out, t.c_in, t.k, precision, winograd,
+                    )?;
                     convs.insert(name.clone(), w);
                 }
                 OpKind::Head { c_in, .. } if head.is_none() => {
@@ -265,17 +302,15 @@ impl MemberWeights {
 /// [`crate::ContextOptions::compile_threads`] threads), so that the sessions made later find
 /// them in the context's cache.
 pub fn prepare_pipelines(ctx: &GpuContext, plan: &Plan, member: &HostMember) -> Result<()> {
-    let sources = plan
-        .ops
-        .iter()
-        .filter_map(|op| match &op.kind {
-            OpKind::Conv { spec, weights, .. } => {
-                let half = member.convs.get(weights).is_some_and(HostConv::half_storage);
-                Some(spec.source_with(ctx.conv_geometry(), half).map(|s| ("conv2d", s)))
-            }
-            _ => None,
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let mut sources = Vec::new();
+    for op in &plan.ops {
+        if let OpKind::Conv { spec, weights, .. } = &op.kind {
+            let conv = member.convs.get(weights);
+            let half = conv.is_some_and(HostConv::half_storage);
+            let winograd = conv.map_or(crate::Winograd::Off, HostConv::winograd);
+            sources.extend(spec.sources(ctx.conv_geometry(), half, winograd)?);
+        }
+    }
     ctx.prepare_pipelines(&sources)
 }
 
@@ -329,6 +364,7 @@ impl MemberNet {
                             residual: residual_id.is_some_and(per_sample),
                         },
                         textures: ws.inputs.as_ref(),
+                        scratch: ws.winograd.as_ref(),
                     };
                     Step::Conv(Conv2d::new(ctx, name, *spec, w, io)?)
                 }

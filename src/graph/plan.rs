@@ -114,6 +114,16 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The samples one dispatch of op `i` computes: the batch for the repeated ops, one for
+    /// the prefix.
+    pub fn samples_of(&self, i: usize) -> u32 {
+        if i >= self.repeat_from {
+            self.batch
+        } else {
+            1
+        }
+    }
+
     /// Plans the resnet18-unet with widths `w` at `height` x `width`, dropout as `dropout`;
     /// `ensemble` repeats the whole network (one run per member) instead of the suffix.
     #[cfg(any(test, feature = "internals"))]

@@ -4,14 +4,15 @@
 
 use crate::gpu::{
     ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture, WeightPrecision,
-    ACTIVATION_TEXTURE_WIDTH,
+    Winograd, ACTIVATION_TEXTURE_WIDTH,
 };
+use crate::kernels::winograd::{self, WinogradScratch};
 use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
 
 /// shaders/common/conv.wgsl: the parameters, padding fold and fused epilogue both conv
 /// kernels share.
-const CONV_COMMON_WGSL: &str = include_str!("../../shaders/common/conv.wgsl");
+pub(crate) const CONV_COMMON_WGSL: &str = include_str!("../../shaders/common/conv.wgsl");
 use crate::kernels::{check_len, elements, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
@@ -192,6 +193,20 @@ impl Conv2dSpec {
         widest.min(self.pixels(geometry)).max(4)
     }
 
+    /// Input channels a trip of the direct kernel's channel loop: a 1x1 conv takes 4 (or 2)
+    /// where they divide both parts' channels, so that each accumulator gets that many
+    /// multiply-adds per load and store (as a 3x3 conv's taps; a Winograd GEMM is a 1x1
+    /// conv); 1 for larger kernels.
+    fn channel_step(&self) -> u32 {
+        if self.k != 1 {
+            return 1;
+        }
+        [4, 2]
+            .into_iter()
+            .find(|s| self.c_a.is_multiple_of(*s) && self.c_b.is_multiple_of(*s))
+            .unwrap_or(1)
+    }
+
     /// Input columns between two entries of a loaded row: a 1x1 conv reads only the columns
     /// its pixels use (every STRIDE-th), the others every column of the tile's span.
     fn col_step(&self) -> u32 {
@@ -250,13 +265,82 @@ impl Conv2dSpec {
         let textures = texture_weights(geometry);
         let scalar_trips = self.row_len(geometry).div_ceil(Self::loaders(geometry));
         let halves = |up| 2 * self.vec4_trips(up, geometry) < scalar_trips;
-        self.k > 1
+        (self.k > 1 || self.stride == 1)
             && self.pad <= 4
             && span.is_multiple_of(if self.upsample { 8 } else { 4 })
             && w_a.is_multiple_of(4)
             && (self.c_b == 0 || self.w_in.is_multiple_of(4))
             && reflect_ok
             && (textures || (halves(self.upsample) && (self.c_b == 0 || halves(false))))
+    }
+
+    /// The Winograd tile this conv runs with on `geometry`: the geometry's
+    /// ([`ConvGeometry::winograd`]) where the conv is 3x3, stride 1, padded by one, and every
+    /// row it reads is whole vec4s (its width a multiple of 4, of 8 where upsampled, since
+    /// the transforms load rows four columns at a time); else Off.
+    pub fn winograd(&self, geometry: ConvGeometry) -> Winograd {
+        let (_, w_a) = self.a_size();
+        let fits = self.k == 3
+            && self.stride == 1
+            && self.pad == 1
+            && self.w_in.is_multiple_of(4)
+            && w_a.is_multiple_of(4);
+        if fits {
+            geometry.winograd
+        } else {
+            Winograd::Off
+        }
+    }
+
+    /// The Winograd tile this conv runs with on `ctx` over batches of `samples`: its
+    /// [`Conv2dSpec::winograd`], where the scratch between its kernels fits the device's
+    /// bindings (or textures) and its dispatches the device's grid; else Off (the direct
+    /// kernel), so that a device that holds the network always runs it.
+    pub fn winograd_on(&self, ctx: &GpuContext, samples: u32) -> Winograd {
+        let geometry = ctx.conv_geometry();
+        let tile = self.winograd(geometry);
+        let Some(t) = winograd::Transforms::of(tile) else {
+            return Winograd::Off;
+        };
+        let (v, sums, textures) = self.winograd_scratch(geometry, samples);
+        let limits = ctx.limits();
+        let fits = |floats: usize| {
+            let bytes = floats as u64 * 4;
+            if textures {
+                (floats as u64).div_ceil(4).div_ceil(u64::from(ACTIVATION_TEXTURE_WIDTH))
+                    <= u64::from(limits.max_texture_dimension_2d)
+            } else {
+                bytes <= limits.max_storage_buffer_binding_size && bytes <= limits.max_buffer_size
+            }
+        };
+        let (h_out, w_out) = self.out_size();
+        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        let z = u64::from(gemm.layout(geometry).workgroups[2]) * u64::from(samples) * u64::from(t.taps());
+        let max = u64::from(limits.max_compute_workgroups_per_dimension);
+        if fits(v) && fits(sums) && z <= max {
+            tile
+        } else {
+            Winograd::Off
+        }
+    }
+
+    /// The floats of a Winograd conv's transformed input and of its GEMM's sums for a batch
+    /// of `samples` (0, 0 where it runs direct on `geometry`), and whether the transformed
+    /// input goes to a texture.
+    pub fn winograd_scratch(&self, geometry: ConvGeometry, samples: u32) -> (usize, usize, bool) {
+        let Some(t) = winograd::Transforms::of(self.winograd(geometry)) else {
+            return (0, 0, false);
+        };
+        let (h_out, w_out) = self.out_size();
+        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        let sets = samples as usize * t.taps() as usize;
+        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        (
+            sets * elements(&[self.c_in(), rows, cols]),
+            sets * gemm.out_len(),
+            gemm.input_textures(geometry),
+        )
     }
 
     /// Whether this conv reads its inputs through textures on `geometry`: where the device
@@ -298,6 +382,7 @@ impl Conv2dSpec {
                 rows: 1,
                 vec4_rows: false,
                 workgroups: [blocks.div_ceil(rows), rows, self.c_out.div_ceil(bn)],
+                winograd: Winograd::Off,
             };
         }
         ConvLayout {
@@ -312,6 +397,24 @@ impl Conv2dSpec {
                 h_out.div_ceil(self.rows(geometry)),
                 groups(self.c_out, lanes).div_ceil(lanes),
             ],
+            winograd: Winograd::Off,
+        }
+    }
+
+    /// What runs this conv on `geometry` with the Winograd `tile` it takes
+    /// ([`Conv2dSpec::winograd_on`]; `bayesdepth info`): its [`Conv2dSpec::layout`], or for a
+    /// Winograd conv its GEMM's (over the tiles, one sample per transformed tap) with the
+    /// tile named.
+    #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
+    pub fn running_layout(&self, geometry: ConvGeometry, tile: Winograd) -> ConvLayout {
+        let Some(t) = winograd::Transforms::of(tile) else {
+            return self.layout(geometry);
+        };
+        let (h_out, w_out) = self.out_size();
+        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        ConvLayout {
+            winograd: tile,
+            ..Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols).layout(geometry)
         }
     }
 
@@ -328,9 +431,20 @@ impl Conv2dSpec {
     /// [`Conv2dSpec::source`] for weights in f16 pairs where `half_weights` (storage reads;
     /// weight textures take none).
     pub fn source_with(&self, geometry: impl Into<ConvGeometry>, half_weights: bool) -> Result<String> {
-        let geometry: ConvGeometry = geometry.into();
+        self.source_full(geometry.into(), half_weights, false)
+    }
+
+    /// [`Conv2dSpec::source_with`], storing the output to a texture where `texture_out` (a
+    /// Winograd GEMM's sums on a device that reads through textures: no epilogue).
+    fn source_full(&self, geometry: ConvGeometry, half_weights: bool, texture_out: bool) -> Result<String> {
         if geometry.path == ConvPath::Tiled {
             return self.tiled_source(geometry.lanes, half_weights);
+        }
+        if texture_out && !(self.out_size().1.is_multiple_of(4) && self.dropout.is_none() && !self.residual && self.act == Activation::None) {
+            return Err(Error::internal(
+                "conv2d",
+                "a texture output is for a Winograd GEMM: vec4 rows, no epilogue",
+            ));
         }
         if half_weights && texture_weights(geometry) {
             return Err(Error::internal(
@@ -383,12 +497,41 @@ impl Conv2dSpec {
                 ("half_load", half_load.to_string()),
                 ("atex", flag(self.input_textures(geometry))),
                 ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
+                ("cstep", u(self.channel_step())),
+                ("dtex", flag(texture_out)),
+                ("dtex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ]);
         fill(
             "conv2d.wgsl",
             include_str!("../../shaders/conv2d.wgsl"),
             &values,
         )
+    }
+
+    /// The (label, source) of every pipeline this conv runs on `geometry` with weights in f16
+    /// pairs where `half_weights`: the direct kernel's, or with a `winograd` tile (what its
+    /// weights were packed for), its GEMM's and transforms'.
+    pub(crate) fn sources(
+        &self,
+        geometry: ConvGeometry,
+        half_weights: bool,
+        winograd: Winograd,
+    ) -> Result<Vec<(&'static str, String)>> {
+        let Some(t) = winograd::Transforms::of(winograd) else {
+            return Ok(vec![("conv2d", self.source_with(geometry, half_weights)?)]);
+        };
+        let (h_out, w_out) = self.out_size();
+        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        let textures = gemm.input_textures(geometry);
+        Ok(vec![
+            ("conv2d", gemm.source_full(geometry, half_weights, textures)?),
+            (
+                "winograd input",
+                winograd::input_source(&t, self.upsample, self.padding == Padding::Reflect, textures)?,
+            ),
+            ("winograd output", winograd::output_source(&t, self.dropout.is_some(), textures)?),
+        ])
     }
 
     /// The holes both conv kernels have: the shared WGSL, the kernel geometry, the input's
@@ -443,6 +586,8 @@ pub struct ConvLayout {
     pub vec4_rows: bool,
     /// The dispatch: (tiles along x, blocks of rows, blocks of channel groups).
     pub workgroups: [u32; 3],
+    /// The Winograd tile it runs with (then the rest describes its GEMM); Off: direct.
+    pub winograd: Winograd,
 }
 
 /// A conv's weights on the GPU, repacked for the kernel.
@@ -454,6 +599,8 @@ pub struct Conv2dWeights {
     pub k: u32,
     /// The geometry the weights were packed for.
     pub geometry: ConvGeometry,
+    /// The Winograd tile they were transformed for (Off: the direct kernel's).
+    pub winograd: Winograd,
 }
 
 /// Where a conv's packed weights live (see [`ConvReads`]).
@@ -625,11 +772,17 @@ pub(crate) struct HostConv {
     c_in: u32,
     k: u32,
     geometry: ConvGeometry,
+    /// The Winograd tile its weights were transformed for (Off: as they are).
+    winograd: Winograd,
 }
 
 impl HostConv {
     /// Packs OIHW weights and a bias (`c_out` values) for the context's geometry, the weights
-    /// rounded as `precision` says (the bias stays f32).
+    /// rounded as `precision` says (the bias stays f32), and where `winograd` is a tile, the
+    /// 3x3 filters then transformed for it: the GEMM's weights, a 1x1 conv's over
+    /// `taps x c_in` inputs (row p c_in + ci: tap p of filter (co, ci)), f32 (transformed
+    /// values are no longer f16s), the tiled path's with a block of zero rows past the last
+    /// set (which its last K step reads).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
         ctx: &GpuContext,
@@ -640,6 +793,7 @@ impl HostConv {
         c_in: u32,
         k: u32,
         precision: WeightPrecision,
+        winograd: Winograd,
     ) -> Result<Self> {
         check_len(
             &format!("`{label}` weights"),
@@ -652,7 +806,31 @@ impl HostConv {
         let mut padded_bias = bias.to_vec();
         padded_bias.resize(columns as usize, 0.0);
         let name = format!("{label}.weight");
-        let packed = repack(&rounded(&name, oihw, precision)?, c_out, c_in, k, geometry);
+        let rounded = rounded(&name, oihw, precision)?;
+        let packed = match winograd::Transforms::of(winograd) {
+            None => repack(&rounded, c_out, c_in, k, geometry),
+            Some(_) if k != 3 => {
+                return Err(Error::internal(
+                    format!("`{label}`"),
+                    format!("Winograd weights for a {k}x{k} conv"),
+                ))
+            }
+            Some(t) => {
+                let taps = t.taps() as usize;
+                let spare = if geometry.path == ConvPath::Tiled { TILED_DEPTH as usize } else { 0 };
+                let row = taps * c_in as usize + spare;
+                let mut u = vec![0.0; c_out as usize * row];
+                for co in 0..c_out as usize {
+                    for ci in 0..c_in as usize {
+                        let at = (co * c_in as usize + ci) * 9;
+                        for (p, v) in t.filter(&rounded[at..at + 9]).into_iter().enumerate() {
+                            u[co * row + p * c_in as usize + ci] = v;
+                        }
+                    }
+                }
+                repack(&u, c_out, row as u32, 1, geometry)
+            }
+        };
         let weights = if texture_weights(geometry) {
             // One texel per group of lane channels, zero-padded to four.
             let per = lane_channels(c_out, geometry.lanes) as usize;
@@ -676,6 +854,7 @@ impl HostConv {
             c_in,
             k,
             geometry,
+            winograd,
         })
     }
 
@@ -686,6 +865,11 @@ impl HostConv {
     /// Whether its weights are f16 pairs for a storage buffer.
     pub(crate) fn half_storage(&self) -> bool {
         matches!(self.weights, HostPacked::HalfWords(_))
+    }
+
+    /// The Winograd tile its weights were transformed for.
+    pub(crate) fn winograd(&self) -> Winograd {
+        self.winograd
     }
 
     /// [`HostPacked::into_bytes`] of its weights.
@@ -793,7 +977,24 @@ impl Conv2dWeights {
         k: u32,
         precision: WeightPrecision,
     ) -> Result<Self> {
-        let host = HostConv::new(ctx, label, oihw, bias, c_out, c_in, k, precision)?;
+        let host = HostConv::new(ctx, label, oihw, bias, c_out, c_in, k, precision, Winograd::Off)?;
+        Self::upload(ctx, &host, precision)
+    }
+
+    /// [`Conv2dWeights::new`] for a conv of `spec`: transformed where it runs as a Winograd
+    /// conv on the context ([`Conv2dSpec::winograd_on`], one sample).
+    // The network packs on the host first (HostMember); kernel tests and benches upload directly.
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
+    pub fn for_conv(
+        ctx: &GpuContext,
+        label: &str,
+        oihw: &[f32],
+        bias: &[f32],
+        spec: &Conv2dSpec,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
+        let winograd = spec.winograd_on(ctx, 1);
+        let host = HostConv::new(ctx, label, oihw, bias, spec.c_out, spec.c_in(), spec.k, precision, winograd)?;
         Self::upload(ctx, &host, precision)
     }
 
@@ -807,14 +1008,15 @@ impl Conv2dWeights {
             c_in: host.c_in,
             k: host.k,
             geometry: host.geometry,
+            winograd: host.winograd,
         })
     }
 
     /// Rewrites them with another member's weights of the same shape (a streamed ensemble's
     /// slot).
     pub(crate) fn write(&self, ctx: &GpuContext, host: &HostConv) -> Result<()> {
-        if (host.c_out, host.c_in, host.k, host.geometry)
-            != (self.c_out, self.c_in, self.k, self.geometry)
+        if (host.c_out, host.c_in, host.k, host.geometry, host.winograd)
+            != (self.c_out, self.c_in, self.k, self.geometry, self.winograd)
         {
             return Err(Error::internal(
                 "weight slot",
@@ -823,11 +1025,6 @@ impl Conv2dWeights {
         }
         self.weights.write(ctx, &host.weights)?;
         ctx.write_storage(&self.bias, &host.bias)
-    }
-
-    /// Whether the weights are f16 pairs in a storage buffer ([`Conv2dSpec::source_with`]).
-    pub(crate) fn half_storage(&self) -> bool {
-        matches!(self.weights, PackedWeights::HalfStorage(_))
     }
 
     pub fn len_bytes(&self) -> u64 {
@@ -874,6 +1071,9 @@ pub struct Conv2dIo<'a> {
     /// The textures its inputs are copied into where it reads them through textures
     /// ([`Conv2dSpec::input_textures`]); None: the conv makes its own.
     pub textures: Option<&'a InputTextures>,
+    /// The buffers between a Winograd conv's kernels ([`Conv2dSpec::winograd_scratch`]);
+    /// None: the conv makes its own where it needs them.
+    pub scratch: Option<&'a WinogradScratch>,
 }
 
 /// The textures that convs reading their inputs through textures copy them into before they
@@ -1015,23 +1215,83 @@ uniform_struct! {
         zblocks: u32,
         // log2 of the weight texture's width (ConvReads::Texture).
         wtex_shift: u32,
-        _pad: [u32; 2],
+        // Weight sets (a Winograd GEMM: sample s reads set s % wsets; else 1).
+        wsets: u32,
+        // The Winograd transforms' tile columns (else 0).
+        tile_cols: u32,
     }
 }
 
-/// One conv layer, bound to its buffers, ready to encode.
+/// One conv layer, bound to its buffers, ready to encode: one dispatch of the direct kernel,
+/// or a Winograd conv's three (input transform, the direct kernel as its GEMM, output
+/// transform).
 pub struct Conv2d {
     #[cfg(any(test, feature = "internals"))]
     pub spec: Conv2dSpec,
-    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
-    bind_group: wgpu::BindGroup,
+    /// The conv, or a Winograd conv's GEMM.
+    direct: DirectDispatch,
+    winograd: Option<Box<WinogradStages>>,
     /// The input copies [`Conv2d::encode_inputs`] records (none where it reads buffers).
     copies: Vec<InputCopy>,
+    uniform_bytes: u64,
+}
+
+/// One dispatch of the direct kernel over a batch.
+struct DirectDispatch {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
     dispatch: [u32; 3],
     /// Workgroups along z per sample, and the samples of its batch.
     zblocks: u32,
     samples: u32,
-    uniform_bytes: u64,
+}
+
+impl DirectDispatch {
+    fn encode(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        let n = n.clamp(1, self.samples);
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * n);
+    }
+}
+
+/// A Winograd conv's transforms around its GEMM ([`crate::kernels::winograd`]).
+struct WinogradStages {
+    input: TransformDispatch,
+    output: TransformDispatch,
+    /// Transformed taps: the GEMM's samples per sample of the conv.
+    taps: u32,
+    /// Its own scratch, where the caller lent none (kept alive for the bind groups).
+    _own: Option<WinogradScratch>,
+}
+
+/// One transform kernel: workgroups on a 2-D grid, one sample a step of z.
+struct TransformDispatch {
+    pipeline: std::sync::Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    grid: [u32; 2],
+}
+
+impl TransformDispatch {
+    fn encode(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(self.grid[0], self.grid[1], n);
+    }
+}
+
+/// A grid of workgroups of 64 for `items` invocations: (x, y), x at most [`TILED_GRID_X`].
+fn transform_grid(items: u32) -> [u32; 2] {
+    let groups = items.div_ceil(64).max(1);
+    let rows = groups.div_ceil(TILED_GRID_X);
+    [groups.div_ceil(rows), rows]
+}
+
+/// What the direct kernel reads as its input a: a buffer (copied into a texture where the
+/// conv reads textures), or a texture already written (a Winograd GEMM's transformed input).
+enum SourceA<'a> {
+    Buffer(&'a StorageBuffer),
+    Texture(&'a TexelTexture),
 }
 
 impl Conv2d {
@@ -1051,7 +1311,6 @@ impl Conv2d {
             ));
         }
         let (h_a, w_a) = spec.a_size();
-        let (h_out, w_out) = spec.out_size();
         let batch = io.batch;
         if batch.samples == 0 {
             return Err(Error::invalid(format!("`{label}` batch"), "0 samples"));
@@ -1109,31 +1368,435 @@ impl Conv2d {
                 ),
             ));
         }
+        if weights.winograd == Winograd::Off {
+            let (direct, copies, uniform_bytes) = Self::direct(
+                ctx,
+                label,
+                &spec,
+                (&weights.weights, &weights.bias),
+                SourceA::Buffer(io.a),
+                &io,
+                batch,
+                1,
+                None,
+            )?;
+            return Ok(Self {
+                #[cfg(any(test, feature = "internals"))]
+                spec,
+                direct,
+                winograd: None,
+                copies,
+                uniform_bytes,
+            });
+        }
+        if weights.winograd != spec.winograd(geometry) {
+            return Err(Error::internal(
+                format!("`{label}`"),
+                format!(
+                    "weights packed for Winograd {:?}, the conv runs {:?}",
+                    weights.winograd,
+                    spec.winograd(geometry)
+                ),
+            ));
+        }
+        Self::winograd(ctx, label, spec, weights, io)
+    }
+
+    /// A Winograd conv: the input transform into the scratch's transformed input, the GEMM
+    /// (the direct kernel as a 1x1 conv over the tiles, one weight set per transformed tap,
+    /// no bias) into its sums, and the output transform with the bias and the epilogue.
+    fn winograd(
+        ctx: &GpuContext,
+        label: &str,
+        spec: Conv2dSpec,
+        weights: &Conv2dWeights,
+        io: Conv2dIo<'_>,
+    ) -> Result<Self> {
+        let geometry = ctx.conv_geometry();
+        let t = winograd::transforms(weights.winograd)?;
+        let taps = t.taps();
+        let batch = io.batch;
+        let (h_out, w_out) = spec.out_size();
+        let (tile_rows, tile_cols) = winograd::tiles(t.m, h_out, w_out);
+        let gemm = Conv2dSpec::plain(1, 1, 0, spec.c_in(), spec.c_out, tile_rows, tile_cols);
+        let gemm_batch = ConvBatch {
+            samples: batch.samples.saturating_mul(taps),
+            a: true,
+            b: false,
+            residual: false,
+        };
+        let input_floats = gemm_batch.len(true, elements(&[spec.c_in(), tile_rows, tile_cols]));
+        let sum_floats = gemm_batch.len(true, gemm.out_len());
+        // Where the device reads through textures: the inputs copied into textures, the
+        // transformed input and the sums written to textures, each read with textureLoad.
+        let textures = gemm.input_textures(geometry);
+        let own = match io.scratch {
+            Some(s) => {
+                s.check(label, input_floats, sum_floats, textures)?;
+                None
+            }
+            None => Some(WinogradScratch::new(ctx, input_floats, sum_floats, textures)?),
+        };
+        let scratch = io.scratch.or(own.as_ref()).ok_or_else(|| {
+            Error::internal(format!("`{label}`"), "no Winograd scratch")
+        })?;
+        let zero_bias = ctx.storage_zeroed(&format!("{label} gemm bias"), weights.bias.len)?;
+        let source = match &scratch.input {
+            winograd::Transformed::Buffer(b) => SourceA::Buffer(b),
+            winograd::Transformed::Texture(t) => SourceA::Texture(t),
+        };
+        let (sums, sums_texture) = match &scratch.sums {
+            winograd::Transformed::Buffer(b) => (
+                StorageBuffer {
+                    buffer: b.buffer.clone(),
+                    len: sum_floats,
+                },
+                None,
+            ),
+            winograd::Transformed::Texture(t) => (ctx.dummy()?.clone(), Some(t)),
+        };
+        let gemm_io = Conv2dIo {
+            a: io.a,
+            b: None,
+            residual: None,
+            dst: &sums,
+            pass_info: io.pass_info,
+            batch: gemm_batch,
+            textures: None,
+            scratch: None,
+        };
+        let (direct, _, gemm_uniform) = Self::direct(
+            ctx,
+            &format!("{label} gemm"),
+            &gemm,
+            (&weights.weights, &zero_bias),
+            source,
+            &gemm_io,
+            gemm_batch,
+            taps,
+            sums_texture,
+        )?;
+
+        let (h_a, w_a) = spec.a_size();
+        let (a_len, b_len) = (
+            elements(&[spec.c_a, h_a, w_a]),
+            elements(&[spec.c_b, spec.h_in, spec.w_in]),
+        );
+        let (site, threshold, scale) = dropout_params(&spec)?;
+        let quads = tile_rows * (tile_cols / 4);
+        let params = |channels: u32| -> Params {
+            let grid = transform_grid(channels.saturating_mul(quads));
+            Params {
+                tiles_x: grid[0],
+                zblocks: tile_rows,
+                tile_cols,
+                wsets: 1,
+                ..Params::of(&spec, batch, (a_len, b_len), 0, 0, 0)
+            }
+        };
+        let dummy = ctx.dummy()?;
+        let in_params = ctx.uniform(&format!("{label} input transform params"), &params(spec.c_in()))?;
+        let out_params = ctx.uniform(
+            &format!("{label} output transform params"),
+            &Params {
+                site,
+                threshold,
+                scale,
+                ..params(spec.c_out)
+            },
+        )?;
+        let in_pipeline = ctx.pipeline(
+            "winograd input",
+            &winograd::input_source(&t, spec.upsample, spec.padding == Padding::Reflect, textures)?,
+        )?;
+        let own_textures;
+        let mut copies = Vec::new();
+        let (a_binding, b_binding) = if textures {
+            let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
+            let tex = match io.textures {
+                Some(t) => t,
+                None => {
+                    own_textures = InputTextures::new(ctx, a_floats, b_floats)?;
+                    &own_textures
+                }
+            };
+            let per_sample = |yes: bool| yes.then_some(batch.samples);
+            copies.push(InputCopy::new(label, io.a, &tex.a, a_floats, per_sample(batch.a))?);
+            let b = match io.b {
+                Some(b) => {
+                    copies.push(InputCopy::new(label, b, &tex.b, b_floats, per_sample(batch.b))?);
+                    wgpu::BindingResource::TextureView(&tex.b.view)
+                }
+                None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+            };
+            (wgpu::BindingResource::TextureView(&tex.a.view), b)
+        } else {
+            (
+                io.a.buffer.as_entire_binding(),
+                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+            )
+        };
+        let input = TransformDispatch {
+            bind_group: ctx.bind_group(
+                &format!("{label} input transform"),
+                &in_pipeline,
+                &[
+                    in_params.as_entire_binding(),
+                    a_binding,
+                    b_binding,
+                    scratch.input.binding(),
+                ],
+            )?,
+            pipeline: in_pipeline,
+            grid: transform_grid(spec.c_in().saturating_mul(quads)),
+        };
+        let out_pipeline = ctx.pipeline(
+            "winograd output",
+            &winograd::output_source(&t, spec.dropout.is_some(), textures)?,
+        )?;
+        let output = TransformDispatch {
+            bind_group: ctx.bind_group(
+                &format!("{label} output transform"),
+                &out_pipeline,
+                &[
+                    out_params.as_entire_binding(),
+                    io.pass_info.as_entire_binding(),
+                    scratch.sums.binding(),
+                    weights.bias.buffer.as_entire_binding(),
+                    io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                    io.dst.buffer.as_entire_binding(),
+                ],
+            )?,
+            pipeline: out_pipeline,
+            grid: transform_grid(spec.c_out.saturating_mul(quads)),
+        };
+        let max = ctx.limits().max_compute_workgroups_per_dimension;
+        for grid in [input.grid, output.grid] {
+            check_dispatch(label, [grid[0], grid[1], batch.samples], max)?;
+        }
+        Ok(Self {
+            #[cfg(any(test, feature = "internals"))]
+            spec,
+            direct,
+            winograd: Some(Box::new(WinogradStages {
+                input,
+                output,
+                taps,
+                _own: own,
+            })),
+            copies,
+            uniform_bytes: gemm_uniform + in_params.size() + out_params.size(),
+        })
+    }
+
+    /// The direct kernel for `spec` over `batch` with packed `weights` and a bias, reading
+    /// `a` as its input a and the rest of `io`, writing `io.dst` or the texture `out`;
+    /// `wsets` weight sets (1 but for a GEMM). With the copies of its inputs into textures
+    /// where it reads them there, and the bytes of its uniform.
+    #[allow(clippy::too_many_arguments)]
+    fn direct(
+        ctx: &GpuContext,
+        label: &str,
+        spec: &Conv2dSpec,
+        (weights, bias): (&PackedWeights, &StorageBuffer),
+        a: SourceA<'_>,
+        io: &Conv2dIo<'_>,
+        batch: ConvBatch,
+        wsets: u32,
+        out: Option<&TexelTexture>,
+    ) -> Result<(DirectDispatch, Vec<InputCopy>, u64)> {
+        let geometry = ctx.conv_geometry();
+        let (h_a, w_a) = spec.a_size();
+        let a_len = elements(&[spec.c_a, h_a, w_a]);
+        let b_len = elements(&[spec.c_b, spec.h_in, spec.w_in]);
         let layout = spec.layout(geometry);
         let zblocks = layout.workgroups[2];
         let samples_z = zblocks.saturating_mul(batch.samples);
         let dispatch = [layout.workgroups[0], layout.workgroups[1], samples_z];
-        let tiles_x = dispatch[0];
         // The packed weights' row: groups of lane channels, or vec4s for the tiled path.
         let groups = match geometry.path {
             ConvPath::Tiled => packed_shape(spec.c_out, spec.c_in(), spec.k, geometry).1 / 4,
             _ => groups(spec.c_out, geometry.lanes),
         };
-        let max = ctx.limits().max_compute_workgroups_per_dimension;
-        if let Some(&d) = dispatch.iter().find(|&&d| d > max) {
-            return Err(Error::DeviceLimit {
-                what: format!("`{label}` dispatch {dispatch:?}"),
-                requested: u64::from(d),
-                limit: u64::from(max),
-                unit: "workgroups",
-                limit_name: "max_compute_workgroups_per_dimension",
-            });
-        }
-        let (site, threshold, scale) = match spec.dropout {
-            Some(d) => (d.site, drop_threshold(d.p)?, keep_scale(d.p)),
-            None => (0, 0, 1.0),
+        check_dispatch(label, dispatch, ctx.limits().max_compute_workgroups_per_dimension)?;
+        let (site, threshold, scale) = dropout_params(spec)?;
+        let params = Params {
+            site,
+            threshold,
+            scale,
+            wsets,
+            ..Params::of(
+                spec,
+                batch,
+                (a_len, b_len),
+                groups,
+                dispatch[0],
+                zblocks,
+            )
         };
         let params = Params {
+            wtex_shift: match weights {
+                PackedWeights::Texture(t) => t.width.trailing_zeros(),
+                PackedWeights::Storage(_) | PackedWeights::HalfStorage(_) => 0,
+            },
+            ..params
+        };
+        let half = matches!(weights, PackedWeights::HalfStorage(_));
+        let pipeline = ctx.pipeline("conv2d", &spec.source_full(geometry, half, out.is_some())?)?;
+        let params = ctx.uniform(&format!("{label} params"), &params)?;
+        let dummy = ctx.dummy()?;
+        let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
+        let own;
+        let mut copies = Vec::new();
+        let textures = spec.input_textures(geometry);
+        let (a_binding, b_binding) = match a {
+            SourceA::Texture(t) if textures => (
+                wgpu::BindingResource::TextureView(&t.view),
+                wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+            ),
+            SourceA::Buffer(a) if textures => {
+                let textures = match io.textures {
+                    Some(t) => t,
+                    None => {
+                        own = InputTextures::new(ctx, a_floats, b_floats)?;
+                        &own
+                    }
+                };
+                let per_sample = |yes: bool| yes.then_some(batch.samples);
+                copies.push(InputCopy::new(label, a, &textures.a, a_floats, per_sample(batch.a))?);
+                let b = match io.b {
+                    Some(b) => {
+                        copies.push(InputCopy::new(label, b, &textures.b, b_floats, per_sample(batch.b))?);
+                        wgpu::BindingResource::TextureView(&textures.b.view)
+                    }
+                    None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+                };
+                (wgpu::BindingResource::TextureView(&textures.a.view), b)
+            }
+            SourceA::Buffer(a) => (
+                a.buffer.as_entire_binding(),
+                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+            ),
+            SourceA::Texture(_) => {
+                return Err(Error::internal(
+                    format!("`{label}`"),
+                    "a texture input for a conv that reads buffers",
+                ))
+            }
+        };
+        let bind_group = ctx.bind_group(
+            label,
+            &pipeline,
+            &[
+                params.as_entire_binding(),
+                io.pass_info.as_entire_binding(),
+                a_binding,
+                b_binding,
+                weights.binding(),
+                bias.buffer.as_entire_binding(),
+                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                match out {
+                    Some(t) => wgpu::BindingResource::TextureView(&t.view),
+                    None => io.dst.buffer.as_entire_binding(),
+                },
+            ],
+        )?;
+        Ok((
+            DirectDispatch {
+                pipeline,
+                bind_group,
+                dispatch,
+                zblocks,
+                samples: batch.samples,
+            },
+            copies,
+            params.size(),
+        ))
+    }
+
+    /// The samples of its batch.
+    fn samples(&self) -> u32 {
+        self.direct.samples / self.winograd.as_ref().map_or(1, |w| w.taps)
+    }
+
+    /// Bytes of its parameter uniforms (memory accounting).
+    pub fn uniform_bytes(&self) -> u64 {
+        self.uniform_bytes
+    }
+
+    /// Records every sample of its batch.
+    #[cfg(any(test, feature = "internals"))]
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        self.encode_samples(pass, u32::MAX);
+    }
+
+    /// Whether it copies its inputs into textures before it runs ([`Conv2d::encode_inputs`]).
+    pub fn copies_inputs(&self) -> bool {
+        !self.copies.is_empty()
+    }
+
+    /// Records the copies of its inputs into their textures for the first `n` samples of its
+    /// batch (nothing where it reads buffers), outside any compute pass and before
+    /// [`Conv2d::encode_samples`].
+    pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+        let n = n.clamp(1, self.samples());
+        for c in &self.copies {
+            c.encode(enc, n);
+        }
+    }
+
+    /// Records the first `n` samples of its batch (all of them where `n` is larger): the
+    /// last batch of a prediction may be partial.
+    pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        match &self.winograd {
+            None => self.direct.encode(pass, n),
+            Some(w) => {
+                let n = n.clamp(1, self.samples());
+                w.input.encode(pass, n);
+                self.direct.encode(pass, n * w.taps);
+                w.output.encode(pass, n);
+            }
+        }
+    }
+}
+
+/// Refuses a dispatch past the device's workgroups per dimension.
+fn check_dispatch(label: &str, dispatch: [u32; 3], max: u32) -> Result<()> {
+    if let Some(&d) = dispatch.iter().find(|&&d| d > max) {
+        return Err(Error::DeviceLimit {
+            what: format!("`{label}` dispatch {dispatch:?}"),
+            requested: u64::from(d),
+            limit: u64::from(max),
+            unit: "workgroups",
+            limit_name: "max_compute_workgroups_per_dimension",
+        });
+    }
+    Ok(())
+}
+
+/// The dropout's site, threshold and keep scale (0, 0, 1 without dropout).
+fn dropout_params(spec: &Conv2dSpec) -> Result<(u32, u32, f32)> {
+    Ok(match spec.dropout {
+        Some(d) => (d.site, drop_threshold(d.p)?, keep_scale(d.p)),
+        None => (0, 0, 1.0),
+    })
+}
+
+impl Params {
+    /// The parameters of `spec` over `batch` (input a and b of `lens` elements a sample) with
+    /// `groups` packed weight columns, `tiles_x` workgroups along x and `zblocks` along z a
+    /// sample; no dropout (the caller sets it), one weight set, no tile columns.
+    fn of(
+        spec: &Conv2dSpec,
+        batch: ConvBatch,
+        (a_len, b_len): (usize, usize),
+        groups: u32,
+        tiles_x: u32,
+        zblocks: u32,
+    ) -> Self {
+        let (h_a, w_a) = spec.a_size();
+        let (h_out, w_out) = spec.out_size();
+        Params {
             c_a: spec.c_a,
             c_in: spec.c_in(),
             h_in: spec.h_in,
@@ -1156,109 +1819,17 @@ impl Conv2d {
                 Some(DropoutMode::Channel) => 2,
             },
             residual: u32::from(spec.residual),
-            site,
-            threshold,
-            scale,
+            site: 0,
+            threshold: 0,
+            scale: 1.0,
             a_sample: batch.stride(batch.a, a_len),
             b_sample: batch.stride(batch.b, b_len),
             r_sample: batch.stride(batch.residual, spec.out_len()),
             zblocks,
-            wtex_shift: match &weights.weights {
-                PackedWeights::Texture(t) => t.width.trailing_zeros(),
-                PackedWeights::Storage(_) | PackedWeights::HalfStorage(_) => 0,
-            },
-            _pad: [0; 2],
-        };
-        let pipeline = ctx.pipeline("conv2d", &spec.source_with(geometry, weights.half_storage())?)?;
-        let params = ctx.uniform(&format!("{label} params"), &params)?;
-        let dummy = ctx.dummy()?;
-        let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
-        let own;
-        let mut copies = Vec::new();
-        let (a_binding, b_binding) = if spec.input_textures(geometry) {
-            let textures = match io.textures {
-                Some(t) => t,
-                None => {
-                    own = InputTextures::new(ctx, a_floats, b_floats)?;
-                    &own
-                }
-            };
-            let per_sample = |yes: bool| yes.then_some(batch.samples);
-            copies.push(InputCopy::new(label, io.a, &textures.a, a_floats, per_sample(batch.a))?);
-            let b = match io.b {
-                Some(b) => {
-                    copies.push(InputCopy::new(label, b, &textures.b, b_floats, per_sample(batch.b))?);
-                    wgpu::BindingResource::TextureView(&textures.b.view)
-                }
-                None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
-            };
-            (wgpu::BindingResource::TextureView(&textures.a.view), b)
-        } else {
-            (
-                io.a.buffer.as_entire_binding(),
-                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
-            )
-        };
-        let bind_group = ctx.bind_group(
-            label,
-            &pipeline,
-            &[
-                params.as_entire_binding(),
-                io.pass_info.as_entire_binding(),
-                a_binding,
-                b_binding,
-                weights.weights.binding(),
-                weights.bias.buffer.as_entire_binding(),
-                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
-                io.dst.buffer.as_entire_binding(),
-            ],
-        )?;
-        Ok(Self {
-            #[cfg(any(test, feature = "internals"))]
-            spec,
-            pipeline,
-            bind_group,
-            copies,
-            dispatch,
-            zblocks,
-            samples: batch.samples,
-            uniform_bytes: params.size(),
-        })
-    }
-
-    /// Bytes of its parameter uniform (memory accounting).
-    pub fn uniform_bytes(&self) -> u64 {
-        self.uniform_bytes
-    }
-
-    /// Records every sample of its batch.
-    #[cfg(any(test, feature = "internals"))]
-    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
-        self.encode_samples(pass, u32::MAX);
-    }
-
-    /// Whether it copies its inputs into textures before it runs ([`Conv2d::encode_inputs`]).
-    pub fn copies_inputs(&self) -> bool {
-        !self.copies.is_empty()
-    }
-
-    /// Records the copies of its inputs into their textures for the first `n` samples of its
-    /// batch (nothing where it reads buffers), outside any compute pass and before
-    /// [`Conv2d::encode_samples`].
-    pub fn encode_inputs(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
-        let n = n.clamp(1, self.samples);
-        for c in &self.copies {
-            c.encode(enc, n);
+            wtex_shift: 0,
+            wsets: 1,
+            tile_cols: 0,
         }
-    }
-
-    /// Records the first `n` samples of its batch (all of them where `n` is larger): the
-    /// last batch of a prediction may be partial.
-    pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        let n = n.clamp(1, self.samples);
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * n);
     }
 }
 

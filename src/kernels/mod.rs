@@ -44,6 +44,7 @@ pub mod maxpool;
 pub mod philox;
 pub mod preprocess;
 pub mod template;
+pub mod winograd;
 pub mod welford_update;
 
 uniform_struct! {

@@ -775,7 +775,10 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
     let geometry = ctx.conv_geometry();
     let textures = geometry.reads == bayesdepth::ConvReads::Texture
         && geometry.path != bayesdepth::ConvPath::Tiled;
-    if textures || ctx.profile().f16_pairs {
+    if geometry.winograd != bayesdepth::Winograd::Off {
+        // Winograd convs' transformed filters stay f32: only the other convs' shrink.
+        assert!(half_bytes < full_bytes, "{half_bytes} vs {full_bytes}");
+    } else if textures || ctx.profile().f16_pairs {
         // The textures halve, or the storage reads' f16 pairs; the biases (a few KiB) stay f32.
         assert!(
             10 * half_bytes < 6 * full_bytes,

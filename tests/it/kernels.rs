@@ -54,7 +54,7 @@ fn direct(reads: ConvReads) -> GpuContext {
 
 /// Runs the first `n` samples of `conv`'s batch: its input copies (where it reads textures),
 /// then its dispatch.
-fn run_conv_dispatch(ctx: &GpuContext, conv: &Conv2d, n: u32) {
+pub(crate) fn run_conv_dispatch(ctx: &GpuContext, conv: &Conv2d, n: u32) {
     ctx.run("test", |enc| {
         conv.encode_inputs(enc, n);
         let mut pass = enc.begin_compute_pass(&Default::default());
@@ -98,17 +98,17 @@ fn run_conv(ctx: &GpuContext, case: &ConvCase) {
 }
 
 /// The host data of one conv test.
-struct ConvData<'a> {
-    a: &'a [f32],
-    b: &'a [f32],
-    w: &'a [f32],
-    bias: &'a [f32],
-    residual: &'a [f32],
+pub(crate) struct ConvData<'a> {
+    pub a: &'a [f32],
+    pub b: &'a [f32],
+    pub w: &'a [f32],
+    pub bias: &'a [f32],
+    pub residual: &'a [f32],
 }
 
 /// Uploads `d` and binds a conv of `spec` writing `dst` for `batch` at pass `info` (the bind
 /// group keeps the buffers alive).
-fn bind_conv(
+pub(crate) fn bind_conv(
     ctx: &GpuContext,
     spec: Conv2dSpec,
     d: &ConvData<'_>,
@@ -116,17 +116,9 @@ fn bind_conv(
     info: PassInfo,
     batch: ConvBatch,
 ) -> Conv2d {
-    let weights = Conv2dWeights::new(
-        ctx,
-        "w",
-        d.w,
-        d.bias,
-        spec.c_out,
-        spec.c_in(),
-        spec.k,
-        WeightPrecision::AsStored,
-    )
-    .unwrap();
+    // Transformed for the context's Winograd tile where the conv runs one.
+    let weights =
+        Conv2dWeights::for_conv(ctx, "w", d.w, d.bias, &spec, WeightPrecision::AsStored).unwrap();
     bind_conv_weights(ctx, spec, d, &weights, dst, info, batch)
 }
 
@@ -157,6 +149,7 @@ fn bind_conv_weights(
             pass_info: &pass_buf,
             batch,
             textures: None,
+            scratch: None,
         },
     )
     .unwrap()
@@ -164,7 +157,7 @@ fn bind_conv_weights(
 
 /// A conv's output against its reference: within CONV_TOL, and with dropout the same
 /// elements dropped (exact zeros coincide wherever the value was not ~0).
-fn check_conv(what: &str, spec: &Conv2dSpec, got: &[f32], want: &[f32]) {
+pub(crate) fn check_conv(what: &str, spec: &Conv2dSpec, got: &[f32], want: &[f32]) {
     assert_close(what, got, want, CONV_TOL);
     if spec.dropout.is_some() {
         for (i, (g, r)) in got.iter().zip(want).enumerate() {
@@ -203,6 +196,10 @@ fn conv2d_matches_reference() {
         // A downsampling conv and its 1x1 shortcut.
         Conv2dSpec::plain(3, 2, 1, 6, 9, 17, 23),
         Conv2dSpec::plain(1, 2, 0, 6, 9, 17, 23),
+        // 1x1 convs taking 4 input channels a trip (Conv2dSpec::channel_step): a shortcut, and
+        // one of stride 1 on rows of whole vec4s (a Winograd GEMM's shape).
+        Conv2dSpec::plain(1, 2, 0, 8, 9, 9, 16),
+        Conv2dSpec::plain(1, 1, 0, 12, 10, 6, 16),
         // A decoder upconv: reflection, elu, channel dropout.
         Conv2dSpec {
             padding: Padding::Reflect,
@@ -967,6 +964,7 @@ fn mismatched_shapes_are_errors() {
         pass_info: &pass_buf,
         batch: ConvBatch::ONE,
         textures: None,
+        scratch: None,
     };
     let err = Conv2d::new(&ctx, "conv", spec, &weights, io(&wrong_input))
         .err()
@@ -1083,6 +1081,7 @@ fn the_conv_geometry_follows_the_subgroup_size() {
             ConvGeometry::subgroup(min)
                 .with_reads(geometry.reads)
                 .with_pixels(geometry.pixels)
+                .with_winograd(geometry.winograd)
         );
         // Lavapipe (Mesa 22.3 and 25 alike) reads through textures; after 22.3 its lanes
         // compute 16 pixels, for the compile at the first dispatch.

@@ -13,3 +13,4 @@ mod philox;
 mod session;
 mod shaders;
 mod weights;
+mod winograd;

@@ -6,9 +6,10 @@ use std::sync::Arc;
 
 use bayesdepth::diagnostics::texture_width;
 use bayesdepth::graph::OpKind;
-use bayesdepth::kernels::conv2d::{lane_channels, packed_shape};
+use bayesdepth::kernels::conv2d::{lane_channels, packed_shape, TILED_DEPTH};
 use bayesdepth::kernels::head;
-use bayesdepth::{ConvPath, ConvReads, RgbImage, WeightPrecision};
+use bayesdepth::kernels::winograd::Transforms;
+use bayesdepth::{ConvPath, ConvReads, RgbImage, WeightPrecision, Winograd};
 use bayesdepth::{Model, ModelConfig, RunOptions};
 use bayesdepth_eval::io::npy;
 
@@ -210,6 +211,13 @@ fn memory_report_matches_the_allocator() {
         .predict(&image, RunOptions::new(2).with_seed(1))
         .unwrap();
     let report = predictor.memory();
+    let layouts = predictor.model().conv_layouts();
+    let winograd_of = |name: &str| {
+        layouts
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or(Winograd::Off, |(_, l)| l.winograd)
+    };
     let expected_weights: u64 = {
         // Weights as the context's conv path packs them (packed_shape: per-lane and subgroup
         // loads pad the output channels to whole lane groups, the tiled path pads rows and
@@ -230,7 +238,21 @@ fn memory_report_matches_the_allocator() {
                     }
                 } else {
                     let geometry = ctx.conv_geometry();
-                    let (rows, columns) = packed_shape(t.c_out, t.c_in, t.k, geometry);
+                    // A Winograd conv packs its transformed filters as a 1x1 conv's over
+                    // taps x c_in inputs (the tiled path a block of zero rows more).
+                    let winograd = winograd_of(name);
+                    let (c_in, k) = match Transforms::of(winograd) {
+                        Some(tr) => {
+                            let spare = if geometry.path == ConvPath::Tiled {
+                                TILED_DEPTH
+                            } else {
+                                0
+                            };
+                            (tr.taps() * t.c_in + spare, 1)
+                        }
+                        None => (t.c_in, t.k),
+                    };
+                    let (rows, columns) = packed_shape(t.c_out, c_in, k, geometry);
                     let (rows, columns) = (u64::from(rows), u64::from(columns));
                     let weights = if geometry.path != ConvPath::Tiled
                         && geometry.reads == ConvReads::Texture
@@ -256,11 +278,20 @@ fn memory_report_matches_the_allocator() {
     let plan = predictor.model().plan();
     let geometry = ctx.conv_geometry();
     let (mut a, mut b) = (0usize, 0usize);
-    for op in &plan.ops {
+    // The Winograd convs' scratch: the largest transformed input and the largest sums, in
+    // textures of 1024 texels a row where the device reads textures.
+    let (mut v, mut sums, mut in_textures) = (0usize, 0usize, false);
+    for (i, op) in plan.ops.iter().enumerate() {
+        let winograd = match &op.kind {
+            OpKind::Conv { spec, .. } => spec.winograd_on(&ctx, plan.samples_of(i)),
+            _ => Winograd::Off,
+        };
         match &op.kind {
             OpKind::Conv {
                 spec, a: ta, b: tb, ..
-            } if spec.input_textures(geometry) => {
+            } if spec.input_textures(geometry)
+                || (winograd != Winograd::Off && spec.winograd_scratch(geometry, 1).2) =>
+            {
                 a = a.max(plan.tensors[*ta].len);
                 b = b.max(tb.map_or(0, |t| plan.tensors[t].len));
             }
@@ -270,8 +301,28 @@ fn memory_report_matches_the_allocator() {
             }
             _ => {}
         }
+        if let OpKind::Conv { spec, .. } = &op.kind {
+            if winograd != Winograd::Off {
+                let (vi, si, tex) = spec.winograd_scratch(geometry, plan.samples_of(i));
+                v = v.max(vi);
+                sums = sums.max(si);
+                in_textures = tex;
+            }
+        }
     }
     let texture = |floats: usize| (floats.div_ceil(4).max(1).div_ceil(1024) * 1024 * 16) as u64;
+    let scratch = match (v, in_textures) {
+        (0, _) => 0,
+        (_, true) => texture(v) + texture(sums),
+        (_, false) => (v + sums) as u64 * 4,
+    };
+    assert_eq!(report.winograd, scratch);
+    if geometry.winograd != Winograd::Off {
+        assert!(
+            scratch > 0,
+            "the tiny network has 3x3 stride-1 convs that run Winograd"
+        );
+    }
     let textures = if a > 0 { texture(a) + texture(b) } else { 0 };
     if geometry.reads == ConvReads::Texture && geometry.path != ConvPath::Tiled {
         assert!(
@@ -356,8 +407,11 @@ fn f16_rounded_weights_of_an_f32_file_stay_near_its_fixtures() {
         "weights on the device: f32 {} B, f16 {} B",
         bytes[0], bytes[1]
     );
-    // Textures of f16, or f16 pairs in storage buffers where the device unpacks them.
-    if ctx.conv_geometry().reads == ConvReads::Texture || ctx.profile().f16_pairs {
+    // Textures of f16, or f16 pairs in storage buffers where the device unpacks them (but
+    // for Winograd convs' transformed filters, which stay f32).
+    if ctx.conv_geometry().winograd != bayesdepth::Winograd::Off {
+        assert!(bytes[1] < bytes[0], "{bytes:?}");
+    } else if ctx.conv_geometry().reads == ConvReads::Texture || ctx.profile().f16_pairs {
         assert!(10 * bytes[1] < 6 * bytes[0], "{bytes:?}");
     } else {
         assert_eq!(bytes[0], bytes[1]);

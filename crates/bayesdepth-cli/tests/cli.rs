@@ -961,8 +961,15 @@ fn the_weights_precision_can_be_chosen() {
         full["memory"]["weights"].as_u64().unwrap(),
     );
     // Halved through f16 textures (lavapipe) or f16 pairs in storage buffers (every path's
-    // storage reads, on every backend but GL; these tests run on Vulkan).
-    assert!(10 * h < 6 * f, "{h} vs {f}");
+    // storage reads, on every backend but GL; these tests run on Vulkan). Winograd convs
+    // (BAYESDEPTH_WINOGRAD, as scripts/test.sh forces for a run) keep their transformed
+    // filters in f32, so there only the other convs' weights shrink.
+    let winograd = std::env::var("BAYESDEPTH_WINOGRAD").is_ok_and(|w| w != "off" && !w.is_empty());
+    if winograd {
+        assert!(h < f, "{h} vs {f}");
+    } else {
+        assert!(10 * h < 6 * f, "{h} vs {f}");
+    }
     let out = bin().args(["bench", "--weights", "f8"]).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);

@@ -187,8 +187,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mib = |b: u64| b as f64 / 1048576.0;
     println!(
-        "gpu memory:   weights {:.2} MiB, activations {:.2}, input textures {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
-        mib(memory.weights), mib(memory.activations), mib(memory.input_textures), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
+        "gpu memory:   weights {:.2} MiB, activations {:.2}, input textures {:.2}, winograd {:.2}, accumulators {:.2}, staging {:.2}, uniforms {:.3}; total {:.2} MiB",
+        mib(memory.weights), mib(memory.activations), mib(memory.input_textures), mib(memory.winograd), mib(memory.accumulators), mib(memory.staging), mib(memory.uniforms), mib(memory.total())
     );
     let profile = if args.profile || args.profile_first {
         let times = match first_profile {

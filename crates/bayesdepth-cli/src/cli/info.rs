@@ -88,6 +88,16 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     println!(
+        "winograd:  {} ({}=off|f2|f4)",
+        match geometry.winograd {
+            bayesdepth::Winograd::Off => "off: every conv direct".to_string(),
+            tile => format!(
+                "{tile:?} on the 3x3 stride-1 convs whose rows are whole vec4s (input transform, GEMM, output transform)"
+            ),
+        },
+        bayesdepth::diagnostics::WINOGRAD_ENV
+    );
+    println!(
         "philox:    {} (shader-int64 {}; {}=portable keeps 32-bit words)",
         if ctx.philox_int64() {
             "64-bit multiplies"
@@ -110,13 +120,18 @@ pub fn run(args: Args) -> Result<()> {
     );
     for (name, l) in &layouts {
         println!(
-            "  {name:<24} {:>3} lanes, {:>2} x {} px, {} ch/lane, {:?}{}",
+            "  {name:<24} {:>3} lanes, {:>2} x {} px, {} ch/lane, {:?}{}{}",
             l.lanes,
             l.tile,
             l.rows,
             l.channels_per_lane,
             l.workgroups,
-            if l.vec4_rows { ", vec4 rows" } else { "" }
+            if l.vec4_rows { ", vec4 rows" } else { "" },
+            match l.winograd {
+                bayesdepth::Winograd::Off => "",
+                bayesdepth::Winograd::F2 => ", Winograd F(2x2,3x3): its GEMM",
+                bayesdepth::Winograd::F4 => ", Winograd F(4x4,3x3): its GEMM",
+            }
         );
     }
     if let Some(path) = args.json {

@@ -1,0 +1,190 @@
+//! Winograd convs (src/kernels/winograd.rs) against the f64 direct reference, on every conv
+//! path and both read paths, with each tile size: reflection and zero padding, the fused
+//! upsample and skip, the epilogue (bias, residual, activation, element and channel dropout),
+//! heights and widths that are not multiples of the tile, and batches.
+
+use bayesdepth::gpu::GpuContext;
+use bayesdepth::kernels::conv2d::{
+    self, Activation, Conv2dSpec, ConvBatch, Dropout, DropoutMode, Padding,
+};
+use bayesdepth::kernels::PassInfo;
+use bayesdepth::{ConvPath, ConvReads, Winograd};
+
+use crate::common::{diff, gpu, Rng};
+use crate::kernels::{bind_conv, check_conv, run_conv_dispatch, ConvData};
+
+fn cases() -> Vec<Conv2dSpec> {
+    let element = |site| {
+        Some(Dropout {
+            site,
+            p: 0.3,
+            mode: DropoutMode::Element,
+        })
+    };
+    vec![
+        // An encoder block conv: residual, relu, element dropout; 7 rows (not a multiple
+        // of 2 or 4), 20 columns (5 tiles of 4, 10 of 2: partial groups of 4 tiles).
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            dropout: element(4),
+            ..Conv2dSpec::plain(3, 1, 1, 9, 12, 7, 20)
+        },
+        // A decoder upconv: reflection, elu, channel dropout, 4 output channels.
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            dropout: Some(Dropout {
+                site: 17,
+                p: 0.5,
+                mode: DropoutMode::Channel,
+            }),
+            ..Conv2dSpec::plain(3, 1, 1, 11, 4, 6, 12)
+        },
+        // A decoder iconv: an upsampled input concatenated with a skip, reflected, element
+        // dropout (w 16: the source row 8 wide).
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            act: Activation::Elu,
+            upsample: true,
+            c_b: 5,
+            dropout: element(18),
+            ..Conv2dSpec::plain(3, 1, 1, 3, 13, 10, 16)
+        },
+        // Zero padding through the upsample, wide enough for two groups of 4 tiles.
+        Conv2dSpec {
+            upsample: true,
+            c_b: 3,
+            ..Conv2dSpec::plain(3, 1, 1, 4, 18, 4, 40)
+        },
+        // Input channels a multiple of 4: the GEMM takes 4 a trip.
+        Conv2dSpec {
+            act: Activation::Relu,
+            ..Conv2dSpec::plain(3, 1, 1, 8, 16, 5, 8)
+        },
+        // The row of one tile (4 columns), a single row, and 300 channels.
+        Conv2dSpec::plain(3, 1, 1, 6, 300, 1, 4),
+        // Reflection on a whole number of 4-tile groups.
+        Conv2dSpec {
+            padding: Padding::Reflect,
+            residual: true,
+            ..Conv2dSpec::plain(3, 1, 1, 9, 40, 8, 32)
+        },
+    ]
+}
+
+/// Every case runs the tile asked for on every path: the context's own, both reads of the
+/// direct paths, per-lane loads, and the tiled path (the GEMM on the GPU's kernel); the
+/// worst error of each tile against the f64 reference is printed (relative to max(1, |y|)).
+#[test]
+fn winograd_convs_match_reference() {
+    let Some(_) = gpu() else { return };
+    for tile in [Winograd::F2, Winograd::F4] {
+        let mut worst = 0.0f32;
+        let contexts = [
+            gpu().unwrap(),
+            gpu().unwrap().with_reads(ConvReads::Storage),
+            gpu().unwrap().with_reads(ConvReads::Texture),
+            gpu().unwrap().without_subgroup_loads(),
+            gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
+        ];
+        for ctx in contexts {
+            let ctx = ctx.with_winograd(tile);
+            for (i, spec) in cases().into_iter().enumerate() {
+                assert_eq!(spec.winograd(ctx.conv_geometry()), tile, "{spec:?}");
+                let e = run_case(&ctx, spec, 700 + i as u64, ConvBatch::ONE);
+                worst = worst.max(e);
+            }
+        }
+        eprintln!("winograd {tile:?}: worst error {worst:e} of max(1, |y|)");
+    }
+}
+
+/// Batches: per-sample inputs and residuals, each sample with its own pass's masks, and a
+/// shared input (the deterministic prefix); the last batch partial.
+#[test]
+fn batched_winograd_convs_match_reference_per_sample() {
+    let Some(ctx) = gpu() else { return };
+    let ctx = ctx.with_winograd(Winograd::F4);
+    let spec = Conv2dSpec {
+        act: Activation::Relu,
+        residual: true,
+        dropout: Some(Dropout {
+            site: 3,
+            p: 0.4,
+            mode: DropoutMode::Element,
+        }),
+        ..Conv2dSpec::plain(3, 1, 1, 5, 12, 6, 16)
+    };
+    for a in [true, false] {
+        let batch = ConvBatch {
+            samples: 3,
+            a,
+            b: false,
+            residual: true,
+        };
+        run_case(&ctx, spec, 900, batch);
+    }
+}
+
+/// Runs `spec` on random data over `batch` (all its samples, then all but the last) and
+/// checks each dispatched sample against the reference; the worst relative error.
+fn run_case(ctx: &GpuContext, spec: Conv2dSpec, seed: u64, batch: ConvBatch) -> f32 {
+    let mut rng = Rng(seed);
+    let samples = batch.samples as usize;
+    let (h_a, w_a) = spec.a_size();
+    let a_len = (spec.c_a * h_a * w_a) as usize;
+    let n = spec.out_len();
+    let a = rng.vec(a_len * if batch.a { samples } else { 1 }, -1.0, 1.0);
+    let b = rng.vec((spec.c_b * spec.h_in * spec.w_in) as usize, -1.0, 1.0);
+    let w = rng.vec((spec.c_out * spec.c_in() * 9) as usize, -1.0, 1.0);
+    let bias = rng.vec(spec.c_out as usize, -0.5, 0.5);
+    let residual = rng.vec(n * samples, -1.0, 1.0);
+    let data = ConvData {
+        a: &a,
+        b: &b,
+        w: &w,
+        bias: &bias,
+        residual: &residual,
+    };
+    let mut worst = 0.0f32;
+    for dispatched in [batch.samples, batch.samples.saturating_sub(1).max(1)] {
+        let info = PassInfo {
+            samples: dispatched,
+            ..PassInfo::new(3, 0xfeed_beef_0000_0042)
+        };
+        let sentinel = 7.5f32;
+        let dst = ctx
+            .storage_from("dst", &vec![sentinel; n * samples])
+            .unwrap();
+        let conv = bind_conv(ctx, spec, &data, &dst, info, batch);
+        run_conv_dispatch(ctx, &conv, dispatched);
+        let got = ctx.read_f32(&dst).unwrap();
+        for s in 0..samples {
+            let out = &got[s * n..(s + 1) * n];
+            let what = format!(
+                "{:?} winograd conv {spec:?}, sample {s} of {dispatched}",
+                ctx.conv_geometry()
+            );
+            if s >= dispatched as usize {
+                assert!(
+                    out.iter().all(|&v| v == sentinel),
+                    "{what}: not dispatched, yet written"
+                );
+                continue;
+            }
+            let a_s = if batch.a {
+                &a[s * a_len..(s + 1) * a_len]
+            } else {
+                &a[..]
+            };
+            let r_s = &residual[if batch.residual { s * n } else { 0 }..][..n];
+            let pass = PassInfo::new(info.index + s as u32, 0xfeed_beef_0000_0042);
+            let want = conv2d::reference(&spec, a_s, &b, &w, &bias, r_s, pass).unwrap();
+            check_conv(&what, &spec, out, &want);
+            let d = diff(out, &want);
+            worst = worst.max(d.max / d.scale.max(1.0));
+        }
+    }
+    worst
+}
