@@ -3,7 +3,8 @@
 # packages, the Python environment of weights_tools, the generated full-width fixtures, every
 # Rust test (cargo nextest), the weights_tools pytest
 # suite (Open3D reads the CLI's point clouds), the GPU tests again at lavapipe's second SIMD
-# width, on Mesa 25 beside the system's 22.3 and on the tiled GPU path, the Python package's
+# width, on Mesa 25 beside the system's 22.3, on the tiled GPU path and with Winograd convs
+# (and a mutation check of their tests), the Python package's
 # tests (its Ray module on a local cluster), then the browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
 # GPU test fails when no adapter is found instead of announcing that it skipped.
@@ -43,6 +44,15 @@ BAYESDEPTH_EXPECT_MESA=25 VK_ICD_FILENAMES="$(bash scripts/mesa25.sh | tail -n 1
 # full-width fixture has a tiled case of its own in the first run).
 BAYESDEPTH_CONV_PATH=tiled cargo nextest run --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
+# Winograd convs (3x3 stride-1 layers as input transform, GEMM, output transform): the
+# tests that run convs and the network again with F(4x4, 3x3) forced, as the tiled path's,
+# and the PyTorch fixtures with F(2x2, 3x3) (the kernel tests run both tiles on every path
+# in every run); then one wrong coefficient in each transform matrix must fail the kernel
+# tests (scripts/mutate_winograd.sh, about 2 minutes).
+BAYESDEPTH_WINOGRAD=f4 cargo nextest run --no-fail-fast \
+  -E 'test(/kernels::/) | test(/network::/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
+BAYESDEPTH_WINOGRAD=f2 cargo nextest run -p bayesdepth --no-fail-fast -E 'test(/network::/)'
+bash scripts/mutate_winograd.sh
 # The Python package (python/): a wheel built with maturin, installed into the same
 # environment, tested against the CLI's npy files; its Ray module on a local cluster of two
 # workers (ray is in the environment: a missing one fails the test rather than skipping it).

@@ -157,7 +157,7 @@ async function load(event) {
     const model = await modelBytes();
     name = model.name;
     setState("loading", `Loading ${name}…`);
-    const predictor = await WebPredictor.create(model.bytes, $("weights").value, resident);
+    const predictor = await WebPredictor.create(model.bytes, $("weights").value, resident, $("winograd").value || undefined);
     if (page.predictor) page.predictor.free();
     page.predictor = predictor;
     page.info = JSON.parse(predictor.info());

@@ -327,6 +327,11 @@ impl Winograd {
         ("f2", Winograd::F2),
         ("f4", Winograd::F4),
     ];
+
+    /// The choice named `name` (one of [`Winograd::NAMES`]; an error lists them).
+    pub fn from_name(name: &str) -> Result<Self> {
+        named(&Self::NAMES, "winograd", name)
+    }
 }
 
 /// Where the direct conv paths (per-lane and subgroup loads) read their weights and input

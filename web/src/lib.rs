@@ -22,7 +22,7 @@ use std::time::Duration;
 
 use bayesdepth::{
     ContextOptions, GpuContext, GpuModel, Model, ModelConfig, Prediction, RunOptions, Session,
-    WeightPrecision,
+    WeightPrecision, Winograd,
 };
 use wasm_bindgen::prelude::*;
 
@@ -66,13 +66,20 @@ impl WebPredictor {
     /// members). `weights` is the precision the kernels read the weights in: "as-stored"
     /// (undefined), "f32" or "f16", as the CLI's `--weights`. `resident`, for an ensemble,
     /// keeps that many members' weights on the device and streams the others in per image
-    /// (undefined: all resident), as the CLI's `--resident`. Rejects with a message that
-    /// names what failed: no WebGPU, a model that does not load, a bad option, a device error.
+    /// (undefined: all resident), as the CLI's `--resident`. `winograd` runs the 3x3
+    /// stride-1 convs as Winograd convs: "off", "f2" or "f4" (undefined: the device's
+    /// choice), as `BAYESDEPTH_WINOGRAD` does for the CLI. Rejects with a message that names
+    /// what failed: no WebGPU, a model that does not load, a bad option, a device error.
     pub async fn create(
         model: Option<Vec<u8>>,
         weights: Option<String>,
         resident: Option<u32>,
+        winograd: Option<String>,
     ) -> Result<WebPredictor, JsError> {
+        let mut options = ContextOptions::default();
+        if let Some(name) = &winograd {
+            options = options.with_winograd(Winograd::from_name(name).map_err(js_err)?);
+        }
         let weights = weights.unwrap_or_else(|| "as-stored".to_string());
         let precision = WeightPrecision::from_name(&weights).map_err(js_err)?;
         let (model, name) = match model {
@@ -88,11 +95,7 @@ impl WebPredictor {
         // The core's API shares the context through an Arc; the web has one thread, on which
         // the context (holding the pending error scopes) stays.
         #[allow(clippy::arc_with_non_send_sync)]
-        let ctx = Arc::new(
-            GpuContext::new_async(ContextOptions::default())
-                .await
-                .map_err(js_err)?,
-        );
+        let ctx = Arc::new(GpuContext::new_async(options).await.map_err(js_err)?);
         #[allow(clippy::arc_with_non_send_sync)]
         let model = Arc::new(
             GpuModel::new_async(

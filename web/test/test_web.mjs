@@ -2,7 +2,8 @@
 // four planes with the native CLI's npy files for the same image, passes and seed. Then the
 // page's other controls: anytime predictions (a budget, a convergence tolerance) give the bits
 // of that many passes; the shipped ensemble streamed through one weight slot gives the bits of
-// the resident ensemble; f32 weights give the bits of the weights as stored.
+// the resident ensemble; f32 weights give the bits of the weights as stored; Winograd convs
+// (both tiles) match the native CLI's planes as the direct ones do.
 //
 //   node web/test/test_web.mjs --native DIR --image NAME --passes M --seed S [--screenshot PNG]
 //
@@ -189,6 +190,76 @@ async function checkControls(page, opt) {
     `a budget on the ensemble was refused: "${refused.error}"`;
 }
 
+// The page's latest prediction against the native CLI's npy files of `opt`: per plane the
+// largest difference, absolute and relative to the native plane's range (`worst`), and the
+// prediction's size and samples.
+async function againstNative(page, opt) {
+  const got = await page.evaluate((planes) => {
+    const r = window.bayesdepthPage.last;
+    const b64 = (a) => {
+      const b = new Uint8Array(a.buffer, a.byteOffset, a.byteLength);
+      let s = "";
+      for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode(...b.subarray(i, i + 0x8000));
+      return btoa(s);
+    };
+    const out = { width: r.width, height: r.height, samples: r.samples, planes: {} };
+    for (const p of planes) out.planes[p] = b64(r[p]);
+    return out;
+  }, PLANES);
+  const stem = opt.image.replace(/\.[^.]+$/, "");
+  const worst = {};
+  for (const p of PLANES) {
+    const ref = readNpy(join(opt.native, `${stem}_${p}.npy`));
+    const bytes = Buffer.from(got.planes[p], "base64");
+    const mine = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.length));
+    if (ref.shape[0] !== got.height || ref.shape[1] !== got.width || mine.length !== ref.data.length) {
+      throw new Error(`${p}: the page gave ${got.height}x${got.width} (${mine.length}), the CLI ${ref.shape.join("x")}`);
+    }
+    let lo = Infinity, hi = -Infinity, diff = 0;
+    for (let i = 0; i < mine.length; i++) {
+      lo = Math.min(lo, ref.data[i]);
+      hi = Math.max(hi, ref.data[i]);
+      const d = Math.abs(mine[i] - ref.data[i]);
+      if (!(d <= diff)) diff = Number.isNaN(d) ? Infinity : Math.max(diff, d);
+    }
+    worst[p] = { abs: diff, rel: diff / (hi - lo || 1) };
+  }
+  return { worst, width: got.width, height: got.height, samples: got.samples };
+}
+
+// The demo model with its 3x3 stride-1 convs as Winograd convs of each tile (the Convs
+// control): the predictor says so, and the planes match the native CLI's (direct convs) as
+// the default path's do. Returns what was shown, in words.
+async function checkWinograd(page, opt) {
+  const shown = [];
+  for (const [tile, name] of [["f2", "F2"], ["f4", "F4"]]) {
+    await page.select("#model", "");
+    await setField(page, "#resident", "");
+    await page.select("#weights", "as-stored");
+    await page.select("#winograd", tile);
+    await expectOk(page, "#load", `loading the demo model with Winograd ${name}`);
+    const info = await page.evaluate(() => window.bayesdepthPage.info);
+    if (info.conv.winograd !== name) throw new Error(`Winograd ${name} asked, the predictor runs ${info.conv.winograd}`);
+    await page.$eval("#file", (e) => { e.value = ""; });
+    await page.select("#example", opt.image);
+    await page.select("#passes", String(opt.passes));
+    await setField(page, "#seed", String(opt.seed));
+    await setField(page, "#budget", "");
+    await setField(page, "#tolerance", "");
+    await expectOk(page, "#run", `the demo model with Winograd ${name}`);
+    const { worst } = await againstNative(page, opt);
+    const bad = PLANES.filter((p) => !(worst[p].rel <= TOLERANCE));
+    const largest = Math.max(...PLANES.map((p) => worst[p].rel));
+    if (bad.length) {
+      throw new Error(`Winograd ${name}: planes off the native CLI's by more than ${TOLERANCE} of their range: ` +
+        PLANES.map((p) => `${p} ${worst[p].rel.toExponential(1)}`).join(", "));
+    }
+    shown.push(`Winograd ${name} ${largest.toExponential(2)}`);
+  }
+  await page.select("#winograd", "");
+  return `with Winograd convs the planes match the native CLI's too (largest difference of a plane's range: ${shown.join(", ")})`;
+}
+
 async function main() {
   const opt = args();
   const server = await serve();
@@ -221,36 +292,8 @@ async function main() {
     await page.click("#run");
     await page.waitForFunction(() => ["done", "error"].includes(document.body.dataset.state), { timeout: 300_000 });
     if ((await state()) === "error") throw new Error(`the prediction failed: ${await errorText()}`);
-    const got = await page.evaluate((planes) => {
-      const r = window.bayesdepthPage.last;
-      const b64 = (a) => {
-        const b = new Uint8Array(a.buffer, a.byteOffset, a.byteLength);
-        let s = "";
-        for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode(...b.subarray(i, i + 0x8000));
-        return btoa(s);
-      };
-      const out = { width: r.width, height: r.height, samples: r.samples, planes: {} };
-      for (const p of planes) out.planes[p] = b64(r[p]);
-      return out;
-    }, PLANES);
-    const stem = opt.image.replace(/\.[^.]+$/, "");
-    const worst = {};
-    for (const p of PLANES) {
-      const ref = readNpy(join(opt.native, `${stem}_${p}.npy`));
-      const bytes = Buffer.from(got.planes[p], "base64");
-      const mine = new Float32Array(bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.length));
-      if (ref.shape[0] !== got.height || ref.shape[1] !== got.width || mine.length !== ref.data.length) {
-        throw new Error(`${p}: the page gave ${got.height}x${got.width} (${mine.length}), the CLI ${ref.shape.join("x")}`);
-      }
-      let lo = Infinity, hi = -Infinity, diff = 0;
-      for (let i = 0; i < mine.length; i++) {
-        lo = Math.min(lo, ref.data[i]);
-        hi = Math.max(hi, ref.data[i]);
-        const d = Math.abs(mine[i] - ref.data[i]);
-        if (!(d <= diff)) diff = Number.isNaN(d) ? Infinity : Math.max(diff, d);
-      }
-      worst[p] = { abs: diff, rel: diff / (hi - lo || 1) };
-    }
+    const got = await againstNative(page, opt);
+    const worst = got.worst;
     if (opt.screenshot) {
       await page.screenshot({ path: opt.screenshot, fullPage: true });
     }
@@ -266,6 +309,7 @@ async function main() {
       throw new Error(`a file that is no image was not refused by name on the page (state ${await state()}, message "${refusal}")`);
     }
     const controls = await checkControls(page, opt);
+    const winograd = await checkWinograd(page, opt);
     const bad = PLANES.filter((p) => !(worst[p].rel <= TOLERANCE));
     const detail = PLANES.map((p) => `${p} ${worst[p].rel.toExponential(1)}`).join(", ");
     const largest = Math.max(...PLANES.map((p) => worst[p].rel));
@@ -277,7 +321,7 @@ async function main() {
       `web: ${opt.image}, M = ${opt.passes}, seed ${opt.seed} in headless Chromium on ${adapter}: ` +
       `the 4 planes (${got.width}x${got.height}, ${got.samples} samples) match the native CLI's npy files, ` +
       `largest difference ${largest.toExponential(2)} of a plane's range (${detail}; tolerance ${TOLERANCE})` +
-      `; a file that is no image was refused on the page: "${refusal}"; ${controls}` +
+      `; a file that is no image was refused on the page: "${refusal}"; ${controls}; ${winograd}` +
       (opt.screenshot ? `; screenshot ${opt.screenshot}` : ""),
     );
   } catch (e) {
