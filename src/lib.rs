@@ -56,7 +56,9 @@ pub use bayes::{
     Session,
 };
 pub use error::{Error, ErrorKind, Result};
-pub use gpu::{ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision, Winograd};
+pub use gpu::{
+    ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision, Winograd, WinogradAuto,
+};
 pub use image::RgbImage;
 pub use model::Model;
 

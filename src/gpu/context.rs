@@ -195,6 +195,18 @@ impl DeviceProfile {
         }
     }
 
+    /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters whose
+    /// driver is Mesa (lavapipe) F4 on the layers large enough for it to measure faster there
+    /// ([`WinogradAuto::MESA_22`] on Mesa 22, [`WinogradAuto::MESA_25`] on 23 and later);
+    /// none elsewhere, where it has not been measured (GPUs, the browser's SwiftShader).
+    pub fn winograd(&self) -> Winograd {
+        match self.mesa_version() {
+            Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
+            Some(_) if self.is_cpu() => Winograd::Auto(WinogradAuto::MESA_22),
+            _ => Winograd::Off,
+        }
+    }
+
     /// Whether the adapter is a CPU adapter (see [`DeviceProfile::device_type`]).
     pub fn is_cpu(&self) -> bool {
         self.device_type == wgpu::DeviceType::Cpu
@@ -247,7 +259,8 @@ impl DeviceProfile {
             ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations).then_some(
                 ConvGeometry::PER_LANE
                     .with_reads(self.conv_reads())
-                    .with_pixels(self.direct_pixels()),
+                    .with_pixels(self.direct_pixels())
+                    .with_winograd(self.winograd()),
             ),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
@@ -257,6 +270,7 @@ impl DeviceProfile {
                     ConvGeometry::subgroup(min)
                         .with_reads(self.conv_reads())
                         .with_pixels(self.direct_pixels())
+                        .with_winograd(self.winograd())
                 }),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
@@ -310,7 +324,9 @@ pub struct ConvGeometry {
 
 /// Whether the 3x3 stride-1 convs run as Winograd convolutions (src/kernels/winograd.rs): an
 /// input transform, one GEMM per transformed tap (the direct kernel as a 1x1 conv) and an
-/// output transform with the fused epilogue. `Off` leaves every conv direct.
+/// output transform with the fused epilogue. `Off` leaves every conv direct; `F2` and `F4`
+/// run every conv that can with that tile; `Auto` runs F4 on the layers large enough for it
+/// to measure faster on the device ([`DeviceProfile::winograd`]), direct elsewhere.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum Winograd {
     Off,
@@ -318,14 +334,48 @@ pub enum Winograd {
     F2,
     /// F(4x4, 3x3): 6x6 input tiles, 4x fewer multiplications.
     F4,
+    /// F4 on the layers of at least these output channels and pixels.
+    Auto(WinogradAuto),
+}
+
+/// The layers [`Winograd::Auto`] runs with F4: at least `channels` output channels and
+/// `height` x `width` output pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct WinogradAuto {
+    pub channels: u32,
+    pub height: u32,
+    pub width: u32,
+}
+
+impl WinogradAuto {
+    /// Lavapipe 22.3 (AMD EPYC, scripts/bench_winograd.sh, docs/perf/amd-epyc-zen3/winograd.txt):
+    /// F4 ran faster on the layers of 64 and more output channels at 24x32 pixels and more,
+    /// even at 12x16 and 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups),
+    /// slower on the decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels;
+    /// the transforms cost as much per pixel).
+    pub const MESA_22: WinogradAuto = WinogradAuto {
+        channels: 64,
+        height: 24,
+        width: 32,
+    };
+    /// Lavapipe 25, whose JIT does not fuse multiply-adds (each costs about three
+    /// instructions), so that fewer of them pay sooner: F4 faster down to 32 output channels
+    /// and 12x16 pixels, slower at 6x8 and on the 16-channel convs.
+    pub const MESA_25: WinogradAuto = WinogradAuto {
+        channels: 32,
+        height: 12,
+        width: 16,
+    };
 }
 
 impl Winograd {
-    /// The names `BAYESDEPTH_WINOGRAD` takes.
-    pub const NAMES: [(&'static str, Winograd); 3] = [
+    /// The names `BAYESDEPTH_WINOGRAD` takes (`auto`: the device's thresholds, those of
+    /// [`DeviceProfile::winograd`], or [`WinogradAuto::MESA_22`]'s on a device that has none).
+    pub const NAMES: [(&'static str, Winograd); 4] = [
         ("off", Winograd::Off),
         ("f2", Winograd::F2),
         ("f4", Winograd::F4),
+        ("auto", Winograd::Auto(WinogradAuto::MESA_22)),
     ];
 
     /// The choice named `name` (one of [`Winograd::NAMES`]; an error lists them).
@@ -710,7 +760,11 @@ impl GpuContext {
             conv = conv.with_pixels(pixels);
         }
         if let Some(winograd) = options.winograd {
-            conv = conv.with_winograd(winograd);
+            // `auto` takes the device's thresholds where it has some.
+            conv = conv.with_winograd(match (winograd, profile.winograd()) {
+                (Winograd::Auto(_), own @ Winograd::Auto(_)) => own,
+                (asked, _) => asked,
+            });
         }
         Ok(Self {
             device,

@@ -11,7 +11,7 @@ pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
-    WeightPrecision, Winograd, ACTIVATION_TEXTURE_WIDTH, WEIGHT_TEXTURE_WIDTH,
+    WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH, WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{

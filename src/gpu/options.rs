@@ -21,7 +21,7 @@ pub const CONV_READS_ENV: &str = "BAYESDEPTH_CONV_READS";
 pub const CONV_PIXELS_ENV: &str = "BAYESDEPTH_CONV_PIXELS";
 
 /// The environment variable [`ContextOptions::from_env`] reads forced [`Winograd`] convs
-/// from (`off`, `f2`, `f4`).
+/// from (`off`, `f2`, `f4`, `auto`).
 pub const WINOGRAD_ENV: &str = "BAYESDEPTH_WINOGRAD";
 
 /// The environment variable that, set to `portable`, makes [`ContextOptions::from_env`] ask

@@ -275,7 +275,8 @@ impl Conv2dSpec {
     }
 
     /// The Winograd tile this conv runs with on `geometry`: the geometry's
-    /// ([`ConvGeometry::winograd`]) where the conv is 3x3, stride 1, padded by one, and every
+    /// ([`ConvGeometry::winograd`]; for `Auto`, F4 where the layer has the output channels
+    /// and pixels its [`crate::gpu::WinogradAuto`] asks) where the conv is 3x3, stride 1, padded by one, and every
     /// row it reads is whole vec4s (its width a multiple of 4, of 8 where upsampled, since
     /// the transforms load rows four columns at a time); else Off.
     pub fn winograd(&self, geometry: ConvGeometry) -> Winograd {
@@ -285,10 +286,14 @@ impl Conv2dSpec {
             && self.pad == 1
             && self.w_in.is_multiple_of(4)
             && w_a.is_multiple_of(4);
-        if fits {
-            geometry.winograd
-        } else {
-            Winograd::Off
+        let (h_out, w_out) = self.out_size();
+        match geometry.winograd {
+            _ if !fits => Winograd::Off,
+            Winograd::Auto(at) if self.c_out >= at.channels && h_out >= at.height && w_out >= at.width => {
+                Winograd::F4
+            }
+            Winograd::Auto(_) => Winograd::Off,
+            tile => tile,
         }
     }
 

@@ -39,7 +39,8 @@ impl Transforms {
     pub fn of(tile: Winograd) -> Option<Self> {
         let rows = |r: &[&[f64]]| r.iter().map(|row| row.to_vec()).collect::<Vec<_>>();
         match tile {
-            Winograd::Off => None,
+            // Auto is resolved per layer before (Conv2dSpec::winograd).
+            Winograd::Off | Winograd::Auto(_) => None,
             Winograd::F2 => Some(Self {
                 m: 2,
                 bt: rows(&[

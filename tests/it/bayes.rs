@@ -762,10 +762,15 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
             .map(|r| r.total_allocated_bytes);
         let pred = p.predict(&img, RunOptions::new(6).with_seed(9)).unwrap();
         let grew = before.zip(after).map(|(b, a)| a - b);
-        (planes(&pred), p.memory().weights, grew)
+        let winograd = p
+            .model()
+            .conv_layouts()
+            .iter()
+            .any(|(_, l)| l.winograd != bayesdepth::Winograd::Off);
+        (planes(&pred), p.memory().weights, grew, winograd)
     };
-    let (half, half_bytes, half_grew) = run(bayesdepth::WeightPrecision::AsStored);
-    let (full, full_bytes, full_grew) = run(bayesdepth::WeightPrecision::F32);
+    let (half, half_bytes, half_grew, winograd) = run(bayesdepth::WeightPrecision::AsStored);
+    let (full, full_bytes, full_grew, _) = run(bayesdepth::WeightPrecision::F32);
     assert!(
         half.iter()
             .zip(&full)
@@ -775,7 +780,7 @@ fn f16_weights_stay_f16_on_the_device_at_the_same_bits() {
     let geometry = ctx.conv_geometry();
     let textures = geometry.reads == bayesdepth::ConvReads::Texture
         && geometry.path != bayesdepth::ConvPath::Tiled;
-    if geometry.winograd != bayesdepth::Winograd::Off {
+    if winograd {
         // Winograd convs' transformed filters stay f32: only the other convs' shrink.
         assert!(half_bytes < full_bytes, "{half_bytes} vs {full_bytes}");
     } else if textures || ctx.profile().f16_pairs {

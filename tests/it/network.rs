@@ -317,7 +317,7 @@ fn memory_report_matches_the_allocator() {
         (_, false) => (v + sums) as u64 * 4,
     };
     assert_eq!(report.winograd, scratch);
-    if geometry.winograd != Winograd::Off {
+    if matches!(geometry.winograd, Winograd::F2 | Winograd::F4) {
         assert!(
             scratch > 0,
             "the tiny network has 3x3 stride-1 convs that run Winograd"

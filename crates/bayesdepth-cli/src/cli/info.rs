@@ -88,9 +88,13 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     println!(
-        "winograd:  {} ({}=off|f2|f4)",
+        "winograd:  {} ({}=off|f2|f4|auto)",
         match geometry.winograd {
             bayesdepth::Winograd::Off => "off: every conv direct".to_string(),
+            bayesdepth::Winograd::Auto(at) => format!(
+                "auto: F4 on the 3x3 stride-1 convs of at least {} output channels and {}x{} pixels (where it measured faster on this driver), direct elsewhere",
+                at.channels, at.height, at.width
+            ),
             tile => format!(
                 "{tile:?} on the 3x3 stride-1 convs whose rows are whole vec4s (input transform, GEMM, output transform)"
             ),
@@ -128,7 +132,7 @@ pub fn run(args: Args) -> Result<()> {
             l.workgroups,
             if l.vec4_rows { ", vec4 rows" } else { "" },
             match l.winograd {
-                bayesdepth::Winograd::Off => "",
+                bayesdepth::Winograd::Off | bayesdepth::Winograd::Auto(_) => "",
                 bayesdepth::Winograd::F2 => ", Winograd F(2x2,3x3): its GEMM",
                 bayesdepth::Winograd::F4 => ", Winograd F(4x4,3x3): its GEMM",
             }
