@@ -195,14 +195,16 @@ impl DeviceProfile {
         }
     }
 
-    /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters whose
-    /// driver is Mesa (lavapipe) F4 on the layers large enough for it to measure faster there
-    /// ([`WinogradAuto::MESA_22`] on Mesa 22, [`WinogradAuto::MESA_25`] on 23 and later);
-    /// none elsewhere, where it has not been measured (GPUs, the browser's SwiftShader).
+    /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters of
+    /// Mesa 23 and later (lavapipe) F4 on the layers large enough for it to measure faster
+    /// there ([`WinogradAuto::MESA_25`]: one pass 200-205 ms against 254-326 direct on Mesa 25,
+    /// docs/performance.md); none elsewhere: on Mesa 22.3 the F4 layers' GPU time fell 13-28%
+    /// but the pass end to end did not measurably (178.8 against 177.7 ms) while the cold
+    /// start and the memory grew, and GPUs and the browser's SwiftShader have not been
+    /// measured.
     pub fn winograd(&self) -> Winograd {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
-            Some(_) if self.is_cpu() => Winograd::Auto(WinogradAuto::MESA_22),
             _ => Winograd::Off,
         }
     }
@@ -326,7 +328,7 @@ pub struct ConvGeometry {
 /// input transform, one GEMM per transformed tap (the direct kernel as a 1x1 conv) and an
 /// output transform with the fused epilogue. `Off` leaves every conv direct; `F2` and `F4`
 /// run every conv that can with that tile; `Auto` runs F4 on the layers large enough for it
-/// to measure faster on the device ([`DeviceProfile::winograd`]), direct elsewhere.
+/// to measure faster on the device, direct elsewhere. [`DeviceProfile::winograd`] chooses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum Winograd {
     Off,
@@ -352,7 +354,8 @@ impl WinogradAuto {
     /// F4 ran faster on the layers of 64 and more output channels at 24x32 pixels and more,
     /// even at 12x16 and 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups),
     /// slower on the decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels;
-    /// the transforms cost as much per pixel).
+    /// the transforms cost as much per pixel). What `BAYESDEPTH_WINOGRAD=auto` asks for on a
+    /// device that has no thresholds of its own (Mesa 22.3's default is off).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
         height: 24,
@@ -370,7 +373,8 @@ impl WinogradAuto {
 
 impl Winograd {
     /// The names `BAYESDEPTH_WINOGRAD` takes (`auto`: the device's thresholds, those of
-    /// [`DeviceProfile::winograd`], or [`WinogradAuto::MESA_22`]'s on a device that has none).
+    /// [`DeviceProfile::winograd`], or [`WinogradAuto::MESA_22`]'s on a device whose default
+    /// is off).
     pub const NAMES: [(&'static str, Winograd); 4] = [
         ("off", Winograd::Off),
         ("f2", Winograd::F2),
@@ -1934,6 +1938,36 @@ mod tests {
         assert_eq!(gpu.direct_pixels(), 64);
         assert_eq!(ConvGeometry::tiled(256).with_pixels(16).pixels, 64);
         assert!(check_pixels(24).is_err() && check_pixels(16).is_ok());
+    }
+
+    /// Winograd convs by default only where they measured faster end to end: lavapipe of
+    /// Mesa 23 and later, per layer; not on Mesa 22.3, GPUs or other CPU adapters.
+    #[test]
+    fn winograd_by_default_on_mesa_25_lavapipe_alone() {
+        let mesa = |driver: &str| DeviceProfile {
+            driver_info: driver.into(),
+            max_texture_dim: 8192,
+            ..profile(true, 8, 8)
+        };
+        assert_eq!(
+            mesa("Mesa 25.0.7").winograd(),
+            Winograd::Auto(WinogradAuto::MESA_25)
+        );
+        assert_eq!(mesa("Mesa 25.0.7").conv_geometry().winograd, Winograd::Auto(WinogradAuto::MESA_25));
+        assert_eq!(mesa("Mesa 22.3.6").winograd(), Winograd::Off);
+        let gpu = DeviceProfile {
+            device_type: wgpu::DeviceType::DiscreteGpu,
+            ..mesa("Mesa 25.0.7")
+        };
+        assert_eq!(gpu.winograd(), Winograd::Off);
+        assert_eq!(gpu.conv_geometry().winograd, Winograd::Off);
+        let swiftshader = DeviceProfile {
+            driver_info: String::new(),
+            ..profile(false, 4, 4)
+        };
+        assert_eq!(swiftshader.winograd(), Winograd::Off);
+        assert_eq!(Winograd::from_name("AUTO").unwrap(), Winograd::Auto(WinogradAuto::MESA_22));
+        assert!(Winograd::from_name("f3").unwrap_err().to_string().contains("f4"));
     }
 
     #[test]

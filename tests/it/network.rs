@@ -50,7 +50,11 @@ fn input_image(dir: &Path, prefix: &str) -> RgbImage {
 }
 
 fn check_plane(what: &str, got: &[f32], want: &[f32]) {
-    assert_within_range(what, got, want, FIXTURE_TOL);
+    let d = assert_within_range(what, got, want, FIXTURE_TOL);
+    eprintln!(
+        "{what}: max error {:.2e} of the range",
+        d.max / d.span.max(f32::MIN_POSITIVE)
+    );
 }
 
 /// One single-pass case of a fixture: the prediction, the expected depth and scale, the
@@ -119,6 +123,7 @@ fn check_fixture_cases(dir: &Path, prefix: &str, path: Option<ConvPath>) {
         None => ctx,
     };
     let ctx = Arc::new(ctx);
+    eprintln!("{prefix} fixtures on {:?}", ctx.conv_geometry());
     for run in run_fixture_cases(&ctx, dir, prefix, WeightPrecision::AsStored) {
         let name = run.name;
         // One pass: mean = d, aleatoric = c b^2 with c = 2, epistemic = 0.

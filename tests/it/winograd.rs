@@ -188,3 +188,42 @@ fn run_case(ctx: &GpuContext, spec: Conv2dSpec, seed: u64, batch: ConvBatch) -> 
     }
     worst
 }
+
+/// `Auto` runs F4 on the layers with the output channels and pixels of its thresholds, direct
+/// elsewhere, and nothing runs Winograd that cannot (not 3x3 stride 1, rows not whole vec4s).
+#[test]
+fn auto_picks_the_layers_of_its_thresholds() {
+    use bayesdepth::diagnostics::ConvGeometry;
+    use bayesdepth::WinogradAuto;
+    let auto = ConvGeometry::subgroup(8).with_winograd(Winograd::Auto(WinogradAuto::MESA_22));
+    let conv = |c_out, h, w| Conv2dSpec::plain(3, 1, 1, 64, c_out, h, w);
+    assert_eq!(conv(64, 24, 32).winograd(auto), Winograd::F4);
+    assert_eq!(conv(256, 48, 64).winograd(auto), Winograd::F4);
+    assert_eq!(conv(32, 48, 64).winograd(auto), Winograd::Off);
+    assert_eq!(conv(64, 12, 32).winograd(auto), Winograd::Off);
+    assert_eq!(conv(64, 24, 16).winograd(auto), Winograd::Off);
+    let auto25 = auto.with_winograd(Winograd::Auto(WinogradAuto::MESA_25));
+    assert_eq!(conv(32, 12, 16).winograd(auto25), Winograd::F4);
+    assert_eq!(conv(16, 192, 256).winograd(auto25), Winograd::Off);
+    assert_eq!(conv(256, 6, 8).winograd(auto25), Winograd::Off);
+    let f4 = auto.with_winograd(Winograd::F4);
+    assert_eq!(conv(16, 6, 8).winograd(f4), Winograd::F4);
+    assert_eq!(
+        Conv2dSpec::plain(3, 2, 1, 64, 64, 48, 64).winograd(f4),
+        Winograd::Off
+    );
+    assert_eq!(
+        Conv2dSpec::plain(1, 1, 0, 64, 64, 48, 64).winograd(f4),
+        Winograd::Off
+    );
+    assert_eq!(conv(64, 24, 30).winograd(f4), Winograd::Off);
+    let up = Conv2dSpec {
+        upsample: true,
+        ..conv(64, 24, 36)
+    };
+    assert_eq!(
+        up.winograd(f4),
+        Winograd::Off,
+        "a source row of 18 columns is not whole vec4s"
+    );
+}
