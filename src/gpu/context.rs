@@ -1098,7 +1098,7 @@ impl GpuContext {
         let width = texture_width(texels.len());
         let rows = self.texture_rows(label, texels.len() as u64, width)?;
         texels.resize(rows as usize * width as usize, T::default());
-        self.texture(label, width, rows, Some(bytemuck::cast_slice(&texels)), format)
+        self.texture(label, width, rows, Some(bytemuck::cast_slice(&texels)), format, wgpu::TextureUsages::empty())
     }
 
     /// A weight texture of `texels` stored as `precision` says: `rgba16float` where the
@@ -1133,7 +1133,7 @@ impl GpuContext {
     ) -> Result<TexelTexture> {
         let width = texture_width(texels);
         let rows = self.texture_rows(label, texels as u64, width)?;
-        self.texture(label, width, rows, Some(bytes), format)
+        self.texture(label, width, rows, Some(bytes), format, wgpu::TextureUsages::empty())
     }
 
     /// Rewrites a weight texture with `bytes` of its whole layout (another ensemble member's
@@ -1196,7 +1196,7 @@ impl GpuContext {
     pub(crate) fn input_texture(&self, label: &str, texels: u64) -> Result<TexelTexture> {
         let width = ACTIVATION_TEXTURE_WIDTH;
         let rows = self.texture_rows(label, texels, width)?;
-        self.texture(label, width, rows, None, wgpu::TextureFormat::Rgba32Float)
+        self.texture(label, width, rows, None, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::empty())
     }
 
     /// Rows of `width` texels that hold `texels` (at least one), within the device's limit.
@@ -1221,21 +1221,12 @@ impl GpuContext {
     pub(crate) fn storage_texture(&self, label: &str, texels: u64) -> Result<TexelTexture> {
         let width = ACTIVATION_TEXTURE_WIDTH;
         let rows = self.texture_rows(label, texels, width)?;
-        self.texture_with(label, width, rows, None, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::STORAGE_BINDING)
+        self.texture(label, width, rows, None, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::STORAGE_BINDING)
     }
 
+    /// A 2-D texture of `rows` rows of `width` texels in `format`, filled with `data` where
+    /// given, bound and copied into, and `usage` besides.
     fn texture(
-        &self,
-        label: &str,
-        width: u32,
-        rows: u32,
-        data: Option<&[u8]>,
-        format: wgpu::TextureFormat,
-    ) -> Result<TexelTexture> {
-        self.texture_with(label, width, rows, data, format, wgpu::TextureUsages::empty())
-    }
-
-    fn texture_with(
         &self,
         label: &str,
         width: u32,
@@ -1284,7 +1275,14 @@ impl GpuContext {
         if let Some(d) = self.dummy_texture.get() {
             return Ok(d);
         }
-        let d = self.texture("unused texture input", 1, 1, None, wgpu::TextureFormat::Rgba32Float)?;
+        let d = self.texture(
+            "unused texture input",
+            1,
+            1,
+            None,
+            wgpu::TextureFormat::Rgba32Float,
+            wgpu::TextureUsages::empty(),
+        )?;
         Ok(self.dummy_texture.get_or_init(|| d))
     }
 

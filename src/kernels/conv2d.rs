@@ -1104,6 +1104,50 @@ impl InputTextures {
     pub fn len_bytes(&self) -> u64 {
         (self.a.texels + self.b.texels) * 16
     }
+
+    /// `lent` (the workspace's), or textures of their own for inputs of (a, b) `floats`,
+    /// kept in `own`.
+    fn lent_or_own<'t>(
+        lent: Option<&'t InputTextures>,
+        own: &'t mut Option<InputTextures>,
+        ctx: &GpuContext,
+        (a_floats, b_floats): (usize, usize),
+    ) -> Result<&'t InputTextures> {
+        match lent {
+            Some(t) => Ok(t),
+            None => Ok(own.insert(InputTextures::new(ctx, a_floats, b_floats)?)),
+        }
+    }
+
+    /// The copies of a kernel's input `a` and skip `b` (of `floats` per batch, one tensor a
+    /// sample where the batch says so) into these textures, and their bindings (a dummy
+    /// texture for no skip).
+    fn bind<'t>(
+        &'t self,
+        ctx: &'t GpuContext,
+        label: &str,
+        a: &StorageBuffer,
+        b: Option<&StorageBuffer>,
+        batch: ConvBatch,
+        (a_floats, b_floats): (usize, usize),
+    ) -> Result<(Vec<InputCopy>, [wgpu::BindingResource<'t>; 2])> {
+        let per_sample = |yes: bool| yes.then_some(batch.samples);
+        let mut copies = vec![InputCopy::new(label, a, &self.a, a_floats, per_sample(batch.a))?];
+        let b_view = match b {
+            Some(b) => {
+                copies.push(InputCopy::new(label, b, &self.b, b_floats, per_sample(batch.b))?);
+                &self.b.view
+            }
+            None => &ctx.dummy_texture()?.view,
+        };
+        Ok((
+            copies,
+            [
+                wgpu::BindingResource::TextureView(&self.a.view),
+                wgpu::BindingResource::TextureView(b_view),
+            ],
+        ))
+    }
 }
 
 /// A copy of one input buffer into its texture before a kernel runs: `texels` of it per
@@ -1514,31 +1558,18 @@ impl Conv2d {
             "winograd input",
             &winograd::input_source(&t, spec.upsample, spec.padding == Padding::Reflect, textures)?,
         )?;
-        let own_textures;
-        let mut copies = Vec::new();
-        let (a_binding, b_binding) = if textures {
-            let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
-            let tex = match io.textures {
-                Some(t) => t,
-                None => {
-                    own_textures = InputTextures::new(ctx, a_floats, b_floats)?;
-                    &own_textures
-                }
-            };
-            let per_sample = |yes: bool| yes.then_some(batch.samples);
-            copies.push(InputCopy::new(label, io.a, &tex.a, a_floats, per_sample(batch.a))?);
-            let b = match io.b {
-                Some(b) => {
-                    copies.push(InputCopy::new(label, b, &tex.b, b_floats, per_sample(batch.b))?);
-                    wgpu::BindingResource::TextureView(&tex.b.view)
-                }
-                None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
-            };
-            (wgpu::BindingResource::TextureView(&tex.a.view), b)
+        let mut own_textures = None;
+        let (copies, [a_binding, b_binding]) = if textures {
+            let floats = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
+            InputTextures::lent_or_own(io.textures, &mut own_textures, ctx, floats)?
+                .bind(ctx, label, io.a, io.b, batch, floats)?
         } else {
             (
-                io.a.buffer.as_entire_binding(),
-                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                Vec::new(),
+                [
+                    io.a.buffer.as_entire_binding(),
+                    io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                ],
             )
         };
         let input = TransformDispatch {
@@ -1651,36 +1682,27 @@ impl Conv2d {
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
         let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
-        let own;
-        let mut copies = Vec::new();
+        let mut own = None;
         let textures = spec.input_textures(geometry);
-        let (a_binding, b_binding) = match a {
+        let (copies, [a_binding, b_binding]) = match a {
             SourceA::Texture(t) if textures => (
-                wgpu::BindingResource::TextureView(&t.view),
-                wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+                Vec::new(),
+                [
+                    wgpu::BindingResource::TextureView(&t.view),
+                    wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
+                ],
             ),
             SourceA::Buffer(a) if textures => {
-                let textures = match io.textures {
-                    Some(t) => t,
-                    None => {
-                        own = InputTextures::new(ctx, a_floats, b_floats)?;
-                        &own
-                    }
-                };
-                let per_sample = |yes: bool| yes.then_some(batch.samples);
-                copies.push(InputCopy::new(label, a, &textures.a, a_floats, per_sample(batch.a))?);
-                let b = match io.b {
-                    Some(b) => {
-                        copies.push(InputCopy::new(label, b, &textures.b, b_floats, per_sample(batch.b))?);
-                        wgpu::BindingResource::TextureView(&textures.b.view)
-                    }
-                    None => wgpu::BindingResource::TextureView(&ctx.dummy_texture()?.view),
-                };
-                (wgpu::BindingResource::TextureView(&textures.a.view), b)
+                let floats = (a_floats, b_floats);
+                InputTextures::lent_or_own(io.textures, &mut own, ctx, floats)?
+                    .bind(ctx, label, a, io.b, batch, floats)?
             }
             SourceA::Buffer(a) => (
-                a.buffer.as_entire_binding(),
-                io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                Vec::new(),
+                [
+                    a.buffer.as_entire_binding(),
+                    io.b.unwrap_or(dummy).buffer.as_entire_binding(),
+                ],
             ),
             SourceA::Texture(_) => {
                 return Err(Error::internal(
