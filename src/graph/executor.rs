@@ -51,19 +51,27 @@ impl Workspace {
                 mapped_at_creation: false,
             }))
         })?;
-        // Sized for the largest input of each kind that a conv reads through a texture.
+        // Sized for the largest input of each kind that a conv reads through a texture (a
+        // Winograd conv's input transform reads them there too), and the Winograd scratch
+        // for the largest Winograd conv of a batch (the prefix's run one sample).
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);
+        let (mut v_floats, mut sum_floats, mut texture) = (0, 0, false);
         for (i, op) in plan.ops.iter().enumerate() {
             match &op.kind {
-                // (A Winograd conv's input transform reads them there too.)
-                OpKind::Conv { spec, a, b, .. }
-                    if spec.input_textures(geometry)
-                        || (spec.winograd_on(ctx, plan.samples_of(i)) != crate::Winograd::Off
-                            && spec.winograd_scratch(geometry, 1).2) =>
-                {
-                    a_floats = a_floats.max(plan.tensors[*a].len);
-                    b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
+                OpKind::Conv { spec, a, b, .. } => {
+                    let samples = plan.samples_of(i);
+                    let (v, sums, tex) = match spec.winograd_on(ctx, samples) {
+                        crate::Winograd::Off => (0, 0, false),
+                        _ => spec.winograd_scratch(geometry, samples),
+                    };
+                    v_floats = v_floats.max(v);
+                    sum_floats = sum_floats.max(sums);
+                    texture |= tex;
+                    if spec.input_textures(geometry) || tex {
+                        a_floats = a_floats.max(plan.tensors[*a].len);
+                        b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
+                    }
                 }
                 OpKind::Head { src, .. } if head::reads_textures(ctx, plan.width) => {
                     a_floats = a_floats.max(plan.tensors[*src].len);
@@ -74,19 +82,6 @@ impl Workspace {
         let inputs = (a_floats > 0)
             .then(|| InputTextures::new(ctx, a_floats, b_floats))
             .transpose()?;
-        // Sized for the largest Winograd conv of a batch (the prefix's run one sample).
-        let (mut v_floats, mut sum_floats, mut texture) = (0, 0, false);
-        for (i, op) in plan.ops.iter().enumerate() {
-            if let OpKind::Conv { spec, .. } = &op.kind {
-                if spec.winograd_on(ctx, plan.samples_of(i)) == crate::Winograd::Off {
-                    continue;
-                }
-                let (v, sums, tex) = spec.winograd_scratch(geometry, plan.samples_of(i));
-                v_floats = v_floats.max(v);
-                sum_floats = sum_floats.max(sums);
-                texture |= tex && v > 0;
-            }
-        }
         let winograd = (v_floats > 0)
             .then(|| WinogradScratch::new(ctx, v_floats, sum_floats, texture))
             .transpose()?;

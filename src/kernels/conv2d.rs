@@ -318,9 +318,7 @@ impl Conv2dSpec {
                 bytes <= limits.max_storage_buffer_binding_size && bytes <= limits.max_buffer_size
             }
         };
-        let (h_out, w_out) = self.out_size();
-        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
-        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        let gemm = self.winograd_gemm(&t);
         let z = u64::from(gemm.layout(geometry).workgroups[2]) * u64::from(samples) * u64::from(t.taps());
         let max = u64::from(limits.max_compute_workgroups_per_dimension);
         if fits(v) && fits(sums) && z <= max {
@@ -337,12 +335,10 @@ impl Conv2dSpec {
         let Some(t) = winograd::Transforms::of(self.winograd(geometry)) else {
             return (0, 0, false);
         };
-        let (h_out, w_out) = self.out_size();
-        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
         let sets = samples as usize * t.taps() as usize;
-        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        let gemm = self.winograd_gemm(&t);
         (
-            sets * elements(&[self.c_in(), rows, cols]),
+            sets * elements(&[gemm.c_in(), gemm.h_in, gemm.w_in]),
             sets * gemm.out_len(),
             gemm.input_textures(geometry),
         )
@@ -415,12 +411,18 @@ impl Conv2dSpec {
         let Some(t) = winograd::Transforms::of(tile) else {
             return self.layout(geometry);
         };
-        let (h_out, w_out) = self.out_size();
-        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
         ConvLayout {
             winograd: tile,
-            ..Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols).layout(geometry)
+            ..self.winograd_gemm(&t).layout(geometry)
         }
+    }
+
+    /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
+    /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap.
+    fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
+        let (h_out, w_out) = self.out_size();
+        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols)
     }
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
@@ -525,9 +527,7 @@ impl Conv2dSpec {
         let Some(t) = winograd::Transforms::of(winograd) else {
             return Ok(vec![("conv2d", self.source_with(geometry, half_weights)?)]);
         };
-        let (h_out, w_out) = self.out_size();
-        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
-        let gemm = Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols);
+        let gemm = self.winograd_gemm(&t);
         let textures = gemm.input_textures(geometry);
         Ok(vec![
             ("conv2d", gemm.source_full(geometry, half_weights, textures)?),
@@ -1310,8 +1310,6 @@ struct WinogradStages {
     output: TransformDispatch,
     /// Transformed taps: the GEMM's samples per sample of the conv.
     taps: u32,
-    /// Its own scratch, where the caller lent none (kept alive for the bind groups).
-    _own: Option<WinogradScratch>,
 }
 
 /// One transform kernel: workgroups on a 2-D grid, one sample a step of z.
@@ -1465,30 +1463,29 @@ impl Conv2d {
         let t = winograd::transforms(weights.winograd)?;
         let taps = t.taps();
         let batch = io.batch;
-        let (h_out, w_out) = spec.out_size();
-        let (tile_rows, tile_cols) = winograd::tiles(t.m, h_out, w_out);
-        let gemm = Conv2dSpec::plain(1, 1, 0, spec.c_in(), spec.c_out, tile_rows, tile_cols);
+        let gemm = spec.winograd_gemm(&t);
+        let (tile_rows, tile_cols) = (gemm.h_in, gemm.w_in);
         let gemm_batch = ConvBatch {
             samples: batch.samples.saturating_mul(taps),
             a: true,
             b: false,
             residual: false,
         };
-        let input_floats = gemm_batch.len(true, elements(&[spec.c_in(), tile_rows, tile_cols]));
-        let sum_floats = gemm_batch.len(true, gemm.out_len());
         // Where the device reads through textures: the inputs copied into textures, the
         // transformed input and the sums written to textures, each read with textureLoad.
-        let textures = gemm.input_textures(geometry);
-        let own = match io.scratch {
+        let (input_floats, sum_floats, textures) = spec.winograd_scratch(geometry, batch.samples);
+        // (Its own scratch, where none is lent, lives on in the bind groups.)
+        let own;
+        let scratch = match io.scratch {
             Some(s) => {
                 s.check(label, input_floats, sum_floats, textures)?;
-                None
+                s
             }
-            None => Some(WinogradScratch::new(ctx, input_floats, sum_floats, textures)?),
+            None => {
+                own = WinogradScratch::new(ctx, input_floats, sum_floats, textures)?;
+                &own
+            }
         };
-        let scratch = io.scratch.or(own.as_ref()).ok_or_else(|| {
-            Error::internal(format!("`{label}`"), "no Winograd scratch")
-        })?;
         let zero_bias = ctx.storage_zeroed(&format!("{label} gemm bias"), weights.bias.len)?;
         let source = match &scratch.input {
             winograd::Transformed::Buffer(b) => SourceA::Buffer(b),
@@ -1618,7 +1615,6 @@ impl Conv2d {
                 input,
                 output,
                 taps,
-                _own: own,
             })),
             copies,
             uniform_bytes: gemm_uniform + in_params.size() + out_params.size(),
