@@ -277,9 +277,10 @@ fn allocated_per_call(calls: u64, mut f: impl FnMut()) -> u64 {
 }
 
 /// In steady state `predict_into` refills the caller's planes: what it allocates per call
-/// does not grow with the image (wgpu allocates a fixed amount per submission and readback of
-/// its own), where `predict` allocates four new planes. Measured at two sizes, the second four
-/// times the pixels, from a host image and from one already on the device.
+/// does not grow with the image (wgpu allocates a fixed amount per submission, pass, write
+/// and readback of its own: see the test after this one), where `predict` allocates four new
+/// planes. Measured at two sizes, the second four times the pixels, from a host image and
+/// from one already on the device.
 #[test]
 fn predicting_into_the_callers_planes_allocates_nothing_plane_sized() {
     let Some(model) = model() else { return };
@@ -360,4 +361,108 @@ fn an_ensemble_of_members_with_other_metadata_is_refused() {
         .expect("must be refused");
     assert_eq!(err.kind(), ErrorKind::InvalidInput, "{err}");
     assert!(err.to_string().contains("max_depth"), "{err}");
+}
+
+/// Why `predict_into` is not allocation-free: wgpu itself allocates on the host for every
+/// command encoder and submission, compute pass, `write_buffer` and mapped readback, even for
+/// a kernel that does nothing (the bytes per call are printed). A canary: should wgpu stop
+/// allocating for one of them, this fails, and `predict_into` can be made to follow.
+#[test]
+fn wgpu_allocates_for_every_submission_pass_write_and_readback() {
+    let Some(ctx) = gpu() else { return };
+    let device = ctx.device();
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("add one"),
+        source: wgpu::ShaderSource::Wgsl(
+            "@group(0) @binding(0) var<storage, read_write> b: array<f32>;
+             @compute @workgroup_size(8) fn main(@builtin(global_invocation_id) i: vec3<u32>) {
+                 b[i.x] = b[i.x] + 1.0;
+             }"
+            .into(),
+        ),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("add one"),
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let buffer = |usage| {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: 4096,
+            usage,
+            mapped_at_creation: false,
+        })
+    };
+    use wgpu::BufferUsages as U;
+    let data = buffer(U::STORAGE | U::COPY_DST | U::COPY_SRC);
+    let read = buffer(U::MAP_READ | U::COPY_DST);
+    let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: data.as_entire_binding(),
+        }],
+    });
+    // (compute passes, dispatches in each, write_buffer calls, a mapped readback)
+    let mut bytes = Vec::new();
+    for (passes, dispatches, writes, readback) in [
+        (0u32, 0u32, 0u32, false),
+        (1, 1, 0, false),
+        (2, 1, 0, false),
+        (1, 1, 1, false),
+        (1, 1, 0, true),
+    ] {
+        let mut call = || {
+            for _ in 0..writes {
+                ctx.queue().write_buffer(&data, 0, &[0u8; 256]);
+            }
+            let mut enc = device.create_command_encoder(&Default::default());
+            for _ in 0..passes {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for _ in 0..dispatches {
+                    pass.set_pipeline(&pipeline);
+                    pass.set_bind_group(0, &bind, &[]);
+                    pass.dispatch_workgroups(1, 1, 1);
+                }
+            }
+            if readback {
+                enc.copy_buffer_to_buffer(&data, 0, &read, 0, 4096);
+            }
+            let index = ctx.queue().submit([enc.finish()]);
+            if readback {
+                read.slice(..).map_async(wgpu::MapMode::Read, |_| {});
+            }
+            let wait = |index| wgpu::PollType::Wait {
+                submission_index: index,
+                timeout: None,
+            };
+            device.poll(wait(Some(index))).unwrap();
+            if readback {
+                device.poll(wait(None)).unwrap();
+                assert_eq!(read.slice(..).get_mapped_range().unwrap().len(), 4096);
+                read.unmap();
+            }
+        };
+        for _ in 0..3 {
+            call();
+        }
+        let per_call = allocated_per_call(8, &mut call);
+        eprintln!(
+            "wgpu: {passes} compute passes of {dispatches} dispatch, {writes} write_buffer, \
+             readback {readback}: {per_call} B allocated per call"
+        );
+        bytes.push(per_call);
+    }
+    let [submit, one_pass, two_passes, write, readback] = bytes[..] else {
+        unreachable!()
+    };
+    assert!(submit > 0, "an empty submission allocated nothing");
+    assert!(two_passes > one_pass, "a compute pass allocated nothing");
+    assert!(write > one_pass, "write_buffer allocated nothing");
+    assert!(readback > one_pass, "a readback allocated nothing");
 }
