@@ -7,6 +7,8 @@
 #   bd_SIZE_VARIANT_mM.*     the same for CEnc and CDec at M = 32, at the batch (MC samples per
 #                            dispatch) the device picks
 #   torch_SIZE_bB_VARIANT.*  weights_tools/bench_torch.py --device cuda, batch 1 and 32
+#   bd_SIZE_tile_T_*         the tiled path's register tiles against each other (TILES, default
+#                            4x4 8x8): M = 1 and CEnc at M = 32, the first size only
 #   summary.json, table.txt  all of it in one file and one table
 #   bash scripts/device_bench.sh OUT [DEB_DIR]
 # DEB_DIR: optional Debian packages (libvulkan1 and friends) unpacked under OUT/sysroot and
@@ -21,6 +23,7 @@ torch_device="${TORCH_DEVICE:-cuda}"
 sizes="${SIZES:-192x256 480x640}"
 mc="${MC_PASSES:-32}"
 runs="${RUNS:-5}"
+tiles="${TILES:-4x4 8x8}"
 python="${PYTHON:-python3}"
 bd="$PWD/target/release/bayesdepth"
 [ -x "$bd" ] || { echo "device_bench: no release binary at $bd (cargo build --release first)" >&2; exit 1; }
@@ -64,9 +67,20 @@ for size in $sizes; do
   done
 done
 
-"$python" - "$out" "$mc" $sizes <<'PY'
+# The register tile (RegisterTile): the device's choice against the others, one after the
+# other at the first size (a GPU adapter runs the tiled path; elsewhere the tile is unused).
+first="${sizes%% *}"
+for tile in $tiles; do
+  BAYESDEPTH_REGISTER_TILE="$tile" "$bd" bench --synthetic paper --size "$first" --passes 1 --runs "$runs" \
+    --json "$out/bd_${first}_tile_${tile}_m1.json" 2>>"$out/bench.err" | tee "$out/bd_${first}_tile_${tile}_m1.txt"
+  BAYESDEPTH_REGISTER_TILE="$tile" "$bd" bench --synthetic paper --variant CEnc --size "$first" --passes "$mc" \
+    --runs "$runs" --json "$out/bd_${first}_tile_${tile}_CEnc_m${mc}.json" 2>>"$out/bench.err" \
+    | tee "$out/bd_${first}_tile_${tile}_CEnc_m${mc}.txt"
+done
+
+"$python" - "$out" "$mc" "$tiles" $sizes <<'PY'
 import glob, json, os, sys
-out, mc, sizes = sys.argv[1], sys.argv[2], sys.argv[3:]
+out, mc, tiles, sizes = sys.argv[1], sys.argv[2], sys.argv[3].split(), sys.argv[4:]
 load = lambda p: json.load(open(p)) if os.path.exists(p) else None
 info = load(f"{out}/info.json")
 rows, summary = [], {"info": info, "sizes": {}}
@@ -86,6 +100,14 @@ for size in sizes:
         rows.append((size, f"bayesdepth {variant}, M = {mc}, batch {m.get('batch', 1)}", pred["median_s"]))
         rows.append((size, f"{t['framework']} {variant}, batch {mc}", t["median_s"]))
     summary["sizes"][size] = entry
+for tile in tiles:
+    size = sizes[0]
+    one = load(f"{out}/bd_{size}_tile_{tile}_m1.json")
+    m = load(f"{out}/bd_{size}_tile_{tile}_CEnc_m{mc}.json")
+    summary.setdefault("register_tiles", {})[tile] = {"m1": one, f"CEnc_m{mc}": m}
+    rows.append((size, f"bayesdepth, register tile {tile}, one pass", one["pass"]["median_s"]))
+    pred = next(p for p in m["predictions"] if p["passes"] == int(mc))
+    rows.append((size, f"bayesdepth CEnc, register tile {tile}, M = {mc}", pred["median_s"]))
 json.dump(summary, open(f"{out}/summary.json", "w"), indent=1)
 adapter = info["adapter"] if info else "?"
 with open(f"{out}/table.txt", "w") as f:

@@ -40,9 +40,10 @@ BAYESDEPTH_EXPECT_MESA=25 VK_ICD_FILENAMES="$(bash scripts/mesa25.sh | tail -n 1
   cargo nextest run -p bayesdepth --no-fail-fast \
   -E '(test(/kernels::/) | test(/network::/) | test(/bayes::/)) - test(/tiled/)'
 # The GPU path: discrete and integrated GPUs get the tiled conv kernel by default, which no GPU
-# runs here, so the tests that run the network run again with it forced on lavapipe (the
-# full-width fixture has a tiled case of its own in the first run).
-BAYESDEPTH_CONV_PATH=tiled cargo nextest run --no-fail-fast \
+# runs here, so the tests that run the network run again with it forced on lavapipe, with the
+# 8x8 register tile of discrete GPUs (the tests that ask for the tiled path themselves get the
+# 4x4 one of other GPUs; the full-width fixture has a tiled case of its own in the first run).
+BAYESDEPTH_CONV_PATH=tiled BAYESDEPTH_REGISTER_TILE=8x8 cargo nextest run --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::tiny/) | test(/network::memory/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
 # Winograd convs (3x3 stride-1 layers as input transform, GEMM, output transform): the
 # tests that run convs and the network again with F(4x4, 3x3) forced, as the tiled path's,

@@ -154,14 +154,16 @@ const DTEX_SHIFT: u32 = {{ dtex_shift }};
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
     //@if subgroups
     @builtin(subgroup_invocation_id) sid: u32,
     //@end
 ) {
     // Batch sample `sample` (workgroup_id z: zblocks blocks of channel groups per sample).
     let sample = wid.z / params.zblocks;
-    // Its weight set (a Winograd GEMM's transformed tap; else 0).
-    let wset = sample % params.wsets;
+    // Its weight set (a Winograd GEMM's transformed tap; else 0): the samples dispatched are
+    // wsets runs of n, one per set.
+    let wset = sample / max(grid.z / params.zblocks / params.wsets, 1u);
     let lane_group = (wid.z % params.zblocks) * WG + lid.x;
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;

@@ -7,17 +7,20 @@
 // with iy, ix, the padding, the nearest 2x upsample of `src_a` and the concatenated skip
 // `src_b` exactly as in conv2d.wgsl; neither the patches nor the upsampled input are stored.
 //
-// Work split: a workgroup computes BM = 64 output pixels (flat over rows, so narrow layers
-// fill it too) of BN output channels (16, 32 or 64, from the layer's width): PX x CH
-// invocations, invocation (x, y) holding TM = 4 pixels (4x..4x+3) of 4 channels (4y..4y+3)
-// as 4 vec4 accumulators. The K dimension is walked BK = 16 at a time: the workgroup stages
-// the BK x BM patch tile (as vec4s of 4 pixels) and the BK x BN weight tile (vec4s of 4
-// channels) in workgroup memory (8 KiB at most, within WebGPU's 16 KiB), one barrier, then per
-// row of the tiles one vec4 of each and 4 vec4 FMAs per invocation, another barrier. Each
-// invocation fills the same pixel column of the patch tile on every step (so its pixel's
-// coordinates are computed once, and the im2col coordinates of its rows are stepped, not
-// divided out) and one vec4 of the weight tile. Each channel's 4 pixels go out as one vec4
-// where the output planes start on vec4s (`vec4_out`: h_out w_out a multiple of 4).
+// Work split: a workgroup computes BM = 16 TM output pixels (flat over rows, so narrow layers
+// fill it too) of BN output channels (16 to 128, from the layer's width): PX x CH = 16 x
+// BN / TN invocations, invocation (x, y) holding a register tile of TM pixels (TM x..TM x +
+// TM - 1) of TN channels (TN y..), TM x TN / 4 vec4 accumulators; TM and TN are 4 or 8, from
+// the device's profile (RegisterTile). The K dimension is walked BK = 16 at a time: the
+// workgroup stages the BK x BM patch tile (as vec4s of 4 pixels) and the BK x BN weight tile
+// (vec4s of 4 channels) in workgroup memory (16 KiB at most, WebGPU's default limit), one
+// barrier, then per row of the tiles TM / 4 vec4s of the one and TN / 4 of the other and
+// TM x TN / 4 vec4 FMAs per invocation, another barrier. Each invocation fills the same
+// pixel columns of the patch tile on every step (COLS of them where the workgroup has fewer
+// invocations than BM pixels; so their coordinates are computed once, and the im2col
+// coordinates of its rows are stepped, not divided out) and TN / 4 vec4s of the weight tile.
+// Each channel's TM pixels go out as vec4s where the output planes start on vec4s
+// (`vec4_out`: h_out w_out a multiple of 4).
 // Neighbouring invocations read neighbouring pixels of a plane and store neighbouring pixels of
 // an output plane (coalesced); those of one y read the same weights (a broadcast).
 //
@@ -42,16 +45,27 @@ const REFLECT: u32 = {{ reflect }};
 const SKIP: u32 = {{ skip }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
-const BM: u32 = 64u;
+// The register tile: pixels and channels an invocation accumulates.
+const TM: u32 = {{ tm }};
+const TN: u32 = {{ tn }};
+const PX: u32 = 16u;
+const BM: u32 = PX * TM;
 const BN: u32 = {{ bn }};
 const BK: u32 = 16u;
-const TM: u32 = 4u;
-const PX: u32 = BM / TM;
-const CH: u32 = BN / 4u;
+const CH: u32 = BN / TN;
 const THREADS: u32 = PX * CH;
-// Patch tile entries each invocation loads per step, and the rows between them.
-const A_LOADS: u32 = BK * BM / THREADS;
-const A_STEP: u32 = THREADS / BM;
+// vec4s a row of the patch tile and of the weight tile holds, and an invocation's share.
+const MQ: u32 = BM / 4u;
+const NQ: u32 = BN / 4u;
+const TMQ: u32 = TM / 4u;
+const TNQ: u32 = TN / 4u;
+// The patch tile's columns each invocation fills (several where THREADS < BM), the rows it
+// fills in each and the rows between them (THREADS / BM where THREADS >= BM).
+const COLS: u32 = {{ cols }};
+const A_STEP: u32 = {{ a_step }};
+const A_ROWS: u32 = BK / A_STEP;
+// Weight tile vec4s each invocation loads per step (BK x NQ of them).
+const W_LOADS: u32 = BK * NQ / THREADS;
 
 {{ conv_common }}
 
@@ -99,8 +113,8 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 }
 
 // [kk][pixel quad] and [kk][channel quad].
-var<workgroup> patch_tile: array<vec4<f32>, BK * PX>;
-var<workgroup> weight_tile: array<vec4<f32>, BK * CH>;
+var<workgroup> patch_tile: array<vec4<f32>, BK * MQ>;
+var<workgroup> weight_tile: array<vec4<f32>, BK * NQ>;
 
 // The patch entry of input channel `ci`, tap `tap` (ky * K + kx) for the output pixel whose
 // top-left tap is (iy0, ix0); 0 past the last channel, in the zero padding, and for a pixel
@@ -130,6 +144,7 @@ fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
+    @builtin(num_workgroups) grid: vec3<u32>,
 ) {
     let m_total = params.h_out * params.w_out;
     // Pixel block, channel block and batch sample of this workgroup.
@@ -141,41 +156,52 @@ fn main(
     let cblock = wid.z % params.zblocks;
     let sample = wid.z / params.zblocks;
     // Its weight set (a Winograd GEMM's transformed tap; else 0).
-    let wset = sample % params.wsets;
+    // (the samples dispatched are wsets runs of n, one per set)
+    let wset = sample / max(grid.z / params.zblocks / params.wsets, 1u);
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;
-    let quad = cblock * CH + lid.y;
+    // The first of this invocation's TN / 4 channel quads.
+    let quad = (cblock * CH + lid.y) * TNQ;
 
-    // The pixel column of the patch tile this invocation fills on every step.
-    let col = li % BM;
-    let m = m0 + col;
-    let mc = min(m, m_total - 1u);
-    let iy0 = i32((mc / params.w_out) * STRIDE) - i32(PAD);
-    let ix0 = i32((mc % params.w_out) * STRIDE) - i32(PAD);
-    let valid = m < m_total;
+    // The pixel columns of the patch tile this invocation fills on every step.
+    var iy0: array<i32, COLS>;
+    var ix0: array<i32, COLS>;
+    var valid: array<bool, COLS>;
+    for (var c = 0u; c < COLS; c = c + 1u) {
+        let m = m0 + li % BM + c * THREADS;
+        let mc = min(m, m_total - 1u);
+        iy0[c] = i32((mc / params.w_out) * STRIDE) - i32(PAD);
+        ix0[c] = i32((mc % params.w_out) * STRIDE) - i32(PAD);
+        valid[c] = m < m_total;
+    }
 
-    let b = bias[quad];
-    var acc: array<vec4<f32>, TM>;
-    for (var i = 0u; i < TM; i = i + 1u) {
-        acc[i] = b;
+    var acc: array<vec4<f32>, TM * TNQ>;
+    for (var t = 0u; t < TNQ; t = t + 1u) {
+        let b = bias[quad + t];
+        for (var i = 0u; i < TM; i = i + 1u) {
+            acc[i * TNQ + t] = b;
+        }
     }
     let k_total = params.c_in * KK;
     let plane_in = params.h_in * params.w_in;
     let plane_a = params.h_a * params.w_a;
     // The im2col coordinates (input channel, tap) of each patch row this invocation loads,
     // computed once and then stepped by BK rows per step: no division in the K loop.
-    var ci_of: array<u32, A_LOADS>;
-    var tap_of: array<u32, A_LOADS>;
-    for (var i = 0u; i < A_LOADS; i = i + 1u) {
+    var ci_of: array<u32, A_ROWS>;
+    var tap_of: array<u32, A_ROWS>;
+    for (var i = 0u; i < A_ROWS; i = i + 1u) {
         let r = li / BM + i * A_STEP;
         ci_of[i] = r / KK;
         tap_of[i] = r % KK;
     }
     for (var k0 = 0u; k0 < k_total; k0 = k0 + BK) {
-        for (var i = 0u; i < A_LOADS; i = i + 1u) {
+        for (var i = 0u; i < A_ROWS; i = i + 1u) {
             let r = li / BM + i * A_STEP;
-            patch_tile[r * PX + col / 4u][col % 4u] =
-                patch_entry(ci_of[i], tap_of[i], iy0, ix0, valid, a_off, b_off, plane_in, plane_a);
+            for (var c = 0u; c < COLS; c = c + 1u) {
+                let col = li % BM + c * THREADS;
+                patch_tile[r * MQ + col / 4u][col % 4u] = patch_entry(
+                    ci_of[i], tap_of[i], iy0[c], ix0[c], valid[c], a_off, b_off, plane_in, plane_a);
+            }
             // Row kk + BK: BK / KK channels and BK % KK taps on, carrying into the channel.
             var tap = tap_of[i] + BK % KK;
             var ci = ci_of[i] + BK / KK;
@@ -186,31 +212,47 @@ fn main(
             tap_of[i] = tap;
             ci_of[i] = ci;
         }
-        // One vec4 each: BK x CH = THREADS.
-        weight_tile[li] = weight((wset * k_total + k0 + li / CH) * params.groups + cblock * CH + li % CH);
+        for (var j = 0u; j < W_LOADS; j = j + 1u) {
+            let e = li + j * THREADS;
+            weight_tile[e] =
+                weight((wset * k_total + k0 + e / NQ) * params.groups + cblock * NQ + e % NQ);
+        }
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk = kk + 1u) {
-            let w = weight_tile[kk * CH + lid.y];
-            let a = patch_tile[kk * PX + lid.x];
-            for (var i = 0u; i < TM; i = i + 1u) {
-                acc[i] = fma(vec4<f32>(a[i]), w, acc[i]);
+            var w: array<vec4<f32>, TNQ>;
+            for (var t = 0u; t < TNQ; t = t + 1u) {
+                w[t] = weight_tile[kk * NQ + lid.y * TNQ + t];
+            }
+            for (var p = 0u; p < TMQ; p = p + 1u) {
+                let a = patch_tile[kk * MQ + lid.x * TMQ + p];
+                for (var i = 0u; i < 4u; i = i + 1u) {
+                    for (var t = 0u; t < TNQ; t = t + 1u) {
+                        let at = (p * 4u + i) * TNQ + t;
+                        acc[at] = fma(vec4<f32>(a[i]), w[t], acc[at]);
+                    }
+                }
             }
         }
         workgroupBarrier();
     }
 
-    // Each channel's TM = 4 pixels are neighbours in its output plane: one vec4 store where
-    // every plane starts on a vec4 (M a multiple of 4, VEC4_OUT), else one store per pixel.
+    // Each channel's TM pixels are neighbours in its output plane: vec4 stores where every
+    // plane starts on a vec4 (M a multiple of 4, VEC4_OUT), else one store per pixel.
     let p0 = m0 + lid.x * TM;
     let out_base = sample * params.c_out * m_total;
-    for (var j = 0u; j < 4u; j = j + 1u) {
-        let co = quad * 4u + j;
-        if (co < params.c_out) {
-            var v: vec4<f32>;
-            for (var i = 0u; i < TM; i = i + 1u) {
-                v[i] = fused(co * m_total + p0 + i, co, sample, acc[i][j]);
+    for (var t = 0u; t < TNQ; t = t + 1u) {
+        for (var j = 0u; j < 4u; j = j + 1u) {
+            let co = (quad + t) * 4u + j;
+            if (co < params.c_out) {
+                for (var p = 0u; p < TMQ; p = p + 1u) {
+                    let first = p0 + p * 4u;
+                    var v: vec4<f32>;
+                    for (var i = 0u; i < 4u; i = i + 1u) {
+                        v[i] = fused(co * m_total + first + i, co, sample, acc[(p * 4u + i) * TNQ + t][j]);
+                    }
+                    store(out_base + co * m_total + first, m_total - min(first, m_total), v);
+                }
             }
-            store(out_base + co * m_total + p0, m_total - min(p0, m_total), v);
         }
     }
 }

@@ -11,7 +11,9 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row, so that each of
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
-//   (((sample * NN + p) * c_in + ci) * tile_rows + ty) * tile_cols / 4 + tx / 4
+//   (((p * n + sample) * c_in + ci) * tile_rows + ty) * tile_cols / 4 + tx / 4
+// (n: the samples dispatched), so that the GEMM finds the samples of one transformed tap p,
+// which share its weights, side by side and computes them one after another.
 // of `dst`: a storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row
 // that the GEMM reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
 // layer's edge are computed from clamped, zero-weighted reads and never used.
@@ -81,7 +83,11 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 }
 
 @compute @workgroup_size(64, 1, 1)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
     let quads = params.tile_cols / 4u;
     let per_channel = params.zblocks * quads;
     let item = (wid.y * params.tiles_x + wid.x) * 64u + lid.x;
@@ -186,7 +192,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let at = ty * quads + tq;
     //@unroll xi < n
     //@unroll nu < n
-    put(((sample * NN + xi * N + nu) * params.c_in + ci) * plane + at, v[xi][nu]);
+    put((((xi * N + nu) * grid.z + sample) * params.c_in + ci) * plane + at, v[xi][nu]);
     //@end
     //@end
 }

@@ -5,7 +5,7 @@
 //   G[xi][nu] = src[p][co][ty][tx],  p = xi * N + nu: the GEMM's sums over input channels.
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row: it loads each of
-// the NN sums as one vec4 (the 4 tiles, at vec4 (((sample * NN + p) * c_out + co) *
+// the NN sums as one vec4 (the 4 tiles, at vec4 (((p * n + sample) * c_out + co) *
 // tile_rows + ty) * tile_cols / 4 + tx / 4), transforms them with `out_tf` (generated from A^T
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
@@ -55,7 +55,11 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 }
 
 @compute @workgroup_size(64, 1, 1)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
     let quads = params.tile_cols / 4u;
     let per_channel = params.zblocks * quads;
     let item = (wid.y * params.tiles_x + wid.x) * 64u + lid.x;
@@ -76,7 +80,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     {
         var g: array<vec4<f32>, N>;
         //@unroll nu < n
-        g[nu] = sum(((sample * NN + xi * N + nu) * params.c_out + co) * plane + at);
+        g[nu] = sum((((xi * N + nu) * grid.z + sample) * params.c_out + co) * plane + at);
         //@end
         z[xi] = out_tf(g);
     }
@@ -95,8 +99,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let b = bias[co];
     let x0 = tq * 4u * M;
     let out_sample = sample * params.c_out * params.h_out * params.w_out;
-    //@unroll r < m
-    {
+    // The rows are a loop, not unrolled: the epilogue (with the Philox code where the layer
+    // drops out) is then compiled once a row instead of M times, which lavapipe's compile at
+    // the first dispatch needs (docs/performance.md, "Winograd convs").
+    for (var r = 0u; r < M; r = r + 1u) {
         let oy = ty * M + r;
         // Pixel 4q + c of the row: column (4q + c) % M of tile (4q + c) / M.
         //@unroll q < m
@@ -116,5 +122,4 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
         }
         //@end
     }
-    //@end
 }

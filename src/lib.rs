@@ -57,7 +57,8 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, Result};
 pub use gpu::{
-    ContextOptions, ConvPath, ConvReads, GpuContext, WeightPrecision, Winograd, WinogradAuto,
+    ContextOptions, ConvPath, ConvReads, GpuContext, RegisterTile, WeightPrecision, Winograd,
+    WinogradAuto,
 };
 pub use image::RgbImage;
 pub use model::Model;
@@ -84,7 +85,7 @@ pub mod diagnostics {
     pub use crate::gpu::{
         texture_width, ConvGeometry, DeviceProfile, ACTIVATION_TEXTURE_WIDTH, ADAPTER_ENV,
         COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES,
-        PHILOX_ENV, WEIGHT_TEXTURE_WIDTH, WINOGRAD_ENV,
+        PHILOX_ENV, REGISTER_TILE_ENV, WEIGHT_TEXTURE_WIDTH, WINOGRAD_ENV,
     };
     pub use crate::kernels::conv2d::ConvLayout;
     pub use crate::model::{site_name, variant_sites, SITE_COUNT};

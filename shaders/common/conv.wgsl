@@ -36,8 +36,9 @@ struct Params {
     zblocks: u32,
     // log2 of the weight texture's width (conv2d with WTEX).
     wtex_shift: u32,
-    // Weight sets: sample s reads set s % wsets (a Winograd conv's GEMM, one set per
-    // transformed tap; 1 for every other conv).
+    // Weight sets: of the n wsets samples dispatched, sample s reads set s / n (a Winograd
+    // conv's GEMM, one set per transformed tap, its samples tap by tap; 1 for every other
+    // conv).
     wsets: u32,
     // The Winograd transforms: tile columns (a multiple of 4); 0 elsewhere.
     tile_cols: u32,

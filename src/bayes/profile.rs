@@ -31,6 +31,9 @@ pub struct KernelTime {
     pub label: String,
     pub flops: u64,
     pub seconds: f64,
+    /// A stage of the kernel before it (a Winograd conv's input transform, GEMM or output
+    /// transform, whose times the conv's line sums), or None for a kernel of its own.
+    pub stage: Option<&'static str>,
 }
 
 // Timing waits on the device between runs: native only.
@@ -108,19 +111,37 @@ impl Session {
             }),
         );
         let ops = &self.ws.plan.ops;
-        let mut labels: Vec<(String, u64)> = vec![("preprocess".into(), 0)];
-        labels.extend(ops.iter().enumerate().map(|(i, op)| {
+        let net = &self.members[0];
+        // What is timed, in order: a pass of its own for each kernel, and for each stage of a
+        // kernel that has several (whose line then sums them).
+        let mut timed: Vec<Timed> = vec![Timed::new("preprocess", 0, Record::Preprocess)];
+        for (i, op) in ops.iter().enumerate() {
             let label = match &op.kind {
                 OpKind::Conv { weights, .. } => weights.clone(),
                 OpKind::MaxPool { .. } => "enc.maxpool".into(),
                 OpKind::Dropout { dropout, .. } => format!("dropout (site {})", dropout.site),
                 OpKind::Head { .. } => "dec.head0 + welford".into(),
             };
-            let samples = if i >= repeat_from { batch } else { 1 };
-            (label, op.flops() * u64::from(samples))
-        }));
-        labels.push(("finalize".into(), 0));
-        let count = 2 * labels.len() as u32;
+            let samples = u64::from(if i >= repeat_from { batch } else { 1 });
+            let stages = net.stages(i);
+            if stages.is_empty() {
+                timed.push(Timed::new(label, op.flops() * samples, Record::Op(i)));
+                continue;
+            }
+            timed.push(Timed::new(label.clone(), op.flops() * samples, Record::Sum(stages.len())));
+            for (s, &stage) in stages.iter().enumerate() {
+                let flops = net.stage_flops(i, s).unwrap_or(0) * samples;
+                timed.push(Timed {
+                    stage: Some(stage),
+                    ..Timed::new(label.clone(), flops, Record::Stage(i, s))
+                });
+            }
+        }
+        timed.push(Timed::new("finalize", 0, Record::Finalize));
+        let passes: Vec<usize> = (0..timed.len())
+            .filter(|&t| !matches!(timed[t].record, Record::Sum(_)))
+            .collect();
+        let count = 2 * passes.len() as u32;
         let (set, resolve) = ctx.scoped("profiling", || {
             let set = ctx.device.create_query_set(&wgpu::QuerySetDescriptor {
                 label: Some("profile"),
@@ -138,26 +159,27 @@ impl Session {
         })?;
         for _ in 0..runs {
             ctx.run("profiled pass", |enc| {
-                for k in 0..labels.len() as u32 {
-                    // A conv's input copies go before its timed pass (they are not timed).
-                    if (1..labels.len() - 1).contains(&(k as usize)) {
-                        self.members[0].encode_inputs(enc, k as usize - 1, batch);
+                for (q, &t) in passes.iter().enumerate() {
+                    let q = q as u32;
+                    // A conv's input copies go before its (first) timed pass, untimed.
+                    match timed[t].record {
+                        Record::Op(k) | Record::Stage(k, 0) => net.encode_inputs(enc, k, batch),
+                        _ => {}
                     }
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("profiled kernel"),
                         timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
                             query_set: &set,
-                            beginning_of_pass_write_index: Some(2 * k),
-                            end_of_pass_write_index: Some(2 * k + 1),
+                            beginning_of_pass_write_index: Some(2 * q),
+                            end_of_pass_write_index: Some(2 * q + 1),
                         }),
                     });
-                    let k = k as usize;
-                    if k == 0 {
-                        preprocess.encode(&mut pass);
-                    } else if k == labels.len() - 1 {
-                        io.finalize.encode(&mut pass);
-                    } else {
-                        self.members[0].encode(&mut pass, k - 1..k, batch);
+                    match timed[t].record {
+                        Record::Preprocess => preprocess.encode(&mut pass),
+                        Record::Finalize => io.finalize.encode(&mut pass),
+                        Record::Op(k) => net.encode(&mut pass, k..k + 1, batch),
+                        Record::Stage(k, s) => net.encode_stage(&mut pass, k, s, batch),
+                        Record::Sum(_) => {}
                     }
                 }
                 enc.resolve_query_set(&set, 0..count, &resolve, 0);
@@ -166,14 +188,57 @@ impl Session {
         let bytes = ctx.read_bytes(&resolve, 0, u64::from(count) * 8)?;
         let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
         let period_ns = f64::from(ctx.queue.get_timestamp_period());
-        Ok(labels
+        let mut seconds = vec![0.0; timed.len()];
+        for (q, &t) in passes.iter().enumerate() {
+            seconds[t] = ticks[2 * q + 1].saturating_sub(ticks[2 * q]) as f64 * period_ns * 1e-9;
+        }
+        for t in 0..timed.len() {
+            if let Record::Sum(n) = timed[t].record {
+                seconds[t] = seconds[t + 1..=t + n].iter().sum();
+            }
+        }
+        Ok(timed
             .into_iter()
-            .enumerate()
-            .map(|(k, (label, flops))| KernelTime {
-                label,
-                flops,
-                seconds: ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period_ns * 1e-9,
+            .zip(seconds)
+            .map(|(t, seconds)| KernelTime {
+                label: t.label,
+                flops: t.flops,
+                seconds,
+                stage: t.stage,
             })
             .collect())
     }
+}
+
+/// One line of a profile: what it times and how it is recorded.
+#[cfg(all(not(target_arch = "wasm32"), feature = "diagnostics"))]
+struct Timed {
+    label: String,
+    flops: u64,
+    stage: Option<&'static str>,
+    record: Record,
+}
+
+#[cfg(all(not(target_arch = "wasm32"), feature = "diagnostics"))]
+impl Timed {
+    fn new(label: impl Into<String>, flops: u64, record: Record) -> Self {
+        Self {
+            label: label.into(),
+            flops,
+            stage: None,
+            record,
+        }
+    }
+}
+
+/// How a profile line is recorded: a timed pass of its own, or (`Sum`) the sum of the `n`
+/// stage lines after it.
+#[cfg(all(not(target_arch = "wasm32"), feature = "diagnostics"))]
+#[derive(Clone, Copy)]
+enum Record {
+    Preprocess,
+    Finalize,
+    Op(usize),
+    Stage(usize, usize),
+    Sum(usize),
 }

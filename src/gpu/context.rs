@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use wgpu::util::DeviceExt;
 
 use super::options::{requested_limits, ContextOptions};
+use crate::kernels::conv2d::tiled_workgroup_bytes;
 use crate::kernels::philox;
 use crate::{Error, Result};
 
@@ -209,6 +210,27 @@ impl DeviceProfile {
         }
     }
 
+    /// The register tile of the tiled path on this device for `tiled` (its lanes):
+    /// [`RegisterTile::LARGE`] on discrete GPUs whose workgroup storage holds its tiles
+    /// (16 KiB on 256 lanes), as desktop Vulkan GEMMs tile; [`RegisterTile::SMALL`] elsewhere,
+    /// as the WebGPU runtimes do on every GPU (browsers report theirs as `Other`), integrated
+    /// and mobile ones included. Neither has been timed on a GPU: scripts/device_bench.sh on
+    /// one is how to choose (`BAYESDEPTH_REGISTER_TILE` forces one).
+    pub fn register_tile(&self, tiled: ConvGeometry) -> RegisterTile {
+        let large = tiled.with_register_tile(RegisterTile::LARGE);
+        if self.device_type == wgpu::DeviceType::DiscreteGpu && self.holds_tiles(large) {
+            RegisterTile::LARGE
+        } else {
+            RegisterTile::SMALL
+        }
+    }
+
+    /// Whether this device's workgroup storage holds the patch and weight tiles of the tiled
+    /// path on `tiled` (its lanes and register tile: `tiled_workgroup_bytes` in kernels::conv2d).
+    pub fn holds_tiles(&self, tiled: ConvGeometry) -> bool {
+        self.workgroup_storage_bytes >= tiled_workgroup_bytes(tiled)
+    }
+
     /// Whether the adapter is a CPU adapter (see [`DeviceProfile::device_type`]).
     pub fn is_cpu(&self) -> bool {
         self.device_type == wgpu::DeviceType::Cpu
@@ -278,8 +300,9 @@ impl DeviceProfile {
                 let lanes = [256, 128, 64]
                     .into_iter()
                     .find(|&n| n <= self.max_invocations)?;
-                (self.workgroup_storage_bytes >= TILED_WORKGROUP_BYTES)
-                    .then_some(ConvGeometry::tiled(lanes))
+                let tiled = ConvGeometry::tiled(lanes);
+                self.holds_tiles(tiled)
+                    .then(|| tiled.with_register_tile(self.register_tile(tiled)))
             }
         }
     }
@@ -302,9 +325,6 @@ pub(crate) fn check_pixels(pixels: u32) -> Result<()> {
     }
 }
 
-/// Workgroup storage the tiled conv needs at most (16 x 64 patch entries and 16 x 64 weights).
-pub const TILED_WORKGROUP_BYTES: u32 = 8192;
-
 /// How the conv kernels are laid over a device: the kernel ([`ConvPath`]) and how many lanes
 /// a workgroup has (per-lane and subgroup loads: one per group of output channels, the same
 /// for every layer; tiled: the most a layer's workgroup gets, 64-256).
@@ -322,6 +342,47 @@ pub struct ConvGeometry {
     pub pixels: u32,
     /// Which 3x3 stride-1 convs run as Winograd convolutions, and with which tile.
     pub winograd: Winograd,
+    /// The tiled path: the outputs an invocation accumulates ([`DeviceProfile::register_tile`]);
+    /// the direct paths ignore it.
+    pub register_tile: RegisterTile,
+}
+
+/// The outputs one invocation of the tiled path accumulates: `pixels` neighbouring output
+/// pixels of `channels` output channels (4 or 8 each), `pixels x channels / 4` vec4
+/// registers. A workgroup is 16 invocations along the pixels, so that it computes 16 x
+/// `pixels` pixels of a layer's channel block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct RegisterTile {
+    pub pixels: u32,
+    pub channels: u32,
+}
+
+impl RegisterTile {
+    /// 4 x 4 (four vec4 accumulators), the WebGPU runtimes' tile (ONNX Runtime's and tfjs's
+    /// vec4 convs).
+    pub const SMALL: RegisterTile = RegisterTile {
+        pixels: 4,
+        channels: 4,
+    };
+    /// 8 x 8 (sixteen vec4 accumulators), the per-invocation share of the 128 x 128
+    /// workgroup tiles on 256 invocations that desktop Vulkan GEMMs use (llama.cpp's conv2d).
+    pub const LARGE: RegisterTile = RegisterTile {
+        pixels: 8,
+        channels: 8,
+    };
+
+    /// The names `BAYESDEPTH_REGISTER_TILE` takes (pixels x channels).
+    pub const NAMES: [(&'static str, RegisterTile); 4] = [
+        ("4x4", RegisterTile::SMALL),
+        ("4x8", RegisterTile { pixels: 4, channels: 8 }),
+        ("8x4", RegisterTile { pixels: 8, channels: 4 }),
+        ("8x8", RegisterTile::LARGE),
+    ];
+
+    /// The tile named `name` (one of [`RegisterTile::NAMES`]; an error lists them).
+    pub fn from_name(name: &str) -> Result<Self> {
+        named(&Self::NAMES, "register tile", name)
+    }
 }
 
 /// Whether the 3x3 stride-1 convs run as Winograd convolutions (src/kernels/winograd.rs): an
@@ -450,6 +511,7 @@ impl ConvGeometry {
         reads: ConvReads::Storage,
         pixels: Self::DEFAULT_PIXELS,
         winograd: Winograd::Off,
+        register_tile: RegisterTile::SMALL,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -460,6 +522,7 @@ impl ConvGeometry {
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
             winograd: Winograd::Off,
+            register_tile: RegisterTile::SMALL,
         }
     }
 
@@ -471,6 +534,7 @@ impl ConvGeometry {
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
             winograd: Winograd::Off,
+            register_tile: RegisterTile::SMALL,
         }
     }
 
@@ -487,6 +551,15 @@ impl ConvGeometry {
     /// The same geometry running its 3x3 stride-1 convs as `winograd` says.
     pub const fn with_winograd(self, winograd: Winograd) -> ConvGeometry {
         ConvGeometry { winograd, ..self }
+    }
+
+    /// The same geometry with the tiled path accumulating `tile` a lane (the direct paths
+    /// ignore it).
+    pub const fn with_register_tile(self, register_tile: RegisterTile) -> ConvGeometry {
+        ConvGeometry {
+            register_tile,
+            ..self
+        }
     }
 
     /// The same geometry computing `pixels` output pixels a lane (the tiled path ignores it).
@@ -511,6 +584,7 @@ impl From<ConvPath> for ConvGeometry {
                 reads: ConvReads::Storage,
                 pixels: ConvGeometry::DEFAULT_PIXELS,
                 winograd: Winograd::Off,
+                register_tile: RegisterTile::SMALL,
             },
         }
     }
@@ -763,6 +837,23 @@ impl GpuContext {
             check_pixels(pixels)?;
             conv = conv.with_pixels(pixels);
         }
+        if let Some(tile) = options.register_tile {
+            if conv.path == ConvPath::Tiled {
+                let tiled = conv.with_register_tile(tile);
+                if !profile.holds_tiles(tiled) {
+                    return Err(Error::invalid(
+                        "register tile",
+                        format!(
+                            "{tile:?} needs {} bytes of workgroup storage; {} has {}",
+                            tiled_workgroup_bytes(tiled),
+                            info.name,
+                            profile.workgroup_storage_bytes
+                        ),
+                    ));
+                }
+                conv = tiled;
+            }
+        }
         if let Some(winograd) = options.winograd {
             // `auto` takes the device's thresholds where it has some.
             conv = conv.with_winograd(match (winograd, profile.winograd()) {
@@ -938,7 +1029,8 @@ impl GpuContext {
             ConvPath::Tiled => {
                 [64, 128, 256].contains(&conv.lanes)
                     && conv.lanes <= self.profile.max_invocations
-                    && self.profile.workgroup_storage_bytes >= TILED_WORKGROUP_BYTES
+                    && RegisterTile::NAMES.iter().any(|&(_, t)| t == conv.register_tile)
+                    && self.profile.holds_tiles(conv)
             }
         };
         if !fits {
@@ -1992,6 +2084,34 @@ mod tests {
         assert_eq!(profile(false, 32, 32).conv_geometry(), ConvGeometry::PER_LANE);
     }
 
+    /// 8 x 8 register tiles on discrete GPUs whose workgroup storage holds their 16 KiB of
+    /// tiles (8 KiB of patches, 8 KiB of 128-channel weights), 4 x 4 on every other GPU; the
+    /// workgroup's storage and lanes follow the tile.
+    #[test]
+    fn register_tiles_follow_the_device() {
+        use wgpu::DeviceType::*;
+        let gpu = |device_type, workgroup_storage_bytes| DeviceProfile {
+            device_type,
+            workgroup_storage_bytes,
+            ..profile(true, 32, 32)
+        };
+        let tiled = ConvGeometry::tiled(256);
+        assert_eq!(gpu(DiscreteGpu, 49152).register_tile(tiled), RegisterTile::LARGE);
+        assert_eq!(gpu(DiscreteGpu, 16384).register_tile(tiled), RegisterTile::LARGE);
+        assert_eq!(gpu(DiscreteGpu, 16380).register_tile(tiled), RegisterTile::SMALL);
+        // On 64 lanes the widest block is 32 channels: 10 KiB.
+        assert_eq!(gpu(DiscreteGpu, 10240).register_tile(ConvGeometry::tiled(64)), RegisterTile::LARGE);
+        for t in [IntegratedGpu, VirtualGpu, Other, Cpu] {
+            assert_eq!(gpu(t, 65536).register_tile(tiled), RegisterTile::SMALL, "{t:?}");
+        }
+        let large = tiled.with_register_tile(RegisterTile::LARGE);
+        // 16 x 64 patch entries and 16 x 64 weights, f32.
+        assert_eq!(tiled_workgroup_bytes(tiled), 8192);
+        assert_eq!(tiled_workgroup_bytes(large), 16384);
+        assert_eq!(RegisterTile::from_name(" 8X8 ").unwrap(), RegisterTile::LARGE);
+        assert!(RegisterTile::from_name("16x16").unwrap_err().to_string().contains("4x8"));
+    }
+
     #[test]
     fn gpus_get_the_tiled_path_where_it_fits() {
         use wgpu::DeviceType::*;
@@ -1999,10 +2119,15 @@ mod tests {
             device_type,
             ..profile(true, 32, 32)
         };
-        // Every adapter that is not a CPU adapter, whatever type it reports.
+        // Every adapter that is not a CPU adapter, whatever type it reports (discrete GPUs
+        // with the larger register tile, see below).
         for t in [DiscreteGpu, IntegratedGpu, VirtualGpu, Other] {
             let (geometry, why) = gpu(t).conv_choice();
-            assert_eq!(geometry, ConvGeometry::tiled(256), "{t:?}");
+            let tile = match t {
+                DiscreteGpu => RegisterTile::LARGE,
+                _ => RegisterTile::SMALL,
+            };
+            assert_eq!(geometry, ConvGeometry::tiled(256).with_register_tile(tile), "{t:?}");
             assert!(why.contains("GPU"), "{why}");
         }
         // A CPU adapter: the direct paths, the tiled one only where forced.
@@ -2014,15 +2139,21 @@ mod tests {
             max_invocations: 128,
             ..gpu(DiscreteGpu)
         };
-        assert_eq!(small.conv_geometry(), ConvGeometry::tiled(128));
+        assert_eq!(
+            small.conv_geometry(),
+            ConvGeometry::tiled(128).with_register_tile(RegisterTile::LARGE)
+        );
         let no_room = DeviceProfile {
-            workgroup_storage_bytes: TILED_WORKGROUP_BYTES - 4,
+            workgroup_storage_bytes: 8188,
             ..gpu(DiscreteGpu)
         };
         let (geometry, why) = no_room.conv_choice();
         assert_eq!(geometry, ConvGeometry::subgroup(32));
         assert!(why.contains("too little workgroup storage"), "{why}");
         assert_eq!(no_room.geometry_of(ConvPath::Tiled), None);
+        // 64 lanes stage 64 pixels and 16 channels: 5 KiB.
+        assert!(!no_room.holds_tiles(ConvGeometry::tiled(256)));
+        assert!(no_room.holds_tiles(ConvGeometry::tiled(64)));
         let tiny = DeviceProfile {
             max_invocations: 32,
             ..gpu(IntegratedGpu)

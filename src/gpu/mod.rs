@@ -11,10 +11,11 @@ pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, StorageBuffer,
-    WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH, WEIGHT_TEXTURE_WIDTH,
+    RegisterTile, WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
+    WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{
     ContextOptions, ADAPTER_ENV, COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV,
-    DEVICE_BINDING_BYTES, PHILOX_ENV, WINOGRAD_ENV,
+    DEVICE_BINDING_BYTES, PHILOX_ENV, REGISTER_TILE_ENV, WINOGRAD_ENV,
 };

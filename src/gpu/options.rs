@@ -2,7 +2,7 @@
 //! The library reads no environment variable on its own; [`ContextOptions::from_env`] is the
 //! one place that does, for callers (the CLI, the Python package, the tests) that ask it to.
 
-use super::context::{check_pixels, named, ConvPath, ConvReads, Winograd};
+use super::context::{check_pixels, named, ConvPath, ConvReads, RegisterTile, Winograd};
 use crate::{Error, Result};
 
 /// The environment variable [`ContextOptions::from_env`] reads the adapter name from.
@@ -23,6 +23,10 @@ pub const CONV_PIXELS_ENV: &str = "BAYESDEPTH_CONV_PIXELS";
 /// The environment variable [`ContextOptions::from_env`] reads forced [`Winograd`] convs
 /// from (`off`, `f2`, `f4`, `auto`).
 pub const WINOGRAD_ENV: &str = "BAYESDEPTH_WINOGRAD";
+
+/// The environment variable [`ContextOptions::from_env`] reads a forced [`RegisterTile`] of
+/// the tiled path from (`4x4`, `4x8`, `8x4`, `8x8`).
+pub const REGISTER_TILE_ENV: &str = "BAYESDEPTH_REGISTER_TILE";
 
 /// The environment variable that, set to `portable`, makes [`ContextOptions::from_env`] ask
 /// for the portable Philox generator.
@@ -56,6 +60,9 @@ pub struct ContextOptions {
     /// Whether the 3x3 stride-1 convs run as Winograd convolutions instead of the device's
     /// choice.
     pub winograd: Option<Winograd>,
+    /// The tiled path's register tile instead of the device's choice (refused where the
+    /// device's workgroup storage cannot hold its tiles; the direct paths ignore it).
+    pub register_tile: Option<RegisterTile>,
     /// Keep the Philox generator in 32-bit words on devices with 64-bit integers too (the same
     /// bits; to compare the two generators).
     pub portable_philox: bool,
@@ -83,6 +90,7 @@ impl Default for ContextOptions {
             conv_reads: None,
             conv_pixels: None,
             winograd: None,
+            register_tile: None,
             portable_philox: false,
             limits: None,
             compile_threads: 1,
@@ -99,7 +107,7 @@ impl ContextOptions {
     /// These options with what the environment asks for in their place, where it says
     /// anything (an unset or empty variable keeps the option): `WGPU_ADAPTER_NAME`,
     /// `WGPU_BACKEND`, `BAYESDEPTH_CONV_PATH`, `BAYESDEPTH_CONV_READS`, `BAYESDEPTH_CONV_PIXELS`,
-    /// `BAYESDEPTH_WINOGRAD`, `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
+    /// `BAYESDEPTH_WINOGRAD`, `BAYESDEPTH_REGISTER_TILE`, `BAYESDEPTH_PHILOX=portable` and `BAYESDEPTH_COMPILE_THREADS` (a count or `auto`). A
     /// value none of them takes is an error naming the variable.
     pub fn with_env(self) -> Result<Self> {
         let var = |name: &str| {
@@ -133,6 +141,9 @@ impl ContextOptions {
         }
         if let Some(name) = var(WINOGRAD_ENV) {
             options.winograd = Some(named(&Winograd::NAMES, WINOGRAD_ENV, &name)?);
+        }
+        if let Some(name) = var(REGISTER_TILE_ENV) {
+            options.register_tile = Some(named(&RegisterTile::NAMES, REGISTER_TILE_ENV, &name)?);
         }
         if let Some(value) = var(PHILOX_ENV) {
             if value != "portable" {
@@ -185,6 +196,12 @@ impl ContextOptions {
     /// Runs the 3x3 stride-1 convs as `winograd` says instead of the device's choice.
     pub fn with_winograd(mut self, winograd: Winograd) -> Self {
         self.winograd = Some(winograd);
+        self
+    }
+
+    /// `tile` as the tiled path's register tile instead of the device's choice.
+    pub fn with_register_tile(mut self, tile: RegisterTile) -> Self {
+        self.register_tile = Some(tile);
         self
     }
 
@@ -314,12 +331,25 @@ mod tests {
     }
 
     #[test]
+    fn register_tiles_come_from_the_environment_and_bad_ones_are_named() {
+        std::env::set_var(REGISTER_TILE_ENV, "8x4");
+        let tile = ContextOptions::from_env().unwrap().register_tile;
+        assert_eq!(tile, Some(RegisterTile { pixels: 8, channels: 4 }));
+        std::env::set_var(REGISTER_TILE_ENV, "2x2");
+        let err = ContextOptions::from_env().unwrap_err().to_string();
+        assert!(err.contains(REGISTER_TILE_ENV) && err.contains("2x2"), "{err}");
+        std::env::remove_var(REGISTER_TILE_ENV);
+        assert_eq!(ContextOptions::from_env().unwrap().register_tile, None);
+    }
+
+    #[test]
     fn the_default_options_spawn_no_threads_and_force_nothing() {
         let options = ContextOptions::default();
         assert_eq!(options.compile_threads, 1);
         assert_eq!(options.conv_path, None);
         assert_eq!(options.conv_reads, None);
         assert_eq!(options.conv_pixels, None);
+        assert_eq!(options.register_tile, None);
         assert!(!options.portable_philox);
         assert_eq!(options.with_compile_threads(0).compile_threads, 1);
     }

@@ -482,6 +482,33 @@ impl MemberNet {
         }
     }
 
+    /// The dispatches op `k` records, by name, where it records more than one (a Winograd
+    /// conv's three stages); else empty.
+    #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
+    pub fn stages(&self, k: usize) -> &'static [&'static str] {
+        match &self.steps[k] {
+            Step::Conv(c) if c.stages().len() > 1 => c.stages(),
+            _ => &[],
+        }
+    }
+
+    /// The GEMM FLOPs per sample of stage `stage` of op `k` (see [`Conv2d::stage_flops`]).
+    #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
+    pub fn stage_flops(&self, k: usize, stage: usize) -> Option<u64> {
+        match &self.steps[k] {
+            Step::Conv(c) => c.stage_flops(stage),
+            _ => None,
+        }
+    }
+
+    /// Records stage `stage` of op `k` ([`MemberNet::stages`]) for `samples` samples.
+    #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
+    pub fn encode_stage(&self, pass: &mut wgpu::ComputePass<'_>, k: usize, stage: usize, samples: u32) {
+        if let Step::Conv(c) = &self.steps[k] {
+            c.encode_stage(pass, stage, samples);
+        }
+    }
+
     /// Records ops `range` of the plan into `pass` (see [`MemberNet::record`]; the input
     /// copies of its convs must be recorded before the pass).
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>, range: Range<usize>, samples: u32) {

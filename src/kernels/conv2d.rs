@@ -370,16 +370,17 @@ impl Conv2dSpec {
         let (h_out, w_out) = self.out_size();
         let lanes = geometry.lanes;
         if geometry.path == ConvPath::Tiled {
-            let bn = tiled_channels(self.c_out, lanes);
+            let bn = tiled_channels(self.c_out, geometry);
             // Blocks of output pixels on a 2-D grid (x at most TILED_GRID_X), so that wide
             // layers stay within every device's workgroup limit; the channel blocks on z.
-            let blocks = (h_out * w_out).div_ceil(TILED_PIXELS);
+            let bm = tiled_pixels(geometry);
+            let blocks = (h_out * w_out).div_ceil(bm);
             let rows = blocks.div_ceil(TILED_GRID_X);
             return ConvLayout {
                 path: geometry.path,
-                lanes: 4 * bn,
-                channels_per_lane: 4,
-                tile: TILED_PIXELS,
+                lanes: tiled_lanes(self.c_out, geometry),
+                channels_per_lane: geometry.register_tile.channels,
+                tile: bm,
                 rows: 1,
                 vec4_rows: false,
                 workgroups: [blocks.div_ceil(rows), rows, self.c_out.div_ceil(bn)],
@@ -445,7 +446,7 @@ impl Conv2dSpec {
     /// Winograd GEMM's sums on a device that reads through textures: no epilogue).
     fn source_full(&self, geometry: ConvGeometry, half_weights: bool, texture_out: bool) -> Result<String> {
         if geometry.path == ConvPath::Tiled {
-            return self.tiled_source(geometry.lanes, half_weights);
+            return self.tiled_source(geometry, half_weights);
         }
         if texture_out && !(self.out_size().1.is_multiple_of(4) && self.dropout.is_none() && !self.residual && self.act == Activation::None) {
             return Err(Error::internal(
@@ -555,14 +556,21 @@ impl Conv2dSpec {
         ]
     }
 
-    /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on workgroups of at most
-    /// `lanes` invocations.
-    fn tiled_source(&self, lanes: u32, half_weights: bool) -> Result<String> {
+    /// The WGSL of the tiled path (shaders/conv2d_tiled.wgsl) on `geometry` (its lanes and
+    /// register tile).
+    fn tiled_source(&self, geometry: ConvGeometry, half_weights: bool) -> Result<String> {
+        let (bm, threads) = (tiled_pixels(geometry), tiled_lanes(self.c_out, geometry));
         let mut values = self.shared_values();
         values.extend([
             ("halfw", flag(half_weights)),
             ("skip", flag(self.c_b > 0)),
-            ("bn", u(tiled_channels(self.c_out, lanes))),
+            ("bn", u(tiled_channels(self.c_out, geometry))),
+            ("tm", u(geometry.register_tile.pixels)),
+            ("tn", u(geometry.register_tile.channels)),
+            // The patch tile's columns an invocation fills (more than one where the
+            // workgroup has fewer invocations than pixels), and the rows between its loads.
+            ("cols", u((bm / threads).max(1))),
+            ("a_step", u((threads / bm).max(1))),
             ("vec4_out", {
                 let (h, w) = self.out_size();
                 flag((h * w).is_multiple_of(4))
@@ -908,24 +916,49 @@ fn groups(c_out: u32, lanes: u32) -> u32 {
 /// `max_compute_workgroups_per_dimension`); more pixel blocks go on further rows of y.
 pub const TILED_GRID_X: u32 = 65535;
 
-/// Output pixels of one workgroup of the tiled path (BM in shaders/conv2d_tiled.wgsl).
-pub const TILED_PIXELS: u32 = 64;
+/// Invocations of a tiled workgroup along its output pixels (PX in shaders/conv2d_tiled.wgsl).
+pub const TILED_PIXEL_LANES: u32 = 16;
 /// Rows of the K dimension (input channels x taps) the tiled path stages per step (BK).
 pub const TILED_DEPTH: u32 = 16;
 
-/// Output channels of one workgroup of the tiled path (BN): 16, 32 or 64, the least that
-/// covers `c_out` (so that narrow layers do not compute zero channels), within `lanes / 4`
-/// (a workgroup has 4 x BN invocations).
-pub fn tiled_channels(c_out: u32, lanes: u32) -> u32 {
-    let widest = [64, 32, 16]
+/// Output pixels of one workgroup of the tiled path (BM): [`TILED_PIXEL_LANES`] invocations
+/// of the register tile's pixels each (64 or 128).
+pub fn tiled_pixels(geometry: ConvGeometry) -> u32 {
+    TILED_PIXEL_LANES * geometry.register_tile.pixels
+}
+
+/// The widest channel block (BN) of the tiled path on `geometry`: a workgroup has
+/// [`TILED_PIXEL_LANES`] x BN / (the register tile's channels) invocations, at most `lanes`.
+fn tiled_widest(geometry: ConvGeometry) -> u32 {
+    let per_lane = geometry.register_tile.channels;
+    [128, 64, 32, 16]
         .into_iter()
-        .find(|&n| 4 * n <= lanes)
-        .unwrap_or(16);
-    [16, 32, 64]
+        .find(|&n| TILED_PIXEL_LANES * n / per_lane <= geometry.lanes)
+        .unwrap_or(16)
+}
+
+/// Output channels of one workgroup of the tiled path (BN): 16, 32, 64 or 128, the least that
+/// covers `c_out` (so that narrow layers do not compute zero channels), within what the
+/// workgroup's lanes hold ([`tiled_widest`]).
+pub fn tiled_channels(c_out: u32, geometry: ConvGeometry) -> u32 {
+    [16, 32, 64, 128]
         .into_iter()
         .find(|&n| n >= c_out)
-        .unwrap_or(64)
-        .min(widest)
+        .unwrap_or(128)
+        .min(tiled_widest(geometry))
+}
+
+/// Invocations of a tiled workgroup for `c_out` channels: [`TILED_PIXEL_LANES`] x its channel
+/// block / the register tile's channels (at most the geometry's lanes).
+fn tiled_lanes(c_out: u32, geometry: ConvGeometry) -> u32 {
+    TILED_PIXEL_LANES * tiled_channels(c_out, geometry) / geometry.register_tile.channels
+}
+
+/// Workgroup storage the tiled path on `geometry` needs at most: the BK x BM patch tile and
+/// the BK x BN weight tile of its widest channel block, f32 (8 KiB for 4 x 4 register tiles
+/// on 256 lanes, 16 KiB for 8 x 8).
+pub fn tiled_workgroup_bytes(geometry: ConvGeometry) -> u32 {
+    4 * TILED_DEPTH * (tiled_pixels(geometry) + tiled_widest(geometry))
 }
 
 /// The packed weight matrix of a conv on `geometry`: (rows, columns) of f32, rows = input
@@ -937,7 +970,7 @@ pub fn packed_shape(c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> (u
     match geometry.path {
         ConvPath::Tiled => (
             rows.next_multiple_of(TILED_DEPTH),
-            c_out.next_multiple_of(tiled_channels(c_out, geometry.lanes)),
+            c_out.next_multiple_of(tiled_channels(c_out, geometry)),
         ),
         _ => (
             rows,
@@ -1264,7 +1297,7 @@ uniform_struct! {
         zblocks: u32,
         // log2 of the weight texture's width (ConvReads::Texture).
         wtex_shift: u32,
-        // Weight sets (a Winograd GEMM: sample s reads set s % wsets; else 1).
+        // Weight sets (a Winograd GEMM: of n wsets samples, sample s reads set s / n; else 1).
         wsets: u32,
         // The Winograd transforms' tile columns (else 0).
         tile_cols: u32,
@@ -1310,6 +1343,9 @@ struct WinogradStages {
     output: TransformDispatch,
     /// Transformed taps: the GEMM's samples per sample of the conv.
     taps: u32,
+    /// The multiply-adds (x 2) of the GEMM per sample of the conv.
+    #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
+    gemm_flops: u64,
 }
 
 /// One transform kernel: workgroups on a 2-D grid, one sample a step of z.
@@ -1615,6 +1651,7 @@ impl Conv2d {
                 input,
                 output,
                 taps,
+                gemm_flops: gemm.flops() * u64::from(taps),
             })),
             copies,
             uniform_bytes: gemm_uniform + in_params.size() + out_params.size(),
@@ -1771,14 +1808,37 @@ impl Conv2d {
     /// Records the first `n` samples of its batch (all of them where `n` is larger): the
     /// last batch of a prediction may be partial.
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        match &self.winograd {
-            None => self.direct.encode(pass, n),
-            Some(w) => {
-                let n = n.clamp(1, self.samples());
-                w.input.encode(pass, n);
-                self.direct.encode(pass, n * w.taps);
-                w.output.encode(pass, n);
-            }
+        for stage in 0..self.stages().len() {
+            self.encode_stage(pass, stage, n);
+        }
+    }
+
+    /// The dispatches it records, by name: the conv, or a Winograd conv's input transform,
+    /// GEMM and output transform (`bench --profile` times each).
+    pub fn stages(&self) -> &'static [&'static str] {
+        match self.winograd {
+            None => &["conv"],
+            Some(_) => &["input transform", "gemm", "output transform"],
+        }
+    }
+
+    /// The FLOPs stage `stage` of [`Conv2d::stages`] computes per sample, where they are
+    /// multiply-adds (the conv's, or a Winograd conv's GEMM's); None for the transforms.
+    #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
+    pub fn stage_flops(&self, stage: usize) -> Option<u64> {
+        match (&self.winograd, stage) {
+            (Some(w), 1) => Some(w.gemm_flops),
+            _ => None,
+        }
+    }
+
+    /// Records stage `stage` of [`Conv2d::stages`] for the first `n` samples of its batch.
+    pub fn encode_stage(&self, pass: &mut wgpu::ComputePass<'_>, stage: usize, n: u32) {
+        match (&self.winograd, stage) {
+            (None, _) => self.direct.encode(pass, n),
+            (Some(w), 0) => w.input.encode(pass, n.clamp(1, self.samples())),
+            (Some(w), 1) => self.direct.encode(pass, n.clamp(1, self.samples()) * w.taps),
+            (Some(w), _) => w.output.encode(pass, n.clamp(1, self.samples())),
         }
     }
 }

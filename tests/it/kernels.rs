@@ -13,9 +13,9 @@ use bayesdepth::kernels::head::{
 use bayesdepth::kernels::preprocess::{self, Normalization, Preprocess};
 use bayesdepth::kernels::welford_update::{Accumulators, WelfordUpdate};
 use bayesdepth::kernels::{finalize, maxpool, PassInfo};
-use bayesdepth::{ConvPath, ConvReads, Error, WeightPrecision};
+use bayesdepth::{ConvPath, ConvReads, Error, RegisterTile, WeightPrecision};
 
-use crate::common::{assert_close, gpu, Rng};
+use crate::common::{assert_close, gpu, options, Rng};
 
 /// f32 accumulation over up to c_in * k * k = 392 products of values in [-1, 1] against an
 /// f64 reference: the rounding error stays well below 1e-5 of the output scale.
@@ -303,6 +303,23 @@ fn conv2d_matches_reference() {
         .unwrap()
         .with_conv_geometry(ConvGeometry::tiled(64))
         .unwrap();
+    // The tiled path's other register tiles (RegisterTile): 8 pixels or 8 channels a lane,
+    // 128-pixel blocks and 128-channel ones on 256 lanes; 8 x 8 on 64 lanes too, whose narrow
+    // blocks (16 channels on 32 invocations) fill each patch-tile column from several lanes.
+    let tiles: Vec<GpuContext> = RegisterTile::NAMES
+        .iter()
+        .filter(|&&(_, tile)| tile != RegisterTile::SMALL)
+        .map(|&(_, tile)| ConvGeometry::tiled(256).with_register_tile(tile))
+        .chain([ConvGeometry::tiled(64).with_register_tile(RegisterTile::LARGE)])
+        .map(|geometry| gpu().unwrap().with_conv_geometry(geometry).unwrap())
+        .collect();
+    let layouts = |ctx: &GpuContext| cases.map(|c| c.layout(ctx.conv_geometry()));
+    assert!(tiles
+        .iter()
+        .any(|t| layouts(t).iter().any(|l| l.lanes < l.tile)));
+    assert!(tiles.iter().any(|t| layouts(t)
+        .iter()
+        .any(|l| l.lanes * l.channels_per_lane == 16 * 128)));
     // Both row loads of the direct paths are covered: four columns a trip where rows are
     // whole vec4s, one elsewhere.
     let geometry = ConvGeometry::subgroup(8);
@@ -355,7 +372,10 @@ fn conv2d_matches_reference() {
         &per_lane_other_pixels,
         &tiled,
         &tiled_64,
-    ] {
+    ]
+    .into_iter()
+    .chain(&tiles)
+    {
         for (i, spec) in cases.into_iter().enumerate() {
             run_conv(
                 ctx,
@@ -660,7 +680,11 @@ fn batched_conv2d_matches_reference_per_sample() {
         ConvReads::Texture => ConvReads::Storage,
     };
     let other = direct(other_weights);
-    for ctx in [&ctx, &other, &per_lane, &tiled] {
+    let tiled_large = gpu()
+        .unwrap()
+        .with_conv_geometry(ConvGeometry::tiled(256).with_register_tile(RegisterTile::LARGE))
+        .unwrap();
+    for ctx in [&ctx, &other, &per_lane, &tiled, &tiled_large] {
         for (i, (spec, per_sample_a)) in cases.into_iter().enumerate() {
             run_conv_batched(ctx, spec, per_sample_a, 300 + i as u64);
         }
@@ -1114,6 +1138,41 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         .with_conv_geometry(ConvGeometry::PER_LANE)
         .unwrap();
     assert_eq!(forced.conv_geometry(), ConvGeometry::PER_LANE);
+}
+
+/// The context's options choose the tiled path's register tile, and refuse one whose tiles the
+/// device's workgroup storage cannot hold; the direct paths ignore it.
+#[test]
+fn the_options_choose_the_register_tile() {
+    let Some(_) = gpu() else { return };
+    let tiled = |tile| {
+        GpuContext::new(
+            options()
+                .with_conv_path(ConvPath::Tiled)
+                .with_register_tile(tile),
+        )
+    };
+    for (_, tile) in RegisterTile::NAMES {
+        let ctx = tiled(tile).unwrap();
+        assert_eq!(ctx.conv_geometry().register_tile, tile);
+    }
+    let limits = wgpu::Limits {
+        max_compute_workgroup_storage_size: 12288,
+        ..Default::default()
+    };
+    let err = GpuContext::new(
+        options()
+            .with_conv_path(ConvPath::Tiled)
+            .with_register_tile(RegisterTile::LARGE)
+            .with_limits(limits),
+    )
+    .err()
+    .expect("16 KiB of tiles in 12 KiB");
+    assert!(err.to_string().contains("register tile"), "{err}");
+    if !path_forced() {
+        let direct = GpuContext::new(options().with_register_tile(RegisterTile::LARGE));
+        assert_ne!(direct.unwrap().conv_path(), ConvPath::Tiled);
+    }
 }
 
 /// Whether BAYESDEPTH_CONV_PATH forces every context's conv path (the tiled run of

@@ -66,7 +66,7 @@ fn counts_at_the_loaders_largest_widths_do_not_overflow() {
 #[test]
 fn conv_grids_fit_the_workgroup_limit_at_the_loaders_largest_shapes() {
     use bayesdepth::diagnostics::ConvGeometry;
-    use bayesdepth::kernels::conv2d::TILED_PIXELS;
+    use bayesdepth::RegisterTile;
     let widths = Widths::new([8192; 5], [8192; 5]);
     let dropout = DropoutSettings::variant("none", 0.0, DropoutMode::Element).unwrap();
     let plan = Plan::new(&widths, 8192, 8192, &dropout, false).unwrap();
@@ -76,6 +76,7 @@ fn conv_grids_fit_the_workgroup_limit_at_the_loaders_largest_shapes() {
         ConvGeometry::subgroup(64),
         ConvGeometry::tiled(64),
         ConvGeometry::tiled(256),
+        ConvGeometry::tiled(256).with_register_tile(RegisterTile::LARGE),
     ];
     let mut rows_used = 0;
     for op in &plan.ops {
@@ -91,7 +92,8 @@ fn conv_grids_fit_the_workgroup_limit_at_the_loaders_largest_shapes() {
             );
             if geometry.path == bayesdepth::ConvPath::Tiled {
                 let (h, w) = spec.out_size();
-                let blocks = (h * w).div_ceil(TILED_PIXELS);
+                // 16 invocations of the register tile's pixels a block.
+                let blocks = (h * w).div_ceil(16 * geometry.register_tile.pixels);
                 let [x, y, _] = layout.workgroups;
                 assert!(
                     x * y >= blocks && x * (y - 1) < blocks,

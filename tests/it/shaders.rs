@@ -274,7 +274,11 @@ fn conv2d_validates_on_every_subgroup_width() {
         bayesdepth::diagnostics::ConvGeometry::tiled(128),
         bayesdepth::diagnostics::ConvGeometry::tiled(256),
     ];
-    for geometry in geometries {
+    // The tiled path with every register tile too.
+    let tiles = bayesdepth::RegisterTile::NAMES.map(|(_, tile)| {
+        bayesdepth::diagnostics::ConvGeometry::tiled(256).with_register_tile(tile)
+    });
+    for geometry in geometries.into_iter().chain(tiles) {
         for spec in specs {
             spec.validate().unwrap();
             let source = spec.source(geometry).unwrap();

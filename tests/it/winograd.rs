@@ -3,12 +3,13 @@
 //! upsample and skip, the epilogue (bias, residual, activation, element and channel dropout),
 //! heights and widths that are not multiples of the tile, and batches.
 
+use bayesdepth::diagnostics::ConvGeometry;
 use bayesdepth::gpu::GpuContext;
 use bayesdepth::kernels::conv2d::{
     self, Activation, Conv2dSpec, ConvBatch, Dropout, DropoutMode, Padding,
 };
 use bayesdepth::kernels::PassInfo;
-use bayesdepth::{ConvPath, ConvReads, Winograd};
+use bayesdepth::{ConvPath, ConvReads, RegisterTile, Winograd};
 
 use crate::common::{diff, gpu, Rng};
 use crate::kernels::{bind_conv, check_conv, run_conv_dispatch, ConvData};
@@ -74,7 +75,8 @@ fn cases() -> Vec<Conv2dSpec> {
 }
 
 /// Every case runs the tile asked for on every path: the context's own, both reads of the
-/// direct paths, per-lane loads, and the tiled path (the GEMM on the GPU's kernel); the
+/// direct paths, per-lane loads, and the tiled path with both register tiles (the GEMM on the
+/// GPU's kernel); the
 /// worst error of each tile against the f64 reference is printed (relative to max(1, |y|)).
 #[test]
 fn winograd_convs_match_reference() {
@@ -87,6 +89,12 @@ fn winograd_convs_match_reference() {
             gpu().unwrap().with_reads(ConvReads::Texture),
             gpu().unwrap().without_subgroup_loads(),
             gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
+            gpu()
+                .unwrap()
+                .with_conv_geometry(
+                    ConvGeometry::tiled(256).with_register_tile(RegisterTile::LARGE),
+                )
+                .unwrap(),
         ];
         for ctx in contexts {
             let ctx = ctx.with_winograd(tile);

@@ -152,6 +152,67 @@ fn bench_names_its_machine_and_measures_the_fma_probe() {
     assert!(fma.is_finite() && fma > 0.0, "{doc}");
 }
 
+/// `bench --profile` times a Winograd conv's three stages as lines of their own after the
+/// conv's, which sums them; the GEMM's line counts its own multiply-adds (fewer than the
+/// direct conv's on a layer of some size: that is the point of it; not on a grid of one tile
+/// padded to four), the transforms none.
+#[test]
+fn the_profile_times_each_winograd_stage() {
+    let dir = temp_dir("profile-stages");
+    let json = dir.join("bench.json");
+    let Some(out) = gpu_output(bin().env("BAYESDEPTH_WINOGRAD", "f4").args([
+        "bench",
+        "--passes",
+        "1",
+        "--runs",
+        "1",
+        "--profile",
+        "--json",
+        json.to_str().unwrap(),
+    ])) else {
+        return;
+    };
+    assert_success(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("\n  gemm "), "{text}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let lines = doc["profile"].as_array().unwrap();
+    let (mut convs, mut fewer) = (0, 0);
+    for (i, line) in lines.iter().enumerate() {
+        if !line["stage"].is_null() || lines.get(i + 1).is_none_or(|l| l["stage"].is_null()) {
+            continue;
+        }
+        let stages = &lines[i + 1..i + 4];
+        let names: Vec<&str> = stages
+            .iter()
+            .map(|s| s["stage"].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            names,
+            ["input transform", "gemm", "output transform"],
+            "{line}"
+        );
+        let sum: f64 = stages.iter().map(|s| s["seconds"].as_f64().unwrap()).sum();
+        let seconds = line["seconds"].as_f64().unwrap();
+        assert!(
+            (sum - seconds).abs() <= 1e-9 * seconds.max(1.0),
+            "{sum} against {seconds}"
+        );
+        assert!(stages.iter().all(|s| s["label"] == line["label"]), "{line}");
+        let flops = |s: &serde_json::Value| s["flops"].as_u64().unwrap();
+        assert!(flops(&stages[1]) > 0, "{line}");
+        fewer += usize::from(flops(&stages[1]) < flops(line));
+        assert_eq!(flops(&stages[0]) + flops(&stages[2]), 0, "{line}");
+        convs += 1;
+    }
+    assert!(convs >= 10, "{convs} Winograd convs in:\n{text}");
+    assert!(
+        fewer >= convs / 2,
+        "{fewer} of {convs} GEMMs with fewer FLOPs"
+    );
+}
+
 /// Fails with the command's stderr unless it exited successfully.
 fn assert_success(out: &std::process::Output) {
     assert!(
@@ -658,17 +719,19 @@ fn a_closed_stdout_ends_quietly_without_a_panic() {
 }
 
 /// `BAYESDEPTH_CONV_PATH` forces a conv path on the device the binary creates (`info` lists
-/// the path every conv of the shipped model gets), and a name that is no path is an error
-/// that names the variable and the choices.
+/// the path every conv of the shipped model gets), `BAYESDEPTH_REGISTER_TILE` the tiled path's
+/// register tile, and a name that is no path is an error that names the variable and the
+/// choices.
 #[test]
 fn the_conv_path_can_be_forced_from_the_environment() {
     let dir = temp_dir("conv-path");
     let json = dir.join("info.json");
-    let Some(out) = gpu_output(bin().env("BAYESDEPTH_CONV_PATH", "tiled").args([
-        "info",
-        "--json",
-        json.to_str().unwrap(),
-    ])) else {
+    let Some(out) = gpu_output(
+        bin()
+            .env("BAYESDEPTH_CONV_PATH", "tiled")
+            .env("BAYESDEPTH_REGISTER_TILE", "8x4")
+            .args(["info", "--json", json.to_str().unwrap()]),
+    ) else {
         return;
     };
     assert_success(&out);
@@ -683,8 +746,11 @@ fn the_conv_path_can_be_forced_from_the_environment() {
     for conv in convs {
         let layout = &conv["layout"];
         assert_eq!(layout["path"], "Tiled", "{conv}");
+        // 8 pixels of 4 channels a lane: blocks of 128 pixels, 16 lanes along them.
         let lanes = layout["lanes"].as_u64().unwrap();
         assert!([64, 128, 256].contains(&lanes), "{conv}");
+        assert_eq!(layout["channels_per_lane"], 4, "{conv}");
+        assert_eq!(layout["tile"], 128, "{conv}");
     }
 
     let out = bin()

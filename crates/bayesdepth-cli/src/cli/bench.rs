@@ -135,10 +135,18 @@ pub fn run(args: Args) -> Result<()> {
         host.model, host.isa, host.threads
     );
     let geometry = ctx.conv_geometry();
-    println!(
-        "convs:        {:?} path, {} lanes, {:?} reads, {} pixels a lane",
-        geometry.path, geometry.lanes, geometry.reads, geometry.pixels
-    );
+    if geometry.path == bayesdepth::ConvPath::Tiled {
+        let tile = geometry.register_tile;
+        println!(
+            "convs:        Tiled path, {} lanes at most, {}x{} register tiles (pixels x channels a lane)",
+            geometry.lanes, tile.pixels, tile.channels
+        );
+    } else {
+        println!(
+            "convs:        {:?} path, {} lanes, {:?} reads, {} pixels a lane",
+            geometry.path, geometry.lanes, geometry.reads, geometry.pixels
+        );
+    }
     if let Some(fma) = fma {
         println!(
             "fma probe:    {fma:.1} GFLOP/s (8 vec4 accumulators, workgroups of 8; the faster of one run before the timings and one after); the pass below at {:.0}% of it",
@@ -195,7 +203,12 @@ pub fn run(args: Args) -> Result<()> {
             Some(times) => times,
             None => predictor.profile(&img, 0)?,
         };
-        let total: f64 = times.iter().map(|t| t.seconds).sum();
+        // A Winograd conv's stage lines follow its own, which sums them.
+        let total: f64 = times
+            .iter()
+            .filter(|t| t.stage.is_none())
+            .map(|t| t.seconds)
+            .sum();
         println!(
             "\nprofile of {} {} (GPU timestamps), total {:.1} ms:",
             if args.profile_first {
@@ -220,9 +233,13 @@ pub fn run(args: Args) -> Result<()> {
             } else {
                 0.0
             };
+            let label = match t.stage {
+                Some(stage) => format!("  {stage}"),
+                None => t.label.clone(),
+            };
             println!(
                 "{:<28} {:>9.2} {:>8.3} {:>9.2}",
-                t.label,
+                label,
                 t.seconds * 1e3,
                 t.flops as f64 / 1e9,
                 rate

@@ -86,6 +86,15 @@ pub fn run(args: Args) -> Result<()> {
                 ""
             }
         );
+    } else {
+        let tile = geometry.register_tile;
+        println!(
+            "registers: {}x{}: output pixels x channels an invocation accumulates, blocks of {} pixels ({}=4x4|4x8|8x4|8x8; 8x8 on discrete GPUs, 4x4 on other GPUs; not yet timed on a GPU)",
+            tile.pixels,
+            tile.channels,
+            16 * tile.pixels,
+            bayesdepth::diagnostics::REGISTER_TILE_ENV
+        );
     }
     println!(
         "winograd:  {} ({}=off|f2|f4|auto)",
