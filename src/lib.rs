@@ -87,7 +87,7 @@ pub mod diagnostics {
         COMPILE_THREADS_ENV, CONV_PATH_ENV, CONV_PIXELS_ENV, CONV_READS_ENV, DEVICE_BINDING_BYTES,
         PHILOX_ENV, REGISTER_TILE_ENV, WEIGHT_TEXTURE_WIDTH, WINOGRAD_ENV,
     };
-    pub use crate::kernels::conv2d::ConvLayout;
+    pub use crate::kernels::conv2d::{tiled_pixels, ConvLayout};
     pub use crate::model::{site_name, variant_sites, SITE_COUNT};
 }
 #[cfg(feature = "demo-model")]

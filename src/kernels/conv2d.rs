@@ -921,7 +921,7 @@ pub const TILED_PIXEL_LANES: u32 = 16;
 /// Rows of the K dimension (input channels x taps) the tiled path stages per step (BK).
 pub const TILED_DEPTH: u32 = 16;
 
-/// Output pixels of one workgroup of the tiled path (BM): [`TILED_PIXEL_LANES`] invocations
+/// Output pixels of one workgroup of the tiled path (BM): 16 invocations (`TILED_PIXEL_LANES`)
 /// of the register tile's pixels each (64 or 128).
 pub fn tiled_pixels(geometry: ConvGeometry) -> u32 {
     TILED_PIXEL_LANES * geometry.register_tile.pixels
@@ -1822,8 +1822,9 @@ impl Conv2d {
         }
     }
 
-    /// The FLOPs stage `stage` of [`Conv2d::stages`] computes per sample, where they are
-    /// multiply-adds (the conv's, or a Winograd conv's GEMM's); None for the transforms.
+    /// The FLOPs stage `stage` of [`Conv2d::stages`] computes per sample where the conv has
+    /// several stages and that one is multiply-adds (a Winograd conv's GEMM); None for the
+    /// transforms and for a direct conv (its op's FLOPs are its one stage's).
     #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
     pub fn stage_flops(&self, stage: usize) -> Option<u64> {
         match (&self.winograd, stage) {
@@ -1834,11 +1835,14 @@ impl Conv2d {
 
     /// Records stage `stage` of [`Conv2d::stages`] for the first `n` samples of its batch.
     pub fn encode_stage(&self, pass: &mut wgpu::ComputePass<'_>, stage: usize, n: u32) {
-        match (&self.winograd, stage) {
-            (None, _) => self.direct.encode(pass, n),
-            (Some(w), 0) => w.input.encode(pass, n.clamp(1, self.samples())),
-            (Some(w), 1) => self.direct.encode(pass, n.clamp(1, self.samples()) * w.taps),
-            (Some(w), _) => w.output.encode(pass, n.clamp(1, self.samples())),
+        let Some(w) = &self.winograd else {
+            return self.direct.encode(pass, n);
+        };
+        let n = n.clamp(1, self.samples());
+        match stage {
+            0 => w.input.encode(pass, n),
+            1 => self.direct.encode(pass, n * w.taps),
+            _ => w.output.encode(pass, n),
         }
     }
 }

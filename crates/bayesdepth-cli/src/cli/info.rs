@@ -88,12 +88,17 @@ pub fn run(args: Args) -> Result<()> {
         );
     } else {
         let tile = geometry.register_tile;
+        let names: Vec<&str> = bayesdepth::RegisterTile::NAMES
+            .iter()
+            .map(|&(n, _)| n)
+            .collect();
         println!(
-            "registers: {}x{}: output pixels x channels an invocation accumulates, blocks of {} pixels ({}=4x4|4x8|8x4|8x8; 8x8 on discrete GPUs, 4x4 on other GPUs; not yet timed on a GPU)",
+            "registers: {}x{}: output pixels x channels an invocation accumulates, blocks of {} pixels ({}={}; 8x8 on discrete GPUs, 4x4 on other GPUs; not yet timed on a GPU)",
             tile.pixels,
             tile.channels,
-            16 * tile.pixels,
-            bayesdepth::diagnostics::REGISTER_TILE_ENV
+            bayesdepth::diagnostics::tiled_pixels(geometry),
+            bayesdepth::diagnostics::REGISTER_TILE_ENV,
+            names.join("|")
         );
     }
     println!(
