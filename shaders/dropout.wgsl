@@ -12,6 +12,8 @@
 // g = flat_index(...) over samples * n / QUAD, and a dispatch covers the first samples of the
 // batch. Four elements per invocation load and store one vec4 (lavapipe turns every storage
 // access into a loop over the lanes), divide once and run four Philox chains side by side.
+// Where storage loads are slow (TEX, quads only), src is a texture the tensor was copied into
+// (texel i = vec4 i, 2^ATEX_SHIFT texels a row), read with textureLoad.
 
 {{ grid }}
 
@@ -37,10 +39,24 @@ struct Params {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
 //@if quads
+//@if tex
+@group(0) @binding(2) var src: texture_2d<f32>;
+const ATEX_SHIFT: u32 = {{ atex_shift }};
+fn src_at(i: u32) -> vec4<f32> {
+    return textureLoad(src, vec2<u32>(i & ((1u << ATEX_SHIFT) - 1u), i >> ATEX_SHIFT), 0);
+}
+//@else
 @group(0) @binding(2) var<storage, read> src: array<vec4<f32>>;
+fn src_at(i: u32) -> vec4<f32> {
+    return src[i];
+}
+//@end
 @group(0) @binding(3) var<storage, read_write> dst: array<vec4<f32>>;
 //@else
 @group(0) @binding(2) var<storage, read> src: array<f32>;
+fn src_at(i: u32) -> f32 {
+    return src[i];
+}
 @group(0) @binding(3) var<storage, read_write> dst: array<f32>;
 //@end
 
@@ -67,7 +83,7 @@ fn main(
     }
     let unit = g - sample * params.units;
     let pass_index = pass_info.index + sample;
-    let x = src[unit];
+    let x = src_at(unit);
     //@if quads
     var v: vec4<f32>;
     //@unroll i < 4

@@ -5,7 +5,9 @@
 // input rows are whole pairs of vec4s: w_in % 8 == 0) four consecutive outputs of one row.
 // Their 9 input columns 8q-1 .. 8q+7 are two vec4 loads and the last component of the vec4
 // before them per input row: 9 loads for 4 outputs instead of 36 (lavapipe turns every
-// storage access into a loop over the lanes), and one vec4 store.
+// storage access into a loop over the lanes), and one vec4 store. Where storage loads are slow
+// (TEX, quads only), src is a texture the input was copied into (texel i = vec4 i,
+// 2^ATEX_SHIFT texels a row), read with textureLoad.
 
 {{ grid }}
 
@@ -22,7 +24,18 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 //@if quads
+//@if tex
+@group(0) @binding(1) var src: texture_2d<f32>;
+const ATEX_SHIFT: u32 = {{ atex_shift }};
+fn src4(i: u32) -> vec4<f32> {
+    return textureLoad(src, vec2<u32>(i & ((1u << ATEX_SHIFT) - 1u), i >> ATEX_SHIFT), 0);
+}
+//@else
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
+fn src4(i: u32) -> vec4<f32> {
+    return src[i];
+}
+//@end
 @group(0) @binding(2) var<storage, read_write> dst: array<vec4<f32>>;
 //@else
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -56,10 +69,10 @@ fn main(
     {
         let iy = clamp(i32(oy * 2u + ky) - 1, 0, i32(params.h_in) - 1);
         let row = base + u32(iy) * params.w_in / 4u;
-        let a = src[row];
-        let b = src[row + 1u];
+        let a = src4(row);
+        let b = src4(row + 1u);
         // Column 8q - 1: the last of the vec4 before (column 0 itself where q = 0).
-        let l = select(a.x, src[max(row, 1u) - 1u].w, q > 0u);
+        let l = select(a.x, src4(max(row, 1u) - 1u).w, q > 0u);
         m = max(m, vec4<f32>(
             max(max(l, a.x), a.y),
             max(max(a.y, a.z), a.w),

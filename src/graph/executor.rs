@@ -10,9 +10,9 @@ use std::ops::Range;
 use crate::gpu::{GpuContext, StorageBuffer, WeightPrecision};
 use crate::graph::plan::{OpKind, Plan, TensorId};
 use crate::kernels::conv2d::{Conv2d, Conv2dIo, Conv2dWeights, ConvBatch, HostConv, InputTextures};
-use crate::kernels::dropout::DropoutOp;
+use crate::kernels::dropout::{self, DropoutOp};
 use crate::kernels::head::{self, Head, HeadSpec, HeadWeights, HostHead};
-use crate::kernels::maxpool::MaxPool;
+use crate::kernels::maxpool::{self, MaxPool};
 use crate::kernels::winograd::WinogradScratch;
 use crate::kernels::PASS_INFO_BYTES;
 use crate::model::NetWeights;
@@ -51,8 +51,9 @@ impl Workspace {
                 mapped_at_creation: false,
             }))
         })?;
-        // Sized for the largest input of each kind that a conv reads through a texture (a
-        // Winograd conv's input transform reads them there too), and the Winograd scratch
+        // Sized for the largest input of each kind that a conv, the head, the maxpool or the
+        // dropout reads
+        // through a texture (a Winograd conv's input transform reads them there too), and the Winograd scratch
         // for the largest Winograd conv of a batch (the prefix's run one sample).
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);
@@ -74,6 +75,12 @@ impl Workspace {
                     }
                 }
                 OpKind::Head { src, .. } if head::reads_textures(ctx, plan.width) => {
+                    a_floats = a_floats.max(plan.tensors[*src].len);
+                }
+                OpKind::MaxPool { src, w, .. } if maxpool::reads_textures(ctx, *w) => {
+                    a_floats = a_floats.max(plan.tensors[*src].len);
+                }
+                OpKind::Dropout { src, plane, .. } if dropout::reads_textures(ctx, *plane) => {
                     a_floats = a_floats.max(plan.tensors[*src].len);
                 }
                 _ => {}
@@ -376,9 +383,8 @@ impl MemberNet {
                         &ws.tensor(*src),
                         &dst,
                         samples,
-                        *c,
-                        *h,
-                        *w,
+                        (*c, *h, *w),
+                        ws.inputs.as_ref(),
                     )?)
                 }
                 OpKind::Dropout {
@@ -396,6 +402,7 @@ impl MemberNet {
                         &ws.pass_info,
                         samples,
                         (*c, *plane),
+                        ws.inputs.as_ref(),
                     )?)
                 }
                 OpKind::Head { src, c_in } => {
@@ -469,7 +476,8 @@ impl MemberNet {
         match &self.steps[k] {
             Step::Conv(c) => c.copies_inputs(),
             Step::Head(h) => h.copies_input(),
-            _ => false,
+            Step::Pool(p) => p.copies_input(),
+            Step::Dropout(d) => d.copies_input(),
         }
     }
 
@@ -478,7 +486,8 @@ impl MemberNet {
         match &self.steps[k] {
             Step::Conv(c) => c.encode_inputs(enc, samples),
             Step::Head(h) => h.encode_input(enc),
-            _ => {}
+            Step::Pool(p) => p.encode_input(enc, samples),
+            Step::Dropout(d) => d.encode_input(enc),
         }
     }
 

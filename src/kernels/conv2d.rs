@@ -262,7 +262,7 @@ impl Conv2dSpec {
                 && self.pad == 1
                 && self.k == 3
                 && self.out_size().1.is_multiple_of(tile));
-        let textures = texture_weights(geometry);
+        let textures = texture_reads(geometry);
         let scalar_trips = self.row_len(geometry).div_ceil(Self::loaders(geometry));
         let halves = |up| 2 * self.vec4_trips(up, geometry) < scalar_trips;
         (self.k > 1 || self.stride == 1)
@@ -348,7 +348,7 @@ impl Conv2dSpec {
     /// reads through textures ([`ConvReads::Texture`]) and the conv loads its input rows as
     /// vec4s (a texel is a vec4 of the tensor).
     pub fn input_textures(&self, geometry: ConvGeometry) -> bool {
-        texture_weights(geometry) && self.layout(geometry).vec4_rows
+        texture_reads(geometry) && self.layout(geometry).vec4_rows
     }
 
     /// Output rows per workgroup: the layer's [`Conv2dSpec::pixels`] over the tile's,
@@ -454,7 +454,7 @@ impl Conv2dSpec {
                 "a texture output is for a Winograd GEMM: vec4 rows, no epilogue",
             ));
         }
-        if half_weights && texture_weights(geometry) {
+        if half_weights && texture_reads(geometry) {
             return Err(Error::internal(
                 "conv2d",
                 "f16 pairs are for storage weights, not weight textures",
@@ -499,7 +499,7 @@ impl Conv2dSpec {
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
                 ("texel", texel.to_string()),
-                ("wtex", flag(texture_weights(geometry))),
+                ("wtex", flag(texture_reads(geometry))),
                 ("halfw", flag(half_weights)),
                 ("half_word", half_word.to_string()),
                 ("half_load", half_load.to_string()),
@@ -844,7 +844,7 @@ impl HostConv {
                 repack(&u, c_out, row as u32, 1, geometry)
             }
         };
-        let weights = if texture_weights(geometry) {
+        let weights = if texture_reads(geometry) {
             // One texel per group of lane channels, zero-padded to four.
             let per = lane_channels(c_out, geometry.lanes) as usize;
             HostPacked::Texels(
@@ -979,8 +979,9 @@ pub fn packed_shape(c_out: u32, c_in: u32, k: u32, geometry: ConvGeometry) -> (u
     }
 }
 
-/// Whether convs on `geometry` read their weights through a texture.
-fn texture_weights(geometry: ConvGeometry) -> bool {
+/// Whether convs on `geometry` read their weights through a texture (and the kernels
+/// whose rows are whole vec4s, their inputs: the convs, the head and the maxpool).
+pub(crate) fn texture_reads(geometry: ConvGeometry) -> bool {
     geometry.path != ConvPath::Tiled && geometry.reads == ConvReads::Texture
 }
 

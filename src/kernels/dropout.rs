@@ -4,10 +4,10 @@
 //! as the conv epilogue; tests/it/bayes.rs `prefix_reuse_gives_the_same_bits_as_recomputing`
 //! holds the two to the same bits).
 
-use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::conv2d::{Dropout, DropoutMode};
+use crate::gpu::{GpuContext, StorageBuffer, ACTIVATION_TEXTURE_WIDTH};
+use crate::kernels::conv2d::{texture_reads, Dropout, DropoutMode, InputCopy, InputTextures};
 use crate::kernels::philox::{drop_threshold, keep_scale};
-use crate::kernels::template::{flag, PHILOX_WGSL};
+use crate::kernels::template::{flag, u, PHILOX_WGSL};
 use crate::kernels::{check_len, grid_wgsl, BatchedKernel, PASS_INFO_WGSL};
 use crate::{Error, Result};
 
@@ -24,9 +24,21 @@ uniform_struct! {
     }
 }
 
+/// Whether a dropout over planes of `plane` elements reads its input through a texture on
+/// `ctx` (copied there first, like a conv's input): where the device's convs do and it takes
+/// four elements an invocation.
+pub fn reads_textures(ctx: &GpuContext, plane: u32) -> bool {
+    texture_reads(ctx.conv_geometry()) && quads(plane)
+}
+
+/// Whether planes of `plane` elements are masked four elements an invocation: whole vec4s.
+fn quads(plane: u32) -> bool {
+    plane.is_multiple_of(4)
+}
+
 /// The composed WGSL: four elements per invocation with `quads` (planes of a whole number
-/// of vec4s), else one.
-pub fn source(quads: bool) -> Result<String> {
+/// of vec4s), else one; with `textures` (quads only) the input read from a texture.
+pub fn source(quads: bool, textures: bool) -> Result<String> {
     crate::kernels::template::fill(
         "dropout.wgsl",
         include_str!("../../shaders/dropout.wgsl"),
@@ -35,16 +47,25 @@ pub fn source(quads: bool) -> Result<String> {
             ("philox", PHILOX_WGSL.to_string()),
             ("pass_info", PASS_INFO_WGSL.to_string()),
             ("quads", flag(quads)),
+            ("tex", flag(quads && textures)),
+            ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
 }
 
-/// Dropout of one tensor of c planes of `plane` elements, bound to its buffers.
-pub struct DropoutOp(BatchedKernel);
+/// Dropout of one tensor of c planes of `plane` elements, bound to its buffers (and where
+/// it reads a texture, the copy of its input into it).
+pub struct DropoutOp {
+    kernel: BatchedKernel,
+    copy: Option<InputCopy>,
+}
 
 impl DropoutOp {
     /// Masks `src` (one tensor of `c` planes of `plane` elements) into `samples` tensors in
-    /// `dst`, sample s with the masks of pass `pass_info.index + s`.
+    /// `dst`, sample s with the masks of pass `pass_info.index + s`. Where it reads a
+    /// texture ([`reads_textures`]), `src` is copied into `textures.a` (the workspace's), or
+    /// into a texture of its own where none is lent.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
         dropout: Dropout,
@@ -53,6 +74,7 @@ impl DropoutOp {
         pass_info: &wgpu::Buffer,
         samples: u32,
         (c, plane): (u32, u32),
+        textures: Option<&InputTextures>,
     ) -> Result<Self> {
         let n = c
             .checked_mul(plane)
@@ -63,9 +85,10 @@ impl DropoutOp {
         check_len("dropout input", src.len, n as usize)?;
         check_len("dropout output", dst.len, (n * samples) as usize)?;
         // Four elements of one channel per invocation where every plane is whole vec4s.
-        let quads = plane.is_multiple_of(4);
+        let quads = quads(plane);
         let units = if quads { n / 4 } else { n };
-        let pipeline = ctx.pipeline("dropout", &source(quads)?)?;
+        let textured = reads_textures(ctx, plane);
+        let pipeline = ctx.pipeline("dropout", &source(quads, textured)?)?;
         let params = ctx.uniform(
             "dropout params",
             &Params {
@@ -82,27 +105,57 @@ impl DropoutOp {
                 _pad: [0],
             },
         )?;
+        // (Its own texture, where none is lent, lives on in the bind group.)
+        let own;
+        let mut copy = None;
+        let src_binding = if textured {
+            let textures = match textures {
+                Some(t) => t,
+                None => {
+                    own = InputTextures::new(ctx, src.len, 0)?;
+                    &own
+                }
+            };
+            copy = Some(InputCopy::new("dropout", src, &textures.a, src.len, None)?);
+            wgpu::BindingResource::TextureView(&textures.a.view)
+        } else {
+            src.buffer.as_entire_binding()
+        };
         let bind_group = ctx.bind_group(
             "dropout",
             &pipeline,
             &[
                 params.as_entire_binding(),
                 pass_info.as_entire_binding(),
-                src.buffer.as_entire_binding(),
+                src_binding,
                 dst.buffer.as_entire_binding(),
             ],
         )?;
-        BatchedKernel::new(ctx, "dropout", pipeline, bind_group, &params, samples, units)
-            .map(Self)
+        let kernel =
+            BatchedKernel::new(ctx, "dropout", pipeline, bind_group, &params, samples, units)?;
+        Ok(Self { kernel, copy })
+    }
+
+    /// Whether it copies its input into a texture before it runs.
+    pub fn copies_input(&self) -> bool {
+        self.copy.is_some()
+    }
+
+    /// Records the copy of its input into its texture (nothing where it reads the buffer),
+    /// outside any compute pass and before the masks.
+    pub fn encode_input(&self, enc: &mut wgpu::CommandEncoder) {
+        if let Some(copy) = &self.copy {
+            copy.encode(enc, 1);
+        }
     }
 
     /// Bytes of its parameter uniform (memory accounting).
     pub fn uniform_bytes(&self) -> u64 {
-        self.0.uniform_bytes()
+        self.kernel.uniform_bytes()
     }
 
     /// Masks for the first `n` samples (all of them where `n` is larger).
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        self.0.encode_samples(pass, n);
+        self.kernel.encode_samples(pass, n);
     }
 }

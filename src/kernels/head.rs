@@ -2,9 +2,9 @@
 //! activations and the Welford update, fused: it writes only the accumulators.
 
 use crate::gpu::{
-    ConvPath, ConvReads, GpuContext, StorageBuffer, WeightPrecision, ACTIVATION_TEXTURE_WIDTH,
+    GpuContext, StorageBuffer, WeightPrecision, ACTIVATION_TEXTURE_WIDTH,
 };
-use crate::kernels::conv2d::{rounded, HostPacked, InputCopy, InputTextures, PackedWeights};
+use crate::kernels::conv2d::{rounded, texture_reads, HostPacked, InputCopy, InputTextures, PackedWeights};
 use crate::kernels::template::{fill, flag, u};
 use crate::kernels::welford_update::WELFORD_WGSL;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch, PASS_INFO_WGSL};
@@ -118,11 +118,10 @@ pub fn source(quads: bool, textures: bool, half_weights: bool) -> Result<String>
 }
 
 /// Whether a head `w` pixels wide reads through textures on `ctx` (its input copied into
-/// a texture first, like a conv's; see [`ConvReads::Texture`]): where the device's convs
+/// a texture first, like a conv's; see [`crate::ConvReads::Texture`]): where the device's convs
 /// do and the head loads its rows as vec4s.
 pub fn reads_textures(ctx: &GpuContext, w: u32) -> bool {
-    let geometry = ctx.conv_geometry();
-    geometry.path != ConvPath::Tiled && geometry.reads == ConvReads::Texture && quads(w)
+    texture_reads(ctx.conv_geometry()) && quads(w)
 }
 
 /// The head's weights on the device: `[ci][ky][kx]` pairs (output channel 0, 1), in a

@@ -1,6 +1,8 @@
 //! `maxpool`: 3x3 max pooling, stride 2, padding 1 (the ResNet stem).
 
-use crate::gpu::{GpuContext, StorageBuffer};
+use crate::gpu::{GpuContext, StorageBuffer, ACTIVATION_TEXTURE_WIDTH};
+use crate::kernels::conv2d::{texture_reads, InputCopy, InputTextures};
+use crate::kernels::template::{flag, u};
 use crate::kernels::{check_len, elements, BatchedKernel};
 use crate::{Error, Result};
 
@@ -26,23 +28,40 @@ pub fn quads(w: u32) -> bool {
     w.is_multiple_of(8)
 }
 
-/// The composed WGSL: four outputs of a row per invocation with `quads`, else one.
-pub fn source(quads: bool) -> Result<String> {
+/// Whether a pooling of an input `w` wide reads it through a texture on `ctx` (copied
+/// there first, like a conv's input): where the device's convs do and the pooling takes four
+/// outputs an invocation. On Mesa 22.3's lavapipe a storage load costs about ten texture
+/// loads (docs/performance.md).
+pub fn reads_textures(ctx: &GpuContext, w: u32) -> bool {
+    texture_reads(ctx.conv_geometry()) && quads(w)
+}
+
+/// The composed WGSL: four outputs of a row per invocation with `quads`, else one; with
+/// `textures` (quads only) the input read from a texture.
+pub fn source(quads: bool, textures: bool) -> Result<String> {
     crate::kernels::template::fill(
         "maxpool.wgsl",
         include_str!("../../shaders/maxpool.wgsl"),
         &[
             ("grid", crate::kernels::grid_wgsl()?),
-            ("quads", crate::kernels::template::flag(quads)),
+            ("quads", flag(quads)),
+            ("tex", flag(quads && textures)),
+            ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
 }
 
-/// One pooling, bound to its buffers.
-pub struct MaxPool(BatchedKernel);
+/// One pooling, bound to its buffers (and where it reads a texture, the copy of its input
+/// into it).
+pub struct MaxPool {
+    kernel: BatchedKernel,
+    copy: Option<InputCopy>,
+    samples: u32,
+}
 
 impl MaxPool {
-    /// Pools `src` (c x h x w) into `dst` (c x out_size(h) x out_size(w)).
+    /// Pools `src` (c x h x w) into `dst` (c x out_size(h) x out_size(w)), with a texture
+    /// of its own where it reads one.
     #[cfg(any(test, feature = "internals"))]
     pub fn new(
         ctx: &GpuContext,
@@ -52,19 +71,20 @@ impl MaxPool {
         h: u32,
         w: u32,
     ) -> Result<Self> {
-        Self::batched(ctx, src, dst, 1, c, h, w)
+        Self::batched(ctx, src, dst, 1, (c, h, w), None)
     }
 
     /// Pools `samples` tensors of c x h x w, one after the other in `src`, into as many in
-    /// `dst` ([`MaxPool::encode_samples`] pools the first n).
+    /// `dst` ([`MaxPool::encode_samples`] pools the first n). Where it reads a texture
+    /// ([`reads_textures`]), its input is copied into `textures.a` (the workspace's), or
+    /// into a texture of its own where none is lent.
     pub fn batched(
         ctx: &GpuContext,
         src: &StorageBuffer,
         dst: &StorageBuffer,
         samples: u32,
-        c: u32,
-        h: u32,
-        w: u32,
+        (c, h, w): (u32, u32, u32),
+        textures: Option<&InputTextures>,
     ) -> Result<Self> {
         let planes = c
             .checked_mul(samples)
@@ -81,7 +101,8 @@ impl MaxPool {
         check_len("maxpool output", dst.len, elements(&[planes, h_out, w_out]))?;
         let quads = quads(w);
         let per_unit = if quads { 4 } else { 1 };
-        let pipeline = ctx.pipeline("maxpool", &source(quads)?)?;
+        let textured = reads_textures(ctx, w);
+        let pipeline = ctx.pipeline("maxpool", &source(quads, textured)?)?;
         let params = ctx.uniform(
             "maxpool params",
             &Params {
@@ -93,23 +114,53 @@ impl MaxPool {
                 _pad: [0; 3],
             },
         )?;
+        // (Its own texture, where none is lent, lives on in the bind group.)
+        let own;
+        let mut copy = None;
+        let src_binding = if textured {
+            let textures = match textures {
+                Some(t) => t,
+                None => {
+                    own = InputTextures::new(ctx, src.len, 0)?;
+                    &own
+                }
+            };
+            copy = Some(InputCopy::new("maxpool", src, &textures.a, src.len, Some(samples))?);
+            wgpu::BindingResource::TextureView(&textures.a.view)
+        } else {
+            src.buffer.as_entire_binding()
+        };
         let bind_group = ctx.bind_group(
             "maxpool",
             &pipeline,
-            &[
-                params.as_entire_binding(),
-                src.buffer.as_entire_binding(),
-                dst.buffer.as_entire_binding(),
-            ],
+            &[params.as_entire_binding(), src_binding, dst.buffer.as_entire_binding()],
         )?;
         let per_sample = c * h_out * w_out / per_unit;
-        BatchedKernel::new(ctx, "maxpool", pipeline, bind_group, &params, samples, per_sample)
-            .map(Self)
+        let kernel =
+            BatchedKernel::new(ctx, "maxpool", pipeline, bind_group, &params, samples, per_sample)?;
+        Ok(Self {
+            kernel,
+            copy,
+            samples,
+        })
+    }
+
+    /// Whether it copies its input into a texture before it runs.
+    pub fn copies_input(&self) -> bool {
+        self.copy.is_some()
+    }
+
+    /// Records the copy of the first `n` samples of its input into its texture (nothing
+    /// where it reads the buffer), outside any compute pass and before the pooling.
+    pub fn encode_input(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+        if let Some(copy) = &self.copy {
+            copy.encode(enc, n.clamp(1, self.samples));
+        }
     }
 
     /// Bytes of its parameter uniform (memory accounting).
     pub fn uniform_bytes(&self) -> u64 {
-        self.0.uniform_bytes()
+        self.kernel.uniform_bytes()
     }
 
     #[cfg(any(test, feature = "internals"))]
@@ -119,7 +170,7 @@ impl MaxPool {
 
     /// Pools the first `n` samples (all of them where `n` is larger).
     pub fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        self.0.encode_samples(pass, n);
+        self.kernel.encode_samples(pass, n);
     }
 }
 

@@ -78,6 +78,18 @@ fn tiny_moments_over_8_passes_match_pytorch() {
 #[test]
 fn prefix_reuse_gives_the_same_bits_as_recomputing() {
     let Some(ctx) = ctx() else { return };
+    // The split dropout kernel reads its input through a texture where the convs do: both
+    // ways, on the device's own reads and the other.
+    let other = Arc::new(gpu().unwrap().with_reads(match ctx.conv_geometry().reads {
+        bayesdepth::ConvReads::Storage => bayesdepth::ConvReads::Texture,
+        bayesdepth::ConvReads::Texture => bayesdepth::ConvReads::Storage,
+    }));
+    for ctx in [ctx, other] {
+        prefix_reuse_keeps_the_bits(&ctx);
+    }
+}
+
+fn prefix_reuse_keeps_the_bits(ctx: &Arc<GpuContext>) {
     let opts = RunOptions::new(6).with_seed(42);
     // The dropout kernel takes 4 elements per invocation where a plane is whole vec4s (site 0,
     // 5, 26 here) and 1 otherwise: the tiny model's deepest planes are 2x3 (sites 16, 17).
@@ -96,8 +108,8 @@ fn prefix_reuse_gives_the_same_bits_as_recomputing() {
         let config = ModelConfig::default()
             .with_dropout_p(Some(0.4))
             .with_dropout_sites(Some(sites.clone()));
-        let mut reuse = predictor(&ctx, std::slice::from_ref(&model), config.clone());
-        let mut full = predictor(&ctx, &[model], config.with_reuse_prefix(false));
+        let mut reuse = predictor(ctx, std::slice::from_ref(&model), config.clone());
+        let mut full = predictor(ctx, &[model], config.with_reuse_prefix(false));
         assert!(reuse.model().plan().repeat_from > 0 && full.model().plan().repeat_from == 0);
         let split = reuse.model().plan().ops[reuse.model().plan().first_stochastic]
             .kind
@@ -110,7 +122,8 @@ fn prefix_reuse_gives_the_same_bits_as_recomputing() {
         let b = full.predict(&image(), opts).unwrap();
         assert!(
             a == b,
-            "sites {sites:?} {mode:?}: prefix reuse changed the result"
+            "sites {sites:?} {mode:?}, {:?} reads: prefix reuse changed the result",
+            ctx.conv_geometry().reads
         );
         assert!(
             a.epistemic.iter().any(|&e| e > 0.0),

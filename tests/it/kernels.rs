@@ -694,31 +694,68 @@ fn batched_conv2d_matches_reference_per_sample() {
 #[test]
 fn maxpool_matches_reference() {
     let Some(ctx) = gpu() else { return };
-    // Four outputs per invocation where w % 8 == 0 (the first five; odd heights leave the
-    // last output row a missing input row), one elsewhere.
-    for (c, h, w) in [
-        (3, 8, 8),
-        (4, 9, 16),
-        (2, 6, 32),
-        (1, 2, 8),
-        (3, 7, 24),
-        (5, 17, 11),
-        (1, 2, 3),
-        (2, 6, 12),
-    ] {
-        let src = Rng(c as u64).vec((c * h * w) as usize, -5.0, 5.0);
+    let other = direct(match ctx.conv_geometry().reads {
+        ConvReads::Storage => ConvReads::Texture,
+        ConvReads::Texture => ConvReads::Storage,
+    });
+    let mut textured = 0;
+    for ctx in [&ctx, &other] {
+        // Four outputs per invocation where w % 8 == 0 (the first five; odd heights leave
+        // the last output row a missing input row), one elsewhere.
+        for (c, h, w) in [
+            (3, 8, 8),
+            (4, 9, 16),
+            (2, 6, 32),
+            (1, 2, 8),
+            (3, 7, 24),
+            (5, 17, 11),
+            (1, 2, 3),
+            (2, 6, 12),
+        ] {
+            let src = Rng(c as u64).vec((c * h * w) as usize, -5.0, 5.0);
+            let src_buf = ctx.storage_from("src", &src).unwrap();
+            let n_out = (c * maxpool::out_size(h) * maxpool::out_size(w)) as usize;
+            let dst = ctx.storage_zeroed("dst", n_out).unwrap();
+            let pool = maxpool::MaxPool::new(ctx, &src_buf, &dst, c, h, w).unwrap();
+            assert_eq!(pool.copies_input(), maxpool::reads_textures(ctx, w));
+            textured += usize::from(pool.copies_input());
+            ctx.run("test", |enc| {
+                pool.encode_input(enc, 1);
+                pool.encode(&mut enc.begin_compute_pass(&Default::default()));
+            })
+            .unwrap();
+            // Max selects one of its inputs: exact.
+            assert_eq!(
+                ctx.read_f32(&dst).unwrap(),
+                maxpool::reference(&src, c, h, w),
+                "{c}x{h}x{w}, {:?} reads",
+                ctx.conv_geometry().reads
+            );
+        }
+        // A batch of 3 whose dispatch pools the first 2 (and copies only theirs into its
+        // texture; its last workgroup may write part of the third, which nothing reads).
+        let (c, h, w) = (3, 9, 16);
+        let plane = (c * h * w) as usize;
+        let src = Rng(7).vec(3 * plane, -5.0, 5.0);
         let src_buf = ctx.storage_from("src", &src).unwrap();
-        let n_out = (c * maxpool::out_size(h) * maxpool::out_size(w)) as usize;
-        let dst = ctx.storage_zeroed("dst", n_out).unwrap();
-        let pool = maxpool::MaxPool::new(&ctx, &src_buf, &dst, c, h, w).unwrap();
-        run(&ctx, |p| pool.encode(p));
-        // Max selects one of its inputs: exact.
-        assert_eq!(
-            ctx.read_f32(&dst).unwrap(),
-            maxpool::reference(&src, c, h, w),
-            "{c}x{h}x{w}"
-        );
+        let out = (c * maxpool::out_size(h) * maxpool::out_size(w)) as usize;
+        let dst = ctx.storage_from("dst", &vec![f32::NAN; 3 * out]).unwrap();
+        let pool = maxpool::MaxPool::batched(ctx, &src_buf, &dst, 3, (c, h, w), None).unwrap();
+        ctx.run("test", |enc| {
+            pool.encode_input(enc, 2);
+            pool.encode_samples(&mut enc.begin_compute_pass(&Default::default()), 2);
+        })
+        .unwrap();
+        let got = ctx.read_f32(&dst).unwrap();
+        for s in 0..2 {
+            assert_eq!(
+                got[s * out..(s + 1) * out],
+                maxpool::reference(&src[s * plane..(s + 1) * plane], c, h, w),
+                "sample {s} of a batch"
+            );
+        }
     }
+    assert!(textured > 0, "some maxpool case reads a texture");
 }
 
 #[test]
@@ -1063,7 +1100,7 @@ fn wgpu_validation_errors_become_errors() {
     let Some(ctx) = gpu() else { return };
     // A uniform-only buffer bound where the kernel wants storage: wgpu rejects the bind group.
     let pipeline = ctx
-        .pipeline("maxpool", &maxpool::source(false).unwrap())
+        .pipeline("maxpool", &maxpool::source(false, false).unwrap())
         .unwrap();
     let uniform = ctx.uniform("u", &[0u32; 8]).unwrap();
     let storage: StorageBuffer = ctx.storage_zeroed("s", 16).unwrap();

@@ -21,10 +21,21 @@ fn validate_with(name: &str, source: &str, caps: naga::valid::Capabilities) {
 
 #[test]
 fn every_fixed_shader_validates() {
-    validate("maxpool", &maxpool::source(false).unwrap());
-    validate("maxpool quads", &maxpool::source(true).unwrap());
-    validate("dropout", &dropout::source(false).unwrap());
-    validate("dropout, 4 per invocation", &dropout::source(true).unwrap());
+    validate("maxpool", &maxpool::source(false, false).unwrap());
+    validate("maxpool quads", &maxpool::source(true, false).unwrap());
+    validate(
+        "maxpool quads, textures",
+        &maxpool::source(true, true).unwrap(),
+    );
+    validate("dropout", &dropout::source(false, false).unwrap());
+    validate(
+        "dropout, 4 per invocation",
+        &dropout::source(true, false).unwrap(),
+    );
+    validate(
+        "dropout, 4 per invocation, textures",
+        &dropout::source(true, true).unwrap(),
+    );
     validate("preprocess", &preprocess::source().unwrap());
     validate("head", &head::source(false, false, false).unwrap());
     validate("head quads", &head::source(true, false, false).unwrap());
@@ -186,8 +197,8 @@ fn uniform_layouts_match_their_rust_structs() {
             }
             "finalize" => finalize::source().unwrap(),
             "head" => head::source(true, false, false).unwrap(),
-            "maxpool" => maxpool::source(true).unwrap(),
-            "dropout" => dropout::source(true).unwrap(),
+            "maxpool" => maxpool::source(true, false).unwrap(),
+            "dropout" => dropout::source(true, false).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
             "welford_update" => welford_update::source().unwrap(),
             "philox_fill" => philox::fill_source().unwrap(),
