@@ -3,7 +3,8 @@
 // mean of c * b^2, total = epistemic + aleatoric; each plane resized bilinearly (half-pixel
 // centres; the identity when the sizes are equal).
 // Bindings: 0 params, 1 acc (3 planes of h_src * w_src), 2 dst (4 planes of h_out * w_out:
-// depth, epistemic, aleatoric, total). Workgroup WG (WORKGROUP_1D); one output pixel per invocation.
+// depth, epistemic, aleatoric, total). Workgroup WG (WORKGROUP_1D); one output pixel per
+// invocation, or four where the sizes are equal (SAME, below).
 
 {{ bilinear }}
 
@@ -21,6 +22,33 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
+//@if same
+// SAME (the flag `same`): the sizes are equal and a plane is whole vec4s, so the resize is
+// the identity: four pixels an invocation, each plane's value read as it is (the bilinear
+// mix of the general path gives the same bits: its weights are 1 and 0), one vec4 load
+// per accumulator plane and one store per output plane (lavapipe turns every storage access
+// into a loop over the lanes).
+@group(0) @binding(1) var<storage, read> acc: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> dst: array<vec4<f32>>;
+
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
+    let quads = params.h_out * params.w_out / 4u;
+    let q = flat_index(gid, grid);
+    if (q >= quads) {
+        return;
+    }
+    let epistemic = acc[quads + q] / params.passes;
+    let aleatoric = acc[2u * quads + q];
+    dst[q] = acc[q];
+    dst[quads + q] = epistemic;
+    dst[2u * quads + q] = aleatoric;
+    dst[3u * quads + q] = epistemic + aleatoric;
+}
+//@else
 @group(0) @binding(1) var<storage, read> acc: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 
@@ -51,3 +79,4 @@ fn main(
     dst[2u * n + i] = aleatoric;
     dst[3u * n + i] = epistemic + aleatoric;
 }
+//@end

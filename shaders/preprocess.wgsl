@@ -4,7 +4,8 @@
 // 0..255 values, then x = (v / 255 - mean[c]) / std[c].
 // Bindings: 0 params (uniform), 1 rgb (u32 words) or src (texture_2d<f32>), 2 dst (3 planes
 // of h_out * w_out).
-// Workgroup WG (WORKGROUP_1D); one output pixel (all three channels) per invocation.
+// Workgroup WG (WORKGROUP_1D); one output pixel (all three channels) per invocation, or four
+// where the sizes are equal (SAME, below).
 
 {{ bilinear }}
 
@@ -20,7 +21,11 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
+//@if same
+@group(0) @binding(2) var<storage, read_write> dst: array<vec4<f32>>;
+//@else
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+//@end
 
 //@if texture
 @group(0) @binding(1) var src: texture_2d<f32>;
@@ -42,6 +47,32 @@ fn texel(y: u32, x: u32, c: u32) -> f32 {
 }
 //@end
 
+//@if same
+// SAME (the flag `same`, words only): the image has the network's size and a plane is whole
+// vec4s, so the resize is the identity (the bilinear mix of the general path gives the same
+// bits: its weights are 1 and 0). Four pixels an invocation: their 12 bytes are 3 words, one
+// vec4 store per channel (lavapipe turns every storage access into a loop over the lanes).
+@compute @workgroup_size(WG, 1, 1)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
+) {
+    let quads = params.h_out * params.w_out / 4u;
+    let q = flat_index(gid, grid);
+    if (q >= quads) {
+        return;
+    }
+    var words = array<u32, 3>(rgb[3u * q], rgb[3u * q + 1u], rgb[3u * q + 2u]);
+    for (var c = 0u; c < 3u; c = c + 1u) {
+        var v: vec4<f32>;
+        for (var p = 0u; p < 4u; p = p + 1u) {
+            let b = 3u * p + c;
+            v[p] = f32((words[b / 4u] >> ((b % 4u) * 8u)) & 0xffu);
+        }
+        dst[c * quads + q] = (v / 255.0 - params.mean[c]) / params.stdev[c];
+    }
+}
+//@else
 @compute @workgroup_size(WG, 1, 1)
 fn main(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -63,3 +94,4 @@ fn main(
         dst[c * n + i] = (v / 255.0 - params.mean[c]) / params.stdev[c];
     }
 }
+//@end

@@ -1221,6 +1221,29 @@ impl InputCopy {
         })
     }
 
+    /// The copy of all of `input` (one tensor per sample of `samples` where `per_sample`)
+    /// into texture a of `textures` (the workspace's), or into a texture of its own where
+    /// none is lent: what a kernel of one input (the head, the maxpool, the dropout) reads
+    /// in place of the buffer ([`InputCopy::binding`]).
+    pub(crate) fn into_texture_a(
+        ctx: &GpuContext,
+        label: &str,
+        input: &StorageBuffer,
+        textures: Option<&InputTextures>,
+        per_sample: Option<u32>,
+    ) -> Result<Self> {
+        let texture = match textures {
+            Some(t) => t.a.clone(),
+            None => InputTextures::new(ctx, input.len, 0)?.a,
+        };
+        Self::new(label, input, &texture, input.len, per_sample)
+    }
+
+    /// The texture it copies into, to bind where the kernel reads its input.
+    pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::TextureView(&self.texture.view)
+    }
+
     /// Records the copy for the first `n` samples.
     pub(crate) fn encode(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let texels = if self.per_sample {

@@ -105,21 +105,12 @@ impl DropoutOp {
                 _pad: [0],
             },
         )?;
-        // (Its own texture, where none is lent, lives on in the bind group.)
-        let own;
-        let mut copy = None;
-        let src_binding = if textured {
-            let textures = match textures {
-                Some(t) => t,
-                None => {
-                    own = InputTextures::new(ctx, src.len, 0)?;
-                    &own
-                }
-            };
-            copy = Some(InputCopy::new("dropout", src, &textures.a, src.len, None)?);
-            wgpu::BindingResource::TextureView(&textures.a.view)
-        } else {
-            src.buffer.as_entire_binding()
+        let copy = textured
+            .then(|| InputCopy::into_texture_a(ctx, "dropout", src, textures, None))
+            .transpose()?;
+        let src_binding = match &copy {
+            Some(copy) => copy.binding(),
+            None => src.buffer.as_entire_binding(),
         };
         let bind_group = ctx.bind_group(
             "dropout",

@@ -3,7 +3,7 @@
 
 use crate::gpu::{GpuContext, StorageBuffer};
 use crate::kernels::preprocess::{resize_plane, BILINEAR_WGSL};
-use crate::kernels::template::fill;
+use crate::kernels::template::{fill, flag};
 use crate::kernels::welford_update::Accumulators;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
 use crate::Result;
@@ -19,16 +19,23 @@ uniform_struct! {
     }
 }
 
-/// The composed WGSL.
-pub fn source() -> Result<String> {
+/// The composed WGSL: with `same`, the identity resize, four pixels an invocation.
+pub fn source(same: bool) -> Result<String> {
     fill(
         "finalize.wgsl",
         include_str!("../../shaders/finalize.wgsl"),
         &[
             ("bilinear", BILINEAR_WGSL.to_string()),
             ("grid", grid_wgsl()?),
+            ("same", flag(same)),
         ],
     )
+}
+
+/// Whether a finalize from `h_src x w_src` to `h_out x w_out` takes the identity path: the
+/// same sizes, a plane of whole vec4s.
+pub fn same_size(h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> bool {
+    (h_src, w_src) == (h_out, w_out) && elements(&[h_out, w_out]).is_multiple_of(4)
 }
 
 /// Finalization bound to the accumulators and an output buffer of 4 planes.
@@ -58,7 +65,8 @@ impl Finalize {
             elements(&[3, h_src, w_src]),
         )?;
         check_len("finalize output", dst.len, elements(&[4, h_out, w_out]))?;
-        let pipeline = ctx.pipeline("finalize", &source()?)?;
+        let same = same_size(h_src, w_src, h_out, w_out);
+        let pipeline = ctx.pipeline("finalize", &source(same)?)?;
         let sizes = [h_src, w_src, h_out, w_out];
         let params = ctx.uniform("finalize params", &Self::params(sizes, passes))?;
         let bind_group = ctx.bind_group(
@@ -74,7 +82,7 @@ impl Finalize {
             pipeline,
             bind_group,
             params,
-            dispatch: Dispatch::on(ctx, "finalize", h_out * w_out)?,
+            dispatch: Dispatch::on(ctx, "finalize", h_out * w_out / if same { 4 } else { 1 })?,
             sizes,
         })
     }

@@ -321,21 +321,12 @@ impl Head {
         let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured, half)?)?;
         let values = params;
         let params = ctx.uniform("head params", &values)?;
-        let own;
-        let mut copy = None;
-        let src_binding = if textured {
-            let floats = src.len;
-            let textures = match textures {
-                Some(t) => t,
-                None => {
-                    own = InputTextures::new(ctx, floats, 0)?;
-                    &own
-                }
-            };
-            copy = Some(InputCopy::new("head", src, &textures.a, floats, None)?);
-            wgpu::BindingResource::TextureView(&textures.a.view)
-        } else {
-            src.buffer.as_entire_binding()
+        let copy = textured
+            .then(|| InputCopy::into_texture_a(ctx, "head", src, textures, None))
+            .transpose()?;
+        let src_binding = match &copy {
+            Some(copy) => copy.binding(),
+            None => src.buffer.as_entire_binding(),
         };
         let bind_group = ctx.bind_group(
             "head",

@@ -114,21 +114,12 @@ impl MaxPool {
                 _pad: [0; 3],
             },
         )?;
-        // (Its own texture, where none is lent, lives on in the bind group.)
-        let own;
-        let mut copy = None;
-        let src_binding = if textured {
-            let textures = match textures {
-                Some(t) => t,
-                None => {
-                    own = InputTextures::new(ctx, src.len, 0)?;
-                    &own
-                }
-            };
-            copy = Some(InputCopy::new("maxpool", src, &textures.a, src.len, Some(samples))?);
-            wgpu::BindingResource::TextureView(&textures.a.view)
-        } else {
-            src.buffer.as_entire_binding()
+        let copy = textured
+            .then(|| InputCopy::into_texture_a(ctx, "maxpool", src, textures, Some(samples)))
+            .transpose()?;
+        let src_binding = match &copy {
+            Some(copy) => copy.binding(),
+            None => src.buffer.as_entire_binding(),
         };
         let bind_group = ctx.bind_group(
             "maxpool",

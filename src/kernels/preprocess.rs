@@ -1,7 +1,7 @@
 //! `preprocess`: 8-bit RGB of any size -> the network's normalized NCHW f32 input.
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::template::fill;
+use crate::kernels::template::{fill, flag};
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
 use crate::Result;
 
@@ -28,11 +28,12 @@ pub struct Normalization {
 /// The composed WGSL, reading packed RGB words.
 #[cfg(any(test, feature = "internals"))]
 pub fn source() -> Result<String> {
-    variant_source(false)
+    variant_source(false, false)
 }
 
-/// The composed WGSL, reading packed RGB words or (`texture`) an rgba8unorm texture.
-pub fn variant_source(texture: bool) -> Result<String> {
+/// The composed WGSL, reading packed RGB words or (`texture`) an rgba8unorm texture; with
+/// `same` (words only), the identity resize, four pixels an invocation.
+pub fn variant_source(texture: bool, same: bool) -> Result<String> {
     fill(
         "preprocess.wgsl",
         include_str!("../../shaders/preprocess.wgsl"),
@@ -40,6 +41,7 @@ pub fn variant_source(texture: bool) -> Result<String> {
             ("bilinear", BILINEAR_WGSL.to_string()),
             ("grid", grid_wgsl()?),
             ("texture", u32::from(texture).to_string()),
+            ("same", flag(same && !texture)),
         ],
     )
 }
@@ -110,7 +112,9 @@ impl Preprocess {
             Source::Words(buffer) => (false, buffer.as_entire_binding()),
             Source::Texture(view) => (true, wgpu::BindingResource::TextureView(view)),
         };
-        let pipeline = ctx.pipeline("preprocess", &variant_source(texture)?)?;
+        // Words of an image of the network's size: the identity, four pixels an invocation.
+        let same = !texture && crate::kernels::finalize::same_size(h_src, w_src, h_out, w_out);
+        let pipeline = ctx.pipeline("preprocess", &variant_source(texture, same)?)?;
         let params = ctx.uniform(
             "preprocess params",
             &Self::params(h_src, w_src, h_out, w_out, norm),
@@ -124,7 +128,7 @@ impl Preprocess {
             pipeline,
             bind_group,
             params,
-            dispatch: Dispatch::on(ctx, "preprocess", h_out * w_out)?,
+            dispatch: Dispatch::on(ctx, "preprocess", h_out * w_out / if same { 4 } else { 1 })?,
         })
     }
 

@@ -765,11 +765,14 @@ fn preprocess_matches_reference() {
         mean: [0.45, 0.4, 0.5],
         std: [0.225, 0.25, 0.2],
     };
-    // Down, up, identity and odd sizes whose byte count is not a multiple of 4.
+    // Down, up, identity and odd sizes whose byte count is not a multiple of 4; the identity
+    // on planes of whole vec4s (32x32, 6x10) takes four pixels an invocation, 5x3 does not.
     for (hs, ws, ho, wo) in [
         (37, 53, 32, 64),
         (10, 7, 64, 32),
         (32, 32, 32, 32),
+        (6, 10, 6, 10),
+        (5, 3, 5, 3),
         (5, 3, 7, 9),
     ] {
         let mut rng = Rng(u64::from(hs * ws));
@@ -971,7 +974,15 @@ fn welford_matches_f64_two_pass_on_ill_conditioned_data() {
 #[test]
 fn finalize_matches_reference() {
     let Some(ctx) = gpu() else { return };
-    for (hs, ws, ho, wo) in [(8, 12, 8, 12), (8, 12, 30, 41), (16, 16, 5, 7)] {
+    // The same size on planes of whole vec4s takes the identity path (four pixels an
+    // invocation); 5x3 the same size on a plane that is not.
+    assert!(finalize::same_size(8, 12, 8, 12) && !finalize::same_size(5, 3, 5, 3));
+    for (hs, ws, ho, wo) in [
+        (8, 12, 8, 12),
+        (5, 3, 5, 3),
+        (8, 12, 30, 41),
+        (16, 16, 5, 7),
+    ] {
         let plane = (hs * ws) as usize;
         let mut rng = Rng(u64::from(ho * wo));
         let mut acc = Accumulators::new(plane);

@@ -52,7 +52,12 @@ fn every_fixed_shader_validates() {
         f16_pairs,
     );
     validate("head textures", &head::source(true, true, false).unwrap());
-    validate("finalize", &finalize::source().unwrap());
+    validate("finalize", &finalize::source(false).unwrap());
+    validate("finalize, same size", &finalize::source(true).unwrap());
+    validate(
+        "preprocess, same size",
+        &preprocess::variant_source(false, true).unwrap(),
+    );
     validate("welford_update", &welford_update::source().unwrap());
     validate("philox_fill", &philox::fill_source().unwrap());
     for (workgroup, per_invocation) in [(64, 1), (8, 7), (256, 3)] {
@@ -195,7 +200,7 @@ fn uniform_layouts_match_their_rust_structs() {
                 };
                 spec.source(ConvPath::PerLane).unwrap()
             }
-            "finalize" => finalize::source().unwrap(),
+            "finalize" => finalize::source(false).unwrap(),
             "head" => head::source(true, false, false).unwrap(),
             "maxpool" => maxpool::source(true, false).unwrap(),
             "dropout" => dropout::source(true, false).unwrap(),
