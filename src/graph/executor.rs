@@ -52,8 +52,8 @@ impl Workspace {
             }))
         })?;
         // Sized for the largest input of each kind that a conv, the head, the maxpool or the
-        // dropout reads
-        // through a texture (a Winograd conv's input transform reads them there too), and the Winograd scratch
+        // dropout reads through a texture (a Winograd conv's input transform reads them there
+        // too), and the Winograd scratch
         // for the largest Winograd conv of a batch (the prefix's run one sample).
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);

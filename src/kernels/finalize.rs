@@ -2,7 +2,7 @@
 //! variance at the image's size (bilinear).
 
 use crate::gpu::{GpuContext, StorageBuffer};
-use crate::kernels::preprocess::{resize_plane, BILINEAR_WGSL};
+use crate::kernels::preprocess::{identity_resize, resize_plane, BILINEAR_WGSL};
 use crate::kernels::template::{fill, flag};
 use crate::kernels::welford_update::Accumulators;
 use crate::kernels::{check_len, elements, grid_wgsl, Dispatch};
@@ -32,12 +32,6 @@ pub fn source(same: bool) -> Result<String> {
     )
 }
 
-/// Whether a finalize from `h_src x w_src` to `h_out x w_out` takes the identity path: the
-/// same sizes, a plane of whole vec4s.
-pub fn same_size(h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> bool {
-    (h_src, w_src) == (h_out, w_out) && elements(&[h_out, w_out]).is_multiple_of(4)
-}
-
 /// Finalization bound to the accumulators and an output buffer of 4 planes.
 pub struct Finalize {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
@@ -65,7 +59,7 @@ impl Finalize {
             elements(&[3, h_src, w_src]),
         )?;
         check_len("finalize output", dst.len, elements(&[4, h_out, w_out]))?;
-        let same = same_size(h_src, w_src, h_out, w_out);
+        let same = identity_resize(h_src, w_src, h_out, w_out);
         let pipeline = ctx.pipeline("finalize", &source(same)?)?;
         let sizes = [h_src, w_src, h_out, w_out];
         let params = ctx.uniform("finalize params", &Self::params(sizes, passes))?;

@@ -56,7 +56,6 @@ pub fn source(quads: bool, textures: bool) -> Result<String> {
 pub struct MaxPool {
     kernel: BatchedKernel,
     copy: Option<InputCopy>,
-    samples: u32,
 }
 
 impl MaxPool {
@@ -129,11 +128,7 @@ impl MaxPool {
         let per_sample = c * h_out * w_out / per_unit;
         let kernel =
             BatchedKernel::new(ctx, "maxpool", pipeline, bind_group, &params, samples, per_sample)?;
-        Ok(Self {
-            kernel,
-            copy,
-            samples,
-        })
+        Ok(Self { kernel, copy })
     }
 
     /// Whether it copies its input into a texture before it runs.
@@ -145,7 +140,7 @@ impl MaxPool {
     /// where it reads the buffer), outside any compute pass and before the pooling.
     pub fn encode_input(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         if let Some(copy) = &self.copy {
-            copy.encode(enc, n.clamp(1, self.samples));
+            copy.encode(enc, self.kernel.clamp(n));
         }
     }
 

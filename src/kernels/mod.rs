@@ -207,9 +207,14 @@ impl BatchedKernel {
         self.uniform_bytes
     }
 
+    /// `n` samples as it records them: at least 1, at most its samples.
+    pub(crate) fn clamp(&self, n: u32) -> u32 {
+        n.clamp(1, self.dispatches.len() as u32)
+    }
+
     /// Records the work of the first `n` samples (all of them where `n` is larger).
     pub(crate) fn encode_samples(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
-        let n = (n as usize).clamp(1, self.dispatches.len());
+        let n = self.clamp(n) as usize;
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
         self.dispatches[n - 1].encode(pass);

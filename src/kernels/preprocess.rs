@@ -113,7 +113,7 @@ impl Preprocess {
             Source::Texture(view) => (true, wgpu::BindingResource::TextureView(view)),
         };
         // Words of an image of the network's size: the identity, four pixels an invocation.
-        let same = !texture && crate::kernels::finalize::same_size(h_src, w_src, h_out, w_out);
+        let same = !texture && identity_resize(h_src, w_src, h_out, w_out);
         let pipeline = ctx.pipeline("preprocess", &variant_source(texture, same)?)?;
         let params = ctx.uniform(
             "preprocess params",
@@ -171,6 +171,12 @@ fn check_source(rgb: &StorageBuffer, h_src: u32, w_src: u32) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// Whether a resize from `h_src x w_src` to `h_out x w_out` (preprocess and finalize) takes
+/// their identity variant, four pixels an invocation: the same sizes, a plane of whole vec4s.
+pub fn identity_resize(h_src: u32, w_src: u32, h_out: u32, w_out: u32) -> bool {
+    (h_src, w_src) == (h_out, w_out) && elements(&[h_out, w_out]).is_multiple_of(4)
 }
 
 /// Source taps and the weight of the second tap, as PyTorch's bilinear (align_corners=False).

@@ -976,7 +976,7 @@ fn finalize_matches_reference() {
     let Some(ctx) = gpu() else { return };
     // The same size on planes of whole vec4s takes the identity path (four pixels an
     // invocation); 5x3 the same size on a plane that is not.
-    assert!(finalize::same_size(8, 12, 8, 12) && !finalize::same_size(5, 3, 5, 3));
+    assert!(preprocess::identity_resize(8, 12, 8, 12) && !preprocess::identity_resize(5, 3, 5, 3));
     for (hs, ws, ho, wo) in [
         (8, 12, 8, 12),
         (5, 3, 5, 3),
