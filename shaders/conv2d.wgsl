@@ -32,8 +32,9 @@
 // and pixels past w_out are computed from clamped addresses and not stored.
 // No branches in the hot loop (lavapipe runs both sides of every branch): the skip input has a
 // loop of its own (`parts`), and the Philox code is compiled in only where the layer drops out
-// (DROPOUT). Residual, activation and the dropout mode (1 element, 2 channel) are runtime
-// parameters of the epilogue, so layers that differ only in them share a pipeline. Dropout
+// (DROPOUT). Activation and the dropout mode (1 element, 2 channel) are runtime parameters
+// of the epilogue, and so is the residual where the layer drops out, so layers that differ
+// only in them share a pipeline (without dropout, STORE_ACT tells a residual apart). Dropout
 // follows docs/specification.md section 4: element index = flat NCHW index of one sample's
 // output (channel mode: co), counter (element, site, pass, 0).
 
@@ -64,6 +65,11 @@ const LANE_CH: u32 = {{ lanech }};
 const CSTEP: u32 = {{ cstep }};
 // 1 where the layer drops out: only then is the Philox code compiled in.
 const DROPOUT: u32 = {{ dropout }};
+// 1 where the layer's epilogue is its activation alone (no dropout, no residual): the stores
+// apply it, and the epilogue loop, which loads every output back from storage (lavapipe's
+// slowest loads), is compiled out. The residual's loads and the Philox code stay in the loop:
+// a copy of them at every store made the pipelines 1.5x slower to compile.
+const STORE_ACT: u32 = {{ store_act }};
 // The channels of one lane: vec4<f32>, vec2<f32> or f32.
 alias W = {{ wtype }};
 
@@ -388,10 +394,12 @@ fn main(
     //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: a few copies of the Philox
-    // code instead of 4 x TILE keep the pipeline quick to compile. Where rows are whole vec4s,
-    // one trip takes 4 pixels: one vec4 load and store, and 4 Philox chains side by side
-    // (one chain is a serial run of multiplies; 4 of them fill the CPU's pipeline).
-    if (params.residual == 0u && params.act == 0u && params.dropout == 0u) {
+    // code and of the residual's loads instead of 4 x TILE keep the pipeline quick to
+    // compile. Where rows are whole vec4s, one trip takes 4 pixels: one vec4 load and store,
+    // and 4 Philox chains side by side (one chain is a serial run of multiplies; 4 of them
+    // fill the CPU's pipeline). Layers with the activation alone (STORE_ACT) had it as they
+    // were stored.
+    if (STORE_ACT == 1u || (params.residual == 0u && params.act == 0u && params.dropout == 0u)) {
         return;
     }
     for (var r = 0u; r < ROWS; r = r + 1u) {
@@ -433,9 +441,17 @@ fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
         let i = at(sample, element(co, oy, ox)) / 4u;
         textureStore(dst, vec2<u32>(i & ((1u << DTEX_SHIFT) - 1u), i >> DTEX_SHIFT), v);
         //@else
-        dst[at(sample, element(co, oy, ox)) / 4u] = v;
+        dst[at(sample, element(co, oy, ox)) / 4u] = select(v, activate4(v), STORE_ACT == 1u);
         //@end
     }
+}
+
+// conv_common's activation (in `activate_and_drop`) of 4 values, in one vector and without
+// branches: the same bits in less code to compile.
+fn activate4(v: vec4<f32>) -> vec4<f32> {
+    let relu = max(v, vec4<f32>(0.0));
+    let elu = select(exp(v) - 1.0, v, v > vec4<f32>(0.0));
+    return select(v, select(elu, relu, params.act == 1u), params.act != 0u);
 }
 
 // Element e of sample `sample`'s residual (for `fused`, which the vec4 epilogue does not
@@ -475,7 +491,12 @@ fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
 //@else
 fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (inside(co, oy, ox)) {
-        dst[at(sample, element(co, oy, ox))] = v;
+        let e = element(co, oy, ox);
+        var x = v;
+        if (STORE_ACT == 1u) {
+            x = activate_and_drop(e, co, 0u, v);
+        }
+        dst[at(sample, e)] = x;
     }
 }
 

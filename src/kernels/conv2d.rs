@@ -507,6 +507,7 @@ impl Conv2dSpec {
                 ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
                 ("cstep", u(self.channel_step())),
                 ("dtex", flag(texture_out)),
+                ("store_act", flag(self.dropout.is_none() && !self.residual)),
                 ("dtex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ]);
         fill(

@@ -74,9 +74,11 @@ fn every_fixed_shader_validates() {
 /// 16- and 64-channel tiles, vec4 or scalar stores), each with two of twelve geometries that
 /// between them give every kernel size, stride, padding, tile width (4 to 32) and row count
 /// (1, 2, 4). Each in the path it names: the per-lane and tiled ones must need no capability
-/// at all, the subgroup one only subgroups. (The full product of all of these took 5 minutes in a debug build.) Residual,
-/// activation and the dropout mode are runtime parameters: the last checks show they leave
-/// the source unchanged.
+/// at all, the subgroup one only subgroups. (The full product of all of these took 5 minutes in a debug build.) Half
+/// the picks add a residual, which without dropout keeps the direct paths' epilogue loop
+/// (STORE_ACT 0). The activation and the dropout mode are runtime parameters, and so is the
+/// residual where the layer drops out or runs tiled: the last checks show they leave the
+/// source unchanged.
 #[test]
 fn every_conv2d_specialization_validates() {
     // (k, stride, pad, padding, h_in, w_in); the output widths 6, 8, 36, 13, 32, 16, 13, 32,
@@ -112,6 +114,7 @@ fn every_conv2d_specialization_validates() {
                             padding,
                             upsample,
                             c_b,
+                            residual: pick % 2 == 1,
                             dropout: dropout.map(|mode| Dropout {
                                 site: 3,
                                 p: 0.3,
@@ -158,25 +161,38 @@ fn every_conv2d_specialization_validates() {
     assert_eq!(count, 3 * 2 * 2 * 3);
     for loads in [ConvPath::PerLane, ConvPath::Subgroup, ConvPath::Tiled] {
         let plain = Conv2dSpec::plain(3, 1, 1, 3, 16, 16, 16);
-        let fused = Conv2dSpec {
+        let elu = Conv2dSpec {
             act: Activation::Elu,
-            residual: true,
             ..plain
         };
-        assert_eq!(plain.source(loads).unwrap(), fused.source(loads).unwrap());
-        let dropout = |mode, site, p| Conv2dSpec {
+        assert_eq!(plain.source(loads).unwrap(), elu.source(loads).unwrap());
+        let fused = Conv2dSpec {
+            residual: true,
+            ..elu
+        };
+        // Without dropout a residual keeps the epilogue loop of the direct paths.
+        assert_eq!(
+            plain.source(loads).unwrap() == fused.source(loads).unwrap(),
+            loads == ConvPath::Tiled
+        );
+        let dropout = |mode, site, p, residual| Conv2dSpec {
             dropout: Some(Dropout { site, p, mode }),
-            ..fused
+            residual,
+            ..elu
         };
         assert_eq!(
-            dropout(DropoutMode::Element, 3, 0.3).source(loads).unwrap(),
-            dropout(DropoutMode::Channel, 17, 0.5)
+            dropout(DropoutMode::Element, 3, 0.3, true)
+                .source(loads)
+                .unwrap(),
+            dropout(DropoutMode::Channel, 17, 0.5, false)
                 .source(loads)
                 .unwrap()
         );
         assert_ne!(
             plain.source(loads).unwrap(),
-            dropout(DropoutMode::Element, 3, 0.3).source(loads).unwrap()
+            dropout(DropoutMode::Element, 3, 0.3, false)
+                .source(loads)
+                .unwrap()
         );
     }
 }
