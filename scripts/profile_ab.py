@@ -30,16 +30,21 @@ def profile(binary, batch, size, extra):
     cmd = [binary, "bench", "--synthetic", "paper", "--size", size, "--passes", "1",
            "--runs", "2", "--batch", str(batch), "--profile", *extra]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    kernels, total, inside = {}, None, False
+    kernels, total, inside, columns = {}, None, False, 3
     for line in out.splitlines():
         found = TOTAL.search(line)
         if found:
             total, inside = float(found.group(1)), True
             continue
-        if not inside or not line.strip() or line.startswith("kernel"):
+        if line.startswith("kernel"):
+            columns = len(line.split()) - 1
             continue
-        # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s.
-        *name, ms, _, _ = line.split()
+        if not inside or not line.strip():
+            continue
+        # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s, and from 2026-12-22
+        # the time before it (older binaries print no such column).
+        words = line.split()
+        name, ms = words[:-columns], words[-columns]
         kernels[" ".join(name)] = float(ms)
     if total is None:
         sys.exit(f"profile_ab: no profile in the output of {' '.join(cmd)}")

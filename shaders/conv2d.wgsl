@@ -441,13 +441,17 @@ fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
         let i = at(sample, element(co, oy, ox)) / 4u;
         textureStore(dst, vec2<u32>(i & ((1u << DTEX_SHIFT) - 1u), i >> DTEX_SHIFT), v);
         //@else
-        dst[at(sample, element(co, oy, ox)) / 4u] = select(v, activate4(v), STORE_ACT == 1u);
+        var x = v;
+        if (STORE_ACT == 1u) {
+            x = activate4(v);
+        }
+        dst[at(sample, element(co, oy, ox)) / 4u] = x;
         //@end
     }
 }
 
-// conv_common's activation (in `activate_and_drop`) of 4 values, in one vector and without
-// branches: the same bits in less code to compile.
+// conv_common's `activate` of 4 values, in one vector and without branches: the same bits in
+// less code to compile.
 fn activate4(v: vec4<f32>) -> vec4<f32> {
     let relu = max(v, vec4<f32>(0.0));
     let elu = select(exp(v) - 1.0, v, v > vec4<f32>(0.0));
@@ -494,7 +498,7 @@ fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
         let e = element(co, oy, ox);
         var x = v;
         if (STORE_ACT == 1u) {
-            x = activate_and_drop(e, co, 0u, v);
+            x = activate(v);
         }
         dst[at(sample, e)] = x;
     }

@@ -68,14 +68,19 @@ fn fused(e: u32, co: u32, sample: u32, x: f32) -> f32 {
     return activate_and_drop(e, co, sample, v);
 }
 
+// The layer's activation (params.act: 0 none, 1 ReLU, 2 ELU) of one value.
+fn activate(x: f32) -> f32 {
+    if (params.act == 1u) {
+        return max(x, 0.0);
+    } else if (params.act == 2u) {
+        return select(exp(x) - 1.0, x, x > 0.0);
+    }
+    return x;
+}
+
 // The activation and dropout of `fused`, on the sum with the residual already added.
 fn activate_and_drop(e: u32, co: u32, sample: u32, x: f32) -> f32 {
-    var v = x;
-    if (params.act == 1u) {
-        v = max(v, 0.0);
-    } else if (params.act == 2u) {
-        v = select(exp(v) - 1.0, v, v > 0.0);
-    }
+    var v = activate(x);
     if (DROPOUT == 1u && params.dropout != 0u) {
         let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);

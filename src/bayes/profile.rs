@@ -31,6 +31,10 @@ pub struct KernelTime {
     pub label: String,
     pub flops: u64,
     pub seconds: f64,
+    /// The GPU time from the end of the timed kernel before it (0 for the first) to its start:
+    /// its input copies into textures and the driver's work between two compute passes,
+    /// which `seconds` leaves out. A Winograd conv's line sums its stages'.
+    pub before_s: f64,
     /// A stage of the kernel before it (a Winograd conv's input transform, GEMM or output
     /// transform, whose times the conv's line sums), or None for a kernel of its own.
     pub stage: Option<&'static str>,
@@ -188,22 +192,29 @@ impl Session {
         let bytes = ctx.read_bytes(&resolve, 0, u64::from(count) * 8)?;
         let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
         let period_ns = f64::from(ctx.queue.get_timestamp_period());
+        let span = |from: u64, to: u64| to.saturating_sub(from) as f64 * period_ns * 1e-9;
         let mut seconds = vec![0.0; timed.len()];
+        let mut before = vec![0.0; timed.len()];
         for (q, &t) in passes.iter().enumerate() {
-            seconds[t] = ticks[2 * q + 1].saturating_sub(ticks[2 * q]) as f64 * period_ns * 1e-9;
+            seconds[t] = span(ticks[2 * q], ticks[2 * q + 1]);
+            if q > 0 {
+                before[t] = span(ticks[2 * q - 1], ticks[2 * q]);
+            }
         }
         for t in 0..timed.len() {
             if let Record::Sum(n) = timed[t].record {
                 seconds[t] = seconds[t + 1..=t + n].iter().sum();
+                before[t] = before[t + 1..=t + n].iter().sum();
             }
         }
         Ok(timed
             .into_iter()
-            .zip(seconds)
-            .map(|(t, seconds)| KernelTime {
+            .zip(seconds.into_iter().zip(before))
+            .map(|(t, (seconds, before_s))| KernelTime {
                 label: t.label,
                 flops: t.flops,
                 seconds,
+                before_s,
                 stage: t.stage,
             })
             .collect())

@@ -155,7 +155,8 @@ fn bench_names_its_machine_and_measures_the_fma_probe() {
 /// `bench --profile` times a Winograd conv's three stages as lines of their own after the
 /// conv's, which sums them; the GEMM's line counts its own multiply-adds (fewer than the
 /// direct conv's on a layer of some size: that is the point of it; not on a grid of one tile
-/// padded to four), the transforms none.
+/// padded to four), the transforms none. The time before each line (since the timed kernel
+/// before it ended) is a time, none before the first, and a conv's sums its stages'.
 #[test]
 fn the_profile_times_each_winograd_stage() {
     let dir = temp_dir("profile-stages");
@@ -178,6 +179,12 @@ fn the_profile_times_each_winograd_stage() {
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let lines = doc["profile"].as_array().unwrap();
+    assert!(text.contains("ms between them"), "{text}");
+    let before = |l: &serde_json::Value| l["before_s"].as_f64().unwrap();
+    assert_eq!(before(&lines[0]), 0.0, "{}", lines[0]);
+    for line in lines {
+        assert!(before(line).is_finite() && before(line) >= 0.0, "{line}");
+    }
     let (mut convs, mut fewer) = (0, 0);
     for (i, line) in lines.iter().enumerate() {
         if !line["stage"].is_null() || lines.get(i + 1).is_none_or(|l| l["stage"].is_null()) {
@@ -198,6 +205,11 @@ fn the_profile_times_each_winograd_stage() {
         assert!(
             (sum - seconds).abs() <= 1e-9 * seconds.max(1.0),
             "{sum} against {seconds}"
+        );
+        let waits: f64 = stages.iter().map(before).sum();
+        assert!(
+            (waits - before(line)).abs() <= 1e-9 * waits.max(1.0),
+            "{waits} against {line}"
         );
         assert!(stages.iter().all(|s| s["label"] == line["label"]), "{line}");
         let flops = |s: &serde_json::Value| s["flops"].as_u64().unwrap();

@@ -204,13 +204,11 @@ pub fn run(args: Args) -> Result<()> {
             None => predictor.profile(&img, 0)?,
         };
         // A Winograd conv's stage lines follow its own, which sums them.
-        let total: f64 = times
-            .iter()
-            .filter(|t| t.stage.is_none())
-            .map(|t| t.seconds)
-            .sum();
+        let lines = || times.iter().filter(|t| t.stage.is_none());
+        let total: f64 = lines().map(|t| t.seconds).sum();
+        let between: f64 = lines().map(|t| t.before_s).sum();
         println!(
-            "\nprofile of {} {} (GPU timestamps), total {:.1} ms:",
+            "\nprofile of {} {} (GPU timestamps), total {:.1} ms in the kernels, {:.1} ms between them (\"before\": input copies into textures, the driver's work between passes):",
             if args.profile_first {
                 "the first"
             } else {
@@ -221,11 +219,12 @@ pub fn run(args: Args) -> Result<()> {
             } else {
                 "pass".to_string()
             },
-            total * 1e3
+            total * 1e3,
+            between * 1e3
         );
         println!(
-            "{:<28} {:>9} {:>8} {:>9}",
-            "kernel", "ms", "GFLOP", "GFLOP/s"
+            "{:<28} {:>9} {:>8} {:>9} {:>9}",
+            "kernel", "ms", "GFLOP", "GFLOP/s", "before"
         );
         for t in &times {
             let rate = if t.seconds > 0.0 {
@@ -238,11 +237,12 @@ pub fn run(args: Args) -> Result<()> {
                 None => t.label.clone(),
             };
             println!(
-                "{:<28} {:>9.2} {:>8.3} {:>9.2}",
+                "{:<28} {:>9.2} {:>8.3} {:>9.2} {:>9.2}",
                 label,
                 t.seconds * 1e3,
                 t.flops as f64 / 1e9,
-                rate
+                rate,
+                t.before_s * 1e3
             );
         }
         Some(times)
