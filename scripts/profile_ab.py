@@ -41,8 +41,8 @@ def profile(binary, batch, size, extra):
             continue
         if not inside or not line.strip():
             continue
-        # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s, and from 2026-12-22
-        # the time before it (older binaries print no such column).
+        # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s and, where the header
+        # names it, the time before it (older binaries print no such column).
         words = line.split()
         name, ms = words[:-columns], words[-columns]
         kernels[" ".join(name)] = float(ms)

@@ -495,12 +495,11 @@ fn epilogue4(sample: u32, co: u32, oy: u32, ox: u32) {
 //@else
 fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (inside(co, oy, ox)) {
-        let e = element(co, oy, ox);
         var x = v;
         if (STORE_ACT == 1u) {
             x = activate(v);
         }
-        dst[at(sample, e)] = x;
+        dst[at(sample, element(co, oy, ox))] = x;
     }
 }
 
