@@ -70,6 +70,9 @@ const DROPOUT: u32 = {{ dropout }};
 // slowest loads), is compiled out. The residual's loads and the Philox code stay in the loop:
 // a copy of them at every store made the pipelines 1.5x slower to compile.
 const STORE_ACT: u32 = {{ store_act }};
+// The activation the stores apply where STORE_ACT (0 none, 1 ReLU, 2 ELU, as params.act): a
+// constant, so that each store compiles that one alone.
+const STORED_ACT: u32 = {{ stored_act }};
 // The channels of one lane: vec4<f32>, vec2<f32> or f32.
 alias W = {{ wtype }};
 
@@ -450,12 +453,14 @@ fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
     }
 }
 
-// conv_common's `activate` of 4 values, in one vector and without branches: the same bits in
-// less code to compile.
+// conv_common's `activation` STORED_ACT of 4 values: the same bits.
 fn activate4(v: vec4<f32>) -> vec4<f32> {
-    let relu = max(v, vec4<f32>(0.0));
-    let elu = select(exp(v) - 1.0, v, v > vec4<f32>(0.0));
-    return select(v, select(elu, relu, params.act == 1u), params.act != 0u);
+    if (STORED_ACT == 1u) {
+        return max(v, vec4<f32>(0.0));
+    } else if (STORED_ACT == 2u) {
+        return select(exp(v) - 1.0, v, v > vec4<f32>(0.0));
+    }
+    return v;
 }
 
 // Element e of sample `sample`'s residual (for `fused`, which the vec4 epilogue does not
@@ -497,7 +502,7 @@ fn store(sample: u32, co: u32, oy: u32, ox: u32, v: f32) {
     if (inside(co, oy, ox)) {
         var x = v;
         if (STORE_ACT == 1u) {
-            x = activate(v);
+            x = activation(STORED_ACT, v);
         }
         dst[at(sample, element(co, oy, ox))] = x;
     }

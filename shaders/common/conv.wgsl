@@ -68,11 +68,12 @@ fn fused(e: u32, co: u32, sample: u32, x: f32) -> f32 {
     return activate_and_drop(e, co, sample, v);
 }
 
-// The layer's activation (params.act: 0 none, 1 ReLU, 2 ELU) of one value.
-fn activate(x: f32) -> f32 {
-    if (params.act == 1u) {
+// Activation `act` (as params.act: 0 none, 1 ReLU, 2 ELU) of one value; a constant `act`
+// compiles only its own.
+fn activation(act: u32, x: f32) -> f32 {
+    if (act == 1u) {
         return max(x, 0.0);
-    } else if (params.act == 2u) {
+    } else if (act == 2u) {
         return select(exp(x) - 1.0, x, x > 0.0);
     }
     return x;
@@ -80,7 +81,7 @@ fn activate(x: f32) -> f32 {
 
 // The activation and dropout of `fused`, on the sum with the residual already added.
 fn activate_and_drop(e: u32, co: u32, sample: u32, x: f32) -> f32 {
-    var v = activate(x);
+    var v = activation(params.act, x);
     if (DROPOUT == 1u && params.dropout != 0u) {
         let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);

@@ -24,6 +24,17 @@ pub enum Activation {
     Elu,
 }
 
+impl Activation {
+    /// Its code in the shaders (`params.act`, STORED_ACT).
+    fn code(self) -> u32 {
+        match self {
+            Activation::None => 0,
+            Activation::Relu => 1,
+            Activation::Elu => 2,
+        }
+    }
+}
+
 /// How the input is padded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Padding {
@@ -205,6 +216,13 @@ impl Conv2dSpec {
             .into_iter()
             .find(|s| self.c_a.is_multiple_of(*s) && self.c_b.is_multiple_of(*s))
             .unwrap_or(1)
+    }
+
+    /// Whether the direct kernel's stores apply the activation, which is then a constant of
+    /// the pipeline: where it is the layer's whole epilogue (no dropout, no residual), so that
+    /// the epilogue loop, which loads every output back, is compiled out.
+    fn store_act(&self) -> bool {
+        self.dropout.is_none() && !self.residual
     }
 
     /// Input columns between two entries of a loaded row: a 1x1 conv reads only the columns
@@ -507,7 +525,8 @@ impl Conv2dSpec {
                 ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
                 ("cstep", u(self.channel_step())),
                 ("dtex", flag(texture_out)),
-                ("store_act", flag(self.dropout.is_none() && !self.residual)),
+                ("store_act", flag(self.store_act())),
+                ("stored_act", u(if self.store_act() { self.act.code() } else { 0 })),
                 ("dtex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ]);
         fill(
@@ -1920,11 +1939,7 @@ impl Params {
             h_out,
             w_out,
             tiles_x,
-            act: match spec.act {
-                Activation::None => 0,
-                Activation::Relu => 1,
-                Activation::Elu => 2,
-            },
+            act: spec.act.code(),
             dropout: match spec.dropout.map(|d| d.mode) {
                 None => 0,
                 Some(DropoutMode::Element) => 1,

@@ -222,9 +222,11 @@ fn conv2d_matches_reference() {
         },
         // A tile wider than the row (w_out = 3).
         Conv2dSpec::plain(3, 1, 1, 4, 4, 5, 3),
-        // The activation alone, applied as the outputs are stored (STORE_ACT): the stem as
-        // the network runs it (its dropout split off), with vec4 stores, and a decoder conv
-        // with one-pixel stores (w_out 13).
+        // The activation alone, applied as the outputs are stored (STORE_ACT, a constant of
+        // the pipeline): the stem as the network runs it (its dropout split off), with vec4
+        // stores, a decoder conv and a stride-2 ReLU one with one-pixel stores (w_out 13 and
+        // 7). (ELU with vec4 stores and no activation with either are among the cases below
+        // and above.)
         Conv2dSpec {
             act: Activation::Relu,
             ..Conv2dSpec::plain(7, 2, 3, 3, 8, 10, 32)
@@ -233,6 +235,10 @@ fn conv2d_matches_reference() {
             padding: Padding::Reflect,
             act: Activation::Elu,
             ..Conv2dSpec::plain(3, 1, 1, 6, 10, 5, 13)
+        },
+        Conv2dSpec {
+            act: Activation::Relu,
+            ..Conv2dSpec::plain(3, 2, 1, 5, 6, 7, 13)
         },
         // Two channels per lane (17 outputs: 9 groups, the last one padded), element dropout.
         Conv2dSpec {

@@ -76,9 +76,10 @@ fn every_fixed_shader_validates() {
 /// (1, 2, 4). Each in the path it names: the per-lane and tiled ones must need no capability
 /// at all, the subgroup one only subgroups. (The full product of all of these took 5 minutes in a debug build.) Half
 /// the picks add a residual, which without dropout keeps the direct paths' epilogue loop
-/// (STORE_ACT 0). The activation and the dropout mode are runtime parameters, and so is the
-/// residual where the layer drops out or runs tiled: the last checks show they leave the
-/// source unchanged.
+/// (STORE_ACT 0), and the picks take each activation in turn: without dropout or residual
+/// the direct paths' stores apply it, a constant of the source (STORED_ACT). Elsewhere the
+/// activation and the dropout mode are runtime parameters, and so is the residual where the
+/// layer drops out or runs tiled: the last checks show they leave the source unchanged.
 #[test]
 fn every_conv2d_specialization_validates() {
     // (k, stride, pad, padding, h_in, w_in); the output widths 6, 8, 36, 13, 32, 16, 13, 32,
@@ -114,6 +115,7 @@ fn every_conv2d_specialization_validates() {
                             padding,
                             upsample,
                             c_b,
+                            act: [Activation::None, Activation::Relu, Activation::Elu][pick % 3],
                             residual: pick % 2 == 1,
                             dropout: dropout.map(|mode| Dropout {
                                 site: 3,
@@ -165,15 +167,29 @@ fn every_conv2d_specialization_validates() {
             act: Activation::Elu,
             ..plain
         };
-        assert_eq!(plain.source(loads).unwrap(), elu.source(loads).unwrap());
+        // The direct paths' stores apply an activation that is the whole epilogue.
+        assert_eq!(
+            plain.source(loads).unwrap() == elu.source(loads).unwrap(),
+            loads == ConvPath::Tiled
+        );
         let fused = Conv2dSpec {
             residual: true,
             ..elu
         };
-        // Without dropout a residual keeps the epilogue loop of the direct paths.
+        // Without dropout a residual keeps the epilogue loop of the direct paths, with the
+        // activation a runtime parameter again.
         assert_eq!(
             plain.source(loads).unwrap() == fused.source(loads).unwrap(),
             loads == ConvPath::Tiled
+        );
+        assert_eq!(
+            fused.source(loads).unwrap(),
+            Conv2dSpec {
+                act: Activation::Relu,
+                ..fused
+            }
+            .source(loads)
+            .unwrap()
         );
         let dropout = |mode, site, p, residual| Conv2dSpec {
             dropout: Some(Dropout { site, p, mode }),
