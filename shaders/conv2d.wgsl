@@ -453,7 +453,8 @@ fn store4(sample: u32, co: u32, oy: u32, ox: u32, v: vec4<f32>) {
     }
 }
 
-// conv_common's `activation` STORED_ACT of 4 values: the same bits.
+// conv_common's `activation` STORED_ACT of 4 values in one vector: the same bits, quicker to
+// compile than a call per component.
 fn activate4(v: vec4<f32>) -> vec4<f32> {
     if (STORED_ACT == 1u) {
         return max(v, vec4<f32>(0.0));

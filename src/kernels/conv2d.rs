@@ -466,7 +466,7 @@ impl Conv2dSpec {
         if geometry.path == ConvPath::Tiled {
             return self.tiled_source(geometry, half_weights);
         }
-        if texture_out && !(self.out_size().1.is_multiple_of(4) && self.dropout.is_none() && !self.residual && self.act == Activation::None) {
+        if texture_out && !(self.out_size().1.is_multiple_of(4) && self.store_act() && self.act == Activation::None) {
             return Err(Error::internal(
                 "conv2d",
                 "a texture output is for a Winograd GEMM: vec4 rows, no epilogue",
