@@ -36,11 +36,11 @@ fn shapes() -> Vec<Shape> {
                 ..Conv2dSpec::plain(3, 1, 1, 256, 256, 6, 8)
             },
         },
-        // The GEMM of a Winograd F(4x4) conv of layer 1 as one 1x1 conv: 36 taps of 12 x 16
-        // tiles stacked.
+        // The GEMM of a Winograd F(4x4) conv of layer 1 as one 1x1 conv: 36 taps of its 12 x
+        // 16 tiles stacked, each laid as 6 rows of 32 (Conv2dSpec::winograd_gemm).
         Shape {
-            name: "1x1 64->64 432x16",
-            spec: Conv2dSpec::plain(1, 1, 0, 64, 64, 432, 16),
+            name: "1x1 64->64 216x32",
+            spec: Conv2dSpec::plain(1, 1, 0, 64, 64, 216, 32),
         },
         Shape {
             name: "3x3 64->64 96x128",

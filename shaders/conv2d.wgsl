@@ -45,6 +45,10 @@ const STRIDE: u32 = {{ stride }};
 // Input columns between two entries of a row: STRIDE for a 1x1 conv, else 1.
 const COL_STEP: u32 = {{ colstep }};
 const PAD: u32 = {{ pad }};
+// Vec4s a row load takes before the one that holds the tile's first pixel (QUAD_ROWS): one
+// where the conv pads (it covers up to 4 padding columns), none for an unpadded 1x1 conv, so
+// that a Winograd GEMM's 32 columns are the 8 vec4s of one trip of 8 lanes.
+const QBEFORE: u32 = {{ qbefore }};
 const TILE: u32 = {{ tile }};
 const ROWS: u32 = {{ rows }};
 const ROW: u32 = {{ row }};
@@ -184,8 +188,8 @@ fn main(
     //@if quad_rows
     // Rows of whole vec4s (QUAD_ROWS), loaded four columns a trip: with subgroups, lane `sid`
     // loads vec4s sid, sid + WG, ... of the row (LOADERS = WG), without, every lane loads
-    // them all (LOADERS = 1); counted from vec4 q0, the one before the vec4 that holds the
-    // tile's first tap: part 0 in src_a's row (the source row where upsampled), part 1 in
+    // them all (LOADERS = 1); counted from vec4 q0, QBEFORE vec4s before the one that holds
+    // the tile's first tap: part 0 in src_a's row (the source row where upsampled), part 1 in
     // src_b's. A vec4 past either end of the row is read clamped and weighted by 0 (a row is
     // whole vec4s: its four columns are all in or all out).
     //@if subgroups
@@ -198,7 +202,7 @@ fn main(
     var xm0: array<f32, QCHUNKS0>;
     //@unroll t < qchunks0
     {
-        let q = i32(((ox0 * STRIDE) >> UPSAMPLE) / 4u) - 1 + i32(t * LOADERS + loader);
+        let q = i32(((ox0 * STRIDE) >> UPSAMPLE) / 4u) - i32(QBEFORE) + i32(t * LOADERS + loader);
         xq0[t] = u32(clamp(q, 0, wq0 - 1));
         xm0[t] = select(0.0, 1.0, q >= 0 && q < wq0);
     }
@@ -210,7 +214,7 @@ fn main(
     var xm1: array<f32, QCHUNKS1>;
     //@unroll t < qchunks1
     {
-        let q = i32(ox0 * STRIDE / 4u) - 1 + i32(t * LOADERS + loader);
+        let q = i32(ox0 * STRIDE / 4u) - i32(QBEFORE) + i32(t * LOADERS + loader);
         xq1[t] = u32(clamp(q, 0, wq1 - 1));
         xm1[t] = select(0.0, 1.0, q >= 0 && q < wq1);
     }
@@ -293,8 +297,8 @@ fn main(
                     let ch = ci + cs;
                     //@if quad_rows
                     // Four columns a trip of the lane loop: entry j of the row is component
-                    // rel % 4 of vec4 rel / 4 counted from q0, rel = 4 + (j - PAD) (halved,
-                    // rounding down, where part 0 is upsampled).
+                    // rel % 4 of vec4 rel / 4 counted from q0, rel = 4 QBEFORE + (j - PAD)
+                    // (j - PAD halved, rounding down, where part 0 is upsampled).
                     var quads: array<vec4<f32>, QCHUNKS>;
                     if (part == 0u) {
                         let base = (a_off + ch * plane_a + (iy >> UPSAMPLE) * params.w_a) / 4u;
@@ -309,7 +313,7 @@ fn main(
                     }
                     //@unroll j < row
                     {
-                        const rel = u32(4 + ((i32(j) - i32(PAD)) >> (UPSAMPLE * (1u - part))));
+                        const rel = u32(4 * i32(QBEFORE) + ((i32(j) - i32(PAD)) >> (UPSAMPLE * (1u - part))));
                         //@if subgroups
                         row@cs[j] = subgroupBroadcast(quads[rel / 4u / WG][rel % 4u], (rel / 4u) % WG);
                         //@else

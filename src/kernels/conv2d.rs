@@ -255,11 +255,20 @@ impl Conv2dSpec {
         }
     }
 
+    /// Vec4s a row load takes before the one that holds the tile's first pixel: one where the
+    /// conv pads (it holds up to 4 padding columns), none for an unpadded conv (a Winograd
+    /// GEMM, whose 32 columns are then the 8 vec4s of one trip of 8 lanes).
+    fn quads_before(&self) -> u32 {
+        u32::from(self.pad > 0)
+    }
+
     /// Trips of the lane loop that load an input row as vec4s on `loaders` lanes, for part
     /// 0 (`up`: read through the upsample) or part 1: entry j of the row lies in vec4
-    /// (4 + (j - pad) >> up) / 4, counted from the vec4 before the tile's.
+    /// (4 before + (j - pad) >> up) / 4, counted from [`Conv2dSpec::quads_before`] vec4s
+    /// before the tile's.
     fn vec4_trips(&self, up: bool, geometry: ConvGeometry) -> u32 {
-        let last = 4 + ((self.row_len(geometry) as i32 - 1 - self.pad as i32) >> u32::from(up));
+        let before = 4 * self.quads_before() as i32;
+        let last = before + ((self.row_len(geometry) as i32 - 1 - self.pad as i32) >> u32::from(up));
         (last as u32 / 4 + 1).div_ceil(Self::loaders(geometry))
     }
 
@@ -437,11 +446,16 @@ impl Conv2dSpec {
     }
 
     /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
-    /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap.
+    /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap. A
+    /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of the widest of
+    /// 32, 16, 8 or 4 tiles that divides the grid: each row a lane loads then serves that
+    /// many pixels (layer 2's 6 x 8 grid as 3 x 16, layer 1's 12 x 16 as 6 x 32).
     fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
         let (h_out, w_out) = self.out_size();
         let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
-        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, rows, cols)
+        let tiles = rows * cols;
+        let width = [32, 16, 8, 4].into_iter().find(|w| tiles.is_multiple_of(*w)).unwrap_or(cols);
+        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, tiles / width, width)
     }
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
@@ -509,6 +523,7 @@ impl Conv2dSpec {
                 ("loaders", u(loaders)),
                 ("qchunks0", u(self.vec4_trips(self.upsample, geometry))),
                 ("qchunks1", u(self.vec4_trips(false, geometry))),
+                ("qbefore", u(self.quads_before())),
                 ("colstep", u(self.col_step())),
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),
@@ -1544,7 +1559,8 @@ impl Conv2d {
         let taps = t.taps();
         let batch = io.batch;
         let gemm = spec.winograd_gemm(&t);
-        let (tile_rows, tile_cols) = (gemm.h_in, gemm.w_in);
+        let (h_out, w_out) = spec.out_size();
+        let (tile_rows, tile_cols) = winograd::tiles(t.m, h_out, w_out);
         let gemm_batch = ConvBatch {
             samples: batch.samples.saturating_mul(taps),
             a: true,

@@ -197,9 +197,12 @@ fn conv2d_matches_reference() {
         Conv2dSpec::plain(3, 2, 1, 6, 9, 17, 23),
         Conv2dSpec::plain(1, 2, 0, 6, 9, 17, 23),
         // 1x1 convs taking 4 input channels a trip (Conv2dSpec::channel_step): a shortcut, and
-        // one of stride 1 on rows of whole vec4s (a Winograd GEMM's shape).
+        // of stride 1 on rows of whole vec4s (a Winograd GEMM's shape), unpadded, so that a
+        // row load starts at the tile's first vec4: 16 columns, and 64 (two tiles of 32, each
+        // the 8 vec4s of one trip of 8 lanes) with 2 channels a trip.
         Conv2dSpec::plain(1, 2, 0, 8, 9, 9, 16),
         Conv2dSpec::plain(1, 1, 0, 12, 10, 6, 16),
+        Conv2dSpec::plain(1, 1, 0, 6, 20, 3, 64),
         // A decoder upconv: reflection, elu, channel dropout.
         Conv2dSpec {
             padding: Padding::Reflect,
