@@ -11,14 +11,15 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row, so that each of
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
-//   (((p * n + sample) * c_in + ci) * tile_rows + ty) * tile_cols / 4 + tx / 4
+//   ((p * n + sample) * c_in + ci) * tile_plane + ty * tile_cols / 4 + tx / 4
 // (n: the samples dispatched), so that the GEMM finds the samples of one transformed tap p,
 // which share its weights, side by side and computes them one after another.
 // of `dst`: a storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row
 // that the GEMM reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
 // layer's edge are computed from clamped, zero-weighted reads and never used.
 // Params (src/kernels/conv2d.rs): c_a, c_in, h_in, w_in, h_a, w_a, a_sample, b_sample as in
-// conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols.
+// conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
+// tile_plane: vec4s of one channel's plane (the grid's, padded to the GEMM's whole rows).
 // Dispatch (tiles_x, rows of the grid, samples); workgroups of 64 invocations.
 
 {{ philox }}
@@ -188,7 +189,7 @@ fn main(
         //@end
     }
     //@end
-    let plane = params.zblocks * quads;
+    let plane = params.tile_plane;
     let at = ty * quads + tq;
     //@unroll xi < n
     //@unroll nu < n

@@ -5,15 +5,16 @@
 //   G[xi][nu] = src[p][co][ty][tx],  p = xi * N + nu: the GEMM's sums over input channels.
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row: it loads each of
-// the NN sums as one vec4 (the 4 tiles, at vec4 (((p * n + sample) * c_out + co) *
-// tile_rows + ty) * tile_cols / 4 + tx / 4), transforms them with `out_tf` (generated from A^T
+// the NN sums as one vec4 (the 4 tiles, at vec4 ((p * n + sample) * c_out + co) *
+// tile_plane + ty * tile_cols / 4 + tx / 4), transforms them with `out_tf` (generated from A^T
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
 // output. The epilogue is conv_common's `fused`: residual, activation and dropout exactly as
 // in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
 // pass, 0), the sample's pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
-// in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols.
+// in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
+// tile_plane: vec4s of one channel's plane (the grid's, padded to the GEMM's whole rows).
 // Dispatch (tiles_x, rows of the grid, samples); workgroups of 64 invocations.
 
 {{ philox }}
@@ -70,7 +71,7 @@ fn main(
     let co = item / per_channel;
     let ty = (item % per_channel) / quads;
     let tq = item % quads;
-    let plane = per_channel;
+    let plane = params.tile_plane;
     let at = ty * quads + tq;
 
     // A^T along each row xi, then down each column x: y[x][r] is output row r, column x of

@@ -447,15 +447,23 @@ impl Conv2dSpec {
 
     /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
     /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap. A
-    /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of the widest of
-    /// 32, 16, 8 or 4 tiles that divides the grid: each row a lane loads then serves that
-    /// many pixels (layer 2's 6 x 8 grid as 3 x 16, layer 1's 12 x 16 as 6 x 32).
+    /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of 32 tiles
+    /// where they divide the grid, else of 16, the last row padded (the transforms skip the
+    /// padding), and a grid of up to 8 as one row: each row a lane loads serves that many
+    /// pixels (layer 1's GEMM shape as one 1x1 conv ran 2.0x faster as rows of 32 than of 16
+    /// and 2.6x than of 8). On Mesa 25 the 3 x 4 grids of 12 tiles padded to one row of 16
+    /// took about half the time of 3 rows of 4; the 6 x 8 grids padded to 2 rows of 32 showed
+    /// no gain over 3 rows of 16 (docs/perf/amd-epyc-zen3/winograd_flat_gemm.txt).
     fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
         let (h_out, w_out) = self.out_size();
         let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
         let tiles = rows * cols;
-        let width = [32, 16, 8, 4].into_iter().find(|w| tiles.is_multiple_of(*w)).unwrap_or(cols);
-        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, tiles / width, width)
+        let width = match tiles {
+            n if n <= 8 => n,
+            n if n.is_multiple_of(32) => 32,
+            _ => 16,
+        };
+        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, tiles.div_ceil(width), width)
     }
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
@@ -1358,8 +1366,10 @@ uniform_struct! {
         wtex_shift: u32,
         // Weight sets (a Winograd GEMM: of n wsets samples, sample s reads set s / n; else 1).
         wsets: u32,
-        // The Winograd transforms' tile columns (else 0).
+        // The Winograd transforms' tile columns and the vec4s of one channel's plane of the
+        // transformed input and the sums (else 0).
         tile_cols: u32,
+        tile_plane: u32,
     }
 }
 
@@ -1632,6 +1642,7 @@ impl Conv2d {
                 tiles_x: grid[0],
                 zblocks: tile_rows,
                 tile_cols,
+                tile_plane: gemm.h_in * gemm.w_in / 4,
                 wsets: 1,
                 ..Params::of(&spec, batch, (a_len, b_len), 0, 0, 0)
             }
@@ -1972,6 +1983,7 @@ impl Params {
             wtex_shift: 0,
             wsets: 1,
             tile_cols: 0,
+            tile_plane: 0,
         }
     }
 }
