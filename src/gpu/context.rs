@@ -199,10 +199,11 @@ impl DeviceProfile {
     /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters of
     /// Mesa 23 and later (lavapipe) F4 on the layers large enough for it to measure faster
     /// there ([`WinogradAuto::MESA_25`]: one pass 200-205 ms against 254-326 direct on Mesa 25,
-    /// docs/performance.md); none elsewhere: on Mesa 22.3 the F4 layers' GPU time fell 13-28%
-    /// but the pass end to end did not measurably (178.8 against 177.7 ms) while the cold
-    /// start and the memory grew, and GPUs and the browser's SwiftShader have not been
-    /// measured.
+    /// docs/performance.md); none elsewhere: on Mesa 22.3 the pass end to end did not gain at
+    /// first (178.8 against 177.7 ms) and later did (138.9-140.1 against 152.2 ms) while the
+    /// cold start without Mesa's shader cache grew by about 3 s (25.1-25.6 against 21.7-23.2
+    /// s), which a fresh machine such as a CI run pays every time, so `auto` there is asked
+    /// for; GPUs and the browser's SwiftShader have not been measured.
     pub fn winograd(&self) -> Winograd {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
