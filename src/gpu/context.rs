@@ -202,8 +202,8 @@ impl DeviceProfile {
     /// docs/performance.md); none elsewhere: on Mesa 22.3 the pass end to end did not gain at
     /// first (178.8 against 177.7 ms) and later did (138.9-140.1 against 152.2 ms) while the
     /// cold start without Mesa's shader cache grew by about 3 s (25.1-25.6 against 21.7-23.2
-    /// s), which a fresh machine such as a CI run pays every time, so `auto` there is asked
-    /// for; GPUs and the browser's SwiftShader have not been measured.
+    /// s), which a fresh machine such as a CI run pays every time, so there `auto` is asked
+    /// for explicitly; GPUs and the browser's SwiftShader have not been measured.
     pub fn winograd(&self) -> Winograd {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),

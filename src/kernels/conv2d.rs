@@ -448,8 +448,8 @@ impl Conv2dSpec {
     /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
     /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap. A
     /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of 32 tiles
-    /// where they divide the grid, else of 16, the last row padded (the transforms skip the
-    /// padding), and a grid of up to 8 as one row: each row a lane loads serves that many
+    /// where 32 divides the grid, else of 16 with the last row padded (the transforms skip
+    /// the padding), and a grid of up to 8 tiles as one row: each row a lane loads serves that many
     /// pixels (layer 1's GEMM shape as one 1x1 conv ran 2.0x faster as rows of 32 than of 16
     /// and 2.6x than of 8). On Mesa 25 the 3 x 4 grids of 12 tiles padded to one row of 16
     /// took about half the time of 3 rows of 4; the 6 x 8 grids padded to 2 rows of 32 showed
