@@ -403,12 +403,14 @@ pub enum Winograd {
 }
 
 /// The layers [`Winograd::Auto`] runs with F4: at least `channels` output channels and
-/// `height` x `width` output pixels.
+/// `height` x `width` output pixels; and of the others, those it runs with F2: at least
+/// `f2`'s [channels, height, width] (none where `f2` is None).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct WinogradAuto {
     pub channels: u32,
     pub height: u32,
     pub width: u32,
+    pub f2: Option<[u32; 3]>,
 }
 
 impl WinogradAuto {
@@ -422,14 +424,18 @@ impl WinogradAuto {
         channels: 64,
         height: 24,
         width: 32,
+        f2: None,
     };
     /// Lavapipe 25, whose JIT does not fuse multiply-adds (each costs about three
     /// instructions), so that fewer of them pay sooner: F4 faster down to 32 output channels
-    /// and 12x16 pixels, slower at 6x8 and on the 16-channel convs.
+    /// and 12x16 pixels, slower at 6x8 and on the 16-channel convs. At 6x8, F2 (a 3 x 4 grid,
+    /// its GEMM one row of 16 tiles) took layer 4's three stride-1 convs from 115-148 to 56-70
+    /// ms a batch of 4 and dec.upconv4 from 19-26 to 10-18 (docs/perf/amd-epyc-zen3/winograd_f2_6x8.txt).
     pub const MESA_25: WinogradAuto = WinogradAuto {
         channels: 32,
         height: 12,
         width: 16,
+        f2: Some([256, 6, 8]),
     };
 }
 

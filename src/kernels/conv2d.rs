@@ -4,7 +4,7 @@
 
 use crate::gpu::{
     ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture, WeightPrecision,
-    Winograd, ACTIVATION_TEXTURE_WIDTH,
+    Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
 };
 use crate::kernels::winograd::{self, WinogradScratch};
 use crate::kernels::philox::{drop_threshold, keep_scale};
@@ -303,7 +303,7 @@ impl Conv2dSpec {
 
     /// The Winograd tile this conv runs with on `geometry`: the geometry's
     /// ([`ConvGeometry::winograd`]; for `Auto`, F4 where the layer has the output channels
-    /// and pixels its [`crate::gpu::WinogradAuto`] asks) where the conv is 3x3, stride 1, padded by one, and every
+    /// and pixels its [`WinogradAuto`] asks, F2 where it has its `f2`) where the conv is 3x3, stride 1, padded by one, and every
     /// row it reads is whole vec4s (its width a multiple of 4, of 8 where upsampled, since
     /// the transforms load rows four columns at a time); else Off.
     pub fn winograd(&self, geometry: ConvGeometry) -> Winograd {
@@ -319,6 +319,10 @@ impl Conv2dSpec {
             Winograd::Auto(at) if self.c_out >= at.channels && h_out >= at.height && w_out >= at.width => {
                 Winograd::F4
             }
+            Winograd::Auto(WinogradAuto {
+                f2: Some([channels, height, width]),
+                ..
+            }) if self.c_out >= channels && h_out >= height && w_out >= width => Winograd::F2,
             Winograd::Auto(_) => Winograd::Off,
             tile => tile,
         }

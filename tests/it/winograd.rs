@@ -213,7 +213,10 @@ fn auto_picks_the_layers_of_its_thresholds() {
     let auto25 = auto.with_winograd(Winograd::Auto(WinogradAuto::MESA_25));
     assert_eq!(conv(32, 12, 16).winograd(auto25), Winograd::F4);
     assert_eq!(conv(16, 192, 256).winograd(auto25), Winograd::Off);
-    assert_eq!(conv(256, 6, 8).winograd(auto25), Winograd::Off);
+    assert_eq!(conv(128, 6, 8).winograd(auto25), Winograd::Off);
+    assert_eq!(conv(256, 6, 8).winograd(auto25), Winograd::F2);
+    assert_eq!(conv(512, 3, 4).winograd(auto25), Winograd::Off);
+    assert_eq!(conv(256, 6, 8).winograd(auto), Winograd::Off);
     let f4 = auto.with_winograd(Winograd::F4);
     assert_eq!(conv(16, 6, 8).winograd(f4), Winograd::F4);
     assert_eq!(

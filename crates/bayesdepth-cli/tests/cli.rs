@@ -1040,9 +1040,10 @@ fn the_weights_precision_can_be_chosen() {
     );
     // Halved through f16 textures (lavapipe) or f16 pairs in storage buffers (every path's
     // storage reads, on every backend but GL; these tests run on Vulkan). Winograd convs
-    // (BAYESDEPTH_WINOGRAD, as scripts/test.sh forces for a run) keep their transformed
-    // filters in f32, so there only the other convs' weights shrink.
-    let winograd = std::env::var("BAYESDEPTH_WINOGRAD").is_ok_and(|w| w != "off" && !w.is_empty());
+    // (forced with BAYESDEPTH_WINOGRAD, as scripts/test.sh does for a run, or the device's
+    // default, as on Mesa 25) keep their transformed filters in f32, so there only the other
+    // convs' weights shrink; the run's Winograd scratch says whether any conv is one.
+    let winograd = half["memory"]["winograd"].as_u64().unwrap() > 0;
     if winograd {
         assert!(h < f, "{h} vs {f}");
     } else {

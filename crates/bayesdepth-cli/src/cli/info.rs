@@ -106,8 +106,14 @@ pub fn run(args: Args) -> Result<()> {
         match geometry.winograd {
             bayesdepth::Winograd::Off => "off: every conv direct".to_string(),
             bayesdepth::Winograd::Auto(at) => format!(
-                "auto: F4 on the 3x3 stride-1 convs of at least {} output channels and {}x{} pixels (where it measured faster on this driver), direct elsewhere",
-                at.channels, at.height, at.width
+                "auto: F4 on the 3x3 stride-1 convs of at least {} output channels and {}x{} pixels{} (where it measured faster on this driver), direct elsewhere",
+                at.channels,
+                at.height,
+                at.width,
+                match at.f2 {
+                    Some([c, h, w]) => format!(", F2 on the others of at least {c} and {h}x{w}"),
+                    None => String::new(),
+                }
             ),
             tile => format!(
                 "{tile:?} on the 3x3 stride-1 convs whose rows are whole vec4s (input transform, GEMM, output transform)"
