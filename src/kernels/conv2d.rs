@@ -314,15 +314,12 @@ impl Conv2dSpec {
             && self.w_in.is_multiple_of(4)
             && w_a.is_multiple_of(4);
         let (h_out, w_out) = self.out_size();
+        // At least these output channels and pixels.
+        let holds = |[channels, height, width]: [u32; 3]| self.c_out >= channels && h_out >= height && w_out >= width;
         match geometry.winograd {
             _ if !fits => Winograd::Off,
-            Winograd::Auto(at) if self.c_out >= at.channels && h_out >= at.height && w_out >= at.width => {
-                Winograd::F4
-            }
-            Winograd::Auto(WinogradAuto {
-                f2: Some([channels, height, width]),
-                ..
-            }) if self.c_out >= channels && h_out >= height && w_out >= width => Winograd::F2,
+            Winograd::Auto(at) if holds([at.channels, at.height, at.width]) => Winograd::F4,
+            Winograd::Auto(WinogradAuto { f2: Some(f2), .. }) if holds(f2) => Winograd::F2,
             Winograd::Auto(_) => Winograd::Off,
             tile => tile,
         }
@@ -459,8 +456,7 @@ impl Conv2dSpec {
     /// took about half the time of 3 rows of 4; the 6 x 8 grids padded to 2 rows of 32 showed
     /// no gain over 3 rows of 16 (docs/perf/amd-epyc-zen3/winograd_flat_gemm.txt).
     fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
-        let (h_out, w_out) = self.out_size();
-        let (rows, cols) = winograd::tiles(t.m, h_out, w_out);
+        let (rows, cols) = self.winograd_grid(t);
         let tiles = rows * cols;
         let width = match tiles {
             n if n <= 8 => n,
@@ -468,6 +464,13 @@ impl Conv2dSpec {
             _ => 16,
         };
         Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, tiles.div_ceil(width), width)
+    }
+
+    /// Its output's tiles with the transforms `t` ([`winograd::tiles`]): rows, and columns
+    /// padded to whole vec4s.
+    fn winograd_grid(&self, t: &winograd::Transforms) -> (u32, u32) {
+        let (h_out, w_out) = self.out_size();
+        winograd::tiles(t.m, h_out, w_out)
     }
 
     /// The WGSL of this specialization on a device of `geometry` (what the pipeline
@@ -1573,8 +1576,7 @@ impl Conv2d {
         let taps = t.taps();
         let batch = io.batch;
         let gemm = spec.winograd_gemm(&t);
-        let (h_out, w_out) = spec.out_size();
-        let (tile_rows, tile_cols) = winograd::tiles(t.m, h_out, w_out);
+        let (tile_rows, tile_cols) = spec.winograd_grid(&t);
         let gemm_batch = ConvBatch {
             samples: batch.samples.saturating_mul(taps),
             a: true,
