@@ -25,12 +25,18 @@ import sys
 TOTAL = re.compile(r"total ([\d.]+) ms")
 
 
+# How a Winograd conv's stage is named: after its conv (`bench --profile` prints the stages
+# indented under the conv's line, which sums them).
+STAGE = " / "
+
+
 def profile(binary, batch, size, extra):
-    """{kernel: ms} and the total of one `bench --profile` run."""
+    """{kernel: ms} and the total of one `bench --profile` run; a Winograd conv's stages as
+    `conv / stage`."""
     cmd = [binary, "bench", "--synthetic", "paper", "--size", size, "--passes", "1",
            "--runs", "2", "--batch", str(batch), "--profile", *extra]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    kernels, total, inside, columns = {}, None, False, 3
+    kernels, total, inside, columns, conv = {}, None, False, 3, None
     for line in out.splitlines():
         found = TOTAL.search(line)
         if found:
@@ -44,8 +50,12 @@ def profile(binary, batch, size, extra):
         # A kernel line: name (may hold spaces), ms, GFLOP, GFLOP/s and, where the header
         # names it, the time before it (older binaries print no such column).
         words = line.split()
-        name, ms = words[:-columns], words[-columns]
-        kernels[" ".join(name)] = float(ms)
+        name, ms = " ".join(words[:-columns]), words[-columns]
+        if line.startswith(" "):
+            name = f"{conv}{STAGE}{name}"
+        else:
+            conv = name
+        kernels[name] = float(ms)
     if total is None:
         sys.exit(f"profile_ab: no profile in the output of {' '.join(cmd)}")
     return kernels, total
@@ -98,12 +108,15 @@ def report(title, runs, labels, divisors, sum_label, opts, extra):
                     order.append(name)
                 fastest[i][name] = min(ms, fastest[i].get(name, float("inf")))
     print(title)
-    print(f"{'kernel':<28}" + "".join(f"{label:>10}" for label in labels))
+    width = max(28, *(len(name) + 2 for name in order))
+    print(f"{'kernel':<{width}}" + "".join(f"{label:>10}" for label in labels))
     for name in order:
-        print(f"{name:<28}" + "".join(
+        print(f"{name:<{width}}" + "".join(
             f"{f.get(name, float('nan')) / d:>10.2f}" for f, d in zip(fastest, divisors)))
-    print(f"{sum_label:<28}" + "".join(
-        f"{sum(f.values()) / d:>10.2f}" for f, d in zip(fastest, divisors)))
+    # The stages are in their conv's time already.
+    print(f"{sum_label:<{width}}" + "".join(
+        f"{sum(ms for name, ms in f.items() if STAGE not in name) / d:>10.2f}"
+        for f, d in zip(fastest, divisors)))
     for label, t in zip(labels, totals):
         print(f"totals {label}: " + ", ".join(f"{x:.1f}" for x in t))
 

@@ -9,13 +9,13 @@ VK_ICD_FILENAMES; Mesa 25's default runs F4 on all three groups).
 
     python3 scripts/winograd_grids_ab.py ROUNDS BIN [BIN ...]
 
-Only the standard library.
+Only the standard library (and profile_ab.py beside it, whose parser it uses).
 """
 
-import re
 import statistics
-import subprocess
 import sys
+
+from profile_ab import profile
 
 GROUPS = {
     "12x16 grids": ["enc.layer1.0.conv1", "enc.layer1.0.conv2", "enc.layer1.1.conv1",
@@ -25,24 +25,10 @@ GROUPS = {
     "3x4 grids": ["enc.layer3.0.conv2", "enc.layer3.1.conv1", "enc.layer3.1.conv2",
                   "dec.iconv4", "dec.upconv3"],
 }
-# Convs that run direct on every setting (stride 2, 16 and 32 channels, 6x8 pixels).
-DIRECT = ["enc.layer2.0.conv1", "enc.layer3.0.conv1", "enc.layer4.0.conv1", "enc.layer4.0.conv2",
-          "enc.layer4.1.conv1", "enc.layer4.1.conv2", "dec.upconv4", "dec.iconv1", "dec.upconv1",
-          "dec.iconv0", "dec.upconv0"]
-
-
-def kernels(binary):
-    """{kernel: ms} of one profiled batch (the conv lines; a Winograd conv's stages are
-    indented under it and left out)."""
-    out = subprocess.run([binary, "bench", "--synthetic", "paper", "--size", "192x256",
-                          "--passes", "1", "--runs", "2", "--profile"],
-                         capture_output=True, text=True, check=True).stdout
-    times = {}
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) >= 2 and not line.startswith(" ") and re.fullmatch(r"[\d.]+", parts[1]):
-            times[parts[0]] = float(parts[1])
-    return times
+# Convs that run direct on every setting but a forced tile (stride 2; 16 and 32 channels on
+# Mesa 25's Auto, whose F2 takes the 6x8 convs of 256 channels and more).
+DIRECT = ["enc.layer2.0.conv1", "enc.layer3.0.conv1", "enc.layer4.0.conv1", "dec.iconv1",
+          "dec.upconv1", "dec.iconv0", "dec.upconv0"]
 
 
 def main():
@@ -50,7 +36,7 @@ def main():
     fractions = {b: [] for b in binaries}
     for r in range(1, rounds + 1):
         for b in binaries:
-            t = kernels(b)
+            t, _ = profile(b, 4, "192x256", [])
             direct = sum(t[k] for k in DIRECT)
             row = [sum(t[k] for k in names) / direct for names in GROUPS.values()]
             fractions[b].append(row)
