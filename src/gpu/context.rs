@@ -416,14 +416,17 @@ pub struct WinogradAuto {
 impl WinogradAuto {
     /// Lavapipe 22.3 (AMD EPYC, scripts/bench_winograd.sh, docs/perf/amd-epyc-zen3/winograd.txt):
     /// F4 ran faster on the layers of 64 and more output channels at 24x32 pixels and more,
-    /// even at 12x16 and 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups),
-    /// slower on the decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels;
-    /// the transforms cost as much per pixel). What `BAYESDEPTH_WINOGRAD=auto` asks for on a
-    /// device that has no thresholds of its own (Mesa 22.3's default is off).
+    /// 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups), slower on the
+    /// decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels; the
+    /// transforms cost as much per pixel); at 12x16 even at first, 28% faster since the 3 x 4
+    /// grids are one GEMM row of 16 (a46dacf), with two pipelines fewer
+    /// (docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no faster
+    /// there. What `BAYESDEPTH_WINOGRAD=auto` asks for on a device that has no thresholds of
+    /// its own (Mesa 22.3's default is off).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
-        height: 24,
-        width: 32,
+        height: 12,
+        width: 16,
         f2: None,
     };
     /// Lavapipe 25, whose JIT does not fuse multiply-adds (each costs about three

@@ -205,11 +205,11 @@ fn auto_picks_the_layers_of_its_thresholds() {
     use bayesdepth::WinogradAuto;
     let auto = ConvGeometry::subgroup(8).with_winograd(Winograd::Auto(WinogradAuto::MESA_22));
     let conv = |c_out, h, w| Conv2dSpec::plain(3, 1, 1, 64, c_out, h, w);
-    assert_eq!(conv(64, 24, 32).winograd(auto), Winograd::F4);
+    assert_eq!(conv(64, 12, 16).winograd(auto), Winograd::F4);
     assert_eq!(conv(256, 48, 64).winograd(auto), Winograd::F4);
     assert_eq!(conv(32, 48, 64).winograd(auto), Winograd::Off);
-    assert_eq!(conv(64, 12, 32).winograd(auto), Winograd::Off);
-    assert_eq!(conv(64, 24, 16).winograd(auto), Winograd::Off);
+    assert_eq!(conv(64, 6, 32).winograd(auto), Winograd::Off);
+    assert_eq!(conv(64, 24, 8).winograd(auto), Winograd::Off);
     let auto25 = auto.with_winograd(Winograd::Auto(WinogradAuto::MESA_25));
     assert_eq!(conv(32, 12, 16).winograd(auto25), Winograd::F4);
     assert_eq!(conv(16, 192, 256).winograd(auto25), Winograd::Off);
