@@ -202,8 +202,10 @@ impl DeviceProfile {
     /// docs/performance.md); none elsewhere: on Mesa 22.3 the pass end to end did not gain at
     /// first (178.8 against 177.7 ms) and later did (138.9-140.1 against 152.2 ms) while the
     /// cold start without Mesa's shader cache grew by about 3 s (25.1-25.6 against 21.7-23.2
-    /// s), which a fresh machine such as a CI run pays every time, so there `auto` is asked
-    /// for explicitly; GPUs and the browser's SwiftShader have not been measured.
+    /// s), which a fresh machine such as a CI run pays every time; with F4 down to 12x16
+    /// ([`WinogradAuto::MESA_22`]) the start is about even on the AMD EPYC, but Winograd has
+    /// not run on an Intel AVX-512 machine, whose direct pass was tuned, so there `auto` is
+    /// asked for explicitly; GPUs and the browser's SwiftShader have not been measured.
     pub fn winograd(&self) -> Winograd {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
@@ -419,9 +421,10 @@ impl WinogradAuto {
     /// 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups), slower on the
     /// decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels; the
     /// transforms cost as much per pixel); at 12x16 even at first, 28% faster since the 3 x 4
-    /// grids are one GEMM row of 16 (a46dacf), with two pipelines fewer
-    /// (docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no faster
-    /// there. What `BAYESDEPTH_WINOGRAD=auto` asks for on a device that has no thresholds of
+    /// grids are one GEMM row of 16 (a46dacf), with two pipelines fewer: a cold start without
+    /// the shader cache then about as long as direct's (mean +0.1 s over twelve paired
+    /// rounds; docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no
+    /// faster there. What `BAYESDEPTH_WINOGRAD=auto` asks for on a device that has no thresholds of
     /// its own (Mesa 22.3's default is off).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
