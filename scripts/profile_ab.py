@@ -33,9 +33,19 @@ STAGE = " / "
 def profile(binary, batch, size, extra):
     """{kernel: ms} and the total of one `bench --profile` run; a Winograd conv's stages as
     `conv / stage`."""
+    return parse(profile_output(binary, batch, size, extra))
+
+
+def profile_output(binary, batch, size, extra):
+    """What one `bench --profile` run of `binary` prints (one batch of `batch` at `size`)."""
     cmd = [binary, "bench", "--synthetic", "paper", "--size", size, "--passes", "1",
            "--runs", "2", "--batch", str(batch), "--profile", *extra]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+
+
+def parse(out):
+    """{kernel: ms} and the total of a `bench --profile` output; a Winograd conv's stages as
+    `conv / stage`."""
     kernels, total, inside, columns, conv = {}, None, False, 3, None
     for line in out.splitlines():
         found = TOTAL.search(line)
@@ -57,7 +67,7 @@ def profile(binary, batch, size, extra):
             conv = name
         kernels[name] = float(ms)
     if total is None:
-        sys.exit(f"profile_ab: no profile in the output of {' '.join(cmd)}")
+        sys.exit("profile_ab: no profile in the output of `bench --profile`")
     return kernels, total
 
 
