@@ -3,7 +3,7 @@
 # packages, the Python environment of weights_tools, the generated full-width fixtures, every
 # Rust test (cargo nextest), the weights_tools pytest
 # suite (Open3D reads the CLI's point clouds), the GPU tests again at lavapipe's second SIMD
-# width, on Mesa 25 beside the system's 22.3, on the tiled GPU path and with Winograd convs
+# width, on Mesa 25 beside the system's 22.3, on the tiled GPU path, with Winograd convs forced on and off
 # (and a mutation check of their tests), the Python package's
 # tests (its Ray module on a local cluster), then the browser build's (scripts/test_web.sh).
 # GPU tests run on lavapipe where there is no GPU. With BAYESDEPTH_REQUIRE_GPU=1 (as in CI) a
@@ -53,6 +53,10 @@ BAYESDEPTH_CONV_PATH=tiled BAYESDEPTH_REGISTER_TILE=8x8 cargo nextest run --no-f
 BAYESDEPTH_WINOGRAD=f4 cargo nextest run --no-fail-fast \
   -E 'test(/kernels::/) | test(/network::/) | test(/bayes::/) | test(/limits::/) | test(/session::/) | package(bayesdepth-cli)'
 BAYESDEPTH_WINOGRAD=f2 cargo nextest run -p bayesdepth --no-fail-fast -E 'test(/network::/)'
+# And with them off: where the profile runs Winograd convs by default (lavapipe of Mesa 23 and
+# later, and of Mesa 22 on an AVX2 machine without AVX-512, as an AMD EPYC CI runner), the
+# PyTorch fixtures and the predictor on the direct convs alone.
+BAYESDEPTH_WINOGRAD=off cargo nextest run -p bayesdepth --no-fail-fast -E 'test(/network::/) | test(/bayes::/)'
 bash scripts/mutate_winograd.sh
 # The Python package (python/): a wheel built with maturin, installed into the same
 # environment, tested against the CLI's npy files; its Ray module on a local cluster of two

@@ -136,6 +136,46 @@ pub struct DeviceProfile {
     /// Whether shaders may unpack f16 pairs (`unpack2x16float`, core WGSL; wgpu's GL backend
     /// may lack it, `DownlevelFlags::SHADER_F16_IN_F32`): the storage reads of f16 weights.
     pub f16_pairs: bool,
+    /// The host CPU's widest vector ISA: what a CPU adapter (which runs in this process)
+    /// compiles the kernels for.
+    pub host_isa: HostIsa,
+}
+
+/// The widest x86 vector ISA of the CPU this process runs on. A CPU adapter's JIT compiles
+/// for it, and the kernels were tuned on one of each: lavapipe keeps 16 vector registers
+/// with AVX2 and 32 with AVX-512.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum HostIsa {
+    Avx512,
+    Avx2,
+    /// An older x86 CPU, or another architecture.
+    Other,
+}
+
+impl HostIsa {
+    /// This process's CPU.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return HostIsa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return HostIsa::Avx2;
+            }
+        }
+        HostIsa::Other
+    }
+
+    /// `AVX-512`, `AVX2`, `SSE4.2 or less`, or the architecture.
+    pub fn name(self) -> &'static str {
+        match self {
+            HostIsa::Avx512 => "AVX-512",
+            HostIsa::Avx2 => "AVX2",
+            HostIsa::Other if cfg!(target_arch = "x86_64") => "SSE4.2 or less",
+            HostIsa::Other => std::env::consts::ARCH,
+        }
+    }
 }
 
 impl DeviceProfile {
@@ -156,6 +196,7 @@ impl DeviceProfile {
             // No adapter to ask for its downlevel flags where the host lends its device: every
             // backend but GL has it.
             f16_pairs: info.backend != wgpu::Backend::Gl,
+            host_isa: HostIsa::detect(),
         }
     }
 
@@ -199,16 +240,19 @@ impl DeviceProfile {
     /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters of
     /// Mesa 23 and later (lavapipe) F4 on the layers large enough for it to measure faster
     /// there ([`WinogradAuto::MESA_25`]: one pass 200-205 ms against 254-326 direct on Mesa 25,
-    /// docs/performance.md); none elsewhere: on Mesa 22.3 the pass end to end did not gain at
-    /// first (178.8 against 177.7 ms) and later did (138.9-140.1 against 152.2 ms) while the
-    /// cold start without Mesa's shader cache grew by about 3 s (25.1-25.6 against 21.7-23.2
-    /// s), which a fresh machine such as a CI run pays every time; with F4 down to 12x16
-    /// ([`WinogradAuto::MESA_22`]) the start is about even on the AMD EPYC, but Winograd has
-    /// not run on an Intel AVX-512 machine, whose direct pass was tuned, so there `auto` is
-    /// asked for explicitly; GPUs and the browser's SwiftShader have not been measured.
+    /// docs/performance.md); on Mesa 22 where the host has AVX2 and no AVX-512, F4 on the
+    /// layers of [`WinogradAuto::MESA_22`] (on the AMD EPYC, Zen 3, six alternating rounds:
+    /// one pass least 126-147 ms against 148-164 direct in five, CEnc M = 8 922-1123 against
+    /// 1115-1419 in all; a cold start without Mesa's shader cache about as long as direct's, mean +0.1 s
+    /// over twelve paired rounds); none elsewhere: Mesa 22 with AVX-512 (Intel's, where the
+    /// direct pass was tuned and Winograd has not run; `auto` there is asked for
+    /// explicitly), GPUs and the browser's SwiftShader (not measured).
     pub fn winograd(&self) -> Winograd {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
+            Some((22, _)) if self.is_cpu() && self.host_isa == HostIsa::Avx2 => {
+                Winograd::Auto(WinogradAuto::MESA_22)
+            }
             _ => Winograd::Off,
         }
     }
@@ -424,8 +468,9 @@ impl WinogradAuto {
     /// grids are one GEMM row of 16 (a46dacf), with two pipelines fewer: a cold start without
     /// the shader cache then about as long as direct's (mean +0.1 s over twelve paired
     /// rounds; docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no
-    /// faster there. What `BAYESDEPTH_WINOGRAD=auto` asks for on a device that has no thresholds of
-    /// its own (Mesa 22.3's default is off).
+    /// faster there. The default on Mesa 22 where the host has AVX2 and no AVX-512
+    /// ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a device
+    /// that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
         height: 12,
@@ -1960,6 +2005,7 @@ mod tests {
             driver_info: String::new(),
             max_texture_dim: 8192,
             f16_pairs: true,
+            host_isa: HostIsa::Avx2,
         }
     }
 
@@ -1985,7 +2031,9 @@ mod tests {
         assert_eq!(old.conv_reads(), ConvReads::Texture);
         assert_eq!(
             old.conv_geometry(),
-            ConvGeometry::subgroup(8).with_reads(ConvReads::Texture)
+            ConvGeometry::subgroup(8)
+                .with_reads(ConvReads::Texture)
+                .with_winograd(old.winograd())
         );
         assert_eq!(
             old.geometry_of(ConvPath::PerLane).map(|g| g.reads),
@@ -2044,9 +2092,10 @@ mod tests {
     }
 
     /// Winograd convs by default only where they measured faster end to end: lavapipe of
-    /// Mesa 23 and later, per layer; not on Mesa 22.3, GPUs or other CPU adapters.
+    /// Mesa 23 and later, and of Mesa 22 on AVX2 without AVX-512, per layer; not on Mesa 22
+    /// with AVX-512 (not measured), GPUs or other CPU adapters.
     #[test]
-    fn winograd_by_default_on_mesa_25_lavapipe_alone() {
+    fn winograd_by_default_on_lavapipe_where_it_measured_faster() {
         let mesa = |driver: &str| DeviceProfile {
             driver_info: driver.into(),
             max_texture_dim: 8192,
@@ -2057,7 +2106,27 @@ mod tests {
             Winograd::Auto(WinogradAuto::MESA_25)
         );
         assert_eq!(mesa("Mesa 25.0.7").conv_geometry().winograd, Winograd::Auto(WinogradAuto::MESA_25));
-        assert_eq!(mesa("Mesa 22.3.6").winograd(), Winograd::Off);
+        // Mesa 22 by the host's ISA (the profile's default is AVX2).
+        assert_eq!(
+            mesa("Mesa 22.3.6").winograd(),
+            Winograd::Auto(WinogradAuto::MESA_22)
+        );
+        for isa in [HostIsa::Avx512, HostIsa::Other] {
+            let host = DeviceProfile {
+                host_isa: isa,
+                ..mesa("Mesa 22.3.6")
+            };
+            assert_eq!(host.winograd(), Winograd::Off, "{isa:?}");
+            assert_eq!(host.conv_geometry().winograd, Winograd::Off, "{isa:?}");
+        }
+        // Mesa 25 whatever the ISA.
+        let avx512 = DeviceProfile {
+            host_isa: HostIsa::Avx512,
+            ..mesa("Mesa 25.0.7")
+        };
+        assert_eq!(avx512.winograd(), Winograd::Auto(WinogradAuto::MESA_25));
+        // Older Mesa: not measured.
+        assert_eq!(mesa("Mesa 21.2.6").winograd(), Winograd::Off);
         let gpu = DeviceProfile {
             device_type: wgpu::DeviceType::DiscreteGpu,
             ..mesa("Mesa 25.0.7")
@@ -2192,6 +2261,7 @@ mod tests {
             driver_info: String::new(),
             max_texture_dim: limits.max_texture_dimension_2d,
             f16_pairs: true,
+            host_isa: HostIsa::Other,
         };
         for sizes in [(0, 0), (4, 128), (32, 32)] {
             let gpu = browser(wgpu::DeviceType::Other, sizes);

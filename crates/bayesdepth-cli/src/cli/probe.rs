@@ -14,7 +14,7 @@ use bayesdepth::GpuContext;
 pub struct HostCpu {
     /// The model name (Linux's /proc/cpuinfo), or the architecture where it is unknown.
     pub model: String,
-    /// The widest vector ISA the CPU has: `AVX-512`, `AVX2`, `SSE4.2`, or the architecture.
+    /// The widest vector ISA the CPU has ([`bayesdepth::HostIsa::name`]).
     pub isa: &'static str,
     pub threads: usize,
 }
@@ -31,25 +31,9 @@ pub fn host_cpu() -> HostCpu {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     HostCpu {
         model,
-        isa: isa(),
+        isa: bayesdepth::HostIsa::detect().name(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-fn isa() -> &'static str {
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        "AVX-512"
-    } else if std::arch::is_x86_feature_detected!("avx2") {
-        "AVX2"
-    } else {
-        "SSE4.2 or less"
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn isa() -> &'static str {
-    std::env::consts::ARCH
 }
 
 const INVOCATIONS: u32 = 1 << 16;
