@@ -6,12 +6,12 @@
 # are experiments, not options:
 # - one_store: the input transform computes all of its tiles' transformed values but stores
 #   one vec4 of their sum instead of each (the GEMM then reads garbage: timings only);
-# - v_buffer: the transformed input goes to a storage buffer that the GEMM reads as a storage
-#   buffer, where the device reads through textures (the same bits; the transforms' reads and
-#   the sums stay textures).
+# (A second patch, v_buffer, kept the transformed input in a storage buffer that the GEMM
+# reads as one; since it measured faster on Mesa 25 that is the code itself there,
+# DeviceProfile::winograd_input, and the patch is gone: its runs are in winograd_stores.txt.)
 # The environment picks the Mesa (VK_ICD_FILENAMES) and the tile (BAYESDEPTH_WINOGRAD). The
 # work tree's files the patches touch must be unmodified; the patches were made against
-# 1c45718 (v_buffer as corrected after 0847dcd), and `git apply` refuses one (and the script stops) once the code it touches moves.
+# 1c45718, and `git apply` refuses one (and the script stops) once the code it touches moves.
 #   bash scripts/winograd_store_ab.sh [ROUNDS]
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -257,6 +257,20 @@ impl DeviceProfile {
         }
     }
 
+    /// Where a Winograd conv's transformed input lives on this device
+    /// ([`ConvGeometry::winograd_input`]): a storage buffer on CPU adapters of Mesa 23 and
+    /// later, whose JIT calls a function for every texture store where a storage store is
+    /// inline (the input transforms 80.6 -> 42.2 ms a batch of 4 on Mesa 25, the GEMMs that
+    /// then read storage 249.5 -> 244.0, the pass's kernels 526.9 -> 488.3 ms;
+    /// docs/perf/amd-epyc-zen3/winograd_stores.txt); a texture elsewhere: on Mesa 22.3 the
+    /// GEMMs reading storage took 3.4x as long (140.0 -> 476.1 ms).
+    pub fn winograd_input(&self) -> ConvReads {
+        match self.mesa_version() {
+            Some(v) if self.is_cpu() && v >= (23, 0) => ConvReads::Storage,
+            _ => ConvReads::Texture,
+        }
+    }
+
     /// The register tile of the tiled path on this device for `tiled` (its lanes):
     /// [`RegisterTile::LARGE`] on discrete GPUs whose workgroup storage holds its tiles
     /// (16 KiB on 256 lanes), as desktop Vulkan GEMMs tile; [`RegisterTile::SMALL`] elsewhere,
@@ -331,7 +345,8 @@ impl DeviceProfile {
                 ConvGeometry::PER_LANE
                     .with_reads(self.conv_reads())
                     .with_pixels(self.direct_pixels())
-                    .with_winograd(self.winograd()),
+                    .with_winograd(self.winograd())
+                    .with_winograd_input(self.winograd_input()),
             ),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
@@ -342,6 +357,7 @@ impl DeviceProfile {
                         .with_reads(self.conv_reads())
                         .with_pixels(self.direct_pixels())
                         .with_winograd(self.winograd())
+                        .with_winograd_input(self.winograd_input())
                 }),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
@@ -389,6 +405,11 @@ pub struct ConvGeometry {
     pub pixels: u32,
     /// Which 3x3 stride-1 convs run as Winograd convolutions, and with which tile.
     pub winograd: Winograd,
+    /// Where the direct paths read through textures, where a Winograd conv's transformed input
+    /// lives between its input transform and its GEMM: a texture, or a storage buffer (that
+    /// the GEMM reads as one); its sums stay textures. Where the direct paths read storage
+    /// buffers, everything does.
+    pub winograd_input: ConvReads,
     /// The tiled path: the outputs an invocation accumulates ([`DeviceProfile::register_tile`]);
     /// the direct paths ignore it.
     pub register_tile: RegisterTile,
@@ -569,6 +590,7 @@ impl ConvGeometry {
         reads: ConvReads::Storage,
         pixels: Self::DEFAULT_PIXELS,
         winograd: Winograd::Off,
+        winograd_input: ConvReads::Texture,
         register_tile: RegisterTile::SMALL,
     };
 
@@ -580,6 +602,7 @@ impl ConvGeometry {
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
             winograd: Winograd::Off,
+            winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
         }
     }
@@ -592,6 +615,7 @@ impl ConvGeometry {
             reads: ConvReads::Storage,
             pixels: Self::DEFAULT_PIXELS,
             winograd: Winograd::Off,
+            winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
         }
     }
@@ -609,6 +633,15 @@ impl ConvGeometry {
     /// The same geometry running its 3x3 stride-1 convs as `winograd` says.
     pub const fn with_winograd(self, winograd: Winograd) -> ConvGeometry {
         ConvGeometry { winograd, ..self }
+    }
+
+    /// The same geometry keeping a Winograd conv's transformed input in `reads` (where the
+    /// direct paths read through textures; see [`ConvGeometry::winograd_input`]).
+    pub const fn with_winograd_input(self, winograd_input: ConvReads) -> ConvGeometry {
+        ConvGeometry {
+            winograd_input,
+            ..self
+        }
     }
 
     /// The same geometry with the tiled path accumulating `tile` a lane (the direct paths
@@ -642,6 +675,7 @@ impl From<ConvPath> for ConvGeometry {
                 reads: ConvReads::Storage,
                 pixels: ConvGeometry::DEFAULT_PIXELS,
                 winograd: Winograd::Off,
+                winograd_input: ConvReads::Texture,
                 register_tile: RegisterTile::SMALL,
             },
         }
@@ -2127,6 +2161,15 @@ mod tests {
         assert_eq!(avx512.winograd(), Winograd::Auto(WinogradAuto::MESA_25));
         // Older Mesa: not measured.
         assert_eq!(mesa("Mesa 21.2.6").winograd(), Winograd::Off);
+        // The transformed input in a storage buffer after Mesa 22, in a texture elsewhere.
+        assert_eq!(mesa("Mesa 25.0.7").winograd_input(), ConvReads::Storage);
+        assert_eq!(mesa("Mesa 25.0.7").conv_geometry().winograd_input, ConvReads::Storage);
+        assert_eq!(mesa("Mesa 22.3.6").winograd_input(), ConvReads::Texture);
+        let on_gpu = DeviceProfile {
+            device_type: wgpu::DeviceType::DiscreteGpu,
+            ..mesa("Mesa 25.0.7")
+        };
+        assert_eq!(on_gpu.winograd_input(), ConvReads::Texture);
         let gpu = DeviceProfile {
             device_type: wgpu::DeviceType::DiscreteGpu,
             ..mesa("Mesa 25.0.7")

@@ -57,19 +57,20 @@ impl Workspace {
         // for the largest Winograd conv of a batch (the prefix's run one sample).
         let geometry = ctx.conv_geometry();
         let (mut a_floats, mut b_floats) = (0, 0);
-        let (mut v_floats, mut sum_floats, mut texture) = (0, 0, false);
+        let (mut v_floats, mut sum_floats) = (0, 0);
+        let mut texture = crate::kernels::winograd::ScratchTextures::default();
         for (i, op) in plan.ops.iter().enumerate() {
             match &op.kind {
                 OpKind::Conv { spec, a, b, .. } => {
                     let samples = plan.samples_of(i);
                     let (v, sums, tex) = match spec.winograd_on(ctx, samples) {
-                        crate::Winograd::Off => (0, 0, false),
+                        crate::Winograd::Off => (0, 0, Default::default()),
                         _ => spec.winograd_scratch(geometry, samples),
                     };
                     v_floats = v_floats.max(v);
                     sum_floats = sum_floats.max(sums);
-                    texture |= tex;
-                    if spec.input_textures(geometry) || tex {
+                    texture = texture.or(tex);
+                    if spec.input_textures(geometry) || tex.sums {
                         a_floats = a_floats.max(plan.tensors[*a].len);
                         b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
                     }

@@ -6,7 +6,7 @@ use crate::gpu::{
     ConvGeometry, ConvPath, ConvReads, GpuContext, StorageBuffer, TexelTexture, WeightPrecision,
     Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
 };
-use crate::kernels::winograd::{self, WinogradScratch};
+use crate::kernels::winograd::{self, ScratchTextures, WinogradScratch};
 use crate::kernels::philox::{drop_threshold, keep_scale};
 use crate::kernels::template::{fill, flag, u, PHILOX_WGSL};
 
@@ -337,9 +337,9 @@ impl Conv2dSpec {
         };
         let (v, sums, textures) = self.winograd_scratch(geometry, samples);
         let limits = ctx.limits();
-        let fits = |floats: usize| {
+        let fits = |floats: usize, texture: bool| {
             let bytes = floats as u64 * 4;
-            if textures {
+            if texture {
                 (floats as u64).div_ceil(4).div_ceil(u64::from(ACTIVATION_TEXTURE_WIDTH))
                     <= u64::from(limits.max_texture_dimension_2d)
             } else {
@@ -349,7 +349,7 @@ impl Conv2dSpec {
         let gemm = self.winograd_gemm(&t);
         let z = u64::from(gemm.layout(geometry).workgroups[2]) * u64::from(samples) * u64::from(t.taps());
         let max = u64::from(limits.max_compute_workgroups_per_dimension);
-        if fits(v) && fits(sums) && z <= max {
+        if fits(v, textures.input) && fits(sums, textures.sums) && z <= max {
             tile
         } else {
             Winograd::Off
@@ -357,18 +357,18 @@ impl Conv2dSpec {
     }
 
     /// The floats of a Winograd conv's transformed input and of its GEMM's sums for a batch
-    /// of `samples` (0, 0 where it runs direct on `geometry`), and whether the transformed
-    /// input goes to a texture.
-    pub fn winograd_scratch(&self, geometry: ConvGeometry, samples: u32) -> (usize, usize, bool) {
+    /// of `samples` (0, 0 where it runs direct on `geometry`), and which of them go to
+    /// textures.
+    pub fn winograd_scratch(&self, geometry: ConvGeometry, samples: u32) -> (usize, usize, ScratchTextures) {
         let Some(t) = winograd::Transforms::of(self.winograd(geometry)) else {
-            return (0, 0, false);
+            return (0, 0, ScratchTextures::default());
         };
         let sets = samples as usize * t.taps() as usize;
         let gemm = self.winograd_gemm(&t);
         (
             sets * elements(&[gemm.c_in(), gemm.h_in, gemm.w_in]),
             sets * gemm.out_len(),
-            gemm.input_textures(geometry),
+            winograd_textures(&gemm, geometry),
         )
     }
 
@@ -486,12 +486,20 @@ impl Conv2dSpec {
     /// [`Conv2dSpec::source`] for weights in f16 pairs where `half_weights` (storage reads;
     /// weight textures take none).
     pub fn source_with(&self, geometry: impl Into<ConvGeometry>, half_weights: bool) -> Result<String> {
-        self.source_full(geometry.into(), half_weights, false)
+        self.source_full(geometry.into(), half_weights, false, false)
     }
 
     /// [`Conv2dSpec::source_with`], storing the output to a texture where `texture_out` (a
-    /// Winograd GEMM's sums on a device that reads through textures: no epilogue).
-    fn source_full(&self, geometry: ConvGeometry, half_weights: bool, texture_out: bool) -> Result<String> {
+    /// Winograd GEMM's sums on a device that reads through textures: no epilogue), and
+    /// reading its input from a storage buffer where `storage_input` whatever the device
+    /// reads (a Winograd GEMM's transformed input, [`ConvGeometry::winograd_input`]).
+    fn source_full(
+        &self,
+        geometry: ConvGeometry,
+        half_weights: bool,
+        texture_out: bool,
+        storage_input: bool,
+    ) -> Result<String> {
         if geometry.path == ConvPath::Tiled {
             return self.tiled_source(geometry, half_weights);
         }
@@ -551,7 +559,7 @@ impl Conv2dSpec {
                 ("halfw", flag(half_weights)),
                 ("half_word", half_word.to_string()),
                 ("half_load", half_load.to_string()),
-                ("atex", flag(self.input_textures(geometry))),
+                ("atex", flag(self.input_textures(geometry) && !storage_input)),
                 ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
                 ("cstep", u(self.channel_step())),
                 ("dtex", flag(texture_out)),
@@ -579,14 +587,17 @@ impl Conv2dSpec {
             return Ok(vec![("conv2d", self.source_with(geometry, half_weights)?)]);
         };
         let gemm = self.winograd_gemm(&t);
-        let textures = gemm.input_textures(geometry);
+        let textures = winograd_textures(&gemm, geometry);
         Ok(vec![
-            ("conv2d", gemm.source_full(geometry, half_weights, textures)?),
+            (
+                "conv2d",
+                gemm.source_full(geometry, half_weights, textures.sums, !textures.input)?,
+            ),
             (
                 "winograd input",
                 winograd::input_source(&t, self.upsample, self.padding == Padding::Reflect, textures)?,
             ),
-            ("winograd output", winograd::output_source(&t, self.dropout.is_some(), textures)?),
+            ("winograd output", winograd::output_source(&t, self.dropout.is_some(), textures.sums)?),
         ])
     }
 
@@ -954,6 +965,17 @@ pub fn lane_channels(c_out: u32, lanes: u32) -> u32 {
         2
     } else {
         1
+    }
+}
+
+/// Where the scratch of a Winograd conv whose GEMM is `gemm` lives on `geometry`: the sums
+/// (and the transforms' reads) in textures where the GEMM reads textures, the transformed
+/// input too unless the device keeps it in a storage buffer.
+fn winograd_textures(gemm: &Conv2dSpec, geometry: ConvGeometry) -> ScratchTextures {
+    let sums = gemm.input_textures(geometry);
+    ScratchTextures {
+        input: sums && geometry.winograd_input == ConvReads::Texture,
+        sums,
     }
 }
 
@@ -1447,10 +1469,12 @@ fn transform_grid(items: u32) -> [u32; 2] {
 }
 
 /// What the direct kernel reads as its input a: a buffer (copied into a texture where the
-/// conv reads textures), or a texture already written (a Winograd GEMM's transformed input).
+/// conv reads textures), or a Winograd GEMM's transformed input, a texture already written
+/// or a storage buffer read as one whatever the device reads.
 enum SourceA<'a> {
     Buffer(&'a StorageBuffer),
     Texture(&'a TexelTexture),
+    Transformed(&'a StorageBuffer),
 }
 
 impl Conv2d {
@@ -1600,7 +1624,7 @@ impl Conv2d {
         };
         let zero_bias = ctx.storage_zeroed(&format!("{label} gemm bias"), weights.bias.len)?;
         let source = match &scratch.input {
-            winograd::Transformed::Buffer(b) => SourceA::Buffer(b),
+            winograd::Transformed::Buffer(b) => SourceA::Transformed(b),
             winograd::Transformed::Texture(t) => SourceA::Texture(t),
         };
         let (sums, sums_texture) = match &scratch.sums {
@@ -1669,7 +1693,7 @@ impl Conv2d {
             &winograd::input_source(&t, spec.upsample, spec.padding == Padding::Reflect, textures)?,
         )?;
         let mut own_textures = None;
-        let (copies, [a_binding, b_binding]) = if textures {
+        let (copies, [a_binding, b_binding]) = if textures.sums {
             let floats = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
             InputTextures::lent_or_own(io.textures, &mut own_textures, ctx, floats)?
                 .bind(ctx, label, io.a, io.b, batch, floats)?
@@ -1698,7 +1722,7 @@ impl Conv2d {
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
-            &winograd::output_source(&t, spec.dropout.is_some(), textures)?,
+            &winograd::output_source(&t, spec.dropout.is_some(), textures.sums)?,
         )?;
         let output = TransformDispatch {
             bind_group: ctx.bind_group(
@@ -1788,12 +1812,16 @@ impl Conv2d {
             ..params
         };
         let half = matches!(weights, PackedWeights::HalfStorage(_));
-        let pipeline = ctx.pipeline("conv2d", &spec.source_full(geometry, half, out.is_some())?)?;
+        let transformed = matches!(a, SourceA::Transformed(_));
+        let pipeline = ctx.pipeline(
+            "conv2d",
+            &spec.source_full(geometry, half, out.is_some(), transformed)?,
+        )?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
         let (a_floats, b_floats) = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
         let mut own = None;
-        let textures = spec.input_textures(geometry);
+        let textures = spec.input_textures(geometry) && !transformed;
         let (copies, [a_binding, b_binding]) = match a {
             SourceA::Texture(t) if textures => (
                 Vec::new(),
@@ -1807,7 +1835,7 @@ impl Conv2d {
                 InputTextures::lent_or_own(io.textures, &mut own, ctx, floats)?
                     .bind(ctx, label, a, io.b, batch, floats)?
             }
-            SourceA::Buffer(a) => (
+            SourceA::Buffer(a) | SourceA::Transformed(a) => (
                 Vec::new(),
                 [
                     a.buffer.as_entire_binding(),

@@ -168,9 +168,29 @@ pub fn tiles(m: u32, h: u32, w: u32) -> (u32, u32) {
     (h.div_ceil(m), w.div_ceil(m).next_multiple_of(4))
 }
 
+/// Where a Winograd conv's scratch lives: whether its transforms read the conv's input and
+/// its GEMM's sums through textures, the sums being textures (`sums`), and whether the
+/// transformed input is a texture (`input`: only where `sums`, unless the device keeps it in
+/// a storage buffer, [`ConvGeometry::winograd_input`](crate::gpu::ConvGeometry)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ScratchTextures {
+    pub input: bool,
+    pub sums: bool,
+}
+
+impl ScratchTextures {
+    /// Either scratch's in textures (the network's shared scratch for every conv's).
+    pub fn or(self, other: ScratchTextures) -> ScratchTextures {
+        ScratchTextures {
+            input: self.input || other.input,
+            sums: self.sums || other.sums,
+        }
+    }
+}
+
 /// The input transform's source for a conv with `upsample` and `reflect`, reading its inputs
-/// from textures and writing a texture where `textures`.
-pub(crate) fn input_source(t: &Transforms, upsample: bool, reflect: bool, textures: bool) -> Result<String> {
+/// from textures where `textures.sums` and writing a texture where `textures.input`.
+pub(crate) fn input_source(t: &Transforms, upsample: bool, reflect: bool, textures: ScratchTextures) -> Result<String> {
     let m = t.m;
     // Vec4s per row: entries up to 4 + (4M >> up) from the first loaded column.
     let span = |up: bool| (4 + ((4 * m) >> u32::from(up))) / 4 + 1;
@@ -189,9 +209,9 @@ pub(crate) fn input_source(t: &Transforms, upsample: bool, reflect: bool, textur
             ("span1", u(span(false))),
             ("upsample", flag(upsample)),
             ("reflect", flag(reflect)),
-            ("atex", flag(textures)),
+            ("atex", flag(textures.sums)),
             ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
-            ("vtex", flag(textures)),
+            ("vtex", flag(textures.input)),
             ("vtex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
@@ -266,25 +286,35 @@ pub struct WinogradScratch {
 
 impl WinogradScratch {
     /// Scratch for transformed inputs of up to `input_floats` and sums of up to `sum_floats`
-    /// f32 values, in textures where `textures`.
-    pub fn new(ctx: &GpuContext, input_floats: usize, sum_floats: usize, textures: bool) -> Result<Self> {
+    /// f32 values, each in a texture where `textures` says.
+    pub fn new(ctx: &GpuContext, input_floats: usize, sum_floats: usize, textures: ScratchTextures) -> Result<Self> {
         Ok(Self {
-            input: Transformed::new(ctx, "winograd transformed input", input_floats, textures)?,
-            sums: Transformed::new(ctx, "winograd sums", sum_floats, textures)?,
+            input: Transformed::new(ctx, "winograd transformed input", input_floats, textures.input)?,
+            sums: Transformed::new(ctx, "winograd sums", sum_floats, textures.sums)?,
         })
     }
 
     /// Refuses a conv whose transformed input or sums (`input_floats`, `sum_floats`, in
-    /// textures where `textures`) do not fit (the network sizes one scratch for its largest
-    /// Winograd conv).
-    pub(crate) fn check(&self, label: &str, input_floats: usize, sum_floats: usize, textures: bool) -> Result<()> {
+    /// textures where `textures` says) do not fit (the network sizes one scratch for its
+    /// largest Winograd conv).
+    pub(crate) fn check(
+        &self,
+        label: &str,
+        input_floats: usize,
+        sum_floats: usize,
+        textures: ScratchTextures,
+    ) -> Result<()> {
         let (v_room, v_tex) = self.input.room();
         let (s_room, s_tex) = self.sums.room();
-        if v_room < input_floats as u64 || s_room < sum_floats as u64 || v_tex != textures || s_tex != textures {
+        let have = ScratchTextures {
+            input: v_tex,
+            sums: s_tex,
+        };
+        if v_room < input_floats as u64 || s_room < sum_floats as u64 || have != textures {
             return Err(Error::internal(
                 format!("`{label}`"),
                 format!(
-                    "its Winograd scratch ({input_floats} + {sum_floats} floats, textures {textures}) does not fit the network's ({v_room} + {s_room}, textures {v_tex})"
+                    "its Winograd scratch ({input_floats} + {sum_floats} floats, {textures:?}) does not fit the network's ({v_room} + {s_room}, {have:?})"
                 ),
             ));
         }

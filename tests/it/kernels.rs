@@ -1175,10 +1175,19 @@ fn the_conv_geometry_follows_the_subgroup_size() {
                 .with_reads(geometry.reads)
                 .with_pixels(geometry.pixels)
                 .with_winograd(geometry.winograd)
+                .with_winograd_input(geometry.winograd_input)
         );
         // Lavapipe (Mesa 22.3 and 25 alike) reads through textures; after 22.3 its lanes
-        // compute 16 pixels, for the compile at the first dispatch.
+        // compute 16 pixels, for the compile at the first dispatch, and its Winograd convs
+        // keep their transformed input in a storage buffer.
         let mesa = profile.mesa_version().expect("lavapipe is Mesa");
+        let after_22 = mesa >= (23, 0);
+        let want = if after_22 {
+            ConvReads::Storage
+        } else {
+            ConvReads::Texture
+        };
+        assert_eq!(geometry.winograd_input, want, "{mesa:?}");
         if std::env::var_os("BAYESDEPTH_CONV_READS").is_none() {
             assert_eq!(geometry.reads, ConvReads::Texture, "{mesa:?}");
         }
@@ -1188,7 +1197,7 @@ fn the_conv_geometry_follows_the_subgroup_size() {
             assert_eq!(mesa.0.to_string(), want, "{}", profile.driver_info);
         }
         if std::env::var_os("BAYESDEPTH_CONV_PIXELS").is_none() {
-            let want = if mesa >= (23, 0) { 16 } else { 64 };
+            let want = if after_22 { 16 } else { 64 };
             assert_eq!(geometry.pixels, want, "{mesa:?}");
         }
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");

@@ -8,7 +8,7 @@ use bayesdepth::diagnostics::texture_width;
 use bayesdepth::graph::OpKind;
 use bayesdepth::kernels::conv2d::{lane_channels, packed_shape, TILED_DEPTH};
 use bayesdepth::kernels::head;
-use bayesdepth::kernels::winograd::Transforms;
+use bayesdepth::kernels::winograd::{ScratchTextures, Transforms};
 use bayesdepth::{ConvPath, ConvReads, RgbImage, WeightPrecision, Winograd};
 use bayesdepth::{Model, ModelConfig, RunOptions};
 use bayesdepth_eval::io::npy;
@@ -284,8 +284,9 @@ fn memory_report_matches_the_allocator() {
     let geometry = ctx.conv_geometry();
     let (mut a, mut b) = (0usize, 0usize);
     // The Winograd convs' scratch: the largest transformed input and the largest sums, in
-    // textures of 1024 texels a row where the device reads textures.
-    let (mut v, mut sums, mut in_textures) = (0usize, 0usize, false);
+    // textures of 1024 texels a row where the device reads textures (the transformed input
+    // in a buffer where the device keeps it there: Mesa 23 and later).
+    let (mut v, mut sums, mut in_textures) = (0usize, 0usize, ScratchTextures::default());
     for (i, op) in plan.ops.iter().enumerate() {
         let winograd = match &op.kind {
             OpKind::Conv { spec, .. } => spec.winograd_on(&ctx, plan.samples_of(i)),
@@ -295,7 +296,7 @@ fn memory_report_matches_the_allocator() {
             OpKind::Conv {
                 spec, a: ta, b: tb, ..
             } if spec.input_textures(geometry)
-                || (winograd != Winograd::Off && spec.winograd_scratch(geometry, 1).2) =>
+                || (winograd != Winograd::Off && spec.winograd_scratch(geometry, 1).2.sums) =>
             {
                 a = a.max(plan.tensors[*ta].len);
                 b = b.max(tb.map_or(0, |t| plan.tensors[t].len));
@@ -316,11 +317,12 @@ fn memory_report_matches_the_allocator() {
         }
     }
     let texture = |floats: usize| (floats.div_ceil(4).max(1).div_ceil(1024) * 1024 * 16) as u64;
-    let scratch = match (v, in_textures) {
+    let bytes = |floats: usize, in_texture: bool| match (floats, in_texture) {
         (0, _) => 0,
-        (_, true) => texture(v) + texture(sums),
-        (_, false) => (v + sums) as u64 * 4,
+        (_, true) => texture(floats),
+        (_, false) => floats as u64 * 4,
     };
+    let scratch = bytes(v, in_textures.input) + bytes(sums, in_textures.sums);
     assert_eq!(report.winograd, scratch);
     if matches!(geometry.winograd, Winograd::F2 | Winograd::F4) {
         assert!(

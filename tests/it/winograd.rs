@@ -1,5 +1,6 @@
 //! Winograd convs (src/kernels/winograd.rs) against the f64 direct reference, on every conv
-//! path and both read paths, with each tile size: reflection and zero padding, the fused
+//! path and both read paths (the transformed input in a texture and in a storage buffer
+//! where the convs read textures), with each tile size: reflection and zero padding, the fused
 //! upsample and skip, the epilogue (bias, residual, activation, element and channel dropout),
 //! heights and widths that are not multiples of the tile, and batches.
 
@@ -87,6 +88,16 @@ fn winograd_convs_match_reference() {
             gpu().unwrap(),
             gpu().unwrap().with_reads(ConvReads::Storage),
             gpu().unwrap().with_reads(ConvReads::Texture),
+            // The transformed input in a storage buffer and in a texture, whichever the device
+            // keeps it in.
+            with_winograd_input(
+                gpu().unwrap().with_reads(ConvReads::Texture),
+                ConvReads::Storage,
+            ),
+            with_winograd_input(
+                gpu().unwrap().with_reads(ConvReads::Texture),
+                ConvReads::Texture,
+            ),
             gpu().unwrap().without_subgroup_loads(),
             gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
             gpu()
@@ -106,6 +117,11 @@ fn winograd_convs_match_reference() {
         }
         eprintln!("winograd {tile:?}: worst error {worst:e} of max(1, |y|)");
     }
+}
+
+fn with_winograd_input(ctx: GpuContext, reads: ConvReads) -> GpuContext {
+    let geometry = ctx.conv_geometry().with_winograd_input(reads);
+    ctx.with_conv_geometry(geometry).unwrap()
 }
 
 /// Batches: per-sample inputs and residuals, each sample with its own pass's masks, and a

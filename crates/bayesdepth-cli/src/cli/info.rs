@@ -122,6 +122,18 @@ pub fn run(args: Args) -> Result<()> {
         },
         bayesdepth::diagnostics::WINOGRAD_ENV
     );
+    if geometry.winograd != bayesdepth::Winograd::Off
+        && geometry.reads == bayesdepth::ConvReads::Texture
+    {
+        println!(
+            "           the transformed input in {}, the GEMM's sums in textures",
+            match geometry.winograd_input {
+                bayesdepth::ConvReads::Texture => "textures",
+                bayesdepth::ConvReads::Storage =>
+                    "a storage buffer (this driver's texture stores cost more)",
+            }
+        );
+    }
     println!(
         "philox:    {} (shader-int64 {}; {}=portable keeps 32-bit words)",
         if ctx.philox_int64() {
