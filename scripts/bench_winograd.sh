@@ -33,19 +33,14 @@ for mesa in "${mesas[@]}"; do
     done
   done
   echo "mesa $mesa: least ms per layer over $rounds rounds (profile of one batch), ${settings[*]}:"
-  python3 - "$out" "$mesa" "$rounds" "${settings[@]}" <<'EOF'
-import sys, re, pathlib
+  PYTHONPATH="scripts${PYTHONPATH:+:$PYTHONPATH}" python3 - "$out" "$mesa" "$rounds" "${settings[@]}" <<'EOF'
+import sys, pathlib
+from profile_ab import STAGE, parse
 out, mesa, rounds, settings = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
 def layers(path):
-    rows, on = {}, False
-    for line in pathlib.Path(path).read_text().splitlines():
-        if line.startswith("kernel"):
-            on = True
-            continue
-        m = re.match(r"^(\S.*?)\s{2,}([0-9.]+)\s", line)
-        if on and m:
-            rows[m.group(1)] = float(m.group(2))
-    return rows
+    # Each layer's line (a Winograd conv's sums its stages, which are left out).
+    kernels, _ = parse(pathlib.Path(path).read_text())
+    return {name: ms for name, ms in kernels.items() if STAGE not in name}
 best = {}
 for w in settings:
     for r in range(1, rounds + 1):
