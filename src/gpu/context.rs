@@ -262,8 +262,10 @@ impl DeviceProfile {
     /// later, whose JIT calls a function for every texture store where a storage store is
     /// inline (the input transforms 80.6 -> 42.2 ms a batch of 4 on Mesa 25, the GEMMs that
     /// then read storage 249.5 -> 244.0, the pass's kernels 526.9 -> 488.3 ms;
-    /// docs/perf/amd-epyc-zen3/winograd_stores.txt); a texture elsewhere: on Mesa 22.3 the
-    /// GEMMs reading storage took 3.4x as long (140.0 -> 476.1 ms).
+    /// docs/perf/amd-epyc-zen3/winograd_stores.txt), at a cost to the cold start without the
+    /// shader cache (16.7-18.0 s against 14.0-17.7: those input transforms compile 3-4x
+    /// slower); a texture elsewhere: on Mesa 22.3 the GEMMs reading storage took 3.4x as long
+    /// (140.0 -> 476.1 ms).
     pub fn winograd_input(&self) -> ConvReads {
         match self.mesa_version() {
             Some(v) if self.is_cpu() && v >= (23, 0) => ConvReads::Storage,
