@@ -231,10 +231,18 @@ impl DeviceProfile {
     /// (docs/performance.md). Mesa 22.3 compiles the same shaders about six times faster and
     /// keeps 64. Mesa 23 and 24 are not measured; they are taken to be like 25.
     pub fn direct_pixels(&self) -> u32 {
-        match self.mesa_version() {
-            Some(version) if self.is_cpu() && version >= (23, 0) => 16,
-            _ => ConvGeometry::DEFAULT_PIXELS,
+        if self.lavapipe_after_22() {
+            16
+        } else {
+            ConvGeometry::DEFAULT_PIXELS
         }
+    }
+
+    /// Whether this is lavapipe of Mesa 23 or later (a CPU adapter whose driver is Mesa),
+    /// whose JIT the kernels' geometry is chosen apart from 22.3's; 23 and 24 are not
+    /// measured and taken to be like 25.
+    fn lavapipe_after_22(&self) -> bool {
+        self.is_cpu() && self.mesa_version().is_some_and(|v| v >= (23, 0))
     }
 
     /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters of
@@ -248,8 +256,10 @@ impl DeviceProfile {
     /// direct pass was tuned and Winograd has not run; `auto` there is asked for
     /// explicitly), GPUs and the browser's SwiftShader (not measured).
     pub fn winograd(&self) -> Winograd {
+        if self.lavapipe_after_22() {
+            return Winograd::Auto(WinogradAuto::MESA_25);
+        }
         match self.mesa_version() {
-            Some(v) if self.is_cpu() && v >= (23, 0) => Winograd::Auto(WinogradAuto::MESA_25),
             Some((22, _)) if self.is_cpu() && self.host_isa == HostIsa::Avx2 => {
                 Winograd::Auto(WinogradAuto::MESA_22)
             }
@@ -267,9 +277,10 @@ impl DeviceProfile {
     /// slower); a texture elsewhere: on Mesa 22.3 the GEMMs reading storage took 3.4x as long
     /// (140.0 -> 476.1 ms).
     pub fn winograd_input(&self) -> ConvReads {
-        match self.mesa_version() {
-            Some(v) if self.is_cpu() && v >= (23, 0) => ConvReads::Storage,
-            _ => ConvReads::Texture,
+        if self.lavapipe_after_22() {
+            ConvReads::Storage
+        } else {
+            ConvReads::Texture
         }
     }
 
@@ -2167,15 +2178,11 @@ mod tests {
         assert_eq!(mesa("Mesa 25.0.7").winograd_input(), ConvReads::Storage);
         assert_eq!(mesa("Mesa 25.0.7").conv_geometry().winograd_input, ConvReads::Storage);
         assert_eq!(mesa("Mesa 22.3.6").winograd_input(), ConvReads::Texture);
-        let on_gpu = DeviceProfile {
-            device_type: wgpu::DeviceType::DiscreteGpu,
-            ..mesa("Mesa 25.0.7")
-        };
-        assert_eq!(on_gpu.winograd_input(), ConvReads::Texture);
         let gpu = DeviceProfile {
             device_type: wgpu::DeviceType::DiscreteGpu,
             ..mesa("Mesa 25.0.7")
         };
+        assert_eq!(gpu.winograd_input(), ConvReads::Texture);
         assert_eq!(gpu.winograd(), Winograd::Off);
         assert_eq!(gpu.conv_geometry().winograd, Winograd::Off);
         let swiftshader = DeviceProfile {
