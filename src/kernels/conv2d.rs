@@ -178,13 +178,17 @@ impl Conv2dSpec {
     }
 
     /// Output pixels a lane computes on `geometry` (tile x rows, which share every weight
-    /// load): [`ConvGeometry::pixels`]; half of them for the 7x7 stem (compile time), and
-    /// twice as many for layers of 2 channels per lane, so that their lanes hold as many
-    /// accumulators as those of 4.
+    /// load): [`ConvGeometry::pixels`]; half of them for the 7x7 stem (compile time), twice
+    /// as many for layers of 2 channels per lane, so that their lanes hold as many
+    /// accumulators as those of 4, and at least a row of 32 for a Winograd GEMM (the only
+    /// 1x1 stride-1 conv) whose rows are 32 tiles wide: on Mesa 25, whose other convs take
+    /// 16 for its compile time, those GEMMs ran 14-17% faster so
+    /// (docs/perf/amd-epyc-zen3/winograd_gemm_shapes.txt).
     fn pixels(&self, geometry: ConvGeometry) -> u32 {
         match (self.k, lane_channels(self.c_out, geometry.lanes)) {
             (7, _) => geometry.pixels / 2,
             (_, 2) => geometry.pixels * 2,
+            (1, _) if self.stride == 1 && self.out_size().1 >= 32 => geometry.pixels.max(32),
             _ => geometry.pixels,
         }
     }

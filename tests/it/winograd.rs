@@ -99,6 +99,8 @@ fn winograd_convs_match_reference() {
                 ConvReads::Texture,
             ),
             gpu().unwrap().without_subgroup_loads(),
+            // 16 pixels a lane (Mesa 25's), where a GEMM of rows of 32 tiles takes a row.
+            gpu().unwrap().with_pixels(16).unwrap(),
             gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
             gpu()
                 .unwrap()
@@ -107,6 +109,18 @@ fn winograd_convs_match_reference() {
                 )
                 .unwrap(),
         ];
+        // The GEMM shapes of 16 pixels a lane, a row of 16 tiles and a row of 32, are run.
+        let narrow = ConvGeometry::subgroup(8).with_pixels(16);
+        let gemm_tiles: Vec<u32> = cases()
+            .iter()
+            .map(|c| c.running_layout(narrow, tile).tile)
+            .collect();
+        if tile == Winograd::F2 {
+            assert!(
+                gemm_tiles.contains(&16) && gemm_tiles.contains(&32),
+                "{gemm_tiles:?}"
+            );
+        }
         for ctx in contexts {
             let ctx = ctx.with_winograd(tile);
             for (i, spec) in cases().into_iter().enumerate() {
