@@ -384,9 +384,10 @@ impl Conv2dSpec {
     }
 
     /// Output rows per workgroup: the layer's [`Conv2dSpec::pixels`] over the tile's,
-    /// split evenly over the output's rows; one for the 1x1 shortcuts where the device asks
-    /// for fewer pixels than [`ConvGeometry::DEFAULT_PIXELS`] (Mesa 25 took 3.6 s to compile
-    /// layer 4's at 8 x 2 pixels and 1.3 s at 8 x 1; they are 1% of the FLOPs).
+    /// split evenly over the output's rows; one for the 1x1 convs where the device asks for
+    /// fewer pixels than [`ConvGeometry::DEFAULT_PIXELS`]: the shortcuts (Mesa 25 took 3.6 s
+    /// to compile layer 4's at 8 x 2 pixels and 1.3 s at 8 x 1; they are 1% of the FLOPs) and
+    /// the Winograd GEMMs (a row of 16 tiles, or of 32, [`Conv2dSpec::pixels`]).
     fn rows(&self, geometry: ConvGeometry) -> u32 {
         if self.k == 1 && geometry.pixels < ConvGeometry::DEFAULT_PIXELS {
             return 1;
