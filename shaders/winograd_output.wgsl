@@ -9,8 +9,8 @@
 // tile_plane + ty * tile_cols / 4 + tx / 4), transforms them with `out_tf` (generated from A^T
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
-// output. The epilogue is conv_common's `fused`: residual, activation and dropout exactly as
-// in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
+// output. The epilogue is conv2d.wgsl's vec4 one: the residual one vec4 a store, then
+// conv_common's `activate_and_drop`, exactly as in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
 // pass, 0), the sample's pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
 // in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
@@ -48,11 +48,15 @@ fn sum(i: u32) -> vec4<f32> {
 }
 //@end
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read> residual: array<f32>;
+// Viewed as vec4s, as the outputs are: the 4 elements of a store are one load.
+@group(0) @binding(4) var<storage, read> residual: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> dst: array<vec4<f32>>;
 
+// Element e of sample `sample`'s residual (conv_common's `fused`, which `main` does not call:
+// it adds a vec4 of the residual at a time).
 fn residual_at(sample: u32, e: u32) -> f32 {
-    return residual[sample * params.r_sample + e];
+    let i = sample * params.r_sample + e;
+    return residual[i / 4u][i % 4u];
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -111,12 +115,21 @@ fn main(
             let ox = x0 + q * 4u;
             if (oy < params.h_out && ox < params.w_out) {
                 let e = (co * params.h_out + oy) * params.w_out + ox;
-                var v: vec4<f32>;
+                var x: vec4<f32>;
                 //@unroll c < 4
                 {
                     const p = q * 4u + c;
-                    v[c] = fused(e + c, co, sample, y[p % M][r][p / M] + b);
+                    x[c] = y[p % M][r][p / M] + b;
                 }
+                //@end
+                // One vec4 load of the residual (e and r_sample are multiples of 4, as w_out
+                // is), added as `fused` adds it: the same bits.
+                if (params.residual == 1u) {
+                    x = x + residual[(sample * params.r_sample + e) / 4u];
+                }
+                var v: vec4<f32>;
+                //@unroll c < 4
+                v[c] = activate_and_drop(e + c, co, sample, x[c]);
                 //@end
                 dst[(out_sample + e) / 4u] = v;
             }
