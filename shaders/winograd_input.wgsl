@@ -104,13 +104,22 @@ fn main(
     let h_in = i32(params.h_in);
 
     var rows: array<array<f32, ROW>, N>;
-    // (Part 1 of a conv without a skip is never taken; its loads keep src_b in the layout.)
+    // Part 1 only where the conv has a skip (channels c_a..c_in from src_b). Without one the
+    // branch is on a constant and the compiler drops part 1, whose loads lavapipe would run
+    // masked beside part 0's (it runs both sides of a branch whose lanes may differ); naga
+    // keeps it, so that src_b stays in the pipeline's layout. (A `SKIP == 0u || ci < c_a`
+    // made the convs with a skip up to 12% slower on Mesa 25.)
     //@unroll i < n
     {
         let iy_signed = fold(i32(ty * M + i) - 1, h_in);
         let iy = u32(clamp(iy_signed, 0, h_in - 1));
         let ym = select(0.0, 1.0, iy_signed >= 0 && iy_signed < h_in);
-        if (ci < params.c_a) {
+        //@if skip
+        let part0 = ci < params.c_a;
+        //@else
+        let part0 = true;
+        //@end
+        if (part0) {
             // Loaded from the vec4 before the one holding source column x0 >> UPSAMPLE.
             let wq = i32(params.w_a / 4u);
             let base = (sample * params.a_sample + ci * params.h_a * params.w_a + (iy >> UPSAMPLE) * params.w_a) / 4u;

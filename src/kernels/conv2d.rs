@@ -600,7 +600,13 @@ impl Conv2dSpec {
             ),
             (
                 "winograd input",
-                winograd::input_source(&t, self.upsample, self.padding == Padding::Reflect, textures)?,
+                winograd::input_source(
+                    &t,
+                    self.upsample,
+                    self.padding == Padding::Reflect,
+                    self.c_b > 0,
+                    textures,
+                )?,
             ),
             ("winograd output", winograd::output_source(&t, self.dropout.is_some(), textures.sums)?),
         ])
@@ -1695,7 +1701,13 @@ impl Conv2d {
         )?;
         let in_pipeline = ctx.pipeline(
             "winograd input",
-            &winograd::input_source(&t, spec.upsample, spec.padding == Padding::Reflect, textures)?,
+            &winograd::input_source(
+                &t,
+                spec.upsample,
+                spec.padding == Padding::Reflect,
+                spec.c_b > 0,
+                textures,
+            )?,
         )?;
         let mut own_textures = None;
         let (copies, [a_binding, b_binding]) = if textures.sums {

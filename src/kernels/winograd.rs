@@ -188,9 +188,16 @@ impl ScratchTextures {
     }
 }
 
-/// The input transform's source for a conv with `upsample` and `reflect`, reading its inputs
-/// from textures where `textures.sums` and writing a texture where `textures.input`.
-pub(crate) fn input_source(t: &Transforms, upsample: bool, reflect: bool, textures: ScratchTextures) -> Result<String> {
+/// The input transform's source for a conv with `upsample`, `reflect` and a `skip` input,
+/// reading its inputs from textures where `textures.sums` and writing a texture where
+/// `textures.input`.
+pub(crate) fn input_source(
+    t: &Transforms,
+    upsample: bool,
+    reflect: bool,
+    skip: bool,
+    textures: ScratchTextures,
+) -> Result<String> {
     let m = t.m;
     // Vec4s per row: entries up to 4 + (4M >> up) from the first loaded column.
     let span = |up: bool| (4 + ((4 * m) >> u32::from(up))) / 4 + 1;
@@ -209,6 +216,7 @@ pub(crate) fn input_source(t: &Transforms, upsample: bool, reflect: bool, textur
             ("span1", u(span(false))),
             ("upsample", flag(upsample)),
             ("reflect", flag(reflect)),
+            ("skip", flag(skip)),
             ("atex", flag(textures.sums)),
             ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
             ("vtex", flag(textures.input)),
