@@ -10,7 +10,7 @@
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
 // output. The epilogue is conv2d.wgsl's vec4 one: the residual one vec4 a store, then
-// conv_common's `activate_and_drop`, exactly as in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
+// conv_common's `activation` (of ACT) and `drop_out`, exactly as in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
 // pass, 0), the sample's pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
 // in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
@@ -26,6 +26,9 @@ const N: u32 = {{ n }};
 const NN: u32 = N * N;
 const REFLECT: u32 = 0u;
 const DROPOUT: u32 = {{ dropout }};
+// The activation (0 none, 1 ReLU, 2 ELU, as params.act): a constant, as Mesa 22.3 runs both
+// sides of a branch on a parameter (ELU's exp in every ReLU layer's transform).
+const ACT: u32 = {{ act }};
 
 {{ conv_common }}
 
@@ -129,7 +132,7 @@ fn main(
                 }
                 var v: vec4<f32>;
                 //@unroll c < 4
-                v[c] = activate_and_drop(e + c, co, sample, x[c]);
+                v[c] = drop_out(e + c, co, sample, activation(ACT, x[c]));
                 //@end
                 dst[(out_sample + e) / 4u] = v;
             }

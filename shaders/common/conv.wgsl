@@ -84,7 +84,12 @@ fn activation(act: u32, x: f32) -> f32 {
 
 // The activation and dropout of `fused`, on the sum with the residual already added.
 fn activate_and_drop(e: u32, co: u32, sample: u32, x: f32) -> f32 {
-    var v = activation(params.act, x);
+    return drop_out(e, co, sample, activation(params.act, x));
+}
+
+// The dropout of `fused`, on the activated value.
+fn drop_out(e: u32, co: u32, sample: u32, x: f32) -> f32 {
+    var v = x;
     if (DROPOUT == 1u && params.dropout != 0u) {
         let element = select(e, co, params.dropout == 2u);
         let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);

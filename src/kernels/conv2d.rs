@@ -25,8 +25,8 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// Its code in the shaders (`params.act`, STORED_ACT).
-    fn code(self) -> u32 {
+    /// Its code in the shaders (`params.act`, STORED_ACT, the output transform's ACT).
+    pub(crate) fn code(self) -> u32 {
         match self {
             Activation::None => 0,
             Activation::Relu => 1,
@@ -608,7 +608,7 @@ impl Conv2dSpec {
                     textures,
                 )?,
             ),
-            ("winograd output", winograd::output_source(&t, self.dropout.is_some(), textures.sums)?),
+            ("winograd output", winograd::output_source(&t, self.act, self.dropout.is_some(), textures.sums)?),
         ])
     }
 
@@ -1739,7 +1739,7 @@ impl Conv2d {
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
-            &winograd::output_source(&t, spec.dropout.is_some(), textures.sums)?,
+            &winograd::output_source(&t, spec.act, spec.dropout.is_some(), textures.sums)?,
         )?;
         let output = TransformDispatch {
             bind_group: ctx.bind_group(

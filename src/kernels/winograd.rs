@@ -225,9 +225,14 @@ pub(crate) fn input_source(
     )
 }
 
-/// The output transform's source, with the Philox code where the conv drops out, reading the
-/// sums from a texture where `textures`.
-pub(crate) fn output_source(t: &Transforms, dropout: bool, textures: bool) -> Result<String> {
+/// The output transform's source, with the Philox code where the conv drops out and its
+/// activation `act` compiled in, reading the sums from a texture where `textures`.
+pub(crate) fn output_source(
+    t: &Transforms,
+    act: super::conv2d::Activation,
+    dropout: bool,
+    textures: bool,
+) -> Result<String> {
     fill(
         "winograd_output.wgsl",
         include_str!("../../shaders/winograd_output.wgsl"),
@@ -239,6 +244,7 @@ pub(crate) fn output_source(t: &Transforms, dropout: bool, textures: bool) -> Re
             ("m", u(t.m)),
             ("n", u(t.n())),
             ("dropout", flag(dropout)),
+            ("act", u(act.code())),
             ("stex", flag(textures)),
             ("stex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
