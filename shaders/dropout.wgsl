@@ -11,7 +11,8 @@
 // invocation where a plane is a whole number of vec4s (so that the 4 share a channel), else 1;
 // g = flat_index(...) over samples * n / QUAD, and a dispatch covers the first samples of the
 // batch. Four elements per invocation load and store one vec4 (lavapipe turns every storage
-// access into a loop over the lanes), divide once and run four Philox chains side by side.
+// access into a loop over the lanes), divide once (by the units; by the plane too, once an
+// element, in channel mode only) and run four Philox chains side by side.
 // Where storage loads are slow (TEX, quads only), src is a texture the tensor was copied into
 // (texel i = vec4 i, 2^ATEX_SHIFT texels a row), read with textureLoad.
 
@@ -29,12 +30,16 @@ struct Params {
     site: u32,
     threshold: u32,
     scale: f32,
-    // 1 element, 2 channel
-    mode: u32,
     // Samples dst holds.
     batch: u32,
     _pad0: u32,
+    _pad1: u32,
 }
+
+// 1 where one decision covers a channel (F.dropout2d: the element index is the channel,
+// e / plane), 0 where each element has its own. A constant: as a parameter, lavapipe divided
+// for every element in element mode too (the other side of a select), a quarter of the time.
+const CHANNEL: u32 = {{ channel }};
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> pass_info: PassInfo;
@@ -62,7 +67,10 @@ fn src_at(i: u32) -> f32 {
 
 // The sample's value of element e, whose value before dropout is x.
 fn masked(x: f32, e: u32, pass_index: u32) -> f32 {
-    let element = select(e, e / params.plane, params.mode == 2u);
+    var element = e;
+    if (CHANNEL == 1u) {
+        element = e / params.plane;
+    }
     let key = vec2<u32>(pass_info.seed_lo, pass_info.seed_hi);
     var v = 0.0;
     if (philox_keep(element, params.site, pass_index, key, params.threshold)) {

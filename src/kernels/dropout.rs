@@ -18,9 +18,8 @@ uniform_struct! {
         site: u32,
         threshold: u32,
         scale: f32,
-        mode: u32,
         batch: u32,
-        _pad: [u32; 1],
+        _pad: [u32; 2],
     }
 }
 
@@ -37,8 +36,9 @@ fn quads(plane: u32) -> bool {
 }
 
 /// The composed WGSL: four elements per invocation with `quads` (planes of a whole number
-/// of vec4s), else one; with `textures` (quads only) the input read from a texture.
-pub fn source(quads: bool, textures: bool) -> Result<String> {
+/// of vec4s), else one; with `textures` (quads only) the input read from a texture; one
+/// decision a channel where `channel` (F.dropout2d), else one an element.
+pub fn source(quads: bool, textures: bool, channel: bool) -> Result<String> {
     crate::kernels::template::fill(
         "dropout.wgsl",
         include_str!("../../shaders/dropout.wgsl"),
@@ -48,6 +48,7 @@ pub fn source(quads: bool, textures: bool) -> Result<String> {
             ("pass_info", PASS_INFO_WGSL.to_string()),
             ("quads", flag(quads)),
             ("tex", flag(quads && textures)),
+            ("channel", flag(channel)),
             ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
     )
@@ -88,7 +89,8 @@ impl DropoutOp {
         let quads = quads(plane);
         let units = if quads { n / 4 } else { n };
         let textured = reads_textures(ctx, plane);
-        let pipeline = ctx.pipeline("dropout", &source(quads, textured)?)?;
+        let channel = dropout.mode == DropoutMode::Channel;
+        let pipeline = ctx.pipeline("dropout", &source(quads, textured, channel)?)?;
         let params = ctx.uniform(
             "dropout params",
             &Params {
@@ -97,12 +99,8 @@ impl DropoutOp {
                 site: dropout.site,
                 threshold: drop_threshold(dropout.p)?,
                 scale: keep_scale(dropout.p),
-                mode: match dropout.mode {
-                    DropoutMode::Element => 1,
-                    DropoutMode::Channel => 2,
-                },
                 batch: samples,
-                _pad: [0],
+                _pad: [0; 2],
             },
         )?;
         let copy = textured

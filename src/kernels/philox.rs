@@ -292,8 +292,8 @@ mod tests {
                 per_invocation: 2,
             })
             .unwrap(),
-            crate::kernels::dropout::source(true, false).unwrap(),
-            crate::kernels::dropout::source(false, false).unwrap(),
+            crate::kernels::dropout::source(true, false, false).unwrap(),
+            crate::kernels::dropout::source(false, false, false).unwrap(),
             conv.source(ConvGeometry::PER_LANE).unwrap(),
             conv.source(ConvGeometry::subgroup(8)).unwrap(),
             conv.source(ConvGeometry::tiled(256)).unwrap(),

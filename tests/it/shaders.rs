@@ -27,14 +27,18 @@ fn every_fixed_shader_validates() {
         "maxpool quads, textures",
         &maxpool::source(true, true).unwrap(),
     );
-    validate("dropout", &dropout::source(false, false).unwrap());
+    validate("dropout", &dropout::source(false, false, false).unwrap());
     validate(
         "dropout, 4 per invocation",
-        &dropout::source(true, false).unwrap(),
+        &dropout::source(true, false, false).unwrap(),
     );
     validate(
         "dropout, 4 per invocation, textures",
-        &dropout::source(true, true).unwrap(),
+        &dropout::source(true, true, false).unwrap(),
+    );
+    validate(
+        "dropout, 4 per invocation, channel mode",
+        &dropout::source(true, false, true).unwrap(),
     );
     validate("preprocess", &preprocess::source().unwrap());
     validate("head", &head::source(false, false, false).unwrap());
@@ -235,7 +239,7 @@ fn uniform_layouts_match_their_rust_structs() {
             "finalize" => finalize::source(false).unwrap(),
             "head" => head::source(true, false, false).unwrap(),
             "maxpool" => maxpool::source(true, false).unwrap(),
-            "dropout" => dropout::source(true, false).unwrap(),
+            "dropout" => dropout::source(true, false, false).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
             "welford_update" => welford_update::source().unwrap(),
             "philox_fill" => philox::fill_source().unwrap(),
