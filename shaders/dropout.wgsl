@@ -38,7 +38,8 @@ struct Params {
 
 // 1 where one decision covers a channel (F.dropout2d: the element index is the channel,
 // e / plane), 0 where each element has its own. A constant: as a parameter, lavapipe divided
-// for every element in element mode too (the other side of a select), a quarter of the time.
+// for every element in element mode too (the other side of a select), a quarter of the
+// kernel's time on Mesa 22.3.
 const CHANNEL: u32 = {{ channel }};
 
 @group(0) @binding(0) var<uniform> params: Params;

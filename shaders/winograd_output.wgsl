@@ -10,8 +10,9 @@
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
 // output. The epilogue is conv2d.wgsl's vec4 one: the residual one vec4 a store, then
-// conv_common's `activation` (of ACT) and `drop_out`, exactly as in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element, site,
-// pass, 0), the sample's pass pass_info.index + sample).
+// conv_common's `activation` (of ACT) and `drop_out`, exactly as in conv2d.wgsl (element
+// index = flat NCHW index within one sample, counter (element, site, pass, 0), the sample's
+// pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
 // in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
 // tile_plane: vec4s of one channel's plane (the grid's, padded to the GEMM's whole rows).
