@@ -598,18 +598,27 @@ impl Conv2dSpec {
                 "conv2d",
                 gemm.source_full(geometry, half_weights, textures.sums, !textures.input)?,
             ),
-            (
-                "winograd input",
-                winograd::input_source(
-                    &t,
-                    self.upsample,
-                    self.padding == Padding::Reflect,
-                    self.c_b > 0,
-                    textures,
-                )?,
-            ),
-            ("winograd output", winograd::output_source(&t, self.act, self.dropout.is_some(), textures.sums)?),
+            ("winograd input", self.winograd_input_source(&t, textures)?),
+            ("winograd output", self.winograd_output_source(&t, textures.sums)?),
         ])
+    }
+
+    /// Its Winograd input transform's source for tile `t` (through its upsample, padding and
+    /// skip), with `textures`; one place for [`Conv2dSpec::sources`] and [`Conv2d`], so that
+    /// the pipelines prepared ahead are the ones that run.
+    fn winograd_input_source(
+        &self,
+        t: &winograd::Transforms,
+        textures: ScratchTextures,
+    ) -> Result<String> {
+        let reflect = self.padding == Padding::Reflect;
+        winograd::input_source(t, self.upsample, reflect, self.c_b > 0, textures)
+    }
+
+    /// Its Winograd output transform's source for tile `t` (its activation, and the Philox
+    /// code where it drops out), reading the sums from a texture where `sums_texture`.
+    fn winograd_output_source(&self, t: &winograd::Transforms, sums_texture: bool) -> Result<String> {
+        winograd::output_source(t, self.act, self.dropout.is_some(), sums_texture)
     }
 
     /// The holes both conv kernels have: the shared WGSL, the kernel geometry, the input's
@@ -1701,13 +1710,7 @@ impl Conv2d {
         )?;
         let in_pipeline = ctx.pipeline(
             "winograd input",
-            &winograd::input_source(
-                &t,
-                spec.upsample,
-                spec.padding == Padding::Reflect,
-                spec.c_b > 0,
-                textures,
-            )?,
+            &spec.winograd_input_source(&t, textures)?,
         )?;
         let mut own_textures = None;
         let (copies, [a_binding, b_binding]) = if textures.sums {
@@ -1739,7 +1742,7 @@ impl Conv2d {
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
-            &winograd::output_source(&t, spec.act, spec.dropout.is_some(), textures.sums)?,
+            &spec.winograd_output_source(&t, textures.sums)?,
         )?;
         let output = TransformDispatch {
             bind_group: ctx.bind_group(
