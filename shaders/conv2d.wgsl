@@ -8,9 +8,10 @@
 //   concatenation) at the conv's input size. Tensors are NCHW f32, B samples one after another.
 //
 // Work split: a workgroup computes TILE consecutive pixels of ROWS output rows (workgroup_id
-// x: tile, y: block of rows) for WG groups of LANE_CH output channels (z: block of groups, then
-// sample; lane: group). LANE_CH is 4 (vec4), or 2 or 1 where the layer has fewer groups than
-// lanes. All lanes read the same activations and neighbouring weights. Per input channel and
+// x: tile, y: block of rows) for SETS x WG groups of LANE_CH output channels (z: block of
+// groups, then sample; lane: SETS groups WG apart). LANE_CH is 4 (vec4), or 2 or 1 where the
+// layer has fewer groups than lanes; SETS is 2 where each activation a lane is handed should
+// feed twice the multiply-adds (see SETS), else 1. All lanes read the same activations and neighbouring weights. Per input channel and
 // kernel row a lane loads its K weights once for all ROWS x TILE pixels, and per output row
 // ROW = (TILE - 1) * STRIDE + K activations, reused by every kx (a 1x1 conv reads only the
 // TILE columns its pixels use, COL_STEP apart).
@@ -27,7 +28,7 @@
 // deterministic prefix that all samples share), writes dst at s * c_out * h_out * w_out, and
 // draws the masks of pass pass_info.index + s.
 // Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x samples), zblocks =
-// ceil(groups / WG). Lanes past groups compute a clamped channel group and store nothing (no
+// ceil(groups / (SETS x WG)). Lanes past groups compute a clamped channel group and store nothing (no
 // early return before the stores: the subgroup broadcasts need every lane). Rows past h_out
 // and pixels past w_out are computed from clamped addresses and not stored.
 // No branches in the hot loop (lavapipe runs both sides of every branch): the skip input has a
@@ -63,6 +64,10 @@ const QCHUNKS0: u32 = {{ qchunks0 }};
 const QCHUNKS1: u32 = {{ qchunks1 }};
 const QCHUNKS: u32 = max(QCHUNKS0, QCHUNKS1);
 const LANE_CH: u32 = {{ lanech }};
+// Channel groups a lane computes, WG apart: 2 for the 1x1 convs wide enough (a Winograd GEMM
+// multiplies each broadcast activation by LANE_CH weights only, and the broadcasts and loads,
+// not the multiply-adds, were most of its time), else 1.
+const SETS: u32 = {{ sets }};
 // Input channels a trip of the channel loop: 1x1 convs take up to 4 (CSTEP dividing c_a and
 // c_b), so that each spilled accumulator is loaded and stored once for CSTEP multiply-adds
 // instead of one (as a 3x3 conv's K taps); 1 for larger kernels.
@@ -177,10 +182,12 @@ fn main(
     // Its weight set (a Winograd GEMM's transformed tap; else 0): the samples dispatched are
     // wsets runs of n, one per set.
     let wset = sample / max(grid.z / params.zblocks / params.wsets, 1u);
-    let lane_group = (wid.z % params.zblocks) * WG + lid.x;
+    let lane_group = (wid.z % params.zblocks) * WG * SETS + lid.x;
     let a_off = sample * params.a_sample;
     let b_off = sample * params.b_sample;
-    let group = min(lane_group, params.groups - 1u);
+    //@unroll h < sets
+    let group@h = min(lane_group + h * WG, params.groups - 1u);
+    //@end
     let oy0 = wid.y * ROWS;
     let ox0 = wid.x * TILE;
 
@@ -248,12 +255,14 @@ fn main(
 
     // One named accumulator per output row and pixel (a private array of them ran 10-30%
     // slower).
-    let b = bias[group];
-    // Pixel p = 4q + c of output row r is acc@r@q@c.
+    // Pixel p = 4q + c of output row r of channel set h is acc@h@r@q@c.
+    //@unroll h < sets
+    let b@h = bias[group@h];
     //@unroll r < rows
     //@unroll q < quads
     //@unroll c < 4
-    var acc@r@q@c = b;
+    var acc@h@r@q@c = b@h;
+    //@end
     //@end
     //@end
     //@end
@@ -272,9 +281,11 @@ fn main(
             // This kernel row's weights, shared by the ROWS output rows (of CSTEP input
             // channels: 1x1 convs take several a trip, see CSTEP).
             //@unroll cs < cstep
-            let w_base@cs = ((wset * params.c_in + ci + cs) * K + ky) * K * params.groups + group;
+            let w_base@cs = ((wset * params.c_in + ci + cs) * K + ky) * K * params.groups;
+            //@unroll h < sets
             //@unroll kx < k
-            let w@cs@kx = weight(w_base@cs + kx * params.groups);
+            let w@h@cs@kx = weight(w_base@cs + kx * params.groups + group@h);
+            //@end
             //@end
             //@end
             //@unroll r < rows
@@ -362,9 +373,11 @@ fn main(
                 // one after another).
                 //@unroll q < quads
                 //@unroll c < 4
+                //@unroll h < sets
                 //@unroll cs < cstep
                 //@unroll kx < k
-                acc@r@q@c = fma(W(row@cs[(q * 4u + c) * (STRIDE / COL_STEP) + kx]), w@cs@kx, acc@r@q@c);
+                acc@h@r@q@c = fma(W(row@cs[(q * 4u + c) * (STRIDE / COL_STEP) + kx]), w@h@cs@kx, acc@h@r@q@c);
+                //@end
                 //@end
                 //@end
                 //@end
@@ -381,24 +394,29 @@ fn main(
     }
     // Plain stores, unrolled (the accumulators must stay in registers): 4 pixels at a time
     // where rows are a whole number of vec4s (QUADS_OUT), since every store is a loop over
-    // the lanes too, and those loops were most of the code to compile ...
-    //@unroll r < rows
-    //@unroll q < quads
-    //@unroll i < lanech
-    {
-        //@unroll c < 4
-        let v@c = channel(acc@r@q@c, i);
+    // the lanes too, and those loops were most of the code to compile ... (A set past the
+    // groups computed a clamped group: stored by its own lane.)
+    //@unroll h < sets
+    if (lane_group + h * WG < params.groups) {
+        //@unroll r < rows
+        //@unroll q < quads
+        //@unroll i < lanech
+        {
+            //@unroll c < 4
+            let v@c = channel(acc@h@r@q@c, i);
+            //@end
+            //@if quads_out
+            store4(sample, group@h * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
+            //@else
+            //@unroll c < 4
+            store(sample, group@h * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
+            //@end
+            //@end
+        }
         //@end
-        //@if quads_out
-        store4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u, vec4<f32>(v0, v1, v2, v3));
-        //@else
-        //@unroll c < 4
-        store(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u + c, v@c);
         //@end
         //@end
     }
-    //@end
-    //@end
     //@end
     // ... then the fused epilogue as a loop that re-reads them: a few copies of the Philox
     // code and of the residual's loads instead of 4 x TILE keep the pipeline quick to
@@ -409,20 +427,26 @@ fn main(
     if (STORE_ACT == 1u || (params.residual == 0u && params.act == 0u && params.dropout == 0u)) {
         return;
     }
-    for (var r = 0u; r < ROWS; r = r + 1u) {
-        //@if quads_out
-        for (var q = 0u; q < TILE / 4u; q = q + 1u) {
-            for (var i = 0u; i < LANE_CH; i = i + 1u) {
-                epilogue4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u);
-            }
+    for (var h = 0u; h < SETS; h = h + 1u) {
+        let group = lane_group + h * WG;
+        if (group >= params.groups) {
+            break;
         }
-        //@else
-        for (var p = 0u; p < TILE; p = p + 1u) {
-            for (var i = 0u; i < LANE_CH; i = i + 1u) {
-                epilogue(sample, group * LANE_CH + i, oy0 + r, ox0 + p);
+        for (var r = 0u; r < ROWS; r = r + 1u) {
+            //@if quads_out
+            for (var q = 0u; q < TILE / 4u; q = q + 1u) {
+                for (var i = 0u; i < LANE_CH; i = i + 1u) {
+                    epilogue4(sample, group * LANE_CH + i, oy0 + r, ox0 + q * 4u);
+                }
             }
+            //@else
+            for (var p = 0u; p < TILE; p = p + 1u) {
+                for (var i = 0u; i < LANE_CH; i = i + 1u) {
+                    epilogue(sample, group * LANE_CH + i, oy0 + r, ox0 + p);
+                }
+            }
+            //@end
         }
-        //@end
     }
 }
 

@@ -398,6 +398,24 @@ impl Conv2dSpec {
         h_out.div_ceil(blocks)
     }
 
+    /// Channel groups each lane computes on `geometry` (SETS in shaders/conv2d.wgsl): 2 for a
+    /// 1x1 conv of at most 128 output channels whose groups fill whole workgroups twice
+    /// over, so that every activation a lane is handed feeds two groups' multiply-adds;
+    /// else 1. Only on a device that keeps the full [`ConvGeometry::DEFAULT_PIXELS`]: on
+    /// Mesa 22.3 that made layer 2's 1x1 shortcut 33% faster and the Winograd GEMMs of up to
+    /// 128 channels 3-20%; on Mesa 25 (16 pixels a lane, for its compile times) those ran as
+    /// before, the cold start took 20.5 s against 17.3 and the GEMMs of 256 and 512 channels
+    /// 15-23% longer (docs/perf/amd-epyc-zen3/lane_sets.txt).
+    fn lane_sets(&self, geometry: ConvGeometry) -> u32 {
+        let lanes = geometry.lanes;
+        let wide = groups(self.c_out, lanes).is_multiple_of(2 * lanes);
+        if self.k == 1 && self.c_out <= 128 && wide && geometry.pixels >= ConvGeometry::DEFAULT_PIXELS {
+            2
+        } else {
+            1
+        }
+    }
+
     /// How this conv is laid over a device of `geometry`.
     pub fn layout(&self, geometry: ConvGeometry) -> ConvLayout {
         let (h_out, w_out) = self.out_size();
@@ -423,14 +441,14 @@ impl Conv2dSpec {
         ConvLayout {
             path: geometry.path,
             lanes,
-            channels_per_lane: lane_channels(self.c_out, lanes),
+            channels_per_lane: lane_channels(self.c_out, lanes) * self.lane_sets(geometry),
             tile: self.tile(geometry),
             rows: self.rows(geometry),
             vec4_rows: self.vec4_rows(geometry),
             workgroups: [
                 w_out.div_ceil(self.tile(geometry)),
                 h_out.div_ceil(self.rows(geometry)),
-                groups(self.c_out, lanes).div_ceil(lanes),
+                groups(self.c_out, lanes).div_ceil(lanes * self.lane_sets(geometry)),
             ],
             winograd: Winograd::Off,
         }
@@ -556,6 +574,7 @@ impl Conv2dSpec {
                 ("subgroups", flag(geometry.path == ConvPath::Subgroup)),
                 ("workgroup", u(lanes)),
                 ("lanech", u(lane_ch)),
+                ("sets", u(self.lane_sets(geometry))),
                 ("parts", u(if self.c_b > 0 { 2 } else { 1 })),
                 ("wtype", wtype.to_string()),
                 ("channel", channel.to_string()),
@@ -666,8 +685,9 @@ impl Conv2dSpec {
 }
 
 /// One conv's geometry on a device (`bayesdepth info` prints it per layer): each workgroup
-/// computes `tile` pixels of `rows` output rows for `lanes` groups of `channels_per_lane`
-/// output channels; `vec4_rows` where it loads its input rows four columns at a time (the
+/// computes `tile` pixels of `rows` output rows for `lanes` x `channels_per_lane` output
+/// channels (on the direct paths a lane's are one or two groups of up to 4, `lanes` groups
+/// apart); `vec4_rows` where it loads its input rows four columns at a time (the
 /// direct paths).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[non_exhaustive]

@@ -177,23 +177,27 @@ fn unroll(
 }
 
 /// Replaces `@word` by the bare number (so `acc@p` names a scalar `acc3`) and every other
-/// whole-word occurrence of `word` by `with` (the literal `3u`).
+/// whole-word occurrence of `word` by `with` (the literal `3u`). `@word` may be followed by
+/// a digit, an outer loop's number already in the name (`acc@h@r` inside `r`, then `h`).
 fn replace_word(line: &str, word: &str, with: &str) -> String {
     let bare = with.trim_end_matches('u');
     let line = replace_whole(line, &format!("@{word}"), bare, false);
     replace_whole(&line, word, with, true)
 }
 
-/// Replaces occurrences of `word` that end a word (and, with `start`, begin one).
+/// Replaces occurrences of `word` that end a word, or with `start` that are a whole word;
+/// without `start` a digit may follow (unroll names have none).
 fn replace_whole(line: &str, word: &str, with: &str, start: bool) -> String {
     let is_ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    let ends = |c: char| if start { is_ident(c) } else { c.is_ascii_alphabetic() || c == '_' };
     let mut out = String::with_capacity(line.len());
     let mut rest = line;
     while let Some(pos) = rest.find(word) {
-        let before_ok = !start || !rest[..pos].chars().next_back().is_some_and(is_ident);
-        let after = &rest[pos + word.len()..];
-        let after_ok = !after.chars().next().is_some_and(is_ident);
+        // The character before, from the line so far (not only `rest`: `acc` is one word).
         out.push_str(&rest[..pos]);
+        let before_ok = !start || !out.chars().next_back().is_some_and(is_ident);
+        let after = &rest[pos + word.len()..];
+        let after_ok = !after.chars().next().is_some_and(ends);
         out.push_str(if before_ok && after_ok { with } else { word });
         rest = after;
     }
@@ -239,6 +243,12 @@ mod tests {
         );
         let named = fill("t", "//@unroll p < 3\nvar acc@p = p;\n//@end", &[]).unwrap();
         assert_eq!(named, "var acc0 = 0u;\nvar acc1 = 1u;\nvar acc2 = 2u;\n");
+        // A name's numbers in its own order, whichever loop is outer; `@c` is not `@cs`.
+        let inner = "//@unroll r < 2\n//@unroll h < 2\n//@unroll c < 1\nacc@h@r@c = b@cs;\n//@end\n//@end\n//@end";
+        assert_eq!(
+            fill("t", inner, &[]).unwrap(),
+            "acc000 = b@cs;\nacc100 = b@cs;\nacc010 = b@cs;\nacc110 = b@cs;\n"
+        );
         assert!(fill("t", "//@unroll i < 2\nx", &[]).is_err());
         assert!(fill("t", "//@end", &[]).is_err());
         assert!(fill("t", "//@unroll i < m\n//@end", &[]).is_err());

@@ -203,6 +203,17 @@ fn conv2d_matches_reference() {
         Conv2dSpec::plain(1, 2, 0, 8, 9, 9, 16),
         Conv2dSpec::plain(1, 1, 0, 12, 10, 6, 16),
         Conv2dSpec::plain(1, 1, 0, 6, 20, 3, 64),
+        // 1x1 convs whose lanes take two groups of 4 channels each where a lane keeps 64
+        // pixels (SETS; Conv2dSpec::lane_sets): with the whole epilogue, and a shortcut of 128
+        // channels; and one of 72 (18 groups, not two workgroups' worth) that keeps one.
+        Conv2dSpec {
+            act: Activation::Relu,
+            residual: true,
+            dropout: element(5),
+            ..Conv2dSpec::plain(1, 1, 0, 8, 64, 4, 32)
+        },
+        Conv2dSpec::plain(1, 2, 0, 6, 128, 8, 16),
+        Conv2dSpec::plain(1, 1, 0, 4, 72, 2, 32),
         // A decoder upconv: reflection, elu, channel dropout.
         Conv2dSpec {
             padding: Padding::Reflect,
@@ -348,6 +359,12 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
+    // Both lane sets of the direct paths at 64 pixels: one group a lane, and two (8 channels).
+    let sets = |c: &Conv2dSpec| c.layout(geometry).channels_per_lane;
+    assert!(cases.iter().any(|c| c.k == 1 && sets(c) == 8));
+    assert!(cases
+        .iter()
+        .any(|c| c.k == 1 && c.c_out > 64 && sets(c) == 4));
     // Both stores of the tiled path: vec4s where the output plane is whole vec4s, one pixel
     // at a time elsewhere.
     let vec4_out = |c: &Conv2dSpec| {
