@@ -11,10 +11,10 @@
 // x: tile, y: block of rows) for SETS x WG groups of LANE_CH output channels (z: block of
 // groups, then sample; lane: SETS groups WG apart). LANE_CH is 4 (vec4), or 2 or 1 where the
 // layer has fewer groups than lanes; SETS is 2 where each activation a lane is handed should
-// feed twice the multiply-adds (see SETS), else 1. All lanes read the same activations and neighbouring weights. Per input channel and
-// kernel row a lane loads its K weights once for all ROWS x TILE pixels, and per output row
-// ROW = (TILE - 1) * STRIDE + K activations, reused by every kx (a 1x1 conv reads only the
-// TILE columns its pixels use, COL_STEP apart).
+// feed twice the multiply-adds (see SETS), else 1. All lanes read the same activations and
+// neighbouring weights. Per input channel and kernel row a lane loads its K weights once
+// for all ROWS x TILE pixels, and per output row ROW = (TILE - 1) * STRIDE + K activations,
+// reused by every kx (a 1x1 conv reads only the TILE columns its pixels use, COL_STEP apart).
 //
 // Row loads: lavapipe turns every storage access into a loop over the lanes, so with fixed-size
 // subgroups (`subgroups`) each lane loads every WG-th activation of a row and subgroupBroadcast
@@ -28,9 +28,9 @@
 // deterministic prefix that all samples share), writes dst at s * c_out * h_out * w_out, and
 // draws the masks of pass pass_info.index + s.
 // Workgroup WG x 1 x 1. Dispatch (tiles_x, ceil(h_out / ROWS), zblocks x samples), zblocks =
-// ceil(groups / (SETS x WG)). Lanes past groups compute a clamped channel group and store nothing (no
-// early return before the stores: the subgroup broadcasts need every lane). Rows past h_out
-// and pixels past w_out are computed from clamped addresses and not stored.
+// ceil(groups / (SETS x WG)). Lanes past groups compute a clamped channel group and store
+// nothing (no early return before the stores: the subgroup broadcasts need every lane). Rows
+// past h_out and pixels past w_out are computed from clamped addresses and not stored.
 // No branches in the hot loop (lavapipe runs both sides of every branch): the skip input has a
 // loop of its own (`parts`), and the Philox code is compiled in only where the layer drops out
 // (DROPOUT). Activation and the dropout mode (1 element, 2 channel) are runtime parameters

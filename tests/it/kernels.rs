@@ -360,11 +360,11 @@ fn conv2d_matches_reference() {
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
     // Both lane sets of the direct paths at 64 pixels: one group a lane, and two (8 channels).
-    let sets = |c: &Conv2dSpec| c.layout(geometry).channels_per_lane;
-    assert!(cases.iter().any(|c| c.k == 1 && sets(c) == 8));
+    let lane_channels = |c: &Conv2dSpec| c.layout(geometry).channels_per_lane;
+    assert!(cases.iter().any(|c| c.k == 1 && lane_channels(c) == 8));
     assert!(cases
         .iter()
-        .any(|c| c.k == 1 && c.c_out > 64 && sets(c) == 4));
+        .any(|c| c.k == 1 && c.c_out > 64 && lane_channels(c) == 4));
     // Both stores of the tiled path: vec4s where the output plane is whole vec4s, one pixel
     // at a time elsewhere.
     let vec4_out = |c: &Conv2dSpec| {
