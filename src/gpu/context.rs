@@ -238,6 +238,22 @@ impl DeviceProfile {
         }
     }
 
+    /// Channel groups a lane of the direct paths' narrow 1x1 convs computes
+    /// ([`ConvGeometry::lane_sets`]): 1 on a CPU adapter of Mesa 23 or later, 2 elsewhere. Two
+    /// double a lane's accumulators, as more pixels would: on Mesa 22.3 (64 pixels a lane)
+    /// that made layer 2's 1x1 shortcut 33% faster and the Winograd GEMMs of up to 128
+    /// channels 3-20%; on Mesa 25 (16 pixels, for its compile times) those ran as before and
+    /// the cold start without the shader cache took 20.5 s against 17.3
+    /// (docs/perf/amd-epyc-zen3/lane_sets.txt). GPUs and SwiftShader keep the direct paths'
+    /// other defaults too: not measured.
+    pub fn lane_sets(&self) -> u32 {
+        if self.lavapipe_after_22() {
+            1
+        } else {
+            2
+        }
+    }
+
     /// Whether this is lavapipe of Mesa 23 or later (a CPU adapter whose driver is Mesa),
     /// whose JIT the kernels' geometry is chosen apart from 22.3's; 23 and 24 are not
     /// measured and taken to be like 25.
@@ -358,6 +374,7 @@ impl DeviceProfile {
                 ConvGeometry::PER_LANE
                     .with_reads(self.conv_reads())
                     .with_pixels(self.direct_pixels())
+                    .with_lane_sets(self.lane_sets())
                     .with_winograd(self.winograd())
                     .with_winograd_input(self.winograd_input()),
             ),
@@ -369,6 +386,7 @@ impl DeviceProfile {
                     ConvGeometry::subgroup(min)
                         .with_reads(self.conv_reads())
                         .with_pixels(self.direct_pixels())
+                        .with_lane_sets(self.lane_sets())
                         .with_winograd(self.winograd())
                         .with_winograd_input(self.winograd_input())
                 }),
@@ -426,6 +444,10 @@ pub struct ConvGeometry {
     /// The tiled path: the outputs an invocation accumulates ([`DeviceProfile::register_tile`]);
     /// the direct paths ignore it.
     pub register_tile: RegisterTile,
+    /// The direct paths: channel groups a lane of the narrow 1x1 convs computes (SETS in
+    /// shaders/conv2d.wgsl, [`DeviceProfile::lane_sets`]), 1 or 2; a layer whose groups do not
+    /// fill two workgroups, and every other conv, keeps 1 (`Conv2dSpec::lane_sets`).
+    pub lane_sets: u32,
 }
 
 /// The outputs one invocation of the tiled path accumulates: `pixels` neighbouring output
@@ -605,6 +627,7 @@ impl ConvGeometry {
         winograd: Winograd::Off,
         winograd_input: ConvReads::Texture,
         register_tile: RegisterTile::SMALL,
+        lane_sets: 2,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -617,6 +640,7 @@ impl ConvGeometry {
             winograd: Winograd::Off,
             winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
+            lane_sets: 2,
         }
     }
 
@@ -630,6 +654,7 @@ impl ConvGeometry {
             winograd: Winograd::Off,
             winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
+            lane_sets: 2,
         }
     }
 
@@ -666,6 +691,13 @@ impl ConvGeometry {
         }
     }
 
+    /// The same geometry giving a lane of the narrow 1x1 convs `sets` channel groups (1 or 2,
+    /// [`ConvGeometry::lane_sets`]; the tiled path ignores it).
+    pub const fn with_lane_sets(self, sets: u32) -> ConvGeometry {
+        let lane_sets = if sets >= 2 { 2 } else { 1 };
+        ConvGeometry { lane_sets, ..self }
+    }
+
     /// The same geometry computing `pixels` output pixels a lane (the tiled path ignores it).
     pub const fn with_pixels(self, pixels: u32) -> ConvGeometry {
         let pixels = match self.path {
@@ -690,6 +722,7 @@ impl From<ConvPath> for ConvGeometry {
                 winograd: Winograd::Off,
                 winograd_input: ConvReads::Texture,
                 register_tile: RegisterTile::SMALL,
+                lane_sets: 2,
             },
         }
     }
@@ -1098,6 +1131,7 @@ impl GpuContext {
             conv: ConvGeometry::PER_LANE
                 .with_reads(self.conv.reads)
                 .with_pixels(self.conv.pixels)
+                .with_lane_sets(self.conv.lane_sets)
                 .with_winograd(self.conv.winograd),
             ..self
         }
@@ -2111,7 +2145,7 @@ mod tests {
     }
 
     #[test]
-    fn lavapipe_after_mesa_22_computes_fewer_pixels_a_lane() {
+    fn lavapipe_after_mesa_22_computes_fewer_pixels_and_channel_sets_a_lane() {
         let mesa = |driver: &str| DeviceProfile {
             driver_info: driver.into(),
             ..profile(true, 8, 8)
@@ -2119,21 +2153,33 @@ mod tests {
         let old = mesa("Mesa 22.3.6 (LLVM 15.0.6)");
         assert_eq!(old.direct_pixels(), 64);
         assert_eq!(old.conv_geometry().pixels, 64);
+        // And two channel groups a lane of the narrow 1x1 convs (one after Mesa 22), a knob
+        // of its own: forcing the pixels leaves it.
+        assert_eq!(old.lane_sets(), 2);
+        assert_eq!(old.conv_geometry().lane_sets, 2);
+        assert_eq!(old.conv_geometry().with_pixels(16).lane_sets, 2);
         for driver in ["Mesa 23.0.4", "Mesa 24.2.8-1ubuntu1", "Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)"] {
             let new = mesa(driver);
             assert_eq!(new.direct_pixels(), 16, "{driver}");
             assert_eq!(new.conv_geometry().pixels, 16, "{driver}");
+            assert_eq!(new.lane_sets(), 1, "{driver}");
+            assert_eq!(new.conv_geometry().lane_sets, 1, "{driver}");
+            assert_eq!(new.conv_geometry().with_pixels(64).lane_sets, 1, "{driver}");
             assert_eq!(new.geometry_of(ConvPath::PerLane).map(|g| g.pixels), Some(16));
             // The tiled path has its own tile.
             assert_eq!(new.geometry_of(ConvPath::Tiled).map(|g| g.pixels), Some(64));
         }
         // Not Mesa (SwiftShader), or Mesa on a GPU: 64.
         assert_eq!(mesa("SwiftShader driver").direct_pixels(), 64);
+        assert_eq!(mesa("SwiftShader driver").lane_sets(), 2);
         let gpu = DeviceProfile {
             device_type: wgpu::DeviceType::IntegratedGpu,
             ..mesa("Mesa 25.0.7")
         };
         assert_eq!(gpu.direct_pixels(), 64);
+        assert_eq!(gpu.lane_sets(), 2);
+        assert_eq!(ConvGeometry::PER_LANE.with_lane_sets(5).lane_sets, 2);
+        assert_eq!(ConvGeometry::PER_LANE.with_lane_sets(0).lane_sets, 1);
         assert_eq!(ConvGeometry::tiled(256).with_pixels(16).pixels, 64);
         assert!(check_pixels(24).is_err() && check_pixels(16).is_ok());
     }

@@ -398,19 +398,17 @@ impl Conv2dSpec {
         h_out.div_ceil(blocks)
     }
 
-    /// Channel groups each lane computes on `geometry` (SETS in shaders/conv2d.wgsl): 2 for a
-    /// 1x1 conv of at most 128 output channels whose groups fill whole workgroups twice
-    /// over, so that every activation a lane is handed feeds two groups' multiply-adds;
-    /// else 1. Only on a device that keeps the full [`ConvGeometry::DEFAULT_PIXELS`]: on
-    /// Mesa 22.3 that made layer 2's 1x1 shortcut 33% faster and the Winograd GEMMs of up to
-    /// 128 channels 3-20%; on Mesa 25 (16 pixels a lane, for its compile times) those ran as
-    /// before, the cold start took 20.5 s against 17.3 and the GEMMs of 256 and 512 channels
-    /// 15-23% longer (docs/perf/amd-epyc-zen3/lane_sets.txt).
+    /// Channel groups each lane computes on `geometry` (SETS in shaders/conv2d.wgsl): the
+    /// geometry's [`ConvGeometry::lane_sets`] for a 1x1 conv of at most 128 output channels
+    /// whose groups fill whole workgroups twice over, so that every activation a lane is
+    /// handed feeds two groups' multiply-adds; else 1. Not the 3x3 convs (layer 4 7-34%
+    /// slower on Mesa 22.3) nor the GEMMs of 256 and 512 channels (15-23% slower on Mesa 25;
+    /// docs/perf/amd-epyc-zen3/lane_sets.txt).
     fn lane_sets(&self, geometry: ConvGeometry) -> u32 {
         let lanes = geometry.lanes;
         let wide = groups(self.c_out, lanes).is_multiple_of(2 * lanes);
-        if self.k == 1 && self.c_out <= 128 && wide && geometry.pixels >= ConvGeometry::DEFAULT_PIXELS {
-            2
+        if self.k == 1 && self.c_out <= 128 && wide {
+            geometry.lane_sets
         } else {
             1
         }

@@ -359,7 +359,8 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.layout(geometry).vec4_rows));
-    // Both lane sets of the direct paths at 64 pixels: one group a lane, and two (8 channels).
+    // Both lane sets of the direct paths where the geometry gives two: one group a lane, and
+    // two (8 channels).
     let lane_channels = |c: &Conv2dSpec| c.layout(geometry).channels_per_lane;
     assert!(cases.iter().any(|c| c.k == 1 && lane_channels(c) == 8));
     assert!(cases
@@ -400,6 +401,16 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_pixels.conv_geometry())));
+    // The channel groups a lane of the narrow 1x1 convs computes (ConvGeometry::lane_sets):
+    // the device's, and the other one, so that both run on every device.
+    let sets = ctx.conv_geometry().lane_sets;
+    let other_sets = gpu()
+        .unwrap()
+        .with_conv_geometry(ctx.conv_geometry().with_lane_sets(3 - sets))
+        .unwrap();
+    assert!(cases
+        .iter()
+        .any(|c| c.layout(ctx.conv_geometry()) != c.layout(other_sets.conv_geometry())));
     for ctx in [
         &ctx,
         &storage,
@@ -408,6 +419,7 @@ fn conv2d_matches_reference() {
         &per_lane_texture,
         &other_pixels,
         &per_lane_other_pixels,
+        &other_sets,
         &tiled,
         &tiled_64,
     ]
