@@ -11,9 +11,11 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row, so that each of
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
-//   ((p * n + sample) * c_in + ci) * tile_plane + ty * tile_cols / 4 + tx / 4
+//   (p * n + sample) * (c_in * tile_plane + BLOCK_PAD) + ci * tile_plane + ty * tile_cols / 4 + tx / 4
 // (n: the samples dispatched), so that the GEMM finds the samples of one transformed tap p,
-// which share its weights, side by side and computes them one after another.
+// which share its weights, side by side and computes them one after another. BLOCK_PAD
+// vec4s after each block keep the NN stores of an invocation out of one cache set
+// (winograd::BLOCK_PAD).
 // of `dst`: a storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row
 // that the GEMM reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
 // layer's edge are computed from clamped, zero-weighted reads and never used.
@@ -37,6 +39,7 @@ const SPAN1: u32 = {{ span1 }};
 const UPSAMPLE: u32 = {{ upsample }};
 const REFLECT: u32 = {{ reflect }};
 const DROPOUT: u32 = 0u;
+const BLOCK_PAD: u32 = {{ block_pad }};
 
 {{ conv_common }}
 
@@ -199,10 +202,11 @@ fn main(
     }
     //@end
     let plane = params.tile_plane;
-    let at = ty * quads + tq;
+    let block = params.c_in * plane + BLOCK_PAD;
+    let at = ci * plane + ty * quads + tq;
     //@unroll xi < n
     //@unroll nu < n
-    put((((xi * N + nu) * grid.z + sample) * params.c_in + ci) * plane + at, v[xi][nu]);
+    put(((xi * N + nu) * grid.z + sample) * block + at, v[xi][nu]);
     //@end
     //@end
 }

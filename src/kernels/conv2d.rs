@@ -370,7 +370,7 @@ impl Conv2dSpec {
         let sets = samples as usize * t.taps() as usize;
         let gemm = self.winograd_gemm(&t);
         (
-            sets * elements(&[gemm.c_in(), gemm.h_in, gemm.w_in]),
+            sets * winograd::block_floats(elements(&[gemm.c_in(), gemm.h_in, gemm.w_in])),
             sets * gemm.out_len(),
             winograd_textures(&gemm, geometry),
         )
@@ -1815,7 +1815,13 @@ impl Conv2d {
     ) -> Result<(DirectDispatch, Vec<InputCopy>, u64)> {
         let geometry = ctx.conv_geometry();
         let (h_a, w_a) = spec.a_size();
-        let a_len = elements(&[spec.c_a, h_a, w_a]);
+        let a_len = match a {
+            SourceA::Buffer(_) => elements(&[spec.c_a, h_a, w_a]),
+            // A Winograd GEMM's samples are the transformed input's padded blocks.
+            SourceA::Texture(_) | SourceA::Transformed(_) => {
+                winograd::block_floats(elements(&[spec.c_a, h_a, w_a]))
+            }
+        };
         let b_len = elements(&[spec.c_b, spec.h_in, spec.w_in]);
         let layout = spec.layout(geometry);
         let zblocks = layout.workgroups[2];

@@ -188,6 +188,22 @@ impl ScratchTextures {
     }
 }
 
+/// Vec4s of padding after each (tap, sample) block of the transformed input, so that the
+/// blocks' starts are not a multiple of 4 KiB apart: an invocation of the input transform
+/// stores one vec4 into each of NN blocks, a block of 64 channels of 48 vec4s a sample is
+/// 48 KiB, and without the pad every one of layer 1's 36 stores fell in one set of the L1
+/// cache. 17 (272 bytes, the blocks 4.25 cache lines apart) measured faster than one line
+/// (4) or 1: layer 1's input transforms 4.9-5.0 -> 3.6-3.7 ms a batch of 4 on Mesa 22.3,
+/// layer 2's 20-37% faster, dec.iconv2's 9.3 -> 7.8 (against 4.0-5.1 with 4, 4.1-4.3 with 1;
+/// docs/perf/amd-epyc-zen3/winograd_input_stores.txt).
+pub(crate) const BLOCK_PAD: u32 = 17;
+
+/// Floats of one (tap, sample) block of a transformed input of `floats` floats a sample:
+/// the GEMM's stride between its samples.
+pub(crate) fn block_floats(floats: usize) -> usize {
+    floats + 4 * BLOCK_PAD as usize
+}
+
 /// The input transform's source for a conv with `upsample`, `reflect` and a `skip` input,
 /// reading its inputs from textures where `textures.sums` and writing a texture where
 /// `textures.input`.
@@ -219,6 +235,7 @@ pub(crate) fn input_source(
             ("skip", flag(skip)),
             ("atex", flag(textures.sums)),
             ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
+            ("block_pad", u(BLOCK_PAD)),
             ("vtex", flag(textures.input)),
             ("vtex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
         ],
