@@ -1203,12 +1203,13 @@ fn the_conv_geometry_follows_the_subgroup_size() {
             ConvGeometry::subgroup(min)
                 .with_reads(geometry.reads)
                 .with_pixels(geometry.pixels)
+                .with_lane_sets(geometry.lane_sets)
                 .with_winograd(geometry.winograd)
                 .with_winograd_input(geometry.winograd_input)
         );
         // Lavapipe (Mesa 22.3 and 25 alike) reads through textures; after 22.3 its lanes
-        // compute 16 pixels, for the compile at the first dispatch, and its Winograd convs
-        // keep their transformed input in a storage buffer.
+        // compute 16 pixels and one channel group, for the compile at the first dispatch,
+        // and its Winograd convs keep their transformed input in a storage buffer.
         let mesa = profile.mesa_version().expect("lavapipe is Mesa");
         let after_22 = mesa >= (23, 0);
         let want = if after_22 {
@@ -1229,6 +1230,8 @@ fn the_conv_geometry_follows_the_subgroup_size() {
             let want = if after_22 { 16 } else { 64 };
             assert_eq!(geometry.pixels, want, "{mesa:?}");
         }
+        // And one channel group a lane of the narrow 1x1 convs after 22.3, two on it.
+        assert_eq!(geometry.lane_sets, if after_22 { 1 } else { 2 }, "{mesa:?}");
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });
     }
