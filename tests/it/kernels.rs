@@ -402,15 +402,16 @@ fn conv2d_matches_reference() {
         .iter()
         .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_pixels.conv_geometry())));
     // The channel groups a lane of the narrow 1x1 convs computes (ConvGeometry::lane_sets):
-    // the device's, and the other one, so that both run on every device.
-    let sets = ctx.conv_geometry().lane_sets;
+    // the device's, and the other one, so that both run on every device (on a direct path:
+    // the tiled one has none).
+    let sets = texture.conv_geometry().lane_sets;
     let other_sets = gpu()
         .unwrap()
-        .with_conv_geometry(ctx.conv_geometry().with_lane_sets(3 - sets))
+        .with_conv_geometry(texture.conv_geometry().with_lane_sets(3 - sets))
         .unwrap();
     assert!(cases
         .iter()
-        .any(|c| c.layout(ctx.conv_geometry()) != c.layout(other_sets.conv_geometry())));
+        .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_sets.conv_geometry())));
     for ctx in [
         &ctx,
         &storage,
