@@ -11,7 +11,8 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row, so that each of
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
-//   (p * n + sample) * (c_in * tile_plane + BLOCK_PAD) + ci * tile_plane + ty * tile_cols / 4 + tx / 4
+//   (p * n + sample) * (c_in * tile_plane + BLOCK_PAD)
+//     + ci * tile_plane + ty * tile_cols / 4 + tx / 4
 // (n: the samples dispatched), so that the GEMM finds the samples of one transformed tap p,
 // which share its weights, side by side and computes them one after another. BLOCK_PAD
 // vec4s after each block keep the NN stores of an invocation out of one cache set

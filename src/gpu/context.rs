@@ -516,19 +516,19 @@ pub struct WinogradAuto {
 }
 
 impl WinogradAuto {
-    /// Lavapipe 22.3 (AMD EPYC, scripts/bench_winograd.sh, docs/perf/amd-epyc-zen3/winograd.txt):
-    /// F4 ran faster on the layers of 64 and more output channels at 24x32 pixels and more,
-    /// 2.8x slower at 6x8 (too few tiles to fill the GEMM's workgroups), slower on the
-    /// decoder's 16- and 32-channel convs (their GEMM lanes hold fewer channels; the
-    /// transforms cost as much per pixel; measured again at 77e87b9: dec.iconv1 55.4 ms a batch
-    /// of 4 direct against 60.0 as F4, the 16-channel ones 2-2.6x slower,
-    /// docs/perf/amd-epyc-zen3/winograd_auto_mesa22_32ch.txt); at 12x16 even at first, 28% faster since the 3 x 4
-    /// grids are one GEMM row of 16 (a46dacf), with two pipelines fewer: a cold start without
-    /// the shader cache then about as long as direct's (mean +0.1 s over twelve paired
-    /// rounds; docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no
-    /// faster there. The default on Mesa 22 where the host has AVX2 and no AVX-512
-    /// ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a device
-    /// that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
+    /// Lavapipe 22.3 (AMD EPYC, scripts/bench_winograd.sh,
+    /// docs/perf/amd-epyc-zen3/winograd.txt): F4 ran faster on the layers of 64 and more output
+    /// channels at 24x32 pixels and more, 2.8x slower at 6x8 (too few tiles to fill the GEMM's
+    /// workgroups), slower on the decoder's 16- and 32-channel convs (their GEMM lanes hold
+    /// fewer channels; the transforms cost as much per pixel; measured again at 77e87b9:
+    /// dec.iconv1 55.4 ms a batch of 4 direct against 60.0 as F4, the 16-channel ones 2-2.6x
+    /// slower, docs/perf/amd-epyc-zen3/winograd_auto_mesa22_32ch.txt); at 12x16 even at first,
+    /// 28% faster since the 3 x 4 grids are one GEMM row of 16 (a46dacf), with two pipelines
+    /// fewer: a cold start without the shader cache then about as long as direct's (mean +0.1 s
+    /// over twelve paired rounds; docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2
+    /// at 6x8 measured no faster there. The default on Mesa 22 where the host has AVX2 and no
+    /// AVX-512 ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a
+    /// device that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
         height: 12,

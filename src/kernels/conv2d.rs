@@ -436,17 +436,18 @@ impl Conv2dSpec {
                 winograd: Winograd::Off,
             };
         }
+        let (tile, rows, sets) = (self.tile(geometry), self.rows(geometry), self.lane_sets(geometry));
         ConvLayout {
             path: geometry.path,
             lanes,
-            channels_per_lane: lane_channels(self.c_out, lanes) * self.lane_sets(geometry),
-            tile: self.tile(geometry),
-            rows: self.rows(geometry),
+            channels_per_lane: lane_channels(self.c_out, lanes) * sets,
+            tile,
+            rows,
             vec4_rows: self.vec4_rows(geometry),
             workgroups: [
-                w_out.div_ceil(self.tile(geometry)),
-                h_out.div_ceil(self.rows(geometry)),
-                groups(self.c_out, lanes).div_ceil(lanes * self.lane_sets(geometry)),
+                w_out.div_ceil(tile),
+                h_out.div_ceil(rows),
+                groups(self.c_out, lanes).div_ceil(lanes * sets),
             ],
             winograd: Winograd::Off,
         }
