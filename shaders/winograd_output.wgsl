@@ -52,15 +52,27 @@ fn sum(i: u32) -> vec4<f32> {
 }
 //@end
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-// Viewed as vec4s, as the outputs are: the 4 elements of a store are one load.
+// Viewed as vec4s, as the outputs are: the 4 elements of a store are one load. Or (RTEX)
+// the texture it was copied into (input texture b), texel i = vec4 i, 2^STEX_SHIFT texels a
+// row: on lavapipe of Mesa 22.3 a storage load is a loop over the lanes.
+//@if rtex
+@group(0) @binding(4) var residual: texture_2d<f32>;
+fn residual4(i: u32) -> vec4<f32> {
+    return textureLoad(residual, vec2<u32>(i & ((1u << STEX_SHIFT) - 1u), i >> STEX_SHIFT), 0);
+}
+//@else
 @group(0) @binding(4) var<storage, read> residual: array<vec4<f32>>;
+fn residual4(i: u32) -> vec4<f32> {
+    return residual[i];
+}
+//@end
 @group(0) @binding(5) var<storage, read_write> dst: array<vec4<f32>>;
 
 // Element e of sample `sample`'s residual (conv_common's `fused`, which `main` does not call:
 // it adds a vec4 of the residual at a time).
 fn residual_at(sample: u32, e: u32) -> f32 {
     let i = sample * params.r_sample + e;
-    return residual[i / 4u][i % 4u];
+    return residual4(i / 4u)[i % 4u];
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -129,7 +141,7 @@ fn main(
                 // One vec4 load of the residual (e and r_sample are multiples of 4, as w_out
                 // is), added as `fused` adds it: the same bits.
                 if (params.residual == 1u) {
-                    x = x + residual[(sample * params.r_sample + e) / 4u];
+                    x = x + residual4((sample * params.r_sample + e) / 4u);
                 }
                 var v: vec4<f32>;
                 //@unroll c < 4

@@ -438,8 +438,10 @@ pub struct ConvGeometry {
     pub winograd: Winograd,
     /// Where the direct paths read through textures, where a Winograd conv's transformed input
     /// lives between its input transform and its GEMM: a texture, or a storage buffer (that
-    /// the GEMM reads as one); its sums stay textures. Where the direct paths read storage
-    /// buffers, everything does.
+    /// the GEMM reads as one); its sums stay textures. Where it is a texture, the output
+    /// transform of a conv with a residual and no skip reads the residual from one too
+    /// (`Conv2dSpec::residual_texture`). Where the direct paths read storage buffers,
+    /// everything does.
     pub winograd_input: ConvReads,
     /// The tiled path: the outputs an invocation accumulates ([`DeviceProfile::register_tile`]);
     /// the direct paths ignore it.

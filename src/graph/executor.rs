@@ -61,7 +61,7 @@ impl Workspace {
         let mut texture = crate::kernels::winograd::ScratchTextures::default();
         for (i, op) in plan.ops.iter().enumerate() {
             match &op.kind {
-                OpKind::Conv { spec, a, b, .. } => {
+                OpKind::Conv { spec, a, b, residual, .. } => {
                     let samples = plan.samples_of(i);
                     let (v, sums, tex) = match spec.winograd_on(ctx, samples) {
                         crate::Winograd::Off => (0, 0, Default::default()),
@@ -73,6 +73,10 @@ impl Workspace {
                     if spec.input_textures(geometry) || tex.sums {
                         a_floats = a_floats.max(plan.tensors[*a].len);
                         b_floats = b_floats.max(b.map_or(0, |b| plan.tensors[b].len));
+                    }
+                    // A Winograd output transform's residual, copied into texture b.
+                    if let Some(r) = residual.filter(|_| spec.residual_texture(tex)) {
+                        b_floats = b_floats.max(plan.tensors[r].len);
                     }
                 }
                 OpKind::Head { src, .. } if head::reads_textures(ctx, plan.width) => {

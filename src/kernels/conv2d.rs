@@ -617,7 +617,7 @@ impl Conv2dSpec {
                 gemm.source_full(geometry, half_weights, textures.sums, !textures.input)?,
             ),
             ("winograd input", self.winograd_input_source(&t, textures)?),
-            ("winograd output", self.winograd_output_source(&t, textures.sums)?),
+            ("winograd output", self.winograd_output_source(&t, textures)?),
         ])
     }
 
@@ -634,9 +634,24 @@ impl Conv2dSpec {
     }
 
     /// Its Winograd output transform's source for tile `t` (its activation, and the Philox
-    /// code where it drops out), reading the sums from a texture where `sums_texture`.
-    fn winograd_output_source(&self, t: &winograd::Transforms, sums_texture: bool) -> Result<String> {
-        winograd::output_source(t, self.act, self.dropout.is_some(), sums_texture)
+    /// code where it drops out), reading the sums from a texture where `textures.sums`, and
+    /// the residual too where [`Conv2dSpec::residual_texture`].
+    fn winograd_output_source(&self, t: &winograd::Transforms, textures: ScratchTextures) -> Result<String> {
+        let residual_texture = self.residual_texture(textures);
+        winograd::output_source(t, self.act, self.dropout.is_some(), textures.sums, residual_texture)
+    }
+
+    /// Whether its Winograd output transform reads the residual from a texture (input
+    /// texture b, which the conv's input transform leaves alone where it has no skip, the
+    /// residual copied into it with the inputs) rather than from its storage buffer: where
+    /// the transformed input is a texture too ([`ConvGeometry::winograd_input`]: lavapipe of
+    /// Mesa 22.3, where a storage load is a loop over the lanes). On Mesa 22.3 it took
+    /// layer 1's residual convs' output transforms from 2.5 ms more than their block's first
+    /// conv's to 0.5 ms more a batch of 4, for a copy of 0.45 ms; on Mesa 25, whose storage
+    /// loads are inline, it saved about what the copy cost
+    /// (docs/perf/amd-epyc-zen3/winograd_residual_texture.txt).
+    pub(crate) fn residual_texture(&self, textures: ScratchTextures) -> bool {
+        self.residual && self.c_b == 0 && textures.input
     }
 
     /// The holes both conv kernels have: the shared WGSL, the kernel geometry, the input's
@@ -1732,10 +1747,27 @@ impl Conv2d {
             &spec.winograd_input_source(&t, textures)?,
         )?;
         let mut own_textures = None;
-        let (copies, [a_binding, b_binding]) = if textures.sums {
+        // The residual, copied into texture b beside the inputs' copies where the output
+        // transform reads it there (the input transform, without a skip, leaves b alone).
+        let residual_floats = batch.len(batch.residual, spec.out_len());
+        let residual_texture = match io.residual {
+            Some(r) if spec.residual_texture(textures) => Some(r),
+            _ => None,
+        };
+        let (copies, [a_binding, b_binding], residual_binding) = if textures.sums {
             let floats = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
-            InputTextures::lent_or_own(io.textures, &mut own_textures, ctx, floats)?
-                .bind(ctx, label, io.a, io.b, batch, floats)?
+            let b_floats = floats.1.max(if residual_texture.is_some() { residual_floats } else { 0 });
+            let inputs = InputTextures::lent_or_own(io.textures, &mut own_textures, ctx, (floats.0, b_floats))?;
+            let (mut copies, bindings) = inputs.bind(ctx, label, io.a, io.b, batch, floats)?;
+            let residual_binding = match residual_texture {
+                Some(r) => {
+                    let per_sample = batch.residual.then_some(batch.samples);
+                    copies.push(InputCopy::new(label, r, &inputs.b, residual_floats, per_sample)?);
+                    wgpu::BindingResource::TextureView(&inputs.b.view)
+                }
+                None => io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+            };
+            (copies, bindings, residual_binding)
         } else {
             (
                 Vec::new(),
@@ -1743,6 +1775,7 @@ impl Conv2d {
                     io.a.buffer.as_entire_binding(),
                     io.b.unwrap_or(dummy).buffer.as_entire_binding(),
                 ],
+                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
             )
         };
         let input = TransformDispatch {
@@ -1761,7 +1794,7 @@ impl Conv2d {
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
-            &spec.winograd_output_source(&t, textures.sums)?,
+            &spec.winograd_output_source(&t, textures)?,
         )?;
         let output = TransformDispatch {
             bind_group: ctx.bind_group(
@@ -1772,7 +1805,7 @@ impl Conv2d {
                     io.pass_info.as_entire_binding(),
                     scratch.sums.binding(),
                     weights.bias.buffer.as_entire_binding(),
-                    io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                    residual_binding,
                     io.dst.buffer.as_entire_binding(),
                 ],
             )?,

@@ -243,12 +243,14 @@ pub(crate) fn input_source(
 }
 
 /// The output transform's source, with the Philox code where the conv drops out and its
-/// activation `act` compiled in, reading the sums from a texture where `textures`.
+/// activation `act` compiled in, reading the sums from a texture where `textures` and the
+/// residual from one where `residual_texture`.
 pub(crate) fn output_source(
     t: &Transforms,
     act: super::conv2d::Activation,
     dropout: bool,
     textures: bool,
+    residual_texture: bool,
 ) -> Result<String> {
     fill(
         "winograd_output.wgsl",
@@ -264,6 +266,7 @@ pub(crate) fn output_source(
             ("act", u(act.code())),
             ("stex", flag(textures)),
             ("stex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
+            ("rtex", flag(residual_texture)),
         ],
     )
 }
