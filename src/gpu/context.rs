@@ -366,30 +366,28 @@ impl DeviceProfile {
         )
     }
 
+    /// A direct path's `geometry` with this device's knobs: its reads, pixels and lane sets
+    /// a lane, and its Winograd tile and transformed input.
+    fn direct_knobs(&self, geometry: ConvGeometry) -> ConvGeometry {
+        geometry
+            .with_reads(self.conv_reads())
+            .with_pixels(self.direct_pixels())
+            .with_lane_sets(self.lane_sets())
+            .with_winograd(self.winograd())
+            .with_winograd_input(self.winograd_input())
+    }
+
     /// The geometry `path` gets on this device, or None where the device cannot run it.
     pub fn geometry_of(&self, path: ConvPath) -> Option<ConvGeometry> {
         let (min, max) = self.subgroup_sizes;
         match path {
-            ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations).then_some(
-                ConvGeometry::PER_LANE
-                    .with_reads(self.conv_reads())
-                    .with_pixels(self.direct_pixels())
-                    .with_lane_sets(self.lane_sets())
-                    .with_winograd(self.winograd())
-                    .with_winograd_input(self.winograd_input()),
-            ),
+            ConvPath::PerLane => (ConvGeometry::PER_LANE.lanes <= self.max_invocations)
+                .then(|| self.direct_knobs(ConvGeometry::PER_LANE)),
             ConvPath::Subgroup => (self.subgroups
                 && min == max
                 && [8, 16, 32, 64].contains(&min)
                 && min <= self.max_invocations)
-                .then(|| {
-                    ConvGeometry::subgroup(min)
-                        .with_reads(self.conv_reads())
-                        .with_pixels(self.direct_pixels())
-                        .with_lane_sets(self.lane_sets())
-                        .with_winograd(self.winograd())
-                        .with_winograd_input(self.winograd_input())
-                }),
+                .then(|| self.direct_knobs(ConvGeometry::subgroup(min))),
             ConvPath::Tiled => {
                 let lanes = [256, 128, 64]
                     .into_iter()

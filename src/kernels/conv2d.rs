@@ -1749,14 +1749,11 @@ impl Conv2d {
         let mut own_textures = None;
         // The residual, copied into texture b beside the inputs' copies where the output
         // transform reads it there (the input transform, without a skip, leaves b alone).
-        let residual_floats = batch.len(batch.residual, spec.out_len());
-        let residual_texture = match io.residual {
-            Some(r) if spec.residual_texture(textures) => Some(r),
-            _ => None,
-        };
+        let residual_texture = io.residual.filter(|_| spec.residual_texture(textures));
         let (copies, [a_binding, b_binding], residual_binding) = if textures.sums {
             let floats = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
-            let b_floats = floats.1.max(if residual_texture.is_some() { residual_floats } else { 0 });
+            let residual_floats = batch.len(batch.residual, spec.out_len());
+            let b_floats = residual_texture.map_or(floats.1, |_| floats.1.max(residual_floats));
             let inputs = InputTextures::lent_or_own(io.textures, &mut own_textures, ctx, (floats.0, b_floats))?;
             let (mut copies, bindings) = inputs.bind(ctx, label, io.a, io.b, batch, floats)?;
             let residual_binding = match residual_texture {
