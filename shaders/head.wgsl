@@ -113,6 +113,7 @@ fn main(
     //@unroll j < cols
     let col@j = min(reflect_index(i32(x0 + j) - 1, i32(params.w)), params.w - 1u);
     //@end
+    let col_right = min(reflect_index(i32(x0 + P), i32(params.w)), params.w - 1u);
     //@unroll k < 3
     let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
     //@end
@@ -136,21 +137,23 @@ fn main(
         {
             var v: array<f32, COLS>;
             //@if quads
-            // Columns x0 .. x0 + 7 as two vec4s, the reflected edge columns x0 - 1 and x0 + 8
-            // as one component each: 4 loads instead of 10, each a loop over the lanes on
-            // lavapipe.
+            // Columns x0 .. x0 + P - 1 as P / 4 vec4s, the reflected edge columns x0 - 1 and
+            // x0 + P as one component each: P / 4 + 2 loads instead of P + 2, each a loop over
+            // the lanes on lavapipe.
             {
                 let at = (base + row@ky + x0) / 4u;
-                let a = src4(at);
-                let b = src4(at + 1u);
                 let left = base + row@ky + col0;
-                let right = base + row@ky + col9;
+                let right = base + row@ky + col_right;
                 v[0] = src4(left / 4u)[left % 4u];
-                //@unroll j < 4
-                v[j + 1u] = a[j];
-                v[j + 5u] = b[j];
+                //@unroll j < quads_n
+                {
+                    let a = src4(at + j);
+                    //@unroll c < 4
+                    v[j * 4u + c + 1u] = a[c];
+                    //@end
+                }
                 //@end
-                v[9] = src4(right / 4u)[right % 4u];
+                v[COLS - 1u] = src4(right / 4u)[right % 4u];
             }
             //@else
             //@unroll j < cols

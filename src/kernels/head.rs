@@ -87,34 +87,51 @@ uniform_struct! {
     }
 }
 
-/// Pixels per invocation (consecutive in a row).
+/// Pixels per invocation (consecutive in a row) where rows are not whole vec4 pairs.
 const PIXELS: u32 = 8;
 
 /// Whether a head `w` pixels wide loads its input rows as vec4s: the rows are whole groups
-/// of the 8 pixels an invocation computes (two vec4s).
+/// of 8 pixels (two vec4s).
 pub fn quads(w: u32) -> bool {
-    PIXELS == 8 && w.is_multiple_of(PIXELS)
+    w.is_multiple_of(PIXELS)
 }
 
-/// The composed WGSL: input rows loaded as vec4s with `quads`, else one value at a time;
-/// with `textures` (quads only) the input and the weights read through textures, else the
-/// weights from a storage buffer, of f16 pairs where `half_weights`.
-pub fn source(quads: bool, textures: bool, half_weights: bool) -> Result<String> {
-    fill(
-        "head.wgsl",
-        include_str!("../../shaders/head.wgsl"),
-        &[
-            ("welford", WELFORD_WGSL.to_string()),
-            ("grid", grid_wgsl()?),
-            ("pass_info", PASS_INFO_WGSL.to_string()),
-            ("pixels", u(PIXELS)),
-            ("cols", u(PIXELS + 2)),
-            ("quads", flag(quads)),
-            ("tex", flag(quads && textures)),
-            ("halfw", flag(half_weights && !(quads && textures))),
-            ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
-        ],
-    )
+/// Pixels an invocation of a head `w` pixels wide computes on a CPU adapter (`cpu`, one
+/// invocation a SIMD lane, where the head is bound by its loads): with [`quads`], the most of
+/// 32, 16 and 8 that divides the row, since each weight load and each row's two edge columns
+/// are shared by all of them. Else 8, which leaves a GPU more invocations (the batch's
+/// samples are a loop within each).
+pub fn pixels(w: u32, cpu: bool) -> u32 {
+    [32, 16, 8]
+        .into_iter()
+        .find(|p| cpu && quads(w) && w.is_multiple_of(*p))
+        .unwrap_or(PIXELS)
+}
+
+/// The composed WGSL for a head `w` pixels wide computing `pixels` of them an invocation (see
+/// [`pixels`]): input rows loaded as vec4s where they are whole vec4 pairs ([`quads`]), else
+/// one value at a time; with `textures` (quads only) the input and the weights read through
+/// textures, else the weights from a storage buffer, of f16 pairs where `half_weights`.
+pub fn source(w: u32, pixels: u32, textures: bool, half_weights: bool) -> Result<String> {
+    let quads = quads(w);
+    if quads && !w.is_multiple_of(pixels) || !quads && pixels != PIXELS {
+        return Err(Error::internal("head", "pixels an invocation that do not tile its rows"));
+    }
+    let mut values = vec![
+        ("welford", WELFORD_WGSL.to_string()),
+        ("grid", grid_wgsl()?),
+        ("pass_info", PASS_INFO_WGSL.to_string()),
+        ("pixels", u(pixels)),
+        ("cols", u(pixels + 2)),
+        ("quads", flag(quads)),
+        ("tex", flag(quads && textures)),
+        ("halfw", flag(half_weights && !(quads && textures))),
+        ("atex_shift", u(ACTIVATION_TEXTURE_WIDTH.trailing_zeros())),
+    ];
+    if quads {
+        values.push(("quads_n", u(pixels / 4)));
+    }
+    fill("head.wgsl", include_str!("../../shaders/head.wgsl"), &values)
 }
 
 /// Whether a head `w` pixels wide reads through textures on `ctx` (its input copied into
@@ -318,7 +335,8 @@ impl Head {
             ));
         }
         let half = matches!(weights.packed, PackedWeights::HalfStorage(_));
-        let pipeline = ctx.pipeline("head", &source(quads(spec.w), textured, half)?)?;
+        let pixels = pixels(spec.w, ctx.profile().device_type == wgpu::DeviceType::Cpu);
+        let pipeline = ctx.pipeline("head", &source(spec.w, pixels, textured, half)?)?;
         let values = params;
         let params = ctx.uniform("head params", &values)?;
         let copy = textured
@@ -346,7 +364,7 @@ impl Head {
             uniform_bytes: params.size(),
             params,
             copy,
-            dispatch: Dispatch::on(ctx, "head", spec.w.div_ceil(PIXELS) * spec.h)?,
+            dispatch: Dispatch::on(ctx, "head", spec.w.div_ceil(pixels) * spec.h)?,
         })
     }
 

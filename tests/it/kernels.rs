@@ -877,6 +877,24 @@ fn head_matches_reference_over_passes() {
             ScaleActivation::Softplus,
             2.0,
         ),
+        // An invocation's 16 pixels (48: three of them) and 32 (64: two), the edge columns
+        // between them their neighbours'.
+        (
+            2,
+            3,
+            48,
+            DepthActivation::Identity,
+            ScaleActivation::Softplus,
+            2.0,
+        ),
+        (
+            3,
+            4,
+            64,
+            DepthActivation::SigmoidRange { lo: 0.5, hi: 4.0 },
+            ScaleActivation::Exp,
+            1.0,
+        ),
         // Narrower than one invocation's 8 pixels (as is w = 4 below): reflected columns past
         // the row end; 13 and 67 end in a partial group.
         (
@@ -966,6 +984,15 @@ fn head_matches_reference_over_passes() {
         }
     }
     assert!(textured > 0, "some head case reads textures");
+    // Each of an invocation's pixel counts on rows of whole vec4 pairs.
+    let mut pixels: Vec<u32> = cases
+        .iter()
+        .filter(|case| head::quads(case.2))
+        .map(|case| head::pixels(case.2, true))
+        .collect();
+    pixels.sort_unstable();
+    pixels.dedup();
+    assert_eq!(pixels, [8, 16, 32], "the cases' pixels an invocation");
 }
 
 /// 64 passes of data with mean 10 and standard deviation 0.01: the catastrophic case for a

@@ -41,21 +41,30 @@ fn every_fixed_shader_validates() {
         &dropout::source(true, false, true).unwrap(),
     );
     validate("preprocess", &preprocess::source().unwrap());
-    validate("head", &head::source(false, false, false).unwrap());
-    validate("head quads", &head::source(true, false, false).unwrap());
+    validate("head", &head::source(13, 8, false, false).unwrap());
+    // Rows of whole vec4 pairs, an invocation's 8, 16 and 32 pixels.
+    for p in [8, 16, 32] {
+        validate(
+            &format!("head quads, {p} pixels"),
+            &head::source(256, p, false, false).unwrap(),
+        );
+        validate(
+            &format!("head textures, {p} pixels"),
+            &head::source(256, p, true, false).unwrap(),
+        );
+    }
     // unpack2x16float: naga asks for SHADER_FLOAT16_IN_FLOAT32 (every backend but GL has it).
     let f16_pairs = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
     validate_with(
         "head quads, f16 weights",
-        &head::source(true, false, true).unwrap(),
+        &head::source(8, 8, false, true).unwrap(),
         f16_pairs,
     );
     validate_with(
         "head, f16 weights",
-        &head::source(false, false, true).unwrap(),
+        &head::source(13, 8, false, true).unwrap(),
         f16_pairs,
     );
-    validate("head textures", &head::source(true, true, false).unwrap());
     validate("finalize", &finalize::source(false).unwrap());
     validate("finalize, same size", &finalize::source(true).unwrap());
     validate(
@@ -237,7 +246,7 @@ fn uniform_layouts_match_their_rust_structs() {
                 spec.source(ConvPath::PerLane).unwrap()
             }
             "finalize" => finalize::source(false).unwrap(),
-            "head" => head::source(true, false, false).unwrap(),
+            "head" => head::source(256, 32, false, false).unwrap(),
             "maxpool" => maxpool::source(true, false).unwrap(),
             "dropout" => dropout::source(true, false, false).unwrap(),
             "preprocess" => preprocess::source().unwrap(),
