@@ -88,6 +88,12 @@ fn reflect_index(i: i32, n: i32) -> u32 {
     return u32(r);
 }
 
+// Column x0 - 1 + j, the j-th of the COLS an invocation from x0 reads: reflected, then
+// clamped for the columns of pixels past the row's end (not stored).
+fn column(x0: u32, j: u32) -> u32 {
+    return min(reflect_index(i32(x0 + j) - 1, i32(params.w)), params.w - 1u);
+}
+
 fn softplus(x: f32) -> f32 {
     return max(x, 0.0) + log(1.0 + exp(-abs(x)));
 }
@@ -109,11 +115,15 @@ fn main(
     }
     let y = g / groups;
     let x0 = (g % groups) * P;
-    // Reflected, then clamped for the columns of pixels past the row's end (not stored).
+    // The columns it reads (`column`); with `quads` only the two edge columns load alone.
+    //@if quads
+    let col_left = column(x0, 0u);
+    let col_right = column(x0, COLS - 1u);
+    //@else
     //@unroll j < cols
-    let col@j = min(reflect_index(i32(x0 + j) - 1, i32(params.w)), params.w - 1u);
+    let col@j = column(x0, j);
     //@end
-    let col_right = min(reflect_index(i32(x0 + P), i32(params.w)), params.w - 1u);
+    //@end
     //@unroll k < 3
     let row@k = reflect_index(i32(y + k) - 1, i32(params.h)) * params.w;
     //@end
@@ -142,7 +152,7 @@ fn main(
             // the lanes on lavapipe.
             {
                 let at = (base + row@ky + x0) / 4u;
-                let left = base + row@ky + col0;
+                let left = base + row@ky + col_left;
                 let right = base + row@ky + col_right;
                 v[0] = src4(left / 4u)[left % 4u];
                 //@unroll j < quads_n

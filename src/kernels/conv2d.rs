@@ -1750,6 +1750,7 @@ impl Conv2d {
         // The residual, copied into texture b beside the inputs' copies where the output
         // transform reads it there (the input transform, without a skip, leaves b alone).
         let residual_texture = io.residual.filter(|_| spec.residual_texture(textures));
+        let residual_buffer = || io.residual.unwrap_or(dummy).buffer.as_entire_binding();
         let (copies, [a_binding, b_binding], residual_binding) = if textures.sums {
             let floats = (batch.len(batch.a, a_len), batch.len(batch.b, b_len));
             let residual_floats = batch.len(batch.residual, spec.out_len());
@@ -1762,7 +1763,7 @@ impl Conv2d {
                     copies.push(InputCopy::new(label, r, &inputs.b, residual_floats, per_sample)?);
                     wgpu::BindingResource::TextureView(&inputs.b.view)
                 }
-                None => io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                None => residual_buffer(),
             };
             (copies, bindings, residual_binding)
         } else {
@@ -1772,7 +1773,7 @@ impl Conv2d {
                     io.a.buffer.as_entire_binding(),
                     io.b.unwrap_or(dummy).buffer.as_entire_binding(),
                 ],
-                io.residual.unwrap_or(dummy).buffer.as_entire_binding(),
+                residual_buffer(),
             )
         };
         let input = TransformDispatch {

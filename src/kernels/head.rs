@@ -104,7 +104,7 @@ pub fn quads(w: u32) -> bool {
 pub fn pixels(w: u32, cpu: bool) -> u32 {
     [32, 16, 8]
         .into_iter()
-        .find(|p| cpu && quads(w) && w.is_multiple_of(*p))
+        .find(|p| cpu && w.is_multiple_of(*p))
         .unwrap_or(PIXELS)
 }
 
@@ -335,7 +335,7 @@ impl Head {
             ));
         }
         let half = matches!(weights.packed, PackedWeights::HalfStorage(_));
-        let pixels = pixels(spec.w, ctx.profile().device_type == wgpu::DeviceType::Cpu);
+        let pixels = pixels(spec.w, ctx.profile().is_cpu());
         let pipeline = ctx.pipeline("head", &source(spec.w, pixels, textured, half)?)?;
         let values = params;
         let params = ctx.uniform("head params", &values)?;
