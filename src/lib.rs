@@ -57,8 +57,8 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, Result};
 pub use gpu::{
-    ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa, RegisterTile, WeightPrecision,
-    Winograd, WinogradAuto,
+    ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa, HostVendor, RegisterTile,
+    WeightPrecision, Winograd, WinogradAuto,
 };
 pub use image::RgbImage;
 pub use model::Model;

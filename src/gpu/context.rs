@@ -139,6 +139,8 @@ pub struct DeviceProfile {
     /// The host CPU's widest vector ISA: what a CPU adapter (which runs in this process)
     /// compiles the kernels for.
     pub host_isa: HostIsa,
+    /// Who made the host CPU: a choice measured on one maker's cores alone keys on it.
+    pub host_vendor: HostVendor,
 }
 
 /// The widest x86 vector ISA of the CPU this process runs on. A CPU adapter's JIT compiles
@@ -178,6 +180,46 @@ impl HostIsa {
     }
 }
 
+/// Who made the CPU this process runs on (CPUID's vendor string).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum HostVendor {
+    Amd,
+    Intel,
+    /// Another maker's x86 CPU, or another architecture.
+    Other,
+}
+
+impl HostVendor {
+    /// This process's CPU.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // A safe function in recent Rust, an unsafe one in the oldest the workspace takes.
+            #[allow(unused_unsafe)]
+            let id = unsafe { std::arch::x86_64::__cpuid(0) };
+            let mut name = [0u8; 12];
+            for (bytes, word) in name.chunks_mut(4).zip([id.ebx, id.edx, id.ecx]) {
+                bytes.copy_from_slice(&word.to_le_bytes());
+            }
+            match &name {
+                b"AuthenticAMD" => return HostVendor::Amd,
+                b"GenuineIntel" => return HostVendor::Intel,
+                _ => {}
+            }
+        }
+        HostVendor::Other
+    }
+
+    /// `AMD`, `Intel` or `other`.
+    pub fn name(self) -> &'static str {
+        match self {
+            HostVendor::Amd => "AMD",
+            HostVendor::Intel => "Intel",
+            HostVendor::Other => "other",
+        }
+    }
+}
+
 impl DeviceProfile {
     fn read(device: &wgpu::Device, info: &wgpu::AdapterInfo) -> Self {
         let limits = device.limits();
@@ -197,6 +239,7 @@ impl DeviceProfile {
             // backend but GL has it.
             f16_pairs: info.backend != wgpu::Backend::Gl,
             host_isa: HostIsa::detect(),
+            host_vendor: HostVendor::detect(),
         }
     }
 
@@ -264,21 +307,27 @@ impl DeviceProfile {
     /// Which convs run as Winograd convs on this device ([`Winograd`]): on CPU adapters of
     /// Mesa 23 and later (lavapipe) F4 on the layers large enough for it to measure faster
     /// there ([`WinogradAuto::MESA_25`]: one pass 200-205 ms against 254-326 direct on Mesa 25,
-    /// docs/performance.md); on Mesa 22 where the host has AVX2 and no AVX-512, F4 on the
-    /// layers of [`WinogradAuto::MESA_22`] (on the AMD EPYC, Zen 3, six alternating rounds:
-    /// one pass least 126-147 ms against 148-164 direct in five, CEnc M = 8 922-1123 against
-    /// 1115-1419 in all; a cold start without Mesa's shader cache about as long as direct's, mean +0.1 s
-    /// over twelve paired rounds); none elsewhere: Mesa 22 with AVX-512 (Intel's, where the
-    /// direct pass was tuned and Winograd has not run; `auto` there is asked for
-    /// explicitly), GPUs and the browser's SwiftShader (not measured).
+    /// docs/performance.md); on Mesa 22 where the host has AVX2 and no AVX-512, or AVX-512
+    /// and is an AMD CPU, F4 on the layers of [`WinogradAuto::MESA_22`] (on an AMD EPYC Zen 3,
+    /// AVX2, six alternating rounds: one pass least 126-147 ms against 148-164 direct in
+    /// five, CEnc M = 8 922-1123 against 1115-1419 in all; a cold start without Mesa's shader
+    /// cache about as long as direct's, mean +0.1 s over twelve paired rounds; on an AMD EPYC
+    /// Zen 5, AVX-512, a batch of 4 in 293.9 ms against 341.4 direct, each of those layers
+    /// faster and each of the others slower as F4, docs/perf/amd-epyc-zen5/winograd.txt);
+    /// none elsewhere: Mesa 22 on an Intel CPU with AVX-512 (where the direct pass was tuned
+    /// and Winograd has not run; `auto` there is asked for explicitly), GPUs and the
+    /// browser's SwiftShader (not measured).
     pub fn winograd(&self) -> Winograd {
         if self.lavapipe_after_22() {
             return Winograd::Auto(WinogradAuto::MESA_25);
         }
+        let measured_host = match self.host_isa {
+            HostIsa::Avx2 => true,
+            HostIsa::Avx512 => self.host_vendor == HostVendor::Amd,
+            HostIsa::Other => false,
+        };
         match self.mesa_version() {
-            Some((22, _)) if self.is_cpu() && self.host_isa == HostIsa::Avx2 => {
-                Winograd::Auto(WinogradAuto::MESA_22)
-            }
+            Some((22, _)) if self.is_cpu() && measured_host => Winograd::Auto(WinogradAuto::MESA_22),
             _ => Winograd::Off,
         }
     }
@@ -2089,6 +2138,7 @@ mod tests {
             max_texture_dim: 8192,
             f16_pairs: true,
             host_isa: HostIsa::Avx2,
+            host_vendor: HostVendor::Amd,
         }
     }
 
@@ -2201,18 +2251,29 @@ mod tests {
             Winograd::Auto(WinogradAuto::MESA_25)
         );
         assert_eq!(mesa("Mesa 25.0.7").conv_geometry().winograd, Winograd::Auto(WinogradAuto::MESA_25));
-        // Mesa 22 by the host's ISA (the profile's default is AVX2).
-        assert_eq!(
-            mesa("Mesa 22.3.6").winograd(),
-            Winograd::Auto(WinogradAuto::MESA_22)
-        );
-        for isa in [HostIsa::Avx512, HostIsa::Other] {
-            let host = DeviceProfile {
-                host_isa: isa,
-                ..mesa("Mesa 22.3.6")
+        // Mesa 22 by the host's ISA and maker (the profile's default is AMD's AVX2): AVX2
+        // hosts and AMD's AVX-512 ones, not Intel's AVX-512 or other ISAs.
+        let host = |host_isa, host_vendor| DeviceProfile {
+            host_isa,
+            host_vendor,
+            ..mesa("Mesa 22.3.6")
+        };
+        for (isa, vendor, on) in [
+            (HostIsa::Avx2, HostVendor::Amd, true),
+            (HostIsa::Avx2, HostVendor::Intel, true),
+            (HostIsa::Avx512, HostVendor::Amd, true),
+            (HostIsa::Avx512, HostVendor::Intel, false),
+            (HostIsa::Avx512, HostVendor::Other, false),
+            (HostIsa::Other, HostVendor::Amd, false),
+            (HostIsa::Other, HostVendor::Other, false),
+        ] {
+            let expected = if on {
+                Winograd::Auto(WinogradAuto::MESA_22)
+            } else {
+                Winograd::Off
             };
-            assert_eq!(host.winograd(), Winograd::Off, "{isa:?}");
-            assert_eq!(host.conv_geometry().winograd, Winograd::Off, "{isa:?}");
+            assert_eq!(host(isa, vendor).winograd(), expected, "{isa:?} {vendor:?}");
+            assert_eq!(host(isa, vendor).conv_geometry().winograd, expected, "{isa:?} {vendor:?}");
         }
         // Mesa 25 whatever the ISA.
         let avx512 = DeviceProfile {
@@ -2362,6 +2423,7 @@ mod tests {
             max_texture_dim: limits.max_texture_dimension_2d,
             f16_pairs: true,
             host_isa: HostIsa::Other,
+            host_vendor: HostVendor::Other,
         };
         for sizes in [(0, 0), (4, 128), (32, 32)] {
             let gpu = browser(wgpu::DeviceType::Other, sizes);

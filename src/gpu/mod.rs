@@ -10,7 +10,7 @@ mod options;
 pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
-    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, StorageBuffer,
+    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, HostVendor, StorageBuffer,
     RegisterTile, WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
     WEIGHT_TEXTURE_WIDTH,
 };

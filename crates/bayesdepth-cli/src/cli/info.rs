@@ -41,7 +41,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     println!(
         "profile:   {:?}, subgroups {}-{} lanes ({}), {} invocations and {} B of workgroup \
-         storage per workgroup, shader-f16 {}, host CPU {}",
+         storage per workgroup, shader-f16 {}, host CPU {} ({})",
         profile.device_type,
         profile.subgroup_sizes.0,
         profile.subgroup_sizes.1,
@@ -53,7 +53,8 @@ pub fn run(args: Args) -> Result<()> {
         profile.max_invocations,
         profile.workgroup_storage_bytes,
         if profile.shader_f16 { "yes" } else { "no" },
-        profile.host_isa.name()
+        profile.host_isa.name(),
+        profile.host_vendor.name()
     );
     println!(
         "convs:     {:?} path, {} lanes per workgroup{} (force one with {}=per-lane|subgroup|tiled)",
