@@ -57,8 +57,8 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, Result};
 pub use gpu::{
-    ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa, HostVendor, RegisterTile,
-    WeightPrecision, Winograd, WinogradAuto,
+    lavapipe_prefers_512_bits, ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa,
+    HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto, LAVAPIPE_WIDTH_ENV,
 };
 pub use image::RgbImage;
 pub use model::Model;

@@ -218,6 +218,57 @@ impl HostVendor {
             HostVendor::Other => "other",
         }
     }
+
+    /// This process's x86 CPU family (CPUID leaf 1: the base family, plus the extended one
+    /// where the base is 15; AMD's Zen 3 and 4 are 25, Zen 5 26); 0 on another architecture.
+    pub fn family() -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[allow(unused_unsafe)]
+            let eax = unsafe { std::arch::x86_64::__cpuid(1) }.eax;
+            let base = (eax >> 8) & 0xf;
+            if base == 0xf {
+                base + ((eax >> 20) & 0xff)
+            } else {
+                base
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        0
+    }
+}
+
+/// The environment variable Mesa's llvmpipe and lavapipe read their SIMD width from (bits),
+/// when an instance loads the driver: set it before the instance is created.
+pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
+
+/// Whether lavapipe, enumerated as `info` on a host of `isa`, `vendor` and CPU `family`
+/// ([`HostVendor::family`]), measured faster at 512-bit vectors (16 lanes a subgroup) than at
+/// the 256 it chose itself: Mesa 22 on an AMD CPU of family 26 or later (Zen 5) with AVX-512.
+/// On an AMD EPYC Zen 5 with Mesa 22.3.6 the pass's kernels took 51.5 ms against 62.4 for one
+/// pass and 190.7 against 248.2 for a batch of 4 (docs/perf/amd-epyc-zen5/lavapipe_width.txt);
+/// on Mesa 25.0.7 the same host ran a batch of 4 2.5x slower at 512 bits, and on Intel's
+/// AVX-512 (a Xeon, before the kernels' later changes) a pass was slower too. Zen 4 (family
+/// 25 with AVX-512) is not measured. The CLI sets [`LAVAPIPE_WIDTH_ENV`] where this holds and
+/// the variable is unset; an application that opens its own instance can do the same before
+/// it does.
+pub fn lavapipe_prefers_512_bits(
+    info: &wgpu::AdapterInfo,
+    isa: HostIsa,
+    vendor: HostVendor,
+    family: u32,
+) -> bool {
+    let mesa_22 = info
+        .driver_info
+        .split("Mesa ")
+        .nth(1)
+        .is_some_and(|v| v.starts_with("22."));
+    info.device_type == wgpu::DeviceType::Cpu
+        && mesa_22
+        && info.name.contains("256 bits")
+        && isa == HostIsa::Avx512
+        && vendor == HostVendor::Amd
+        && family >= 26
 }
 
 impl DeviceProfile {
@@ -2234,6 +2285,46 @@ mod tests {
         assert_eq!(ConvGeometry::PER_LANE.with_lane_sets(0).lane_sets, 1);
         assert_eq!(ConvGeometry::tiled(256).with_pixels(16).pixels, 64);
         assert!(check_pixels(24).is_err() && check_pixels(16).is_ok());
+    }
+
+    /// 512-bit lavapipe only where it measured faster: Mesa 22's lavapipe at its own 256 bits
+    /// on an AMD CPU of family 26 or later with AVX-512; each condition broken alone turns it
+    /// off.
+    #[test]
+    fn lavapipe_is_widened_only_where_it_measured_faster() {
+        let lavapipe = wgpu::AdapterInfo {
+            name: "llvmpipe (LLVM 15.0.6, 256 bits)".into(),
+            driver_info: "Mesa 22.3.6 (LLVM 15.0.6)".into(),
+            ..wgpu::AdapterInfo::new(wgpu::DeviceType::Cpu, wgpu::Backend::Vulkan)
+        };
+        let zen5 = (HostIsa::Avx512, HostVendor::Amd, 26);
+        let widened = |info: &wgpu::AdapterInfo, (isa, vendor, family): (HostIsa, HostVendor, u32)| {
+            lavapipe_prefers_512_bits(info, isa, vendor, family)
+        };
+        assert!(widened(&lavapipe, zen5));
+        assert!(widened(&lavapipe, (HostIsa::Avx512, HostVendor::Amd, 27)));
+        for host in [
+            (HostIsa::Avx512, HostVendor::Amd, 25),
+            (HostIsa::Avx2, HostVendor::Amd, 26),
+            (HostIsa::Avx512, HostVendor::Intel, 26),
+            (HostIsa::Avx512, HostVendor::Other, 26),
+        ] {
+            assert!(!widened(&lavapipe, host), "{host:?}");
+        }
+        let with = |f: fn(&mut wgpu::AdapterInfo)| {
+            let mut info = lavapipe.clone();
+            f(&mut info);
+            info
+        };
+        for info in [
+            with(|i| i.driver_info = "Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)".into()),
+            with(|i| i.driver_info = "Mesa 23.0.0".into()),
+            with(|i| i.name = "llvmpipe (LLVM 15.0.6, 512 bits)".into()),
+            with(|i| i.device_type = wgpu::DeviceType::DiscreteGpu),
+            with(|i| i.driver_info = "SwiftShader driver".into()),
+        ] {
+            assert!(!widened(&info, zen5), "{info:?}");
+        }
     }
 
     /// Winograd convs by default only where they measured faster end to end: lavapipe of

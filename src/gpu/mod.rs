@@ -10,9 +10,9 @@ mod options;
 pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
-    texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, HostVendor, StorageBuffer,
+    lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, HostVendor, StorageBuffer,
     RegisterTile, WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
-    WEIGHT_TEXTURE_WIDTH,
+    LAVAPIPE_WIDTH_ENV,    WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{

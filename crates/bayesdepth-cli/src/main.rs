@@ -31,6 +31,8 @@ fn main() -> std::process::ExitCode {
     if log::set_logger(&StderrLog).is_ok() {
         log::set_max_level(log::LevelFilter::Warn);
     }
+    // Before any thread or instance exists (it may set an environment variable).
+    cli::common::widen_lavapipe();
     match cli::run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

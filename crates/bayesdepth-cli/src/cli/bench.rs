@@ -130,6 +130,9 @@ pub fn run(args: Args) -> Result<()> {
 
     println!("adapter:      {adapter}");
     println!("driver:       {driver}");
+    if let Some(note) = super::common::widened_lavapipe_note() {
+        println!("lavapipe:     {note}");
+    }
     println!(
         "host cpu:     {}, {}, {} threads",
         host.model, host.isa, host.threads

@@ -26,6 +26,9 @@ pub fn run(args: Args) -> Result<()> {
         info.name, info.device_type, info.backend
     );
     println!("driver:    {} {}", info.driver, info.driver_info);
+    if let Some(note) = common::widened_lavapipe_note() {
+        println!("lavapipe:  {note}");
+    }
     println!("features:  {:?}", ctx.device().features());
     println!(
         "limits:    max_storage_buffer_binding_size {} B, max_buffer_size {} B, \

@@ -5,7 +5,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 mod bench;
-mod common;
+pub mod common;
 mod compare;
 mod eval;
 mod icp;
