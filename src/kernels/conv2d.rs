@@ -183,11 +183,21 @@ impl Conv2dSpec {
     /// accumulators as those of 4, and at least a row of 32 for a Winograd GEMM (the only
     /// 1x1 stride-1 conv) whose rows are 32 tiles wide: on Mesa 25, whose other convs take
     /// 16 for its compile time, those GEMMs ran 14-17% faster so
-    /// (docs/perf/amd-epyc-zen3/winograd_gemm_shapes.txt).
+    /// (docs/perf/amd-epyc-zen3/winograd_gemm_shapes.txt). A 3x3 conv of one channel a lane
+    /// (16 output channels on 16 lanes, 8 on 8) takes four times as many where the device
+    /// reads textures at 64 pixels (lavapipe of Mesa 22): on an AMD EPYC Zen 5 at 512 bits
+    /// dec.upconv0 6.2 -> 4.6 ms and dec.iconv0 12.9 -> 8.7 a batch of 4 (twice as many:
+    /// 5.1 and 9.7), at 256 bits the demo widths' 8-channel ones 14-25% faster (two of three
+    /// alternating rounds; the third was noisy), at 0.6-1.9 s
+    /// more of a cold start without the shader cache
+    /// (docs/perf/amd-epyc-zen5/one_channel_pixels.txt).
     fn pixels(&self, geometry: ConvGeometry) -> u32 {
+        let lavapipe_22 =
+            geometry.reads == ConvReads::Texture && geometry.pixels == ConvGeometry::DEFAULT_PIXELS;
         match (self.k, lane_channels(self.c_out, geometry.lanes)) {
             (7, _) => geometry.pixels / 2,
             (_, 2) => geometry.pixels * 2,
+            (3, 1) if lavapipe_22 => geometry.pixels * 4,
             (1, _) if self.stride == 1 && self.out_size().1 >= 32 => geometry.pixels.max(32),
             _ => geometry.pixels,
         }

@@ -383,6 +383,16 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.input_textures(texture.conv_geometry())));
+    // Where textures go with 64 pixels a lane (lavapipe of Mesa 22), a 3x3 conv of one channel
+    // a lane takes four times the pixels (Conv2dSpec::pixels), more than any other layer's
+    // budget: the 13-channel iconv above (12 rows of 34: tiles of 32 x 6 rows).
+    let one_channel = |c: &Conv2dSpec| {
+        let l = c.layout(texture.conv_geometry());
+        c.k == 3 && l.channels_per_lane == 1 && l.tile * l.rows > 2 * ConvGeometry::DEFAULT_PIXELS
+    };
+    if texture.conv_geometry().pixels == ConvGeometry::DEFAULT_PIXELS {
+        assert!(cases.iter().any(one_channel));
+    }
     let per_lane_texture = gpu()
         .unwrap()
         .without_subgroup_loads()
