@@ -56,6 +56,8 @@ pub use bayes::{
     Session,
 };
 pub use error::{Error, ErrorKind, Result};
+#[cfg(not(target_arch = "wasm32"))]
+pub use gpu::lavapipe_should_widen;
 pub use gpu::{
     lavapipe_prefers_512_bits, ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa,
     HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto, LAVAPIPE_WIDTH_ENV,

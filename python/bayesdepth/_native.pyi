@@ -168,6 +168,9 @@ class EvalAccumulator:
     def from_bytes(data: bytes) -> "EvalAccumulator":
         """The accumulator to_bytes() wrote; ValueError for other bytes."""
 
+def _lavapipe_should_widen() -> bool:
+    """Whether to set LP_NATIVE_VECTOR_WIDTH=512 before any Predictor (the CLI's rule)."""
+
 def adapters() -> list[dict[str, str]]:
     """The adapters wgpu enumerates: name, backend, device_type ("DiscreteGpu", "Cpu", ...),
     driver and pci_bus_id ("" where the driver does not say)."""

@@ -255,6 +255,15 @@ pub fn save(p: &Prediction, py: Python<'_>, out: PathBuf, stem: &str) -> PyResul
     .map_err(eval_err)
 }
 
+/// Whether the package should ask lavapipe for 512-bit vectors before any Predictor opens an
+/// instance (`bayesdepth::lavapipe_should_widen`, as the CLI does); `__init__.py` sets the
+/// variable through `os.environ`.
+#[pyfunction]
+#[pyo3(name = "_lavapipe_should_widen")]
+pub fn lavapipe_should_widen(py: Python<'_>) -> bool {
+    py.detach(bayesdepth::lavapipe_should_widen)
+}
+
 /// The adapters wgpu enumerates, in its order: name, backend, device_type, driver and
 /// pci_bus_id (what Predictor(adapter=...) matches, by part of the name or the whole bus id).
 #[pyfunction]

@@ -542,6 +542,7 @@ fn bayesdepth_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<eval::Dataset>()?;
     m.add_class::<eval::EvalAccumulator>()?;
     m.add_function(wrap_pyfunction!(eval::adapters, m)?)?;
+    m.add_function(wrap_pyfunction!(eval::lavapipe_should_widen, m)?)?;
     m.add("BayesDepthError", m.py().get_type::<BayesDepthError>())?;
     m.add("ModelError", m.py().get_type::<ModelError>())?;
     m.add("DeviceError", m.py().get_type::<DeviceError>())?;

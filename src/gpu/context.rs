@@ -242,6 +242,26 @@ impl HostVendor {
 /// when an instance loads the driver: set it before the instance is created.
 pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
 
+/// Whether a process that opens its own instance should set [`LAVAPIPE_WIDTH_ENV`] to 512
+/// before it does: the variable is unset and a Vulkan adapter wgpu enumerates is one
+/// [`lavapipe_prefers_512_bits`] holds for. Only an AMD host of family 26 or later with AVX-512
+/// enumerates the adapters to ask; their instance is gone when this returns. The CLI and the
+/// Python package ask it first thing; the library itself sets no variable.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn lavapipe_should_widen() -> bool {
+    let (isa, vendor, family) = (HostIsa::detect(), HostVendor::detect(), HostVendor::family());
+    if std::env::var_os(LAVAPIPE_WIDTH_ENV).is_some()
+        || isa != HostIsa::Avx512
+        || vendor != HostVendor::Amd
+        || family < 26
+    {
+        return false;
+    }
+    GpuContext::adapters(wgpu::Backends::VULKAN)
+        .iter()
+        .any(|info| lavapipe_prefers_512_bits(info, isa, vendor, family))
+}
+
 /// Whether lavapipe, enumerated as `info` on a host of `isa`, `vendor` and CPU `family`
 /// ([`HostVendor::family`]), measured faster at 512-bit vectors (16 lanes a subgroup) than at
 /// the 256 it chose itself: Mesa 22 on an AMD CPU of family 26 or later (Zen 5) with AVX-512.
@@ -249,9 +269,9 @@ pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
 /// pass and 190.7 against 248.2 for a batch of 4 (docs/perf/amd-epyc-zen5/lavapipe_width.txt);
 /// on Mesa 25.0.7 the same host ran a batch of 4 2.5x slower at 512 bits, and on Intel's
 /// AVX-512 (a Xeon, before the kernels' later changes) a pass was slower too. Zen 4 (family
-/// 25 with AVX-512) is not measured. The CLI sets [`LAVAPIPE_WIDTH_ENV`] where this holds and
-/// the variable is unset; an application that opens its own instance can do the same before
-/// it does.
+/// 25 with AVX-512) is not measured. The CLI and the Python package set [`LAVAPIPE_WIDTH_ENV`]
+/// where this holds and the variable is unset ([`lavapipe_should_widen`]); an application that
+/// opens its own instance can do the same before it does.
 pub fn lavapipe_prefers_512_bits(
     info: &wgpu::AdapterInfo,
     isa: HostIsa,

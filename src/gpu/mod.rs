@@ -8,6 +8,8 @@ mod handoff;
 mod options;
 
 pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
+#[cfg(not(target_arch = "wasm32"))]
+pub use context::lavapipe_should_widen;
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, HostVendor, StorageBuffer,

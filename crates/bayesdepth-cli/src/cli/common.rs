@@ -125,34 +125,15 @@ static WIDENED_LAVAPIPE: AtomicBool = AtomicBool::new(false);
 
 /// Asks lavapipe for 512-bit vectors (`LP_NATIVE_VECTOR_WIDTH=512`) where the user left the
 /// width unset and a lavapipe the Vulkan loader offers measured faster so on this host
-/// ([`bayesdepth::lavapipe_prefers_512_bits`]: Mesa 22 on an AMD Zen 5 or later with
-/// AVX-512). Only such a host enumerates the adapters to ask. Call it first thing in `main`:
-/// it sets the variable, so no other thread may exist yet, and the driver reads it when an
-/// instance loads it.
+/// ([`bayesdepth::lavapipe_should_widen`]: Mesa 22 on an AMD Zen 5 or later with AVX-512).
+/// Call it first thing in `main`: it sets the variable, so no other thread may exist yet,
+/// and the driver reads it when an instance loads it.
 pub fn widen_lavapipe() {
-    use bayesdepth::{HostIsa, HostVendor, LAVAPIPE_WIDTH_ENV};
-    let (isa, vendor, family) = (
-        HostIsa::detect(),
-        HostVendor::detect(),
-        HostVendor::family(),
-    );
-    if std::env::var_os(LAVAPIPE_WIDTH_ENV).is_some()
-        || isa != HostIsa::Avx512
-        || vendor != HostVendor::Amd
-        || family < 26
-    {
-        return;
-    }
-    // The instance and its adapters are gone when this returns (with the driver's threads).
-    let adapters = GpuContext::adapters(wgpu::Backends::VULKAN);
-    if adapters
-        .iter()
-        .any(|info| bayesdepth::lavapipe_prefers_512_bits(info, isa, vendor, family))
-    {
-        // SAFETY: called from `main` before any other thread is spawned, and the probe above
-        // left no instance (nor driver thread) behind, so nothing reads the environment
-        // while it changes.
-        unsafe { std::env::set_var(LAVAPIPE_WIDTH_ENV, "512") };
+    if bayesdepth::lavapipe_should_widen() {
+        // SAFETY: called from `main` before any other thread is spawned, and the probe left
+        // no instance (nor driver thread) behind, so nothing reads the environment while it
+        // changes.
+        unsafe { std::env::set_var(bayesdepth::LAVAPIPE_WIDTH_ENV, "512") };
         WIDENED_LAVAPIPE.store(true, Ordering::Relaxed);
     }
 }
