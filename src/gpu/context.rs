@@ -250,11 +250,7 @@ pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
 #[cfg(not(target_arch = "wasm32"))]
 pub fn lavapipe_should_widen() -> bool {
     let (isa, vendor, family) = (HostIsa::detect(), HostVendor::detect(), HostVendor::family());
-    if std::env::var_os(LAVAPIPE_WIDTH_ENV).is_some()
-        || isa != HostIsa::Avx512
-        || vendor != HostVendor::Amd
-        || family < 26
-    {
+    if std::env::var_os(LAVAPIPE_WIDTH_ENV).is_some() || !wide_host(isa, vendor, family) {
         return false;
     }
     GpuContext::adapters(wgpu::Backends::VULKAN)
@@ -278,17 +274,25 @@ pub fn lavapipe_prefers_512_bits(
     vendor: HostVendor,
     family: u32,
 ) -> bool {
-    let mesa_22 = info
-        .driver_info
-        .split("Mesa ")
-        .nth(1)
-        .is_some_and(|v| v.starts_with("22."));
     info.device_type == wgpu::DeviceType::Cpu
-        && mesa_22
+        && mesa_version(&info.driver_info).is_some_and(|(major, _)| major == 22)
         && info.name.contains("256 bits")
-        && isa == HostIsa::Avx512
-        && vendor == HostVendor::Amd
-        && family >= 26
+        && wide_host(isa, vendor, family)
+}
+
+/// The host half of [`lavapipe_prefers_512_bits`]: an AMD CPU of family 26 or later with
+/// AVX-512.
+fn wide_host(isa: HostIsa, vendor: HostVendor, family: u32) -> bool {
+    isa == HostIsa::Avx512 && vendor == HostVendor::Amd && family >= 26
+}
+
+/// The Mesa release a driver string names (`Mesa 22.3.6 ...` is (22, 3)), if it names one.
+fn mesa_version(driver_info: &str) -> Option<(u32, u32)> {
+    let rest = driver_info.split("Mesa ").nth(1)?;
+    let mut parts = rest.split(|c: char| !c.is_ascii_digit());
+    let major = parts.next()?.parse().ok()?;
+    let minor = parts.next()?.parse().ok()?;
+    Some((major, minor))
 }
 
 impl DeviceProfile {
@@ -316,11 +320,7 @@ impl DeviceProfile {
 
     /// The Mesa release the driver reports (`Mesa 22.3.6 ...` is (22, 3)), if it is Mesa.
     pub fn mesa_version(&self) -> Option<(u32, u32)> {
-        let rest = self.driver_info.split("Mesa ").nth(1)?;
-        let mut parts = rest.split(|c: char| !c.is_ascii_digit());
-        let major = parts.next()?.parse().ok()?;
-        let minor = parts.next()?.parse().ok()?;
-        Some((major, minor))
+        mesa_version(&self.driver_info)
     }
 
     /// Where the direct conv paths read on this device: through textures on CPU adapters whose

@@ -12,9 +12,9 @@ pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 pub use context::lavapipe_should_widen;
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
-    lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile, GpuContext, HostIsa, HostVendor, StorageBuffer,
-    RegisterTile, WeightPrecision, Winograd, WinogradAuto, ACTIVATION_TEXTURE_WIDTH,
-    LAVAPIPE_WIDTH_ENV,    WEIGHT_TEXTURE_WIDTH,
+    lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile,
+    GpuContext, HostIsa, HostVendor, RegisterTile, StorageBuffer, WeightPrecision, Winograd,
+    WinogradAuto, ACTIVATION_TEXTURE_WIDTH, LAVAPIPE_WIDTH_ENV, WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{

@@ -192,12 +192,13 @@ impl Conv2dSpec {
     /// more of a cold start without the shader cache
     /// (docs/perf/amd-epyc-zen5/one_channel_pixels.txt).
     fn pixels(&self, geometry: ConvGeometry) -> u32 {
-        let lavapipe_22 =
+        // The geometry lavapipe of Mesa 22 gets (Mesa 25 keeps 16 pixels; GPUs read buffers).
+        let textures_at_64 =
             geometry.reads == ConvReads::Texture && geometry.pixels == ConvGeometry::DEFAULT_PIXELS;
         match (self.k, lane_channels(self.c_out, geometry.lanes)) {
             (7, _) => geometry.pixels / 2,
             (_, 2) => geometry.pixels * 2,
-            (3, 1) if lavapipe_22 => geometry.pixels * 4,
+            (3, 1) if textures_at_64 => geometry.pixels * 4,
             (1, _) if self.stride == 1 && self.out_size().1 >= 32 => geometry.pixels.max(32),
             _ => geometry.pixels,
         }

@@ -32,7 +32,7 @@ fn main() -> std::process::ExitCode {
         log::set_max_level(log::LevelFilter::Warn);
     }
     // Before any thread or instance exists (it may set an environment variable).
-    cli::common::widen_lavapipe();
+    cli::widen_lavapipe();
     match cli::run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

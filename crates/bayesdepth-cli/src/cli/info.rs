@@ -82,7 +82,7 @@ pub fn run(args: Args) -> Result<()> {
             bayesdepth::diagnostics::CONV_READS_ENV
         );
         println!(
-            "pixels:    {} output pixels a lane per layer (twice for 2 channels a lane, four times for a 3x3 conv of 1 on Mesa 22, half for the stem, at least a row of 32 for a Winograd GEMM of rows of 32; {}=16|32|64){}",
+            "pixels:    {} output pixels a lane per layer (twice for 2 channels a lane, four times for a 3x3 conv of 1 channel a lane on Mesa 22, half for the stem, at least a row of 32 for a Winograd GEMM of rows of 32; {}=16|32|64){}",
             geometry.pixels,
             bayesdepth::diagnostics::CONV_PIXELS_ENV,
             if geometry.pixels < bayesdepth::diagnostics::ConvGeometry::DEFAULT_PIXELS {

@@ -5,7 +5,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 mod bench;
-pub mod common;
+mod common;
 mod compare;
 mod eval;
 mod icp;
@@ -14,6 +14,8 @@ mod inspect;
 mod plot;
 mod predict;
 mod probe;
+
+pub use common::widen_lavapipe;
 
 #[derive(Parser)]
 #[command(
