@@ -31,8 +31,7 @@ fn main() -> std::process::ExitCode {
     if log::set_logger(&StderrLog).is_ok() {
         log::set_max_level(log::LevelFilter::Warn);
     }
-    // Before any thread or instance exists (it may set an environment variable).
-    cli::widen_lavapipe();
+    // Before any thread or instance exists (the command may set an environment variable).
     match cli::run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -126,11 +126,12 @@ static WIDENED_LAVAPIPE: AtomicBool = AtomicBool::new(false);
 /// Asks lavapipe for 512-bit vectors (`LP_NATIVE_VECTOR_WIDTH=512`) where the user left the
 /// width unset and a lavapipe the Vulkan loader offers measured faster so on this host
 /// ([`bayesdepth::lavapipe_should_widen`]: Mesa 22 on an AMD Zen 5 or later with AVX-512).
-/// Call it first thing in `main`: it sets the variable, so no other thread may exist yet,
+/// Called first thing (from `cli::run`, from `main`): it sets the variable, so no other
+/// thread may exist yet,
 /// and the driver reads it when an instance loads it.
 pub fn widen_lavapipe() {
     if bayesdepth::lavapipe_should_widen() {
-        // SAFETY: called from `main` before any other thread is spawned, and the probe left
+        // SAFETY: called from `main` (through `cli::run`) before any other thread is spawned, and the probe left
         // no instance (nor driver thread) behind, so nothing reads the environment while it
         // changes.
         unsafe { std::env::set_var(bayesdepth::LAVAPIPE_WIDTH_ENV, "512") };

@@ -15,8 +15,6 @@ mod plot;
 mod predict;
 mod probe;
 
-pub use common::widen_lavapipe;
-
 #[derive(Parser)]
 #[command(
     name = "bayesdepth",
@@ -47,8 +45,15 @@ enum Command {
     Compare(compare::Args),
 }
 
+/// Parses the command line and runs the command. Call it from `main` before any other
+/// thread exists: a command that opens the device may first set lavapipe's width
+/// ([`common::widen_lavapipe`]), which the others leave alone (its adapter probe would also
+/// print the Vulkan loader's warnings on their stderr).
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Inspect(_) | Command::Compare(_)) {
+        common::widen_lavapipe();
+    }
     match cli.command {
         Command::Info(args) => info::run(args),
         Command::Inspect(args) => inspect::run(args),
