@@ -60,7 +60,8 @@ pub use error::{Error, ErrorKind, Result};
 pub use gpu::lavapipe_should_widen;
 pub use gpu::{
     lavapipe_prefers_512_bits, ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa,
-    HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto, LAVAPIPE_WIDTH_ENV,
+    HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto, LAVAPIPE_WIDE_BITS,
+    LAVAPIPE_WIDTH_ENV,
 };
 pub use image::RgbImage;
 pub use model::Model;

@@ -21,7 +21,7 @@ from . import _native
 # for 512-bit vectors (measured faster there) unless LP_NATIVE_VECTOR_WIDTH is set; before any
 # Predictor opens an instance, since the driver reads the variable then.
 if _native._lavapipe_should_widen():
-    _os.environ["LP_NATIVE_VECTOR_WIDTH"] = "512"
+    _os.environ[_native._LAVAPIPE_WIDTH_ENV] = _native._LAVAPIPE_WIDE_BITS
 
 from ._native import (  # noqa: E402
     BayesDepthError,

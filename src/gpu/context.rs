@@ -242,8 +242,11 @@ impl HostVendor {
 /// when an instance loads the driver: set it before the instance is created.
 pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
 
-/// Whether a process that opens its own instance should set [`LAVAPIPE_WIDTH_ENV`] to 512
-/// before it does: the variable is unset and a Vulkan adapter wgpu enumerates is one
+/// The value of [`LAVAPIPE_WIDTH_ENV`] that [`lavapipe_should_widen`] asks for.
+pub const LAVAPIPE_WIDE_BITS: &str = "512";
+
+/// Whether a process that opens its own instance should set [`LAVAPIPE_WIDTH_ENV`] to
+/// [`LAVAPIPE_WIDE_BITS`] before it does: the variable is unset and a Vulkan adapter wgpu enumerates is one
 /// [`lavapipe_prefers_512_bits`] holds for. Only an AMD host of family 26 or later with AVX-512
 /// enumerates the adapters to ask; their instance is gone when this returns. The CLI and the
 /// Python package ask it first thing; the library itself sets no variable.
@@ -368,6 +371,24 @@ impl DeviceProfile {
         }
     }
 
+    /// How many times its pixels a 3x3 conv of one output channel a lane computes on the
+    /// direct paths ([`ConvGeometry::one_channel_pixels`]): 4 on lavapipe of Mesa 22, where
+    /// the direct paths read textures at 64 pixels a lane; 1 elsewhere. At 16 lanes (512-bit
+    /// vectors on an AMD EPYC Zen 5) the decoder's 16-channel dec.upconv0 and dec.iconv0 were
+    /// the only convs that 512 bits made slower, and four times the pixels took them 6.2 ->
+    /// 4.6 and 12.9 -> 8.7 ms a batch of 4 (twice: 5.1 and 9.7); at 256 bits the demo widths'
+    /// 8-channel ones ran 14-25% faster in two of three alternating rounds; a cold start
+    /// without the shader cache took 0.6-1.9 s longer (docs/perf/amd-epyc-zen5/one_channel_pixels.txt).
+    /// Mesa 25 (16 pixels for its compile times), GPUs and SwiftShader: not measured.
+    pub fn one_channel_pixels(&self) -> u32 {
+        let mesa_22 = self.mesa_version().is_some_and(|(major, _)| major == 22);
+        if self.is_cpu() && mesa_22 && self.conv_reads() == ConvReads::Texture {
+            4
+        } else {
+            1
+        }
+    }
+
     /// Whether this is lavapipe of Mesa 23 or later (a CPU adapter whose driver is Mesa),
     /// whose JIT the kernels' geometry is chosen apart from 22.3's; 23 and 24 are not
     /// measured and taken to be like 25.
@@ -384,7 +405,8 @@ impl DeviceProfile {
     /// five, CEnc M = 8 922-1123 against 1115-1419 in all; a cold start without Mesa's shader
     /// cache about as long as direct's, mean +0.1 s over twelve paired rounds; on an AMD EPYC
     /// Zen 5, AVX-512, a batch of 4 in 293.9 ms against 341.4 direct, each of those layers
-    /// faster and each of the others slower as F4, docs/perf/amd-epyc-zen5/winograd.txt);
+    /// faster and each of the others slower as F4, docs/perf/amd-epyc-zen5/winograd.txt),
+    /// up to 24 x 32 pixels at 16 lanes ([`WinogradAuto::MESA_22_16_LANES`]);
     /// none elsewhere: Mesa 22 on an Intel CPU with AVX-512 (where the direct pass was tuned
     /// and Winograd has not run; `auto` there is asked for explicitly), GPUs and the
     /// browser's SwiftShader (not measured).
@@ -398,6 +420,9 @@ impl DeviceProfile {
             HostIsa::Other => false,
         };
         match self.mesa_version() {
+            Some((22, _)) if self.is_cpu() && measured_host && self.subgroup_sizes == (16, 16) => {
+                Winograd::Auto(WinogradAuto::MESA_22_16_LANES)
+            }
             Some((22, _)) if self.is_cpu() && measured_host => Winograd::Auto(WinogradAuto::MESA_22),
             _ => Winograd::Off,
         }
@@ -493,6 +518,7 @@ impl DeviceProfile {
             .with_reads(self.conv_reads())
             .with_pixels(self.direct_pixels())
             .with_lane_sets(self.lane_sets())
+            .with_one_channel_pixels(self.one_channel_pixels())
             .with_winograd(self.winograd())
             .with_winograd_input(self.winograd_input())
     }
@@ -568,6 +594,9 @@ pub struct ConvGeometry {
     /// shaders/conv2d.wgsl, [`DeviceProfile::lane_sets`]), 1 or 2; a layer whose groups do not
     /// fill two workgroups, and every other conv, keeps 1 (`Conv2dSpec::lane_sets`).
     pub lane_sets: u32,
+    /// The direct paths: how many times [`ConvGeometry::pixels`] a 3x3 conv of one output
+    /// channel a lane computes (`Conv2dSpec::pixels`), 1 or 4 ([`DeviceProfile::one_channel_pixels`]).
+    pub one_channel_pixels: u32,
 }
 
 /// The outputs one invocation of the tiled path accumulates: `pixels` neighbouring output
@@ -625,13 +654,15 @@ pub enum Winograd {
 }
 
 /// The layers [`Winograd::Auto`] runs with F4: at least `channels` output channels and
-/// `height` x `width` output pixels; and of the others, those it runs with F2: at least
-/// `f2`'s [channels, height, width] (none where `f2` is None).
+/// `height` x `width` output pixels, and at most `largest`'s [height, width] where it is
+/// Some; and of the others, those it runs with F2: at least `f2`'s [channels, height, width]
+/// (none where `f2` is None).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct WinogradAuto {
     pub channels: u32,
     pub height: u32,
     pub width: u32,
+    pub largest: Option<[u32; 2]>,
     pub f2: Option<[u32; 3]>,
 }
 
@@ -653,7 +684,18 @@ impl WinogradAuto {
         channels: 64,
         height: 12,
         width: 16,
+        largest: None,
         f2: None,
+    };
+    /// Lavapipe 22.3 at 16 lanes (512-bit vectors, which the CLI and the Python package ask
+    /// for on an AMD Zen 5, [`crate::lavapipe_should_widen`]): [`WinogradAuto::MESA_22`]'s
+    /// layers up to 24 x 32 pixels. At 48 x 64 the 64-channel convs (layer 1, dec.iconv2)
+    /// ran faster direct on an AMD EPYC Zen 5: a 64-channel GEMM is one workgroup of 16
+    /// lanes there, too few for two channel groups a lane (`lane_sets`), which it gets at 8
+    /// lanes (docs/perf/amd-epyc-zen5/winograd_512.txt, winograd_largest.txt).
+    pub const MESA_22_16_LANES: WinogradAuto = WinogradAuto {
+        largest: Some([24, 32]),
+        ..Self::MESA_22
     };
     /// Lavapipe 25, whose JIT does not fuse multiply-adds (each costs about three
     /// instructions), so that fewer of them pay sooner: F4 faster down to 32 output channels
@@ -664,6 +706,7 @@ impl WinogradAuto {
         channels: 32,
         height: 12,
         width: 16,
+        largest: None,
         f2: Some([256, 6, 8]),
     };
 }
@@ -750,6 +793,7 @@ impl ConvGeometry {
         winograd_input: ConvReads::Texture,
         register_tile: RegisterTile::SMALL,
         lane_sets: 2,
+        one_channel_pixels: 1,
     };
 
     /// Subgroup row loads on workgroups of one subgroup of `lanes` (8, 16, 32 or 64).
@@ -763,6 +807,7 @@ impl ConvGeometry {
             winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
             lane_sets: 2,
+            one_channel_pixels: 1,
         }
     }
 
@@ -777,6 +822,7 @@ impl ConvGeometry {
             winograd_input: ConvReads::Texture,
             register_tile: RegisterTile::SMALL,
             lane_sets: 2,
+            one_channel_pixels: 1,
         }
     }
 
@@ -820,6 +866,16 @@ impl ConvGeometry {
         ConvGeometry { lane_sets, ..self }
     }
 
+    /// The same geometry giving a 3x3 conv of one output channel a lane `times` its pixels (4,
+    /// or 1 for any other value; [`ConvGeometry::one_channel_pixels`]; the tiled path ignores it).
+    pub const fn with_one_channel_pixels(self, times: u32) -> ConvGeometry {
+        let one_channel_pixels = if times == 4 { 4 } else { 1 };
+        ConvGeometry {
+            one_channel_pixels,
+            ..self
+        }
+    }
+
     /// The same geometry computing `pixels` output pixels a lane (the tiled path ignores it).
     pub const fn with_pixels(self, pixels: u32) -> ConvGeometry {
         let pixels = match self.path {
@@ -845,6 +901,7 @@ impl From<ConvPath> for ConvGeometry {
                 winograd_input: ConvReads::Texture,
                 register_tile: RegisterTile::SMALL,
                 lane_sets: 2,
+                one_channel_pixels: 1,
             },
         }
     }
@@ -1254,6 +1311,7 @@ impl GpuContext {
                 .with_reads(self.conv.reads)
                 .with_pixels(self.conv.pixels)
                 .with_lane_sets(self.conv.lane_sets)
+                .with_one_channel_pixels(self.conv.one_channel_pixels)
                 .with_winograd(self.conv.winograd),
             ..self
         }
@@ -2237,6 +2295,7 @@ mod tests {
             old.conv_geometry(),
             ConvGeometry::subgroup(8)
                 .with_reads(ConvReads::Texture)
+                .with_one_channel_pixels(4)
                 .with_winograd(old.winograd())
         );
         assert_eq!(
@@ -2295,6 +2354,13 @@ mod tests {
         // Not Mesa (SwiftShader), or Mesa on a GPU: 64.
         assert_eq!(mesa("SwiftShader driver").direct_pixels(), 64);
         assert_eq!(mesa("SwiftShader driver").lane_sets(), 2);
+        // Four times the pixels for a 3x3 conv of one channel a lane on Mesa 22 only.
+        assert_eq!(old.one_channel_pixels(), 4);
+        assert_eq!(old.conv_geometry().one_channel_pixels, 4);
+        assert_eq!(old.conv_geometry().with_pixels(16).one_channel_pixels, 4);
+        assert_eq!(mesa("Mesa 25.0.7").one_channel_pixels(), 1);
+        assert_eq!(mesa("Mesa 25.0.7").conv_geometry().one_channel_pixels, 1);
+        assert_eq!(mesa("SwiftShader driver").one_channel_pixels(), 1);
         let gpu = DeviceProfile {
             device_type: wgpu::DeviceType::IntegratedGpu,
             ..mesa("Mesa 25.0.7")
@@ -2386,6 +2452,20 @@ mod tests {
             assert_eq!(host(isa, vendor).winograd(), expected, "{isa:?} {vendor:?}");
             assert_eq!(host(isa, vendor).conv_geometry().winograd, expected, "{isa:?} {vendor:?}");
         }
+        // At 16 lanes (512-bit vectors), Mesa 22's thresholds with a largest grid.
+        let wide = DeviceProfile {
+            subgroup_sizes: (16, 16),
+            ..host(HostIsa::Avx512, HostVendor::Amd)
+        };
+        assert_eq!(wide.winograd(), Winograd::Auto(WinogradAuto::MESA_22_16_LANES));
+        assert_eq!(wide.conv_geometry().winograd, Winograd::Auto(WinogradAuto::MESA_22_16_LANES));
+        assert_eq!(
+            WinogradAuto::MESA_22_16_LANES,
+            WinogradAuto {
+                largest: Some([24, 32]),
+                ..WinogradAuto::MESA_22
+            }
+        );
         // Mesa 25 whatever the ISA.
         let avx512 = DeviceProfile {
             host_isa: HostIsa::Avx512,

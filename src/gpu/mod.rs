@@ -14,7 +14,7 @@ pub use context::lavapipe_should_widen;
 pub use context::{
     lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile,
     GpuContext, HostIsa, HostVendor, RegisterTile, StorageBuffer, WeightPrecision, Winograd,
-    WinogradAuto, ACTIVATION_TEXTURE_WIDTH, LAVAPIPE_WIDTH_ENV, WEIGHT_TEXTURE_WIDTH,
+    WinogradAuto, ACTIVATION_TEXTURE_WIDTH, LAVAPIPE_WIDE_BITS, LAVAPIPE_WIDTH_ENV, WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{

@@ -184,21 +184,13 @@ impl Conv2dSpec {
     /// 1x1 stride-1 conv) whose rows are 32 tiles wide: on Mesa 25, whose other convs take
     /// 16 for its compile time, those GEMMs ran 14-17% faster so
     /// (docs/perf/amd-epyc-zen3/winograd_gemm_shapes.txt). A 3x3 conv of one channel a lane
-    /// (16 output channels on 16 lanes, 8 on 8) takes four times as many where the device
-    /// reads textures at 64 pixels (lavapipe of Mesa 22): on an AMD EPYC Zen 5 at 512 bits
-    /// dec.upconv0 6.2 -> 4.6 ms and dec.iconv0 12.9 -> 8.7 a batch of 4 (twice as many:
-    /// 5.1 and 9.7), at 256 bits the demo widths' 8-channel ones 14-25% faster (two of three
-    /// alternating rounds; the third was noisy), at 0.6-1.9 s
-    /// more of a cold start without the shader cache
-    /// (docs/perf/amd-epyc-zen5/one_channel_pixels.txt).
+    /// (16 output channels on 16 lanes, 8 on 8) takes the geometry's
+    /// [`ConvGeometry::one_channel_pixels`] times as many (4 on lavapipe of Mesa 22).
     fn pixels(&self, geometry: ConvGeometry) -> u32 {
-        // The geometry lavapipe of Mesa 22 gets (Mesa 25 keeps 16 pixels; GPUs read buffers).
-        let textures_at_64 =
-            geometry.reads == ConvReads::Texture && geometry.pixels == ConvGeometry::DEFAULT_PIXELS;
         match (self.k, lane_channels(self.c_out, geometry.lanes)) {
             (7, _) => geometry.pixels / 2,
             (_, 2) => geometry.pixels * 2,
-            (3, 1) if textures_at_64 => geometry.pixels * 4,
+            (3, 1) => geometry.pixels * geometry.one_channel_pixels,
             (1, _) if self.stride == 1 && self.out_size().1 >= 32 => geometry.pixels.max(32),
             _ => geometry.pixels,
         }
@@ -318,7 +310,8 @@ impl Conv2dSpec {
 
     /// The Winograd tile this conv runs with on `geometry`: the geometry's
     /// ([`ConvGeometry::winograd`]; for `Auto`, F4 where the layer has the output channels
-    /// and pixels its [`WinogradAuto`] asks, F2 where it has its `f2`) where the conv is 3x3, stride 1, padded by one, and every
+    /// and pixels its [`WinogradAuto`] asks and no more pixels than its `largest`, F2 where
+    /// it has its `f2`) where the conv is 3x3, stride 1, padded by one, and every
     /// row it reads is whole vec4s (its width a multiple of 4, of 8 where upsampled, since
     /// the transforms load rows four columns at a time); else Off.
     pub fn winograd(&self, geometry: ConvGeometry) -> Winograd {
@@ -331,9 +324,11 @@ impl Conv2dSpec {
         let (h_out, w_out) = self.out_size();
         // At least these output channels and pixels.
         let holds = |[channels, height, width]: [u32; 3]| self.c_out >= channels && h_out >= height && w_out >= width;
+        // At most these pixels (where there is a bound).
+        let within = |largest: Option<[u32; 2]>| largest.is_none_or(|[height, width]| h_out <= height && w_out <= width);
         match geometry.winograd {
             _ if !fits => Winograd::Off,
-            Winograd::Auto(at) if holds([at.channels, at.height, at.width]) => Winograd::F4,
+            Winograd::Auto(at) if holds([at.channels, at.height, at.width]) && within(at.largest) => Winograd::F4,
             Winograd::Auto(WinogradAuto { f2: Some(f2), .. }) if holds(f2) => Winograd::F2,
             Winograd::Auto(_) => Winograd::Off,
             tile => tile,

@@ -383,14 +383,15 @@ fn conv2d_matches_reference() {
     assert!(cases
         .iter()
         .any(|c| c.k > 1 && !c.input_textures(texture.conv_geometry())));
-    // Where textures go with 64 pixels a lane (lavapipe of Mesa 22), a 3x3 conv of one channel
-    // a lane takes four times the pixels (Conv2dSpec::pixels), more than any other layer's
+    // Where the device gives a 3x3 conv of one channel a lane four times the pixels
+    // (ConvGeometry::one_channel_pixels: lavapipe of Mesa 22), more than any other layer's
     // budget: the 13-channel iconv above (12 rows of 34: tiles of 32 x 6 rows).
+    let geometry = texture.conv_geometry();
     let one_channel = |c: &Conv2dSpec| {
-        let l = c.layout(texture.conv_geometry());
-        c.k == 3 && l.channels_per_lane == 1 && l.tile * l.rows > 2 * ConvGeometry::DEFAULT_PIXELS
+        let l = c.layout(geometry);
+        c.k == 3 && l.channels_per_lane == 1 && l.tile * l.rows > 2 * geometry.pixels
     };
-    if texture.conv_geometry().pixels == ConvGeometry::DEFAULT_PIXELS {
+    if geometry.one_channel_pixels > 1 {
         assert!(cases.iter().any(one_channel));
     }
     let per_lane_texture = gpu()
@@ -1242,6 +1243,7 @@ fn the_conv_geometry_follows_the_subgroup_size() {
                 .with_reads(geometry.reads)
                 .with_pixels(geometry.pixels)
                 .with_lane_sets(geometry.lane_sets)
+                .with_one_channel_pixels(geometry.one_channel_pixels)
                 .with_winograd(geometry.winograd)
                 .with_winograd_input(geometry.winograd_input)
         );
@@ -1270,8 +1272,26 @@ fn the_conv_geometry_follows_the_subgroup_size() {
         }
         // And one channel group a lane of the narrow 1x1 convs after 22.3, two on it.
         assert_eq!(geometry.lane_sets, if after_22 { 1 } else { 2 }, "{mesa:?}");
+        // Four times the pixels for a 3x3 conv of one channel a lane on 22.3 only.
+        assert_eq!(
+            geometry.one_channel_pixels,
+            if after_22 { 1 } else { 4 },
+            "{mesa:?}"
+        );
         let wide = std::env::var("LP_NATIVE_VECTOR_WIDTH").as_deref() == Ok("512");
         assert_eq!(min, if wide { 16 } else { 8 });
+        // Winograd at 16 lanes on 22.3 up to 24 x 32 pixels (where the host takes it).
+        if mesa.0 == 22 && wide && std::env::var_os("BAYESDEPTH_WINOGRAD").is_none() {
+            let measured = [
+                bayesdepth::Winograd::Off,
+                bayesdepth::Winograd::Auto(bayesdepth::WinogradAuto::MESA_22_16_LANES),
+            ];
+            assert!(
+                measured.contains(&geometry.winograd),
+                "{:?}",
+                geometry.winograd
+            );
+        }
     }
     if geometry.path == ConvPath::Subgroup {
         let err = gpu()

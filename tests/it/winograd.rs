@@ -247,6 +247,14 @@ fn auto_picks_the_layers_of_its_thresholds() {
     assert_eq!(conv(256, 6, 8).winograd(auto25), Winograd::F2);
     assert_eq!(conv(512, 3, 4).winograd(auto25), Winograd::Off);
     assert_eq!(conv(256, 6, 8).winograd(auto), Winograd::Off);
+    // At 16 lanes on Mesa 22: at most 24 x 32 pixels, in both directions.
+    let wide = auto.with_winograd(Winograd::Auto(WinogradAuto::MESA_22_16_LANES));
+    assert_eq!(conv(64, 24, 32).winograd(wide), Winograd::F4);
+    assert_eq!(conv(256, 12, 16).winograd(wide), Winograd::F4);
+    assert_eq!(conv(64, 48, 64).winograd(wide), Winograd::Off);
+    assert_eq!(conv(128, 28, 32).winograd(wide), Winograd::Off);
+    assert_eq!(conv(128, 24, 36).winograd(wide), Winograd::Off);
+    assert_eq!(conv(32, 24, 32).winograd(wide), Winograd::Off);
     let f4 = auto.with_winograd(Winograd::F4);
     assert_eq!(conv(16, 6, 8).winograd(f4), Winograd::F4);
     assert_eq!(

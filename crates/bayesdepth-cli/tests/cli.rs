@@ -804,10 +804,21 @@ fn the_pixels_a_lane_can_be_forced_from_the_environment() {
     assert_eq!(info["conv_geometry"]["pixels"], 32, "{info}");
     let convs = info["convs"].as_array().unwrap();
     assert!(convs.len() >= 20, "{info}");
+    // Twice the pixels at most (layers of 2 channels a lane), or the device's factor for a
+    // conv of one channel a lane (ConvGeometry::one_channel_pixels: 4 on Mesa 22), a knob of
+    // its own that forcing the pixels leaves.
+    let one_channel = info["conv_geometry"]["one_channel_pixels"]
+        .as_u64()
+        .unwrap();
     for conv in convs {
         let layout = &conv["layout"];
         let pixels = layout["tile"].as_u64().unwrap() * layout["rows"].as_u64().unwrap();
-        assert!(pixels <= 64, "{conv}");
+        let most = if layout["channels_per_lane"] == 1 {
+            32 * one_channel.max(2)
+        } else {
+            64
+        };
+        assert!(pixels <= most, "{conv}");
     }
     let out = bin()
         .env("BAYESDEPTH_CONV_PIXELS", "24")

@@ -134,7 +134,12 @@ pub fn widen_lavapipe() {
         // SAFETY: called from `main` (through `cli::run`) before any other thread is spawned, and the probe left
         // no instance (nor driver thread) behind, so nothing reads the environment while it
         // changes.
-        unsafe { std::env::set_var(bayesdepth::LAVAPIPE_WIDTH_ENV, "512") };
+        unsafe {
+            std::env::set_var(
+                bayesdepth::LAVAPIPE_WIDTH_ENV,
+                bayesdepth::LAVAPIPE_WIDE_BITS,
+            )
+        };
         WIDENED_LAVAPIPE.store(true, Ordering::Relaxed);
     }
 }

@@ -82,8 +82,12 @@ pub fn run(args: Args) -> Result<()> {
             bayesdepth::diagnostics::CONV_READS_ENV
         );
         println!(
-            "pixels:    {} output pixels a lane per layer (twice for 2 channels a lane, four times for a 3x3 conv of 1 channel a lane on Mesa 22, half for the stem, at least a row of 32 for a Winograd GEMM of rows of 32; {}=16|32|64){}",
+            "pixels:    {} output pixels a lane per layer (twice for 2 channels a lane{}, half for the stem, at least a row of 32 for a Winograd GEMM of rows of 32; {}=16|32|64){}",
             geometry.pixels,
+            match geometry.one_channel_pixels {
+                1 => String::new(),
+                n => format!(", {n} times for a 3x3 conv of 1 channel a lane"),
+            },
             bayesdepth::diagnostics::CONV_PIXELS_ENV,
             if geometry.pixels < bayesdepth::diagnostics::ConvGeometry::DEFAULT_PIXELS {
                 ": fewer than 64, for this driver's compile time at the first dispatch"
@@ -111,10 +115,14 @@ pub fn run(args: Args) -> Result<()> {
         match geometry.winograd {
             bayesdepth::Winograd::Off => "off: every conv direct".to_string(),
             bayesdepth::Winograd::Auto(at) => format!(
-                "auto: F4 on the 3x3 stride-1 convs of at least {} output channels and {}x{} pixels{} (where it measured faster on this driver), direct elsewhere",
+                "auto: F4 on the 3x3 stride-1 convs of at least {} output channels and {}x{} pixels{}{} (where it measured faster on this driver), direct elsewhere",
                 at.channels,
                 at.height,
                 at.width,
+                match at.largest {
+                    Some([h, w]) => format!(" and at most {h}x{w}"),
+                    None => String::new(),
+                },
                 match at.f2 {
                     Some([c, h, w]) => format!(", F2 on the others of at least {c} and {h}x{w}"),
                     None => String::new(),
