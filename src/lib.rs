@@ -57,11 +57,11 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, Result};
 #[cfg(not(target_arch = "wasm32"))]
-pub use gpu::lavapipe_should_widen;
+pub use gpu::lavapipe_env;
 pub use gpu::{
-    lavapipe_prefers_512_bits, ContextOptions, ConvPath, ConvReads, GpuContext, HostIsa,
-    HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto, LAVAPIPE_WIDE_BITS,
-    LAVAPIPE_WIDTH_ENV,
+    lavapipe_prefers_512_bits, lavapipe_prefers_more_threads, ContextOptions, ConvPath, ConvReads,
+    GpuContext, HostIsa, HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto,
+    LAVAPIPE_THREADS_ENV, LAVAPIPE_THREADS_PER_CPU, LAVAPIPE_WIDE_BITS, LAVAPIPE_WIDTH_ENV,
 };
 pub use image::RgbImage;
 pub use model::Model;

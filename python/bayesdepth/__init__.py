@@ -8,8 +8,9 @@ ResNet18 U-Net, with epistemic and aleatoric uncertainty. numpy in, numpy out.
         r.epistemic, r.aleatoric, r.total        # float32 (H, W) variances, m^2
 
 The same runtime as the `bayesdepth` CLI: for the same image, model, passes and seed the
-arrays equal the CLI's npy files bit for bit. Like the CLI, importing it on an AMD Zen 5 or
-later with AVX-512 whose lavapipe is Mesa 22's sets LP_NATIVE_VECTOR_WIDTH=512 unless it is set. `bayesdepth.ray` spreads a dataset folder over
+arrays equal the CLI's npy files bit for bit. Like the CLI, importing it where lavapipe is
+Mesa 22's sets LP_NATIVE_VECTOR_WIDTH=512 on an AMD Zen 5 or later with AVX-512 and
+LP_NUM_THREADS to 4 a CPU on at most 2 CPUs, each unless it is set. `bayesdepth.ray` spreads a dataset folder over
 a Ray cluster with the CLI's metrics and files.
 """
 
@@ -17,11 +18,12 @@ import os as _os
 
 from . import _native
 
-# As the CLI does: on an AMD Zen 5 or later with AVX-512 whose lavapipe is Mesa 22's, ask it
-# for 512-bit vectors (measured faster there) unless LP_NATIVE_VECTOR_WIDTH is set; before any
-# Predictor opens an instance, since the driver reads the variable then.
-if _native._lavapipe_should_widen():
-    _os.environ[_native._LAVAPIPE_WIDTH_ENV] = _native._LAVAPIPE_WIDE_BITS
+# As the CLI does: where lavapipe is Mesa 22's, ask it for 512-bit vectors on an AMD Zen 5 or
+# later with AVX-512 and for 4 worker threads a CPU on at most 2 CPUs (each measured faster
+# there), each unless the user set it; before any Predictor opens an instance, since the
+# driver reads the variables then.
+for _name, _value in _native._lavapipe_env():
+    _os.environ[_name] = _value
 
 from ._native import (  # noqa: E402
     BayesDepthError,

@@ -255,13 +255,13 @@ pub fn save(p: &Prediction, py: Python<'_>, out: PathBuf, stem: &str) -> PyResul
     .map_err(eval_err)
 }
 
-/// Whether the package should ask lavapipe for 512-bit vectors before any Predictor opens an
-/// instance (`bayesdepth::lavapipe_should_widen`, as the CLI does); `__init__.py` sets the
-/// variable through `os.environ`.
+/// The lavapipe variables (name, value) the package should set before any Predictor opens an
+/// instance (`bayesdepth::lavapipe_env`, as the CLI does); `__init__.py` sets them through
+/// `os.environ`.
 #[pyfunction]
-#[pyo3(name = "_lavapipe_should_widen")]
-pub fn lavapipe_should_widen(py: Python<'_>) -> bool {
-    py.detach(bayesdepth::lavapipe_should_widen)
+#[pyo3(name = "_lavapipe_env")]
+pub fn lavapipe_env(py: Python<'_>) -> Vec<(&'static str, String)> {
+    py.detach(bayesdepth::lavapipe_env)
 }
 
 /// The adapters wgpu enumerates, in its order: name, backend, device_type, driver and

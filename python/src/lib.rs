@@ -542,9 +542,7 @@ fn bayesdepth_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<eval::Dataset>()?;
     m.add_class::<eval::EvalAccumulator>()?;
     m.add_function(wrap_pyfunction!(eval::adapters, m)?)?;
-    m.add_function(wrap_pyfunction!(eval::lavapipe_should_widen, m)?)?;
-    m.add("_LAVAPIPE_WIDTH_ENV", bayesdepth::LAVAPIPE_WIDTH_ENV)?;
-    m.add("_LAVAPIPE_WIDE_BITS", bayesdepth::LAVAPIPE_WIDE_BITS)?;
+    m.add_function(wrap_pyfunction!(eval::lavapipe_env, m)?)?;
     m.add("BayesDepthError", m.py().get_type::<BayesDepthError>())?;
     m.add("ModelError", m.py().get_type::<ModelError>())?;
     m.add("DeviceError", m.py().get_type::<DeviceError>())?;

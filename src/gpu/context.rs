@@ -242,23 +242,70 @@ impl HostVendor {
 /// when an instance loads the driver: set it before the instance is created.
 pub const LAVAPIPE_WIDTH_ENV: &str = "LP_NATIVE_VECTOR_WIDTH";
 
-/// The value of [`LAVAPIPE_WIDTH_ENV`] that [`lavapipe_should_widen`] asks for.
+/// The value of [`LAVAPIPE_WIDTH_ENV`] that [`lavapipe_env`] asks for.
 pub const LAVAPIPE_WIDE_BITS: &str = "512";
 
-/// Whether a process that opens its own instance should set [`LAVAPIPE_WIDTH_ENV`] to
-/// [`LAVAPIPE_WIDE_BITS`] before it does: the variable is unset and a Vulkan adapter wgpu enumerates is one
-/// [`lavapipe_prefers_512_bits`] holds for. Only an AMD host of family 26 or later with AVX-512
-/// enumerates the adapters to ask; their instance is gone when this returns. The CLI and the
-/// Python package ask it first thing; the library itself sets no variable.
+/// The environment variable llvmpipe and lavapipe read their count of worker threads from
+/// (by default one a CPU), when an instance loads the driver.
+pub const LAVAPIPE_THREADS_ENV: &str = "LP_NUM_THREADS";
+
+/// Worker threads a CPU that [`lavapipe_env`] asks lavapipe for where
+/// [`lavapipe_prefers_more_threads`] holds.
+pub const LAVAPIPE_THREADS_PER_CPU: u32 = 2;
+
+/// The variables, with their values, that a process which opens its own instance should set
+/// before it does, each only where the user left it unset:
+/// - [`LAVAPIPE_WIDTH_ENV`] = [`LAVAPIPE_WIDE_BITS`] where a Vulkan adapter wgpu enumerates is
+///   one [`lavapipe_prefers_512_bits`] holds for;
+/// - [`LAVAPIPE_THREADS_ENV`] = [`LAVAPIPE_THREADS_PER_CPU`] x the CPUs where one is a lavapipe
+///   [`lavapipe_prefers_more_threads`] holds for.
+///
+/// The adapters are enumerated (once) only where the host passes one rule's cheap checks (an
+/// AMD CPU of family 26 or later with AVX-512; at most 2 CPUs); their instance is gone when
+/// this returns. The CLI and the Python package ask it first thing; the library itself sets
+/// no variable.
 #[cfg(not(target_arch = "wasm32"))]
-pub fn lavapipe_should_widen() -> bool {
+pub fn lavapipe_env() -> Vec<(&'static str, String)> {
     let (isa, vendor, family) = (HostIsa::detect(), HostVendor::detect(), HostVendor::family());
-    if std::env::var_os(LAVAPIPE_WIDTH_ENV).is_some() || !wide_host(isa, vendor, family) {
-        return false;
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get() as u32);
+    let unset = |name: &str| std::env::var_os(name).is_none();
+    let widen = unset(LAVAPIPE_WIDTH_ENV) && wide_host(isa, vendor, family);
+    let thread = unset(LAVAPIPE_THREADS_ENV) && few_cpus(cpus);
+    if !widen && !thread {
+        return Vec::new();
     }
-    GpuContext::adapters(wgpu::Backends::VULKAN)
-        .iter()
-        .any(|info| lavapipe_prefers_512_bits(info, isa, vendor, family))
+    let adapters = GpuContext::adapters(wgpu::Backends::VULKAN);
+    let mut env = Vec::new();
+    if widen && adapters.iter().any(|info| lavapipe_prefers_512_bits(info, isa, vendor, family)) {
+        env.push((LAVAPIPE_WIDTH_ENV, LAVAPIPE_WIDE_BITS.to_string()));
+    }
+    if thread && adapters.iter().any(|info| lavapipe_prefers_more_threads(info, cpus)) {
+        env.push((LAVAPIPE_THREADS_ENV, (LAVAPIPE_THREADS_PER_CPU * cpus).to_string()));
+    }
+    env
+}
+
+/// Whether lavapipe, enumerated as `info` on a host of `cpus` CPUs, measured faster with
+/// [`LAVAPIPE_THREADS_PER_CPU`] worker threads a CPU than with its own one: Mesa 22 on a host
+/// of at most 2 CPUs. On an AMD EPYC Zen 5 VM of 2 CPUs with Mesa 22.3.6 at 512 bits a lone
+/// pass at 2 threads took 66-81 or 105-179 ms from run to run of one build (medians), and at
+/// 4 threads 71.4-79.2 in four rounds where 2 took 76.4-125.3, the minima about even (70.1-77.2
+/// against 70.8-75.1) and CEnc M = 8 517-587 ms against 523-710. The guess at the cause: its
+/// workers take a dispatch's workgroups one at a time, most of the pass's dispatches are a
+/// few workgroups (layer 4's convs 8 a sample), and where one of two workers is slowed (a
+/// neighbour on a shared machine) the other waits at each dispatch's end
+/// (docs/perf/amd-epyc-zen5/lavapipe_threads.txt). On Mesa 25.0.7 the runs steadied too but
+/// the fastest were slower (88-92 ms against 82-86), so it is not asked for there. More CPUs
+/// and other CPUs (Intel's) are not measured.
+pub fn lavapipe_prefers_more_threads(info: &wgpu::AdapterInfo, cpus: u32) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
+        && mesa_version(&info.driver_info).is_some_and(|(major, _)| major == 22)
+        && few_cpus(cpus)
+}
+
+/// The host half of [`lavapipe_prefers_more_threads`]: at most 2 CPUs.
+fn few_cpus(cpus: u32) -> bool {
+    cpus <= 2
 }
 
 /// Whether lavapipe, enumerated as `info` on a host of `isa`, `vendor` and CPU `family`
@@ -269,7 +316,7 @@ pub fn lavapipe_should_widen() -> bool {
 /// on Mesa 25.0.7 the same host ran a batch of 4 2.5x slower at 512 bits, and on Intel's
 /// AVX-512 (a Xeon, before the kernels' later changes) a pass was slower too. Zen 4 (family
 /// 25 with AVX-512) is not measured. The CLI and the Python package set [`LAVAPIPE_WIDTH_ENV`]
-/// where this holds and the variable is unset ([`lavapipe_should_widen`]); an application that
+/// where this holds and the variable is unset ([`lavapipe_env`]); an application that
 /// opens its own instance can do the same before it does.
 pub fn lavapipe_prefers_512_bits(
     info: &wgpu::AdapterInfo,
@@ -688,7 +735,7 @@ impl WinogradAuto {
         f2: None,
     };
     /// Lavapipe 22.3 at 16 lanes (512-bit vectors, which the CLI and the Python package ask
-    /// for on an AMD Zen 5, [`crate::lavapipe_should_widen`]): [`WinogradAuto::MESA_22`]'s
+    /// for on an AMD Zen 5, [`crate::lavapipe_env`]): [`WinogradAuto::MESA_22`]'s
     /// layers up to 24 x 32 pixels. At 48 x 64 the 64-channel convs (layer 1, dec.iconv2)
     /// ran faster direct on an AMD EPYC Zen 5: a 64-channel GEMM is one workgroup of 16
     /// lanes there, too few for two channel groups a lane (`lane_sets`), which it gets at 8
@@ -2376,6 +2423,33 @@ mod tests {
     /// 512-bit lavapipe only where it measured faster: Mesa 22's lavapipe at its own 256 bits
     /// on an AMD CPU of family 26 or later with AVX-512; each condition broken alone turns it
     /// off.
+    #[test]
+    fn lavapipe_gets_more_threads_only_where_it_measured_faster() {
+        let lavapipe = wgpu::AdapterInfo {
+            name: "llvmpipe (LLVM 15.0.6, 256 bits)".into(),
+            driver_info: "Mesa 22.3.6 (LLVM 15.0.6)".into(),
+            ..wgpu::AdapterInfo::new(wgpu::DeviceType::Cpu, wgpu::Backend::Vulkan)
+        };
+        assert!(lavapipe_prefers_more_threads(&lavapipe, 2));
+        assert!(lavapipe_prefers_more_threads(&lavapipe, 1));
+        assert!(!lavapipe_prefers_more_threads(&lavapipe, 3));
+        let mesa25 = wgpu::AdapterInfo {
+            driver_info: "Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)".into(),
+            ..lavapipe.clone()
+        };
+        assert!(!lavapipe_prefers_more_threads(&mesa25, 2));
+        let gpu = wgpu::AdapterInfo {
+            device_type: wgpu::DeviceType::IntegratedGpu,
+            ..lavapipe.clone()
+        };
+        assert!(!lavapipe_prefers_more_threads(&gpu, 2));
+        let swiftshader = wgpu::AdapterInfo {
+            driver_info: "SwiftShader driver".into(),
+            ..lavapipe
+        };
+        assert!(!lavapipe_prefers_more_threads(&swiftshader, 2));
+    }
+
     #[test]
     fn lavapipe_is_widened_only_where_it_measured_faster() {
         let lavapipe = wgpu::AdapterInfo {

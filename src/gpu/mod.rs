@@ -9,12 +9,12 @@ mod options;
 
 pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg(not(target_arch = "wasm32"))]
-pub use context::lavapipe_should_widen;
+pub use context::lavapipe_env;
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
-    lavapipe_prefers_512_bits, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile,
+    lavapipe_prefers_512_bits, lavapipe_prefers_more_threads, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile,
     GpuContext, HostIsa, HostVendor, RegisterTile, StorageBuffer, WeightPrecision, Winograd,
-    WinogradAuto, ACTIVATION_TEXTURE_WIDTH, LAVAPIPE_WIDE_BITS, LAVAPIPE_WIDTH_ENV, WEIGHT_TEXTURE_WIDTH,
+    WinogradAuto, ACTIVATION_TEXTURE_WIDTH, LAVAPIPE_THREADS_ENV, LAVAPIPE_THREADS_PER_CPU, LAVAPIPE_WIDE_BITS, LAVAPIPE_WIDTH_ENV, WEIGHT_TEXTURE_WIDTH,
 };
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use options::{

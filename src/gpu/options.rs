@@ -1,7 +1,7 @@
 //! [`ContextOptions`]: everything a [`GpuContext`](super::GpuContext) can be told, as a type.
 //! The library reads no environment variable on its own; [`ContextOptions::from_env`] is the
 //! one place that does, for callers (the CLI, the Python package, the tests) that ask it to,
-//! beside `lavapipe_should_widen`, which looks whether the driver's width is set.
+//! beside `lavapipe_env`, which looks whether the driver's width and threads are set.
 
 use super::context::{check_pixels, named, ConvPath, ConvReads, RegisterTile, Winograd};
 use crate::{Error, Result};

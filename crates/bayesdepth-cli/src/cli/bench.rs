@@ -130,7 +130,7 @@ pub fn run(args: Args) -> Result<()> {
 
     println!("adapter:      {adapter}");
     println!("driver:       {driver}");
-    if let Some(note) = super::common::widened_lavapipe_note() {
+    if let Some(note) = super::common::lavapipe_note() {
         println!("lavapipe:     {note}");
     }
     println!(

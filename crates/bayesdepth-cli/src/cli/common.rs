@@ -1,8 +1,8 @@
 //! What the subcommands share: opening the device, choosing the model(s), atomic file output.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::OnceLock;
 
 use anyhow::{bail, Context, Result};
 use bayesdepth::{GpuContext, Model, RunOptions};
@@ -120,36 +120,43 @@ fn parse_sites(text: &str) -> Result<Vec<u32>> {
         .collect()
 }
 
-/// Whether this process asked lavapipe for 512-bit vectors ([`widen_lavapipe`]).
-static WIDENED_LAVAPIPE: AtomicBool = AtomicBool::new(false);
+/// The lavapipe variables this process set ([`tune_lavapipe`]), with their values.
+static LAVAPIPE_SET: OnceLock<Vec<(&'static str, String)>> = OnceLock::new();
 
-/// Asks lavapipe for 512-bit vectors (`LP_NATIVE_VECTOR_WIDTH=512`) where the user left the
-/// width unset and a lavapipe the Vulkan loader offers measured faster so on this host
-/// ([`bayesdepth::lavapipe_should_widen`]: Mesa 22 on an AMD Zen 5 or later with AVX-512).
-/// Called first thing (from `cli::run`, from `main`): it sets the variable, so no other
-/// thread may exist yet,
-/// and the driver reads it when an instance loads it.
-pub fn widen_lavapipe() {
-    if bayesdepth::lavapipe_should_widen() {
-        // SAFETY: called from `main` (through `cli::run`) before any other thread is spawned, and the probe left
-        // no instance (nor driver thread) behind, so nothing reads the environment while it
-        // changes.
-        unsafe {
-            std::env::set_var(
-                bayesdepth::LAVAPIPE_WIDTH_ENV,
-                bayesdepth::LAVAPIPE_WIDE_BITS,
-            )
-        };
-        WIDENED_LAVAPIPE.store(true, Ordering::Relaxed);
+/// Sets the lavapipe variables that measured faster on this host where the user left them
+/// unset ([`bayesdepth::lavapipe_env`]: 512-bit vectors on Mesa 22 on an AMD Zen 5 or later
+/// with AVX-512, four worker threads a CPU on Mesa 22 with at most 2 CPUs). Called first
+/// thing (from `cli::run`, from `main`): it sets variables, so no other thread may exist yet,
+/// and the driver reads them when an instance loads it.
+pub fn tune_lavapipe() {
+    let env = bayesdepth::lavapipe_env();
+    for (name, value) in &env {
+        // SAFETY: called from `main` (through `cli::run`) before any other thread is spawned,
+        // and the probe left no instance (nor driver thread) behind, so nothing reads the
+        // environment while it changes.
+        unsafe { std::env::set_var(name, value) };
     }
+    let _ = LAVAPIPE_SET.set(env);
 }
 
-/// What `info` and `bench` say of lavapipe's width where [`widen_lavapipe`] chose it.
-pub fn widened_lavapipe_note() -> Option<&'static str> {
-    WIDENED_LAVAPIPE.load(Ordering::Relaxed).then_some(
-        "512-bit vectors: LP_NATIVE_VECTOR_WIDTH=512 set by bayesdepth (Mesa 22 on an AMD Zen 5 \
-         or later with AVX-512, where it measured faster; set the variable to choose yourself)",
-    )
+/// What `info` and `bench` say of lavapipe where [`tune_lavapipe`] set its variables.
+pub fn lavapipe_note() -> Option<String> {
+    let set = LAVAPIPE_SET.get().filter(|set| !set.is_empty())?;
+    let why = |name: &str| {
+        if name == bayesdepth::LAVAPIPE_WIDTH_ENV {
+            "512-bit vectors: Mesa 22 on an AMD Zen 5 or later with AVX-512"
+        } else {
+            "more worker threads than CPUs: Mesa 22 on at most 2 CPUs"
+        }
+    };
+    let each: Vec<String> = set
+        .iter()
+        .map(|(name, value)| format!("{name}={value} ({})", why(name)))
+        .collect();
+    Some(format!(
+        "{} set by bayesdepth, where it measured faster; set the variables to choose yourself",
+        each.join(", ")
+    ))
 }
 
 /// The device, as the environment asks ([`bayesdepth::ContextOptions::from_env`]); the

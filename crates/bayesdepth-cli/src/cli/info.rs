@@ -26,7 +26,7 @@ pub fn run(args: Args) -> Result<()> {
         info.name, info.device_type, info.backend
     );
     println!("driver:    {} {}", info.driver, info.driver_info);
-    if let Some(note) = common::widened_lavapipe_note() {
+    if let Some(note) = common::lavapipe_note() {
         println!("lavapipe:  {note}");
     }
     println!("features:  {:?}", ctx.device().features());

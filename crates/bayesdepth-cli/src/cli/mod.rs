@@ -46,13 +46,13 @@ enum Command {
 }
 
 /// Parses the command line and runs the command. Call it from `main` before any other
-/// thread exists: a command that opens the device may first set lavapipe's width
-/// ([`common::widen_lavapipe`]), which the others leave alone (its adapter probe would also
+/// thread exists: a command that opens the device may first set lavapipe's width and threads
+/// ([`common::tune_lavapipe`]), which the others leave alone (its adapter probe would also
 /// print the Vulkan loader's warnings on their stderr).
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
     if !matches!(cli.command, Command::Inspect(_) | Command::Compare(_)) {
-        common::widen_lavapipe();
+        common::tune_lavapipe();
     }
     match cli.command {
         Command::Info(args) => info::run(args),
