@@ -2420,16 +2420,20 @@ mod tests {
         assert!(check_pixels(24).is_err() && check_pixels(16).is_ok());
     }
 
-    /// 512-bit lavapipe only where it measured faster: Mesa 22's lavapipe at its own 256 bits
-    /// on an AMD CPU of family 26 or later with AVX-512; each condition broken alone turns it
-    /// off.
-    #[test]
-    fn lavapipe_gets_more_threads_only_where_it_measured_faster() {
-        let lavapipe = wgpu::AdapterInfo {
+    /// Mesa 22.3's lavapipe at its own 256 bits, as wgpu enumerates it.
+    fn lavapipe_22() -> wgpu::AdapterInfo {
+        wgpu::AdapterInfo {
             name: "llvmpipe (LLVM 15.0.6, 256 bits)".into(),
             driver_info: "Mesa 22.3.6 (LLVM 15.0.6)".into(),
             ..wgpu::AdapterInfo::new(wgpu::DeviceType::Cpu, wgpu::Backend::Vulkan)
-        };
+        }
+    }
+
+    /// More lavapipe threads only where they measured faster: Mesa 22's lavapipe on at most 2
+    /// CPUs; each condition broken alone turns it off.
+    #[test]
+    fn lavapipe_gets_more_threads_only_where_it_measured_faster() {
+        let lavapipe = lavapipe_22();
         assert!(lavapipe_prefers_more_threads(&lavapipe, 2));
         assert!(lavapipe_prefers_more_threads(&lavapipe, 1));
         assert!(!lavapipe_prefers_more_threads(&lavapipe, 3));
@@ -2450,13 +2454,12 @@ mod tests {
         assert!(!lavapipe_prefers_more_threads(&swiftshader, 2));
     }
 
+    /// 512-bit lavapipe only where it measured faster: Mesa 22's lavapipe at its own 256 bits
+    /// on an AMD CPU of family 26 or later with AVX-512; each condition broken alone turns it
+    /// off.
     #[test]
     fn lavapipe_is_widened_only_where_it_measured_faster() {
-        let lavapipe = wgpu::AdapterInfo {
-            name: "llvmpipe (LLVM 15.0.6, 256 bits)".into(),
-            driver_info: "Mesa 22.3.6 (LLVM 15.0.6)".into(),
-            ..wgpu::AdapterInfo::new(wgpu::DeviceType::Cpu, wgpu::Backend::Vulkan)
-        };
+        let lavapipe = lavapipe_22();
         let zen5 = (HostIsa::Avx512, HostVendor::Amd, 26);
         let widened = |info: &wgpu::AdapterInfo, (isa, vendor, family): (HostIsa, HostVendor, u32)| {
             lavapipe_prefers_512_bits(info, isa, vendor, family)
