@@ -298,9 +298,13 @@ pub fn lavapipe_env() -> Vec<(&'static str, String)> {
 /// the fastest were slower (88-92 ms against 82-86), so it is not asked for there. More CPUs
 /// and other CPUs (Intel's) are not measured.
 pub fn lavapipe_prefers_more_threads(info: &wgpu::AdapterInfo, cpus: u32) -> bool {
-    info.device_type == wgpu::DeviceType::Cpu
-        && mesa_version(&info.driver_info).is_some_and(|(major, _)| major == 22)
-        && few_cpus(cpus)
+    lavapipe_22(info.device_type, &info.driver_info) && few_cpus(cpus)
+}
+
+/// Whether an adapter of `device_type` whose driver reports `driver_info` is lavapipe of Mesa
+/// 22: the driver every lavapipe rule of 22.3 keys on.
+fn lavapipe_22(device_type: wgpu::DeviceType, driver_info: &str) -> bool {
+    device_type == wgpu::DeviceType::Cpu && mesa_version(driver_info).is_some_and(|(major, _)| major == 22)
 }
 
 /// The host half of [`lavapipe_prefers_more_threads`]: at most 2 CPUs.
@@ -324,8 +328,7 @@ pub fn lavapipe_prefers_512_bits(
     vendor: HostVendor,
     family: u32,
 ) -> bool {
-    info.device_type == wgpu::DeviceType::Cpu
-        && mesa_version(&info.driver_info).is_some_and(|(major, _)| major == 22)
+    lavapipe_22(info.device_type, &info.driver_info)
         && info.name.contains("256 bits")
         && wide_host(isa, vendor, family)
 }
@@ -428,8 +431,7 @@ impl DeviceProfile {
     /// without the shader cache took 0.6-1.9 s longer (docs/perf/amd-epyc-zen5/one_channel_pixels.txt).
     /// Mesa 25 (16 pixels for its compile times), GPUs and SwiftShader: not measured.
     pub fn one_channel_pixels(&self) -> u32 {
-        let mesa_22 = self.mesa_version().is_some_and(|(major, _)| major == 22);
-        if self.is_cpu() && mesa_22 && self.conv_reads() == ConvReads::Texture {
+        if lavapipe_22(self.device_type, &self.driver_info) && self.conv_reads() == ConvReads::Texture {
             4
         } else {
             1

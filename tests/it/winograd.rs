@@ -249,12 +249,16 @@ fn auto_picks_the_layers_of_its_thresholds() {
     assert_eq!(conv(256, 6, 8).winograd(auto), Winograd::Off);
     // At 16 lanes on Mesa 22: at most 24 x 32 pixels, in both directions.
     let wide = auto.with_winograd(Winograd::Auto(WinogradAuto::MESA_22_16_LANES));
-    assert_eq!(conv(64, 24, 32).winograd(wide), Winograd::F4);
-    assert_eq!(conv(256, 12, 16).winograd(wide), Winograd::F4);
-    assert_eq!(conv(64, 48, 64).winograd(wide), Winograd::Off);
-    assert_eq!(conv(128, 28, 32).winograd(wide), Winograd::Off);
-    assert_eq!(conv(128, 24, 36).winograd(wide), Winograd::Off);
-    assert_eq!(conv(32, 24, 32).winograd(wide), Winograd::Off);
+    for (c_out, h, w, want) in [
+        (64, 24, 32, Winograd::F4),
+        (256, 12, 16, Winograd::F4),
+        (64, 48, 64, Winograd::Off),
+        (128, 28, 32, Winograd::Off),
+        (128, 24, 36, Winograd::Off),
+        (32, 24, 32, Winograd::Off),
+    ] {
+        assert_eq!(conv(c_out, h, w).winograd(wide), want, "{c_out} at {h}x{w}");
+    }
     let f4 = auto.with_winograd(Winograd::F4);
     assert_eq!(conv(16, 6, 8).winograd(f4), Winograd::F4);
     assert_eq!(

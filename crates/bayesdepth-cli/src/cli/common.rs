@@ -125,7 +125,7 @@ static LAVAPIPE_SET: OnceLock<Vec<(&'static str, String)>> = OnceLock::new();
 
 /// Sets the lavapipe variables that measured faster on this host where the user left them
 /// unset ([`bayesdepth::lavapipe_env`]: 512-bit vectors on Mesa 22 on an AMD Zen 5 or later
-/// with AVX-512, four worker threads a CPU on Mesa 22 with at most 2 CPUs). Called first
+/// with AVX-512, two worker threads a CPU on Mesa 22 with at most 2 CPUs). Called first
 /// thing (from `cli::run`, from `main`): it sets variables, so no other thread may exist yet,
 /// and the driver reads them when an instance loads it.
 pub fn tune_lavapipe() {
