@@ -723,10 +723,11 @@ impl WinogradAuto {
     /// fewer channels; the transforms cost as much per pixel; measured again at 77e87b9:
     /// dec.iconv1 55.4 ms a batch of 4 direct against 60.0 as F4, the 16-channel ones 2-2.6x
     /// slower, docs/perf/amd-epyc-zen3/winograd_auto_mesa22_32ch.txt); at 12x16 even at first,
-    /// 28% faster since the 3 x 4 grids are one GEMM row of 16 (a46dacf), with two pipelines
-    /// fewer: a cold start without the shader cache then about as long as direct's (mean +0.1 s
-    /// over twelve paired rounds; docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2
-    /// at 6x8 measured no faster there. The default on Mesa 22 where the host has AVX2 and no
+    /// 28% faster since the 3 x 4 grids are one GEMM row (of 16 at a46dacf, of 12 now), with
+    /// two pipelines fewer: a cold start without the shader cache then about as long as
+    /// direct's (mean +0.1 s over twelve paired rounds;
+    /// docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no faster
+    /// there. The default on Mesa 22 where the host has AVX2 and no
     /// AVX-512 ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a
     /// device that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
     pub const MESA_22: WinogradAuto = WinogradAuto {
@@ -749,7 +750,7 @@ impl WinogradAuto {
     /// Lavapipe 25, whose JIT does not fuse multiply-adds (each costs about three
     /// instructions), so that fewer of them pay sooner: F4 faster down to 32 output channels
     /// and 12x16 pixels, slower at 6x8 and on the 16-channel convs. At 6x8, F2 (a 3 x 4 grid,
-    /// its GEMM one row of 16 tiles) took layer 4's three stride-1 convs from 115-148 to 56-70
+    /// its GEMM one row of tiles) took layer 4's three stride-1 convs from 115-148 to 56-70
     /// ms a batch of 4 and dec.upconv4 from 19-26 to 10-18 (docs/perf/amd-epyc-zen3/winograd_f2_6x8.txt).
     pub const MESA_25: WinogradAuto = WinogradAuto {
         channels: 32,

@@ -198,12 +198,15 @@ impl Conv2dSpec {
 
     /// Output pixels per invocation and row: the widest tile that the output row fills, up to
     /// 32 (every weight a lane loads serves `tile x rows` pixels), 16 for the 7x7 stem,
-    /// whose 49 unrolled taps would otherwise double its compile time, and at most the
-    /// layer's [`Conv2dSpec::pixels`].
+    /// whose 49 unrolled taps would otherwise double its compile time, the whole row for a
+    /// Winograd GEMM's row of fewer than 32 tiles (the only 1x1 stride-1 conv; its rows are
+    /// whole vec4s: a 3 x 4 grid is one row of 12, not 16 with 4 computed for nothing), and
+    /// at most the layer's [`Conv2dSpec::pixels`].
     fn tile(&self, geometry: ConvGeometry) -> u32 {
         let (_, w_out) = self.out_size();
         let widest = match w_out {
             w if w >= 32 && self.k < 7 => 32,
+            w if self.k == 1 && self.stride == 1 && w.is_multiple_of(4) => w,
             w if w >= 16 => 16,
             w if w >= 8 => 8,
             _ => 4,
@@ -393,7 +396,7 @@ impl Conv2dSpec {
     /// split evenly over the output's rows; one for the 1x1 convs where the device asks for
     /// fewer pixels than [`ConvGeometry::DEFAULT_PIXELS`]: the shortcuts (Mesa 25 took 3.6 s
     /// to compile layer 4's at 8 x 2 pixels and 1.3 s at 8 x 1; they are 1% of the FLOPs) and
-    /// the Winograd GEMMs (a row of 16 tiles, or of 32, [`Conv2dSpec::pixels`]).
+    /// the Winograd GEMMs (a row of up to 16 tiles, or of 32, [`Conv2dSpec::pixels`]).
     fn rows(&self, geometry: ConvGeometry) -> u32 {
         if self.k == 1 && geometry.pixels < ConvGeometry::DEFAULT_PIXELS {
             return 1;
@@ -477,17 +480,20 @@ impl Conv2dSpec {
     /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
     /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap. A
     /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of 32 tiles
-    /// where 32 divides the grid, else of 16 with the last row padded (the transforms skip
-    /// the padding), and a grid of up to 8 tiles as one row: each row a lane loads serves that many
-    /// pixels (layer 1's GEMM shape as one 1x1 conv ran 2.0x faster as rows of 32 than of 16
-    /// and 2.6x than of 8). On Mesa 25 the 3 x 4 grids of 12 tiles padded to one row of 16
-    /// took about half the time of 3 rows of 4; the 6 x 8 grids padded to 2 rows of 32 showed
-    /// no gain over 3 rows of 16 (docs/perf/amd-epyc-zen3/winograd_flat_gemm.txt).
+    /// where 32 divides the grid, a grid of up to 16 tiles as one row, else rows of 16 with
+    /// the last row padded (the transforms skip the padding): each row a lane loads serves
+    /// that many pixels (layer 1's GEMM shape as one 1x1 conv ran 2.0x faster as rows of 32
+    /// than of 16 and 2.6x than of 8). On Mesa 25 the 3 x 4 grids of 12 tiles padded to one
+    /// row of 16 took about half the time of 3 rows of 4; the 6 x 8 grids padded to 2 rows of
+    /// 32 showed no gain over 3 rows of 16 (docs/perf/amd-epyc-zen3/winograd_flat_gemm.txt).
+    /// One row of 12 instead of 16 then took those GEMMs' convs from 0.50 to 0.41 of the
+    /// direct convs' time on Mesa 25, 0.69 to 0.62 on Mesa 22.3 at 8 lanes and 0.75 to 0.70
+    /// at 16 (docs/perf/amd-epyc-zen5/winograd_gemm_row12.txt).
     fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
         let (rows, cols) = self.winograd_grid(t);
         let tiles = rows * cols;
         let width = match tiles {
-            n if n <= 8 => n,
+            n if n <= 16 => n,
             n if n.is_multiple_of(32) => 32,
             _ => 16,
         };

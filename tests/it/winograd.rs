@@ -109,18 +109,22 @@ fn winograd_convs_match_reference() {
                 )
                 .unwrap(),
         ];
-        // The GEMM shapes of 16 pixels a lane, a row of 16 tiles and a row of 32, are run.
+        // The GEMM shapes of 16 pixels a lane, a row of 16 tiles and a row of 32 (F2), and a
+        // row of 12 (F4: the 3 x 4 grids, one row of 12 without padding), are run.
         let narrow = ConvGeometry::subgroup(8).with_pixels(16);
         let gemm_tiles: Vec<u32> = cases()
             .iter()
             .map(|c| c.running_layout(narrow, tile).tile)
             .collect();
-        if tile == Winograd::F2 {
-            assert!(
-                gemm_tiles.contains(&16) && gemm_tiles.contains(&32),
-                "{gemm_tiles:?}"
-            );
-        }
+        let shapes: &[u32] = if tile == Winograd::F2 {
+            &[16, 32]
+        } else {
+            &[12, 16]
+        };
+        assert!(
+            shapes.iter().all(|t| gemm_tiles.contains(t)),
+            "{gemm_tiles:?}"
+        );
         for ctx in contexts {
             let ctx = ctx.with_winograd(tile);
             for (i, spec) in cases().into_iter().enumerate() {
