@@ -57,7 +57,7 @@ pub use bayes::{
 };
 pub use error::{Error, ErrorKind, Result};
 #[cfg(not(target_arch = "wasm32"))]
-pub use gpu::lavapipe_env;
+pub use gpu::{lavapipe_env, LavapipeSetting};
 pub use gpu::{
     lavapipe_prefers_512_bits, lavapipe_prefers_more_threads, ContextOptions, ConvPath, ConvReads,
     GpuContext, HostIsa, HostVendor, RegisterTile, WeightPrecision, Winograd, WinogradAuto,

@@ -262,6 +262,9 @@ pub fn save(p: &Prediction, py: Python<'_>, out: PathBuf, stem: &str) -> PyResul
 #[pyo3(name = "_lavapipe_env")]
 pub fn lavapipe_env(py: Python<'_>) -> Vec<(&'static str, String)> {
     py.detach(bayesdepth::lavapipe_env)
+        .into_iter()
+        .map(|s| (s.var, s.value))
+        .collect()
 }
 
 /// The adapters wgpu enumerates, in its order: name, backend, device_type, driver and

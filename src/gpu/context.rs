@@ -253,8 +253,8 @@ pub const LAVAPIPE_THREADS_ENV: &str = "LP_NUM_THREADS";
 /// [`lavapipe_prefers_more_threads`] holds.
 pub const LAVAPIPE_THREADS_PER_CPU: u32 = 2;
 
-/// The variables, with their values, that a process which opens its own instance should set
-/// before it does, each only where the user left it unset:
+/// The variables, with their values ([`LavapipeSetting`]), that a process which opens its
+/// own instance should set before it does, each only where the user left it unset:
 /// - [`LAVAPIPE_WIDTH_ENV`] = [`LAVAPIPE_WIDE_BITS`] where a Vulkan adapter wgpu enumerates is
 ///   one [`lavapipe_prefers_512_bits`] holds for;
 /// - [`LAVAPIPE_THREADS_ENV`] = [`LAVAPIPE_THREADS_PER_CPU`] x the CPUs where one is a lavapipe
@@ -265,7 +265,7 @@ pub const LAVAPIPE_THREADS_PER_CPU: u32 = 2;
 /// this returns. The CLI and the Python package ask it first thing; the library itself sets
 /// no variable.
 #[cfg(not(target_arch = "wasm32"))]
-pub fn lavapipe_env() -> Vec<(&'static str, String)> {
+pub fn lavapipe_env() -> Vec<LavapipeSetting> {
     let (isa, vendor, family) = (HostIsa::detect(), HostVendor::detect(), HostVendor::family());
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get() as u32);
     let unset = |name: &str| std::env::var_os(name).is_none();
@@ -277,12 +277,30 @@ pub fn lavapipe_env() -> Vec<(&'static str, String)> {
     let adapters = GpuContext::adapters(wgpu::Backends::VULKAN);
     let mut env = Vec::new();
     if widen && adapters.iter().any(|info| lavapipe_prefers_512_bits(info, isa, vendor, family)) {
-        env.push((LAVAPIPE_WIDTH_ENV, LAVAPIPE_WIDE_BITS.to_string()));
+        env.push(LavapipeSetting {
+            var: LAVAPIPE_WIDTH_ENV,
+            value: LAVAPIPE_WIDE_BITS.to_string(),
+            why: "512-bit vectors: Mesa 22 on an AMD Zen 5 or later with AVX-512",
+        });
     }
     if thread && adapters.iter().any(|info| lavapipe_prefers_more_threads(info, cpus)) {
-        env.push((LAVAPIPE_THREADS_ENV, (LAVAPIPE_THREADS_PER_CPU * cpus).to_string()));
+        env.push(LavapipeSetting {
+            var: LAVAPIPE_THREADS_ENV,
+            value: (LAVAPIPE_THREADS_PER_CPU * cpus).to_string(),
+            why: "more worker threads than CPUs: Mesa 22 on at most 2 CPUs",
+        });
     }
     env
+}
+
+/// One variable [`lavapipe_env`] asks to set: its name, its value, and the rule it comes from
+/// in a few words (what the CLI's `info` and `bench` print).
+#[cfg(not(target_arch = "wasm32"))]
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LavapipeSetting {
+    pub var: &'static str,
+    pub value: String,
+    pub why: &'static str,
 }
 
 /// Whether lavapipe, enumerated as `info` on a host of `cpus` CPUs, measured faster with

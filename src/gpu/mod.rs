@@ -9,7 +9,7 @@ mod options;
 
 pub(crate) use context::{is_f16, texel_rows, TexelTexture, Wait};
 #[cfg(not(target_arch = "wasm32"))]
-pub use context::lavapipe_env;
+pub use context::{lavapipe_env, LavapipeSetting};
 #[cfg_attr(not(feature = "diagnostics"), allow(unused_imports))]
 pub use context::{
     lavapipe_prefers_512_bits, lavapipe_prefers_more_threads, texture_width, ConvGeometry, ConvPath, ConvReads, DeviceProfile,

@@ -120,8 +120,8 @@ fn parse_sites(text: &str) -> Result<Vec<u32>> {
         .collect()
 }
 
-/// The lavapipe variables this process set ([`tune_lavapipe`]), with their values.
-static LAVAPIPE_SET: OnceLock<Vec<(&'static str, String)>> = OnceLock::new();
+/// The lavapipe variables this process set ([`tune_lavapipe`]).
+static LAVAPIPE_SET: OnceLock<Vec<bayesdepth::LavapipeSetting>> = OnceLock::new();
 
 /// Sets the lavapipe variables that measured faster on this host where the user left them
 /// unset ([`bayesdepth::lavapipe_env`]: 512-bit vectors on Mesa 22 on an AMD Zen 5 or later
@@ -130,11 +130,11 @@ static LAVAPIPE_SET: OnceLock<Vec<(&'static str, String)>> = OnceLock::new();
 /// and the driver reads them when an instance loads it.
 pub fn tune_lavapipe() {
     let env = bayesdepth::lavapipe_env();
-    for (name, value) in &env {
+    for setting in &env {
         // SAFETY: called from `main` (through `cli::run`) before any other thread is spawned,
         // and the probe left no instance (nor driver thread) behind, so nothing reads the
         // environment while it changes.
-        unsafe { std::env::set_var(name, value) };
+        unsafe { std::env::set_var(setting.var, &setting.value) };
     }
     let _ = LAVAPIPE_SET.set(env);
 }
@@ -142,16 +142,9 @@ pub fn tune_lavapipe() {
 /// What `info` and `bench` say of lavapipe where [`tune_lavapipe`] set its variables.
 pub fn lavapipe_note() -> Option<String> {
     let set = LAVAPIPE_SET.get().filter(|set| !set.is_empty())?;
-    let why = |name: &str| {
-        if name == bayesdepth::LAVAPIPE_WIDTH_ENV {
-            "512-bit vectors: Mesa 22 on an AMD Zen 5 or later with AVX-512"
-        } else {
-            "more worker threads than CPUs: Mesa 22 on at most 2 CPUs"
-        }
-    };
     let each: Vec<String> = set
         .iter()
-        .map(|(name, value)| format!("{name}={value} ({})", why(name)))
+        .map(|s| format!("{}={} ({})", s.var, s.value, s.why))
         .collect();
     Some(format!(
         "{} set by bayesdepth, where it measured faster; set the variables to choose yourself",
