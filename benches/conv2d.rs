@@ -1,7 +1,7 @@
 //! conv2d throughput on the adapter `GpuContext::new` picks (lavapipe on a machine without a
 //! GPU) with the environment's options (`BAYESDEPTH_WINOGRAD=f4` runs the 3x3 stride-1
 //! shapes as Winograd convs), at layer shapes of the network, one with the epilogue of an
-//! encoder block (residual, relu, dropout) and a Winograd GEMM's shape. Prints the median and
+//! encoder block (residual, relu, dropout) and two Winograd GEMMs' shapes. Prints the median and
 //! the least of 15 runs per shape after criterion's own report (on a noisy machine the least
 //! is the steadier). Run: `cargo bench --bench conv2d`.
 
@@ -41,6 +41,11 @@ fn shapes() -> Vec<Shape> {
         Shape {
             name: "1x1 64->64 216x32",
             spec: Conv2dSpec::plain(1, 1, 0, 64, 64, 216, 32),
+        },
+        // Layer 3's F(4x4) GEMM: 36 taps of its 3 x 4 tiles, each one row of 12.
+        Shape {
+            name: "1x1 256->256 36x12",
+            spec: Conv2dSpec::plain(1, 1, 0, 256, 256, 36, 12),
         },
         Shape {
             name: "3x3 64->64 96x128",
