@@ -264,6 +264,35 @@ fn gpu_output(cmd: &mut Command) -> Option<std::process::Output> {
     Some(out)
 }
 
+/// What `info --json` writes with the variables `env` set (it must succeed), or None where
+/// the test is skipped (no adapter, BAYESDEPTH_REQUIRE_GPU unset).
+fn info_json(name: &str, env: &[(&str, &str)]) -> Option<serde_json::Value> {
+    let dir = temp_dir(name);
+    let json = dir.join("info.json");
+    let out = gpu_output(bin().envs(env.iter().copied()).args([
+        "info",
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    let info = out.map(|out| {
+        assert_success(&out);
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    });
+    std::fs::remove_dir_all(&dir).unwrap();
+    info
+}
+
+/// `info` with `var` set to `value` fails before it opens a device, with an error that names
+/// the variable, the value and each of `wants` (the choices).
+fn assert_variable_refused(var: &str, value: &str, wants: &[&str]) {
+    let out = bin().env(var, value).arg("info").output().unwrap();
+    assert!(!out.status.success(), "{var}={value} was taken");
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [var, value].iter().chain(wants) {
+        assert!(err.contains(want), "`{want}` missing from: {err}");
+    }
+}
+
 #[test]
 fn predict_writes_every_output_with_the_shipped_model() {
     let out_dir = temp_dir("predict");
@@ -736,19 +765,13 @@ fn a_closed_stdout_ends_quietly_without_a_panic() {
 /// choices.
 #[test]
 fn the_conv_path_can_be_forced_from_the_environment() {
-    let dir = temp_dir("conv-path");
-    let json = dir.join("info.json");
-    let Some(out) = gpu_output(
-        bin()
-            .env("BAYESDEPTH_CONV_PATH", "tiled")
-            .env("BAYESDEPTH_REGISTER_TILE", "8x4")
-            .args(["info", "--json", json.to_str().unwrap()]),
-    ) else {
+    let env = [
+        ("BAYESDEPTH_CONV_PATH", "tiled"),
+        ("BAYESDEPTH_REGISTER_TILE", "8x4"),
+    ];
+    let Some(info) = info_json("conv-path", &env) else {
         return;
     };
-    assert_success(&out);
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(info["conv_path"], "Tiled");
     // It says why: forced, not chosen from the device.
     let why = info["conv_reason"].as_str().unwrap();
@@ -764,22 +787,11 @@ fn the_conv_path_can_be_forced_from_the_environment() {
         assert_eq!(layout["channels_per_lane"], 4, "{conv}");
         assert_eq!(layout["tile"], 128, "{conv}");
     }
-
-    let out = bin()
-        .env("BAYESDEPTH_CONV_PATH", "sideways")
-        .arg("info")
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    for want in [
+    assert_variable_refused(
         "BAYESDEPTH_CONV_PATH",
         "sideways",
-        "per-lane, subgroup, tiled",
-    ] {
-        assert!(err.contains(want), "`{want}` missing from: {err}");
-    }
-    std::fs::remove_dir_all(&dir).unwrap();
+        &["per-lane, subgroup, tiled"],
+    );
 }
 
 /// `BAYESDEPTH_CONV_PIXELS` sets the output pixels a lane of the direct paths computes
@@ -788,19 +800,13 @@ fn the_conv_path_can_be_forced_from_the_environment() {
 /// variable.
 #[test]
 fn the_pixels_a_lane_can_be_forced_from_the_environment() {
-    let dir = temp_dir("conv-pixels");
-    let json = dir.join("info.json");
-    let Some(out) = gpu_output(
-        bin()
-            .env("BAYESDEPTH_CONV_PATH", "per-lane")
-            .env("BAYESDEPTH_CONV_PIXELS", "32")
-            .args(["info", "--json", json.to_str().unwrap()]),
-    ) else {
+    let env = [
+        ("BAYESDEPTH_CONV_PATH", "per-lane"),
+        ("BAYESDEPTH_CONV_PIXELS", "32"),
+    ];
+    let Some(info) = info_json("conv-pixels", &env) else {
         return;
     };
-    assert_success(&out);
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(info["conv_geometry"]["pixels"], 32, "{info}");
     let convs = info["convs"].as_array().unwrap();
     assert!(convs.len() >= 20, "{info}");
@@ -820,53 +826,21 @@ fn the_pixels_a_lane_can_be_forced_from_the_environment() {
         };
         assert!(pixels <= most, "{conv}");
     }
-    let out = bin()
-        .env("BAYESDEPTH_CONV_PIXELS", "24")
-        .arg("info")
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    for want in ["BAYESDEPTH_CONV_PIXELS", "24", "16, 32, 64"] {
-        assert!(err.contains(want), "`{want}` missing from: {err}");
-    }
-    std::fs::remove_dir_all(&dir).unwrap();
+    assert_variable_refused("BAYESDEPTH_CONV_PIXELS", "24", &["16, 32, 64"]);
 }
 
 /// `BAYESDEPTH_PHILOX=portable` keeps the generator in 32-bit words (`info` says which one
 /// the device runs), and another value is an error that names the variable.
 #[test]
 fn the_portable_philox_can_be_asked_for_from_the_environment() {
-    let dir = temp_dir("philox");
-    let json = dir.join("info.json");
-    let info = |value: Option<&str>| {
-        let mut cmd = bin();
-        if let Some(v) = value {
-            cmd.env("BAYESDEPTH_PHILOX", v);
-        }
-        cmd.args(["info", "--json", json.to_str().unwrap()]);
-        cmd
-    };
-    let run = |value| info(value).output().unwrap();
-    let Some(out) = gpu_output(&mut info(None)) else {
+    let Some(own) = info_json("philox", &[]) else {
         return;
     };
-    assert_success(&out);
-    let read = || -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
-    };
-    let own = read();
     assert_eq!(own["philox_int64"], own["profile"]["shader_int64"], "{own}");
-    assert_success(&run(Some("portable")));
-    assert_eq!(read()["philox_int64"], false);
-
-    let out = run(Some("fast"));
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    for want in ["BAYESDEPTH_PHILOX", "fast", "portable"] {
-        assert!(err.contains(want), "`{want}` missing from: {err}");
-    }
-    std::fs::remove_dir_all(&dir).unwrap();
+    let portable = info_json("philox", &[("BAYESDEPTH_PHILOX", "portable")])
+        .expect("the adapter of the run before");
+    assert_eq!(portable["philox_int64"], false, "{portable}");
+    assert_variable_refused("BAYESDEPTH_PHILOX", "fast", &["portable"]);
 }
 
 /// `--batch 0` is refused before anything runs, naming the flag.
