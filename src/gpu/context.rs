@@ -745,9 +745,9 @@ impl WinogradAuto {
     /// two pipelines fewer: a cold start without the shader cache then about as long as
     /// direct's (mean +0.1 s over twelve paired rounds;
     /// docs/perf/amd-epyc-zen3/winograd_auto_mesa22_12x16.txt). F2 at 6x8 measured no faster
-    /// there. The default on Mesa 22 where the host has AVX2 and no
-    /// AVX-512 ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a
-    /// device that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
+    /// there. The default on Mesa 22 where the host has AVX2 and no AVX-512
+    /// ([`DeviceProfile::winograd`]), and what `BAYESDEPTH_WINOGRAD=auto` asks for on a device
+    /// that has no thresholds of its own (Mesa 22 with AVX-512, GPUs, SwiftShader).
     pub const MESA_22: WinogradAuto = WinogradAuto {
         channels: 64,
         height: 12,

@@ -100,11 +100,6 @@ impl Case {
     }
 }
 
-fn bytes<T: Copy>(v: &[T]) -> &[u8] {
-    // SAFETY: f32 and u32 have no padding and any byte pattern is a valid u8.
-    unsafe { std::slice::from_raw_parts(v.as_ptr().cast(), std::mem::size_of_val(v)) }
-}
-
 /// Deterministic test values in [-0.5, 0.5).
 fn values(n: u32, prime: u32) -> Vec<f32> {
     (0..n)
@@ -193,7 +188,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     };
     let w_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: None,
-        contents: bytes(&w_laid),
+        contents: bytemuck::cast_slice(&w_laid),
         usage,
     });
     // Transformed input [tap][ci][tile], a texel of 4 tiles, a texture row per (tap, ci).
@@ -215,7 +210,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
             view_formats: &[],
         },
         Default::default(),
-        bytes(&x),
+        bytemuck::cast_slice(&x),
     );
     let view = texture.create_view(&Default::default());
     let y_size = u64::from(k.taps * k.c_out * k.quads * 16);
@@ -237,7 +232,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     }
     let d_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: None,
-        contents: bytes(&slots),
+        contents: bytemuck::cast_slice(&slots),
         usage: wgpu::BufferUsages::UNIFORM,
     });
     let layout = pipeline.get_bind_group_layout(0);
@@ -332,7 +327,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
         times[0] * 1e3,
         times[4] * 1e3,
         k.flops() / times[0] / 1e9,
-        groups.len() * usize::from(k.uniform_weights) + usize::from(!k.uniform_weights),
+        groups.len(),
     );
 }
 
@@ -359,10 +354,7 @@ fn worst_error(
     dev.poll(wgpu::PollType::wait_indefinitely())
         .expect("the device");
     let mapped = read.slice(..).get_mapped_range().expect("mapped");
-    let y: Vec<f32> = mapped
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let y: Vec<f32> = bytemuck::pod_collect_to_vec(&mapped);
     let tiles = k.quads * 4;
     let mut worst = 0f64;
     for t in 0..k.taps {
@@ -375,9 +367,8 @@ fn worst_error(
                     })
                     .sum();
                 let err = (f64::from(y[((t * k.c_out + co) * tiles + p) as usize]) - want).abs();
-                if !(err <= worst) {
-                    worst = if err.is_nan() { f64::INFINITY } else { err };
-                }
+                // A NaN counts as infinitely wrong (f64::max would pass over it).
+                worst = worst.max(if err.is_nan() { f64::INFINITY } else { err });
             }
         }
     }
