@@ -1,0 +1,447 @@
+//! An experiment, not part of bayesdepth: a Winograd F(2x2, 3x3) conv in one kernel, its input
+//! and output transforms inside the workgroup that multiplies, against bayesdepth's direct 3x3
+//! conv at layer 1's shape (64 -> 64 channels, 48 x 64, zero padding) and at 96 x 128.
+//!
+//! bayesdepth runs Winograd as three kernels (src/kernels/winograd.rs: input transform, a GEMM
+//! as a 1x1 conv, output transform) and keeps direct convs at 48 x 64 and larger on lavapipe
+//! at 16 lanes, where the three lost (docs/performance.md). Here the lanes are laid as in
+//! bayesdepth's direct kernel: a workgroup is one subgroup of 16 lanes, lane l owns output
+//! channels 4l .. 4l + 3, and all lanes share the activations (each lane loads one vec4 of
+//! every input row it needs, `subgroupBroadcast` hands them round). A workgroup computes a
+//! strip of T tiles (2 output rows, 2T columns):
+//!
+//! - per input channel it loads the strip's 4 input rows of 2T + 2 columns, computes
+//!   V = B^T d B of every tile (the same values in every lane: it costs as much as the lanes'
+//!   own work on a CPU's SIMD, once for the 4 channels a lane owns), and loads the 16
+//!   transformed weights U[p][ci] of its channels (a vec4 each, a texture);
+//! - it adds V[t][p] * U[p] to 16 accumulators per tile, CS input channels a trip (so that each
+//!   spilled accumulator is loaded and stored once per CS multiply-adds);
+//! - at the end it computes Y = A^T M A of each tile, adds the bias and stores the 2 x 2 pixels.
+//!
+//! 16 multiply-adds per tile and input channel where the direct conv takes 36 (2.25x fewer),
+//! plus the input transform's 32 additions (scalar, shared by the 4 channels of a lane).
+//! Prints the least and median of 15 timed runs (submit and wait, as `cargo bench --bench
+//! conv2d` times bayesdepth's "3x3 64->64 48x64" and "3x3 64->64 96x128") and the worst error
+//! of every output against an f64 direct conv on the CPU.
+//!
+//!   LP_NATIVE_VECTOR_WIDTH=512 LP_NUM_THREADS=4 cargo run --release \
+//!       --manifest-path scripts/experiments/winograd_fused_f2/Cargo.toml --target-dir target/experiments [-- best]
+//!
+//! (the variables as the CLI sets them on an AMD Zen 5 with 2 CPUs; the kernel needs subgroups
+//! of 16, which lavapipe gives at 512 bits).
+use std::fmt::Write;
+use std::time::Instant;
+
+use wgpu::util::DeviceExt;
+
+const C: u32 = 64;
+const LANES: u32 = 16;
+
+#[derive(Clone, Copy)]
+struct Case {
+    h: u32,
+    w: u32,
+    /// Tiles a workgroup computes along a row (2T output columns).
+    tiles: u32,
+    /// Input channels a trip of the channel loop.
+    cstep: u32,
+    /// Each tile's transform right before its multiply-adds, instead of every tile's first.
+    by_tile: bool,
+}
+
+impl Case {
+    /// The direct conv's FLOPs (what bayesdepth's bench divides by).
+    fn flops(&self) -> f64 {
+        2.0 * 9.0 * f64::from(C * C * self.h * self.w)
+    }
+
+    /// Vec4s of one input row a strip loads: columns x0 - 4 .. x0 + 2T + 3.
+    fn quads(&self) -> u32 {
+        self.tiles / 2 + 2
+    }
+
+    fn shader(&self) -> String {
+        let (t, cs, q) = (self.tiles, self.cstep, self.quads());
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "const CI: u32 = {C}u;\nconst G: u32 = {}u;\nconst H: u32 = {}u;\nconst WQ: u32 = {}u;\nconst Q: u32 = {q}u;",
+            C / 4,
+            self.h,
+            self.w / 4
+        );
+        s += "@group(0) @binding(0) var src: texture_2d<f32>;\n";
+        s += "@group(0) @binding(1) var wt: texture_2d<f32>;\n";
+        s += "@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;\n";
+        s += "@group(0) @binding(3) var<storage, read_write> dst: array<vec4<f32>>;\n";
+        s += "fn texel(i: u32) -> vec2<u32> { return vec2<u32>(i & 1023u, i >> 10u); }\n";
+        s += "@compute @workgroup_size(16)\n";
+        s += "fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(subgroup_invocation_id) sid: u32) {\n";
+        s += "  let group = wid.z * 16u + lid.x;\n";
+        let _ = writeln!(s, "  let x0 = wid.x * {}u;\n  let y0 = wid.y * 2u;", 2 * t);
+        s += "  let q = i32(x0 / 4u) - 1 + i32(min(sid, Q - 1u));\n";
+        s += "  let qc = u32(clamp(q, 0, i32(WQ) - 1));\n";
+        s += "  let qm = select(0.0, 1.0, q >= 0 && q < i32(WQ));\n";
+        for r in 0..4 {
+            let _ = writeln!(
+                s,
+                "  let iy{r} = i32(y0) + {r} - 1;\n  let ry{r} = u32(clamp(iy{r}, 0, i32(H) - 1));\n  let ym{r} = select(0.0, qm, iy{r} >= 0 && iy{r} < i32(H));"
+            );
+        }
+        for tile in 0..t {
+            for p in 0..16 {
+                let _ = writeln!(s, "  var a{tile}_{p} = vec4<f32>(0.0);");
+            }
+        }
+        let _ = writeln!(s, "  for (var ci = 0u; ci < CI; ci = ci + {cs}u) {{");
+        for c in 0..cs {
+            for r in 0..4 {
+                let _ = writeln!(
+                    s,
+                    "    let v{c}_{r} = textureLoad(src, texel(((ci + {c}u) * H + ry{r}) * WQ + qc), 0) * ym{r};"
+                );
+                // Entry j of the row is column x0 - 1 + j, `at` = j + 3 columns past the first
+                // loaded (x0 - 4): component at % 4 of lane at / 4's vec4.
+                for j in 0..2 * t + 2 {
+                    let at = j + 3;
+                    let _ = writeln!(
+                        s,
+                        "    let d{c}_{r}_{j} = subgroupBroadcast(v{c}_{r}[{}], {}u);",
+                        at % 4,
+                        at / 4
+                    );
+                }
+            }
+            for p in 0..16 {
+                let _ = writeln!(
+                    s,
+                    "    let w{c}_{p} = textureLoad(wt, texel(({p}u * CI + ci + {c}u) * G + group), 0);"
+                );
+            }
+        }
+        // Tile by tile: its transform, then its multiply-adds (only one tile's V live at a time
+        // where `by_tile`, else every tile's V first).
+        let transform = |s: &mut String, tile: u32| {
+            for c in 0..cs {
+                let j = 2 * tile;
+                // B^T along the row (nu), then down the rows (xi): V[xi][nu], p = 4 xi + nu.
+                for r in 0..4 {
+                    let d = |k: u32| format!("d{c}_{r}_{}", j + k);
+                    let _ = writeln!(
+                        s,
+                        "    let h{c}_{tile}_{r}_0 = {} - {};\n    let h{c}_{tile}_{r}_1 = {} + {};\n    let h{c}_{tile}_{r}_2 = {} - {};\n    let h{c}_{tile}_{r}_3 = {} - {};",
+                        d(0), d(2), d(1), d(2), d(2), d(1), d(1), d(3)
+                    );
+                }
+                for nu in 0..4 {
+                    let h = |r: u32| format!("h{c}_{tile}_{r}_{nu}");
+                    let _ = writeln!(
+                        s,
+                        "    let x{c}_{tile}_{} = {} - {};\n    let x{c}_{tile}_{} = {} + {};\n    let x{c}_{tile}_{} = {} - {};\n    let x{c}_{tile}_{} = {} - {};",
+                        nu, h(0), h(2), 4 + nu, h(1), h(2), 8 + nu, h(2), h(1), 12 + nu, h(1), h(3)
+                    );
+                }
+            }
+        };
+        let fmas = |s: &mut String, tile: u32| {
+            for p in 0..16 {
+                for c in 0..cs {
+                    let _ = writeln!(
+                        s,
+                        "    a{tile}_{p} = fma(vec4<f32>(x{c}_{tile}_{p}), w{c}_{p}, a{tile}_{p});"
+                    );
+                }
+            }
+        };
+        if self.by_tile {
+            for tile in 0..t {
+                transform(&mut s, tile);
+                fmas(&mut s, tile);
+            }
+        } else {
+            (0..t).for_each(|tile| transform(&mut s, tile));
+            (0..t).for_each(|tile| fmas(&mut s, tile));
+        }
+        s += "  }\n  let b = bias[group];\n";
+        for tile in 0..t {
+            // A^T along nu, then along xi.
+            for xi in 0..4 {
+                let a = |nu: u32| format!("a{tile}_{}", 4 * xi + nu);
+                let _ =
+                    writeln!(
+                    s,
+                    "  let s{tile}_{xi}_0 = {} + {} + {};\n  let s{tile}_{xi}_1 = {} - {} - {};",
+                    a(0), a(1), a(2), a(1), a(2), a(3)
+                );
+            }
+            for jc in 0..2 {
+                let m = |xi: u32| format!("s{tile}_{xi}_{jc}");
+                let _ = writeln!(
+                    s,
+                    "  let y{tile}_0_{jc} = {} + {} + {} + b;\n  let y{tile}_1_{jc} = {} - {} - {} + b;",
+                    m(0), m(1), m(2), m(1), m(2), m(3)
+                );
+            }
+        }
+        for i in 0..2 {
+            for u in 0..t / 2 {
+                for k in 0..4 {
+                    let (t0, t1) = (2 * u, 2 * u + 1);
+                    let _ = writeln!(
+                        s,
+                        "  dst[((group * 4u + {k}u) * H + y0 + {i}u) * WQ + x0 / 4u + {u}u] = vec4<f32>(y{t0}_{i}_0[{k}], y{t0}_{i}_1[{k}], y{t1}_{i}_0[{k}], y{t1}_{i}_1[{k}]);"
+                    );
+                }
+            }
+        }
+        s + "}\n"
+    }
+}
+
+/// Deterministic test values in [-0.5, 0.5).
+fn values(n: u32, prime: u32) -> Vec<f32> {
+    (0..n)
+        .map(|i| (i.wrapping_mul(prime) % 1000) as f32 * 1e-3 - 0.5)
+        .collect()
+}
+
+/// U = G g G^T of every (co, ci), laid as texel (p * C + ci) * (C / 4) + co / 4, component co % 4.
+fn transformed_weights(w: &[f32]) -> Vec<f32> {
+    let g = [
+        [1.0, 0.0, 0.0],
+        [0.5, 0.5, 0.5],
+        [0.5, -0.5, 0.5],
+        [0.0, 0.0, 1.0f64],
+    ];
+    let mut u = vec![0f32; (16 * C * C) as usize];
+    for co in 0..C {
+        for ci in 0..C {
+            let k = |ky: usize, kx: usize| f64::from(w[((co * C + ci) * 9) as usize + ky * 3 + kx]);
+            for xi in 0..4 {
+                for nu in 0..4 {
+                    let mut v = 0.0;
+                    for ky in 0..3 {
+                        for kx in 0..3 {
+                            v += g[xi][ky] * k(ky, kx) * g[nu][kx];
+                        }
+                    }
+                    let p = (xi * 4 + nu) as u32;
+                    u[((p * C + ci) * (C / 4) * 4 + co) as usize] = v as f32;
+                }
+            }
+        }
+    }
+    u
+}
+
+fn texture(dev: &wgpu::Device, queue: &wgpu::Queue, data: &[f32]) -> wgpu::TextureView {
+    let texels = data.len() as u32 / 4;
+    let rows = texels.div_ceil(1024);
+    let mut padded = data.to_vec();
+    padded.resize((rows * 1024 * 4) as usize, 0.0);
+    dev.create_texture_with_data(
+        queue,
+        &wgpu::TextureDescriptor {
+            label: None,
+            size: wgpu::Extent3d {
+                width: 1024,
+                height: rows,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        Default::default(),
+        bytemuck::cast_slice(&padded),
+    )
+    .create_view(&Default::default())
+}
+
+fn main() {
+    let instance = wgpu::Instance::default();
+    let adapter =
+        pollster::block_on(instance.request_adapter(&Default::default())).expect("no adapter");
+    let info = adapter.get_info();
+    println!("adapter: {} ({})", info.name, info.driver_info);
+    let (dev, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_features: wgpu::Features::SUBGROUP,
+        required_limits: adapter.limits(),
+        ..Default::default()
+    }))
+    .expect("a device with subgroups");
+    // `-- best`: only the fastest two of the full sweep at each shape (docs/perf/amd-epyc-zen5/winograd_fused_f2.txt).
+    let best = std::env::args().any(|a| a == "best");
+    for (h, w) in [(48, 64), (96, 128)] {
+        for tiles in [8, 16] {
+            for cstep in [1, 2, 4] {
+                for by_tile in [false, true] {
+                    let chosen = tiles == 16 && matches!((cstep, by_tile), (2, false) | (4, true));
+                    if chosen || !best {
+                        run(
+                            &dev,
+                            &queue,
+                            Case {
+                                h,
+                                w,
+                                tiles,
+                                cstep,
+                                by_tile,
+                            },
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
+    let desc = wgpu::ShaderModuleDescriptor {
+        label: None,
+        source: wgpu::ShaderSource::Wgsl(k.shader().into()),
+    };
+    // Without naga's bounds checks, as bayesdepth builds its kernels on lavapipe.
+    let module =
+        unsafe { dev.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) };
+    let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: None,
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let x = values(C * k.h * k.w, 104729);
+    let wts = values(C * C * 9, 7919);
+    let bias = values(C, 31);
+    let src = texture(dev, queue, &x);
+    let wt = texture(dev, queue, &transformed_weights(&wts));
+    let b_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: None,
+        contents: bytemuck::cast_slice(&bias),
+        usage: wgpu::BufferUsages::STORAGE,
+    });
+    let y_size = u64::from(C * k.h * k.w * 4);
+    let y_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size: y_size,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::TextureView(&src),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(&wt),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: b_buf.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: y_buf.as_entire_binding(),
+            },
+        ],
+    });
+    let run_once = || {
+        let mut enc = dev.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&pipeline);
+            pass.set_bind_group(0, &group, &[]);
+            pass.dispatch_workgroups(k.w / (2 * k.tiles), k.h / 2, C / (4 * LANES));
+        }
+        queue.submit([enc.finish()]);
+        dev.poll(wgpu::PollType::wait_indefinitely())
+            .expect("the device");
+    };
+    let compile = Instant::now();
+    run_once();
+    let first = compile.elapsed().as_secs_f64();
+    let mut times: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            run_once();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let worst = worst_error(dev, queue, &y_buf, y_size, &k, &x, &wts, &bias);
+    println!(
+        "64 -> 64 ch, {:3}x{:3}, {:2} tiles a workgroup, {} channels a trip, {}: least {:6.3} ms, median {:6.3} ms, {:6.2} GFLOP/s (direct FLOPs) at the least; first run {:.2} s; worst |error| {worst:.2e}",
+        k.h,
+        k.w,
+        k.tiles,
+        k.cstep,
+        if k.by_tile { "tile by tile" } else { "transforms first" },
+        times[0] * 1e3,
+        times[7] * 1e3,
+        k.flops() / times[0] / 1e9,
+        first,
+    );
+}
+
+/// The largest |GPU - f64 direct conv| over every output (NaN counts as infinitely wrong).
+#[allow(clippy::too_many_arguments)]
+fn worst_error(
+    dev: &wgpu::Device,
+    queue: &wgpu::Queue,
+    y_buf: &wgpu::Buffer,
+    size: u64,
+    k: &Case,
+    x: &[f32],
+    w: &[f32],
+    bias: &[f32],
+) -> f64 {
+    let read = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = dev.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(y_buf, 0, &read, 0, size);
+    queue.submit([enc.finish()]);
+    read.slice(..).map_async(wgpu::MapMode::Read, |_| {});
+    dev.poll(wgpu::PollType::wait_indefinitely())
+        .expect("the device");
+    let mapped = read.slice(..).get_mapped_range().expect("mapped");
+    let y: Vec<f32> = bytemuck::pod_collect_to_vec(&mapped);
+    let (h, wd) = (k.h as i64, k.w as i64);
+    let mut worst = 0f64;
+    for co in 0..C as i64 {
+        for oy in 0..h {
+            for ox in 0..wd {
+                let mut want = f64::from(bias[co as usize]);
+                for ci in 0..C as i64 {
+                    for ky in 0..3 {
+                        for kx in 0..3 {
+                            let (iy, ix) = (oy + ky - 1, ox + kx - 1);
+                            if iy < 0 || iy >= h || ix < 0 || ix >= wd {
+                                continue;
+                            }
+                            want +=
+                                f64::from(w[(((co * C as i64 + ci) * 3 + ky) * 3 + kx) as usize])
+                                    * f64::from(x[((ci * h + iy) * wd + ix) as usize]);
+                        }
+                    }
+                }
+                let got = f64::from(y[((co * h + oy) * wd + ox) as usize]);
+                let err = (got - want).abs();
+                worst = worst.max(if err.is_nan() { f64::INFINITY } else { err });
+            }
+        }
+    }
+    worst
+}
