@@ -7,8 +7,8 @@
 //! at 16 lanes, where the three lost (docs/performance.md). Here the lanes are laid as in
 //! bayesdepth's direct kernel: a workgroup is one subgroup of 16 lanes, lane l owns output
 //! channels 4l .. 4l + 3, and all lanes share the activations (each lane loads one vec4 of
-//! every input row it needs, `subgroupBroadcast` hands them round). A workgroup computes a
-//! strip of T tiles (2 output rows, 2T columns):
+//! every input row it needs, two at T = 32; `subgroupBroadcast` hands them round). A
+//! workgroup computes a strip of T tiles (2 output rows, 2T columns):
 //!
 //! - per input channel it loads the strip's 4 input rows of 2T + 2 columns, computes
 //!   V = B^T d B of every tile (the same values in every lane: it costs as much as the lanes'
@@ -79,13 +79,19 @@ impl Case {
         s += "fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(subgroup_invocation_id) sid: u32) {\n";
         s += "  let group = wid.z * 16u + lid.x;\n";
         let _ = writeln!(s, "  let x0 = wid.x * {}u;\n  let y0 = wid.y * 2u;", 2 * t);
-        s += "  let q = i32(x0 / 4u) - 1 + i32(min(sid, Q - 1u));\n";
-        s += "  let qc = u32(clamp(q, 0, i32(WQ) - 1));\n";
-        s += "  let qm = select(0.0, 1.0, q >= 0 && q < i32(WQ));\n";
+        // Lane `sid` loads vec4s sid, sid + 16, ... of each row (`chunks` of them).
+        let chunks = q.div_ceil(LANES);
+        for m in 0..chunks {
+            let _ = writeln!(
+                s,
+                "  let q{m} = i32(x0 / 4u) - 1 + i32(min(sid + {}u, Q - 1u));\n  let qc{m} = u32(clamp(q{m}, 0, i32(WQ) - 1));\n  let qm{m} = select(0.0, 1.0, q{m} >= 0 && q{m} < i32(WQ));",
+                m * LANES
+            );
+        }
         for r in 0..4 {
             let _ = writeln!(
                 s,
-                "  let iy{r} = i32(y0) + {r} - 1;\n  let ry{r} = u32(clamp(iy{r}, 0, i32(H) - 1));\n  let ym{r} = select(0.0, qm, iy{r} >= 0 && iy{r} < i32(H));"
+                "  let iy{r} = i32(y0) + {r} - 1;\n  let ry{r} = u32(clamp(iy{r}, 0, i32(H) - 1));\n  let ym{r} = select(0.0, 1.0, iy{r} >= 0 && iy{r} < i32(H));"
             );
         }
         for tile in 0..t {
@@ -96,19 +102,23 @@ impl Case {
         let _ = writeln!(s, "  for (var ci = 0u; ci < CI; ci = ci + {cs}u) {{");
         for c in 0..cs {
             for r in 0..4 {
-                let _ = writeln!(
-                    s,
-                    "    let v{c}_{r} = textureLoad(src, texel(((ci + {c}u) * H + ry{r}) * WQ + qc), 0) * ym{r};"
-                );
+                for m in 0..chunks {
+                    let _ = writeln!(
+                        s,
+                        "    let v{c}_{r}_{m} = textureLoad(src, texel(((ci + {c}u) * H + ry{r}) * WQ + qc{m}), 0) * (ym{r} * qm{m});"
+                    );
+                }
                 // Entry j of the row is column x0 - 1 + j, `at` = j + 3 columns past the first
-                // loaded (x0 - 4): component at % 4 of lane at / 4's vec4.
+                // loaded (x0 - 4): component at % 4 of vec4 at / 4, which lane at / 4 % 16
+                // loaded as its load at / 4 / 16.
                 for j in 0..2 * t + 2 {
                     let at = j + 3;
                     let _ = writeln!(
                         s,
-                        "    let d{c}_{r}_{j} = subgroupBroadcast(v{c}_{r}[{}], {}u);",
+                        "    let d{c}_{r}_{j} = subgroupBroadcast(v{c}_{r}_{}[{}], {}u);",
+                        at / 4 / LANES,
                         at % 4,
-                        at / 4
+                        at / 4 % LANES
                     );
                 }
             }
@@ -273,13 +283,18 @@ fn main() {
         ..Default::default()
     }))
     .expect("a device with subgroups");
-    // `-- best`: only the fastest two of the full sweep at each shape (docs/perf/amd-epyc-zen5/winograd_fused_f2.txt).
+    // `-- best`: only the fastest two of the sweep of T = 8 and 16 at each shape and the
+    // fastest of T = 32, whose pipelines compiled for 6.5-31.7 s each
+    // (docs/perf/amd-epyc-zen5/winograd_fused_f2.txt).
     let best = std::env::args().any(|a| a == "best");
     for (h, w) in [(48, 64), (96, 128)] {
-        for tiles in [8, 16] {
+        for tiles in [8, 16, 32] {
             for cstep in [1, 2, 4] {
                 for by_tile in [false, true] {
-                    let chosen = tiles == 16 && matches!((cstep, by_tile), (2, false) | (4, true));
+                    let chosen = matches!(
+                        (tiles, cstep, by_tile),
+                        (16, 2, false) | (16, 4, true) | (32, 2, true)
+                    );
                     if chosen || !best {
                         run(
                             &dev,
