@@ -18,8 +18,6 @@
 //!   cargo run --release --manifest-path scripts/experiments/gemm_lanes_over_tiles/Cargo.toml \
 //!       --target-dir target/experiments [-- all] [-- verify]
 use std::num::NonZeroU64;
-use std::time::Instant;
-
 use wgpu::util::DeviceExt;
 
 /// A GEMM of `taps` independent products: out[tap][co][tile] = sum_ci w[tap][ci][co] x[tap][ci][tile].
@@ -100,26 +98,10 @@ impl Case {
     }
 }
 
-/// Deterministic test values in [-0.5, 0.5).
-fn values(n: u32, prime: u32) -> Vec<f32> {
-    (0..n)
-        .map(|i| (i.wrapping_mul(prime) % 1000) as f32 * 1e-3 - 0.5)
-        .collect()
-}
-
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let verify = args.iter().any(|a| a == "verify");
-    let instance = wgpu::Instance::default();
-    let adapter =
-        pollster::block_on(instance.request_adapter(&Default::default())).expect("no adapter");
-    let info = adapter.get_info();
-    println!("adapter: {} ({})", info.name, info.driver_info);
-    let (dev, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        required_limits: adapter.limits(),
-        ..Default::default()
-    }))
-    .expect("a device");
+    let (dev, queue) = harness::device(wgpu::Features::empty());
 
     // (c_in = c_out, taps, tiles)
     let mut shapes = vec![(64u32, 36u32, 192u32), (256, 36, 12)];
@@ -165,7 +147,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     });
 
     // Weights [tap][ci][co]; for windows [tap][window][ci][co in window].
-    let w = values(k.taps * k.c_in * k.c_out, 7919);
+    let w = harness::values(k.taps * k.c_in * k.c_out, 7919);
     let w_laid: Vec<f32> = if k.uniform_weights {
         let mut v = Vec::with_capacity(w.len());
         for t in 0..k.taps {
@@ -192,7 +174,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
         usage,
     });
     // Transformed input [tap][ci][tile], a texel of 4 tiles, a texture row per (tap, ci).
-    let x = values(k.taps * k.c_in * k.quads * 4, 104729);
+    let x = harness::values(k.taps * k.c_in * k.quads * 4, 104729);
     let texture = dev.create_texture_with_data(
         queue,
         &wgpu::TextureDescriptor {
@@ -295,19 +277,9 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
                 pass.dispatch_workgroups(x_groups, k.c_out / k.lane_channels, k.taps);
             }
         }
-        queue.submit([enc.finish()]);
-        dev.poll(wgpu::PollType::wait_indefinitely())
-            .expect("the device");
+        harness::submit_and_wait(dev, queue, enc);
     };
-    run_once();
-    let mut times: Vec<f64> = (0..9)
-        .map(|_| {
-            let t = Instant::now();
-            run_once();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
+    let (_, times) = harness::timed(9, run_once);
     let check = if verify {
         format!(
             ", worst |error| {:.2e}",
@@ -341,20 +313,7 @@ fn worst_error(
     w: &[f32],
     x: &[f32],
 ) -> f64 {
-    let read = dev.create_buffer(&wgpu::BufferDescriptor {
-        label: None,
-        size,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut enc = dev.create_command_encoder(&Default::default());
-    enc.copy_buffer_to_buffer(y_buf, 0, &read, 0, size);
-    queue.submit([enc.finish()]);
-    read.slice(..).map_async(wgpu::MapMode::Read, |_| {});
-    dev.poll(wgpu::PollType::wait_indefinitely())
-        .expect("the device");
-    let mapped = read.slice(..).get_mapped_range().expect("mapped");
-    let y: Vec<f32> = bytemuck::pod_collect_to_vec(&mapped);
+    let y = harness::read_f32(dev, queue, y_buf, size);
     let tiles = k.quads * 4;
     let mut worst = 0f64;
     for t in 0..k.taps {
@@ -367,8 +326,7 @@ fn worst_error(
                     })
                     .sum();
                 let err = (f64::from(y[((t * k.c_out + co) * tiles + p) as usize]) - want).abs();
-                // A NaN counts as infinitely wrong (f64::max would pass over it).
-                worst = worst.max(if err.is_nan() { f64::INFINITY } else { err });
+                worst = harness::worse(worst, err);
             }
         }
     }

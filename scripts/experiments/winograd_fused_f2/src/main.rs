@@ -30,7 +30,6 @@
 //! (the variables as the CLI sets them on an AMD Zen 5 with 2 CPUs; the kernel needs subgroups
 //! of 16, which lavapipe gives at 512 bits).
 use std::fmt::Write;
-use std::time::Instant;
 
 use wgpu::util::DeviceExt;
 
@@ -208,13 +207,6 @@ impl Case {
     }
 }
 
-/// Deterministic test values in [-0.5, 0.5).
-fn values(n: u32, prime: u32) -> Vec<f32> {
-    (0..n)
-        .map(|i| (i.wrapping_mul(prime) % 1000) as f32 * 1e-3 - 0.5)
-        .collect()
-}
-
 /// U = G g G^T of every (co, ci), laid as texel (p * C + ci) * (C / 4) + co / 4, component co % 4.
 fn transformed_weights(w: &[f32]) -> Vec<f32> {
     let g = [
@@ -272,17 +264,7 @@ fn texture(dev: &wgpu::Device, queue: &wgpu::Queue, data: &[f32]) -> wgpu::Textu
 }
 
 fn main() {
-    let instance = wgpu::Instance::default();
-    let adapter =
-        pollster::block_on(instance.request_adapter(&Default::default())).expect("no adapter");
-    let info = adapter.get_info();
-    println!("adapter: {} ({})", info.name, info.driver_info);
-    let (dev, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        required_features: wgpu::Features::SUBGROUP,
-        required_limits: adapter.limits(),
-        ..Default::default()
-    }))
-    .expect("a device with subgroups");
+    let (dev, queue) = harness::device(wgpu::Features::SUBGROUP);
     // `-- best`: only the fastest two of the sweep of T = 8 and 16 at each shape and the
     // fastest of T = 32, whose pipelines compiled for 6.5-31.7 s each
     // (docs/perf/amd-epyc-zen5/winograd_fused_f2.txt).
@@ -330,9 +312,9 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
         compilation_options: Default::default(),
         cache: None,
     });
-    let x = values(C * k.h * k.w, 104729);
-    let wts = values(C * C * 9, 7919);
-    let bias = values(C, 31);
+    let x = harness::values(C * k.h * k.w, 104729);
+    let wts = harness::values(C * C * 9, 7919);
+    let bias = harness::values(C, 31);
     let src = texture(dev, queue, &x);
     let wt = texture(dev, queue, &transformed_weights(&wts));
     let b_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -377,21 +359,9 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
             pass.set_bind_group(0, &group, &[]);
             pass.dispatch_workgroups(k.w / (2 * k.tiles), k.h / 2, C / (4 * LANES));
         }
-        queue.submit([enc.finish()]);
-        dev.poll(wgpu::PollType::wait_indefinitely())
-            .expect("the device");
+        harness::submit_and_wait(dev, queue, enc);
     };
-    let compile = Instant::now();
-    run_once();
-    let first = compile.elapsed().as_secs_f64();
-    let mut times: Vec<f64> = (0..15)
-        .map(|_| {
-            let t = Instant::now();
-            run_once();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
+    let (first, times) = harness::timed(15, run_once);
     let worst = worst_error(dev, queue, &y_buf, y_size, &k, &x, &wts, &bias);
     println!(
         "64 -> 64 ch, {:3}x{:3}, {:2} tiles a workgroup, {} channels a trip, {}: least {:6.3} ms, median {:6.3} ms, {:6.2} GFLOP/s (direct FLOPs) at the least; first run {:.2} s; worst |error| {worst:.2e}",
@@ -419,20 +389,7 @@ fn worst_error(
     w: &[f32],
     bias: &[f32],
 ) -> f64 {
-    let read = dev.create_buffer(&wgpu::BufferDescriptor {
-        label: None,
-        size,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut enc = dev.create_command_encoder(&Default::default());
-    enc.copy_buffer_to_buffer(y_buf, 0, &read, 0, size);
-    queue.submit([enc.finish()]);
-    read.slice(..).map_async(wgpu::MapMode::Read, |_| {});
-    dev.poll(wgpu::PollType::wait_indefinitely())
-        .expect("the device");
-    let mapped = read.slice(..).get_mapped_range().expect("mapped");
-    let y: Vec<f32> = bytemuck::pod_collect_to_vec(&mapped);
+    let y = harness::read_f32(dev, queue, y_buf, size);
     let (h, wd) = (k.h as i64, k.w as i64);
     let mut worst = 0f64;
     for co in 0..C as i64 {
@@ -453,8 +410,7 @@ fn worst_error(
                     }
                 }
                 let got = f64::from(y[((co * h + oy) * wd + ox) as usize]);
-                let err = (got - want).abs();
-                worst = worst.max(if err.is_nan() { f64::INFINITY } else { err });
+                worst = harness::worse(worst, (got - want).abs());
             }
         }
     }
