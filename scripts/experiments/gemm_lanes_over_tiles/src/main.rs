@@ -18,6 +18,7 @@
 //!   cargo run --release --manifest-path scripts/experiments/gemm_lanes_over_tiles/Cargo.toml \
 //!       --target-dir target/experiments [-- all] [-- verify]
 use std::num::NonZeroU64;
+
 use wgpu::util::DeviceExt;
 
 /// A GEMM of `taps` independent products: out[tap][co][tile] = sum_ci w[tap][ci][co] x[tap][ci][tile].
@@ -130,21 +131,7 @@ fn main() {
 fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     let win = k.window_channels();
     let windows = k.c_out / win;
-    let desc = wgpu::ShaderModuleDescriptor {
-        label: None,
-        source: wgpu::ShaderSource::Wgsl(k.shader().into()),
-    };
-    // Without naga's bounds checks, as bayesdepth builds its kernels on lavapipe.
-    let module =
-        unsafe { dev.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) };
-    let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: None,
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
+    let pipeline = harness::pipeline(dev, k.shader());
 
     // Weights [tap][ci][co]; for windows [tap][window][ci][co in window].
     let w = harness::values(k.taps * k.c_in * k.c_out, 7919);

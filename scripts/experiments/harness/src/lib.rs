@@ -1,6 +1,6 @@
-//! What the experiments under scripts/experiments/ share: the device, the timing loop and the
-//! readback. Each experiment is a workspace of its own (so that it reruns on the wgpu its own
-//! lock names) and takes this crate by path.
+//! What the experiments under scripts/experiments/ share: the device, the pipeline, the timing
+//! loop and the readback. Each experiment is a workspace of its own (so that it reruns on the
+//! wgpu its own lock names) and takes this crate by path.
 use std::time::Instant;
 
 /// The default adapter's device with `features` and the adapter's own limits; prints the
@@ -17,6 +17,27 @@ pub fn device(features: wgpu::Features) -> (wgpu::Device, wgpu::Queue) {
         ..Default::default()
     }))
     .expect("a device with the features asked for")
+}
+
+/// The compute pipeline of `wgsl`'s `main`, its layout from the shader, built without naga's
+/// bounds checks (as bayesdepth builds its kernels on lavapipe).
+pub fn pipeline(dev: &wgpu::Device, wgsl: String) -> wgpu::ComputePipeline {
+    let desc = wgpu::ShaderModuleDescriptor {
+        label: None,
+        source: wgpu::ShaderSource::Wgsl(wgsl.into()),
+    };
+    // SAFETY: the experiments' kernels index only within their bindings (each checks its
+    // outputs against the CPU), as bayesdepth's own kernels are built on lavapipe.
+    let module =
+        unsafe { dev.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) };
+    dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: None,
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    })
 }
 
 /// Submits `encoder` and waits for the device to finish it.

@@ -297,21 +297,7 @@ fn main() {
 }
 
 fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
-    let desc = wgpu::ShaderModuleDescriptor {
-        label: None,
-        source: wgpu::ShaderSource::Wgsl(k.shader().into()),
-    };
-    // Without naga's bounds checks, as bayesdepth builds its kernels on lavapipe.
-    let module =
-        unsafe { dev.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) };
-    let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: None,
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
+    let pipeline = harness::pipeline(dev, k.shader());
     let x = harness::values(C * k.h * k.w, 104729);
     let wts = harness::values(C * C * 9, 7919);
     let bias = harness::values(C, 31);
