@@ -162,26 +162,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     });
     // Transformed input [tap][ci][tile], a texel of 4 tiles, a texture row per (tap, ci).
     let x = harness::values(k.taps * k.c_in * k.quads * 4, 104729);
-    let texture = dev.create_texture_with_data(
-        queue,
-        &wgpu::TextureDescriptor {
-            label: None,
-            size: wgpu::Extent3d {
-                width: k.quads,
-                height: k.taps * k.c_in,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING,
-            view_formats: &[],
-        },
-        Default::default(),
-        bytemuck::cast_slice(&x),
-    );
-    let view = texture.create_view(&Default::default());
+    let view = harness::texture_view(dev, queue, k.quads, k.taps * k.c_in, &x);
     let y_size = u64::from(k.taps * k.c_out * k.quads * 16);
     let y_buf = dev.create_buffer(&wgpu::BufferDescriptor {
         label: None,
@@ -270,7 +251,7 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     let check = if verify {
         format!(
             ", worst |error| {:.2e}",
-            worst_error(dev, queue, &y_buf, y_size, &k, &w, &x)
+            worst_error(&k, &harness::read_f32(dev, queue, &y_buf, y_size), &w, &x)
         )
     } else {
         String::new()
@@ -290,17 +271,9 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, verify: bool) {
     );
 }
 
-/// The largest |GPU - f64 CPU sum| over every output (NaN counts as infinitely wrong).
-fn worst_error(
-    dev: &wgpu::Device,
-    queue: &wgpu::Queue,
-    y_buf: &wgpu::Buffer,
-    size: u64,
-    k: &Case,
-    w: &[f32],
-    x: &[f32],
-) -> f64 {
-    let y = harness::read_f32(dev, queue, y_buf, size);
+/// The largest |y - f64 CPU sum| over every output `y` of case `k` (NaN counts as infinitely
+/// wrong).
+fn worst_error(k: &Case, y: &[f32], w: &[f32], x: &[f32]) -> f64 {
     let tiles = k.quads * 4;
     let mut worst = 0f64;
     for t in 0..k.taps {

@@ -1,6 +1,6 @@
-//! What the experiments under scripts/experiments/ share: the device, the pipeline, the timing
-//! loop and the readback. Each experiment is a workspace of its own (so that it reruns on the
-//! wgpu its own lock names) and takes this crate by path.
+//! What the experiments under scripts/experiments/ share: the device, the pipeline, input
+//! textures, the timing loop and the readback. Each experiment is a workspace of its own (so
+//! that it reruns on the wgpu its own lock names) and takes this crate by path.
 use std::time::Instant;
 
 /// The default adapter's device with `features` and the adapter's own limits; prints the
@@ -38,6 +38,38 @@ pub fn pipeline(dev: &wgpu::Device, wgsl: String) -> wgpu::ComputePipeline {
         compilation_options: Default::default(),
         cache: None,
     })
+}
+
+/// A view of an rgba32float texture of `width` x `height` texels holding `texels` (4 f32s each,
+/// row by row), for `textureLoad`.
+pub fn texture_view(
+    dev: &wgpu::Device,
+    queue: &wgpu::Queue,
+    width: u32,
+    height: u32,
+    texels: &[f32],
+) -> wgpu::TextureView {
+    use wgpu::util::DeviceExt;
+    dev.create_texture_with_data(
+        queue,
+        &wgpu::TextureDescriptor {
+            label: None,
+            size: wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        Default::default(),
+        bytemuck::cast_slice(texels),
+    )
+    .create_view(&Default::default())
 }
 
 /// Submits `encoder` and waits for the device to finish it.

@@ -236,31 +236,14 @@ fn transformed_weights(w: &[f32]) -> Vec<f32> {
     u
 }
 
+/// `data` (4 f32s a texel) as a texture 1024 texels wide, texel i at (i % 1024, i / 1024), the
+/// last row padded with zeros (the shader's `texel`).
 fn texture(dev: &wgpu::Device, queue: &wgpu::Queue, data: &[f32]) -> wgpu::TextureView {
     let texels = data.len() as u32 / 4;
     let rows = texels.div_ceil(1024);
     let mut padded = data.to_vec();
     padded.resize((rows * 1024 * 4) as usize, 0.0);
-    dev.create_texture_with_data(
-        queue,
-        &wgpu::TextureDescriptor {
-            label: None,
-            size: wgpu::Extent3d {
-                width: 1024,
-                height: rows,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING,
-            view_formats: &[],
-        },
-        Default::default(),
-        bytemuck::cast_slice(&padded),
-    )
-    .create_view(&Default::default())
+    harness::texture_view(dev, queue, 1024, rows, &padded)
 }
 
 fn main() {
@@ -348,7 +331,8 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
         harness::submit_and_wait(dev, queue, enc);
     };
     let (first, times) = harness::timed(15, run_once);
-    let worst = worst_error(dev, queue, &y_buf, y_size, &k, &x, &wts, &bias);
+    let y = harness::read_f32(dev, queue, &y_buf, y_size);
+    let worst = worst_error(&k, &y, &x, &wts, &bias);
     println!(
         "64 -> 64 ch, {:3}x{:3}, {:2} tiles a workgroup, {} channels a trip, {}: least {:6.3} ms, median {:6.3} ms, {:6.2} GFLOP/s (direct FLOPs) at the least; first run {:.2} s; worst |error| {worst:.2e}",
         k.h,
@@ -363,19 +347,9 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
     );
 }
 
-/// The largest |GPU - f64 direct conv| over every output (NaN counts as infinitely wrong).
-#[allow(clippy::too_many_arguments)]
-fn worst_error(
-    dev: &wgpu::Device,
-    queue: &wgpu::Queue,
-    y_buf: &wgpu::Buffer,
-    size: u64,
-    k: &Case,
-    x: &[f32],
-    w: &[f32],
-    bias: &[f32],
-) -> f64 {
-    let y = harness::read_f32(dev, queue, y_buf, size);
+/// The largest |y - f64 direct conv| over every output `y` of case `k` (NaN counts as
+/// infinitely wrong).
+fn worst_error(k: &Case, y: &[f32], x: &[f32], w: &[f32], bias: &[f32]) -> f64 {
     let (h, wd) = (k.h as i64, k.w as i64);
     let mut worst = 0f64;
     for co in 0..C as i64 {
