@@ -26,8 +26,9 @@ pub fn pipeline(dev: &wgpu::Device, wgsl: String) -> wgpu::ComputePipeline {
         label: None,
         source: wgpu::ShaderSource::Wgsl(wgsl.into()),
     };
-    // SAFETY: the experiments' kernels index only within their bindings (each checks its
-    // outputs against the CPU), as bayesdepth's own kernels are built on lavapipe.
+    // SAFETY: every index the experiments' kernels compute is clamped or in range by
+    // construction (their outputs are then checked against the CPU), as with bayesdepth's own
+    // kernels on lavapipe.
     let module =
         unsafe { dev.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) };
     dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {

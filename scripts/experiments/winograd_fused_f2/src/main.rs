@@ -253,6 +253,16 @@ fn main() {
     // (docs/perf/amd-epyc-zen5/winograd_fused_f2.txt).
     let best = std::env::args().any(|a| a == "best");
     for (h, w) in [(48, 64), (96, 128)] {
+        // The inputs and their f64 direct conv, once per shape for every case.
+        let x = harness::values(C * h * w, 104729);
+        let wts = harness::values(C * C * 9, 7919);
+        let bias = harness::values(C, 31);
+        let inputs = Inputs {
+            want: direct_conv(h, w, &x, &wts, &bias),
+            src: texture(&dev, &queue, &x),
+            wt: texture(&dev, &queue, &transformed_weights(&wts)),
+            bias,
+        };
         for tiles in [8, 16, 32] {
             for cstep in [1, 2, 4] {
                 for by_tile in [false, true] {
@@ -261,17 +271,14 @@ fn main() {
                         (16, 2, false) | (16, 4, true) | (32, 2, true)
                     );
                     if chosen || !best {
-                        run(
-                            &dev,
-                            &queue,
-                            Case {
-                                h,
-                                w,
-                                tiles,
-                                cstep,
-                                by_tile,
-                            },
-                        );
+                        let k = Case {
+                            h,
+                            w,
+                            tiles,
+                            cstep,
+                            by_tile,
+                        };
+                        run(&dev, &queue, k, &inputs);
                     }
                 }
             }
@@ -279,16 +286,19 @@ fn main() {
     }
 }
 
-fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
+/// One shape's inputs on the device and the f64 direct conv they should give.
+struct Inputs {
+    src: wgpu::TextureView,
+    wt: wgpu::TextureView,
+    bias: Vec<f32>,
+    want: Vec<f64>,
+}
+
+fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case, inputs: &Inputs) {
     let pipeline = harness::pipeline(dev, k.shader());
-    let x = harness::values(C * k.h * k.w, 104729);
-    let wts = harness::values(C * C * 9, 7919);
-    let bias = harness::values(C, 31);
-    let src = texture(dev, queue, &x);
-    let wt = texture(dev, queue, &transformed_weights(&wts));
     let b_buf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: None,
-        contents: bytemuck::cast_slice(&bias),
+        contents: bytemuck::cast_slice(&inputs.bias),
         usage: wgpu::BufferUsages::STORAGE,
     });
     let y_size = u64::from(C * k.h * k.w * 4);
@@ -304,11 +314,11 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
         entries: &[
             wgpu::BindGroupEntry {
                 binding: 0,
-                resource: wgpu::BindingResource::TextureView(&src),
+                resource: wgpu::BindingResource::TextureView(&inputs.src),
             },
             wgpu::BindGroupEntry {
                 binding: 1,
-                resource: wgpu::BindingResource::TextureView(&wt),
+                resource: wgpu::BindingResource::TextureView(&inputs.wt),
             },
             wgpu::BindGroupEntry {
                 binding: 2,
@@ -332,7 +342,11 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
     };
     let (first, times) = harness::timed(15, run_once);
     let y = harness::read_f32(dev, queue, &y_buf, y_size);
-    let worst = worst_error(&k, &y, &x, &wts, &bias);
+    assert_eq!(y.len(), inputs.want.len(), "one output per reference value");
+    // A NaN counts as infinitely wrong.
+    let worst = y.iter().zip(&inputs.want).fold(0.0, |worst, (&got, want)| {
+        harness::worse(worst, (f64::from(got) - want).abs())
+    });
     println!(
         "64 -> 64 ch, {:3}x{:3}, {:2} tiles a workgroup, {} channels a trip, {}: least {:6.3} ms, median {:6.3} ms, {:6.2} GFLOP/s (direct FLOPs) at the least; first run {:.2} s; worst |error| {worst:.2e}",
         k.h,
@@ -347,32 +361,31 @@ fn run(dev: &wgpu::Device, queue: &wgpu::Queue, k: Case) {
     );
 }
 
-/// The largest |y - f64 direct conv| over every output `y` of case `k` (NaN counts as
-/// infinitely wrong).
-fn worst_error(k: &Case, y: &[f32], x: &[f32], w: &[f32], bias: &[f32]) -> f64 {
-    let (h, wd) = (k.h as i64, k.w as i64);
-    let mut worst = 0f64;
-    for co in 0..C as i64 {
+/// The f64 direct conv (zero padding, plus the bias) of the `h` x `w` input `x` with the
+/// OIHW 3x3 weights `w`, NCHW.
+fn direct_conv(h: u32, w: u32, x: &[f32], wts: &[f32], bias: &[f32]) -> Vec<f64> {
+    let (h, wd) = (i64::from(h), i64::from(w));
+    let c = i64::from(C);
+    let mut out = Vec::with_capacity((c * h * wd) as usize);
+    for co in 0..c {
         for oy in 0..h {
             for ox in 0..wd {
-                let mut want = f64::from(bias[co as usize]);
-                for ci in 0..C as i64 {
+                let mut sum = f64::from(bias[co as usize]);
+                for ci in 0..c {
                     for ky in 0..3 {
                         for kx in 0..3 {
                             let (iy, ix) = (oy + ky - 1, ox + kx - 1);
                             if iy < 0 || iy >= h || ix < 0 || ix >= wd {
                                 continue;
                             }
-                            want +=
-                                f64::from(w[(((co * C as i64 + ci) * 3 + ky) * 3 + kx) as usize])
-                                    * f64::from(x[((ci * h + iy) * wd + ix) as usize]);
+                            sum += f64::from(wts[(((co * c + ci) * 3 + ky) * 3 + kx) as usize])
+                                * f64::from(x[((ci * h + iy) * wd + ix) as usize]);
                         }
                     }
                 }
-                let got = f64::from(y[((co * h + oy) * wd + ox) as usize]);
-                worst = harness::worse(worst, (got - want).abs());
+                out.push(sum);
             }
         }
     }
-    worst
+    out
 }
