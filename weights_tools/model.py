@@ -203,43 +203,67 @@ class DepthNet(nn.Module):
             return x
         return dropper(x, site, self.cfg.p, self.cfg.mode)
 
-    def _block(self, blk, x, site, dropper):
+    def _block(self, blk, name, x, site, dropper, tick):
         y = self._site(F.relu(blk.bn1(blk.conv1(x))), site, dropper)
+        tick(f"{name}.conv1")
+        short = x
+        if blk.downsample is not None:
+            short = blk.downsample(x)
+            tick(f"{name}.downsample")
         z = blk.bn2(blk.conv2(y))
-        short = x if blk.downsample is None else blk.downsample(x)
         return self._site(F.relu(z + short), site + 1, dropper)
 
-    def features(self, x, dropper=None):
+    def features(self, x, dropper=None, tick=None):
+        tick = tick or _no_tick
         e = self.enc
-        f0 = self._site(F.relu(e.bn1(e.conv1(x))), 0, dropper)
+        f0 = F.relu(e.bn1(e.conv1(x)))
+        tick("enc.conv1")
+        f0 = self._site(f0, 0, dropper)
+        tick("dropout (site 0)")
         x = e.maxpool(f0)
+        tick("enc.maxpool")
         feats = [f0]
         site = 1
-        for layer in (e.layer1, e.layer2, e.layer3, e.layer4):
-            for blk in layer:
-                x = self._block(blk, x, site, dropper)
+        for number, layer in enumerate((e.layer1, e.layer2, e.layer3, e.layer4), 1):
+            for b, blk in enumerate(layer):
+                name = f"enc.layer{number}.{b}"
+                x = self._block(blk, name, x, site, dropper, tick)
+                tick(f"{name}.conv2")
                 site += 2
             feats.append(x)
         return feats
 
-    def forward(self, x, dropper=None, scales=(0,)):
-        feats = self.features(x, dropper)
+    def forward(self, x, dropper=None, scales=(0,), tick=None):
+        """With `tick`, tick(name) is called as each piece of the network is done, named as
+        bayesdepth's `bench --profile` names the kernel that computes it (a conv with what
+        its kernel fuses: its batch norm, activation, dropout and residual, the decoder's
+        upsample and concatenation of its input; the head with its activations), for
+        weights_tools/bench_torch.py --profile."""
+        tick = tick or _no_tick
+        feats = self.features(x, dropper, tick)
         x = feats[4]
         out = {}
         site = 17
         for i in range(4, -1, -1):
             x = self._site(F.elu(getattr(self.dec, f"upconv{i}")(x)), site, dropper)
+            tick(f"dec.upconv{i}")
             x = F.interpolate(x, scale_factor=2, mode="nearest")
             if i > 0:
                 x = torch.cat([x, feats[i - 1]], 1)
             x = self._site(F.elu(getattr(self.dec, f"iconv{i}")(x)), site + 1, dropper)
+            tick(f"dec.iconv{i}")
             site += 2
             if i in scales:
                 o = getattr(self.dec, f"head{i}")(x)
                 d = depth_activation(self.cfg.depth_activation, o[:, 0:1])
                 b = scale_activation(self.cfg.scale_activation, o[:, 1:2])
                 out[i] = (d, b)
+                tick(f"dec.head{i}")
         return out
+
+
+def _no_tick(name):
+    pass
 
 
 def normalize(rgb_u8: np.ndarray, cfg: Config, height=None, width=None) -> torch.Tensor:
