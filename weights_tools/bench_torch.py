@@ -5,7 +5,6 @@
     python weights_tools/bench_torch.py --device cuda --batch 32 --variant CDec
     python weights_tools/bench_torch.py --profile --runs 9
 
-
 Prints and (with --json) writes the median, min and max latency of one forward pass of a
 batch in inference mode, dropout active at the variant's sites with torch's RNG (what a batch
 of MC passes costs). On CUDA: fp32, cudnn.benchmark on, timed with CUDA events after warm-up.

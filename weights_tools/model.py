@@ -198,8 +198,11 @@ class DepthNet(nn.Module):
         self.enc = Encoder(cfg.enc)
         self.dec = Decoder(cfg.enc, cfg.dec)
 
+    def _drops(self, site, dropper):
+        return dropper is not None and site in self.cfg.sites and self.cfg.p != 0.0
+
     def _site(self, x, site, dropper):
-        if dropper is None or site not in self.cfg.sites or self.cfg.p == 0.0:
+        if not self._drops(site, dropper):
             return x
         return dropper(x, site, self.cfg.p, self.cfg.mode)
 
@@ -218,8 +221,10 @@ class DepthNet(nn.Module):
         e = self.enc
         f0 = F.relu(e.bn1(e.conv1(x)))
         tick("enc.conv1")
-        f0 = self._site(f0, 0, dropper)
-        tick("dropout (site 0)")
+        if self._drops(0, dropper):
+            # bayesdepth's dropout kernel of the stem's output (the end of the prefix).
+            f0 = self._site(f0, 0, dropper)
+            tick("dropout (site 0)")
         x = e.maxpool(f0)
         tick("enc.maxpool")
         feats = [f0]

@@ -25,6 +25,11 @@ def test_ticks_name_every_piece_once_and_leave_the_output_unchanged():
     assert names == ["enc.conv1", "dropout (site 0)", "enc.maxpool", *blocks, *decoder, "dec.head0"]
     # The paper's widths have a shortcut conv in layers 2-4 only; so have these.
     assert sum(n.endswith("downsample") for n in names) == 3
+    # Without dropout at site 0 there is no dropout kernel, and no such piece.
+    names.clear()
+    with torch.no_grad():
+        model(x, None, tick=names.append)
+    assert "dropout (site 0)" not in names and names[:2] == ["enc.conv1", "enc.maxpool"]
 
 
 def test_pieces_keep_each_names_fastest_time(monkeypatch):
