@@ -11,19 +11,21 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row, so that each of
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
-//   (p * n + sample) * (c_in * tile_plane + BLOCK_PAD)
-//     + ci * tile_plane + ty * tile_cols / 4 + tx / 4
-// (n: the samples dispatched), so that the GEMM finds the samples of one transformed tap p,
-// which share its weights, side by side and computes them one after another. BLOCK_PAD
-// vec4s after each block keep the NN stores of an invocation out of one cache set
-// (winograd::BLOCK_PAD).
+//   p * (c_in * tile_plane + BLOCK_PAD)
+//     + ci * tile_plane + sample * sample_plane + ty * tile_cols / 4 + tx / 4
+// (tile_plane: every sample's grid of one channel, the samples' grids one under the other),
+// so that the GEMM of transformed tap p, a 1x1 conv over that image, serves every sample of
+// the batch with each weight it loads. BLOCK_PAD vec4s after each tap's block keep the NN
+// stores of an invocation out of one cache set (winograd::BLOCK_PAD).
 // of `dst`: a storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row
 // that the GEMM reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
 // layer's edge are computed from clamped, zero-weighted reads and never used.
 // Params (src/kernels/conv2d.rs): c_a, c_in, h_in, w_in, h_a, w_a, a_sample, b_sample as in
 // conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
-// tile_plane: vec4s of one channel's plane (the grid's, padded to the GEMM's whole rows).
-// Dispatch (tiles_x, rows of the grid, samples); workgroups of 64 invocations.
+// tile_plane: vec4s of one channel's plane (every sample's); sample_plane: vec4s of one
+// sample's grid in it (padded to the GEMM's whole rows).
+// Dispatch (tiles_x, rows of the grid, 1) over every channel, sample and 4 tiles, in the order
+// of the stores; workgroups of 64 invocations.
 
 {{ philox }}
 
@@ -91,17 +93,18 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
-    @builtin(num_workgroups) grid: vec3<u32>,
 ) {
     let quads = params.tile_cols / 4u;
-    let per_channel = params.zblocks * quads;
+    let per_sample = params.zblocks * quads;
+    // Invocations: channel, then sample, then tile (the order of the stores).
+    let per_channel = params.tile_plane / params.sample_plane * per_sample;
     let item = (wid.y * params.tiles_x + wid.x) * 64u + lid.x;
     if (item >= params.c_in * per_channel) {
         return;
     }
-    let sample = wid.z;
     let ci = item / per_channel;
-    let ty = (item % per_channel) / quads;
+    let sample = (item % per_channel) / per_sample;
+    let ty = (item % per_sample) / quads;
     let tq = item % quads;
     // The first output column of the 4 tiles; row entry j is input column x0 - 1 + j.
     let x0 = tq * 4u * M;
@@ -202,12 +205,11 @@ fn main(
         //@end
     }
     //@end
-    let plane = params.tile_plane;
-    let block = params.c_in * plane + BLOCK_PAD;
-    let at = ci * plane + ty * quads + tq;
+    let block = params.c_in * params.tile_plane + BLOCK_PAD;
+    let at = ci * params.tile_plane + sample * params.sample_plane + ty * quads + tq;
     //@unroll xi < n
     //@unroll nu < n
-    put(((xi * N + nu) * grid.z + sample) * block + at, v[xi][nu]);
+    put((xi * N + nu) * block + at, v[xi][nu]);
     //@end
     //@end
 }

@@ -5,8 +5,8 @@
 //   G[xi][nu] = src[p][co][ty][tx],  p = xi * N + nu: the GEMM's sums over input channels.
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row: it loads each of
-// the NN sums as one vec4 (the 4 tiles, at vec4 ((p * n + sample) * c_out + co) *
-// tile_plane + ty * tile_cols / 4 + tx / 4), transforms them with `out_tf` (generated from A^T
+// the NN sums as one vec4 (the 4 tiles, at vec4 (p * c_out + co) * tile_plane + sample *
+// sample_plane + ty * tile_cols / 4 + tx / 4: the GEMM's image of tap p), transforms them with `out_tf` (generated from A^T
 // in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
 // the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
 // output. The epilogue is conv2d.wgsl's vec4 one: the residual one vec4 a store, then
@@ -15,7 +15,8 @@
 // pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
 // in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
-// tile_plane: vec4s of one channel's plane (the grid's, padded to the GEMM's whole rows).
+// tile_plane: vec4s of one channel's plane (every sample's); sample_plane: vec4s of one
+// sample's grid in it (padded to the GEMM's whole rows).
 // Dispatch (tiles_x, rows of the grid, samples); workgroups of 64 invocations.
 
 {{ philox }}
@@ -79,7 +80,6 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
-    @builtin(num_workgroups) grid: vec3<u32>,
 ) {
     let quads = params.tile_cols / 4u;
     let per_channel = params.zblocks * quads;
@@ -92,7 +92,7 @@ fn main(
     let ty = (item % per_channel) / quads;
     let tq = item % quads;
     let plane = params.tile_plane;
-    let at = ty * quads + tq;
+    let at = sample * params.sample_plane + ty * quads + tq;
 
     // A^T along each row xi, then down each column x: y[x][r] is output row r, column x of
     // the 4 tiles (one per component).
@@ -101,7 +101,7 @@ fn main(
     {
         var g: array<vec4<f32>, N>;
         //@unroll nu < n
-        g[nu] = sum((((xi * N + nu) * grid.z + sample) * params.c_out + co) * plane + at);
+        g[nu] = sum(((xi * N + nu) * params.c_out + co) * plane + at);
         //@end
         z[xi] = out_tf(g);
     }

@@ -40,11 +40,13 @@ struct Params {
     // conv's GEMM, one set per transformed tap, its samples tap by tap; 1 for every other
     // conv).
     wsets: u32,
-    // The Winograd transforms: tile columns (a multiple of 4), and vec4s between two
-    // channels of the transformed input and of the sums (the GEMM's image, at least tile rows
-    // x tile columns / 4: Conv2dSpec::winograd_gemm pads it to whole rows); 0 elsewhere.
+    // The Winograd transforms: tile columns (a multiple of 4); vec4s between two channels of
+    // the transformed input and of the sums (the GEMM's image: every sample's grid, one under
+    // the other); and between two samples' grids in it (at least tile rows x tile columns /
+    // 4: Conv2dSpec::winograd_gemm pads each to whole rows); 0 elsewhere.
     tile_cols: u32,
     tile_plane: u32,
+    sample_plane: u32,
 }
 
 // Maps a padded coordinate into 0..n (reflection), or leaves it out of range (zero padding).

@@ -404,7 +404,7 @@ impl GpuModel {
             .filter_map(|(i, op)| match &op.kind {
                 crate::graph::OpKind::Conv { weights, spec, .. } => {
                     let tile = spec.winograd_on(&self.ctx, self.plan.samples_of(i));
-                    Some((weights.clone(), spec.running_layout(geometry, tile)))
+                    Some((weights.clone(), spec.running_layout(geometry, tile, self.plan.samples_of(i))))
                 }
                 _ => None,
             })

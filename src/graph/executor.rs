@@ -310,12 +310,12 @@ impl MemberWeights {
 /// them in the context's cache.
 pub fn prepare_pipelines(ctx: &GpuContext, plan: &Plan, member: &HostMember) -> Result<()> {
     let mut sources = Vec::new();
-    for op in &plan.ops {
+    for (i, op) in plan.ops.iter().enumerate() {
         if let OpKind::Conv { spec, weights, .. } = &op.kind {
             let conv = member.convs.get(weights);
             let half = conv.is_some_and(HostConv::half_storage);
             let winograd = conv.map_or(crate::Winograd::Off, HostConv::winograd);
-            sources.extend(spec.sources(ctx.conv_geometry(), half, winograd)?);
+            sources.extend(spec.sources(ctx.conv_geometry(), half, winograd, plan.samples_of(i))?);
         }
     }
     ctx.prepare_pipelines(&sources)

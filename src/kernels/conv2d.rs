@@ -359,10 +359,10 @@ impl Conv2dSpec {
                 bytes <= limits.max_storage_buffer_binding_size && bytes <= limits.max_buffer_size
             }
         };
-        let gemm = self.winograd_gemm(&t);
-        let z = u64::from(gemm.layout(geometry).workgroups[2]) * u64::from(samples) * u64::from(t.taps());
+        let [_, y, zblocks] = self.winograd_gemm(&t, samples).layout(geometry).workgroups;
+        let z = u64::from(zblocks) * u64::from(t.taps());
         let max = u64::from(limits.max_compute_workgroups_per_dimension);
-        if fits(v, textures.input) && fits(sums, textures.sums) && z <= max {
+        if fits(v, textures.input) && fits(sums, textures.sums) && z <= max && u64::from(y) <= max {
             tile
         } else {
             Winograd::Off
@@ -376,8 +376,8 @@ impl Conv2dSpec {
         let Some(t) = winograd::Transforms::of(self.winograd(geometry)) else {
             return (0, 0, ScratchTextures::default());
         };
-        let sets = samples as usize * t.taps() as usize;
-        let gemm = self.winograd_gemm(&t);
+        let sets = t.taps() as usize;
+        let gemm = self.winograd_gemm(&t, samples);
         (
             sets * winograd::block_floats(elements(&[gemm.c_in(), gemm.h_in, gemm.w_in])),
             sets * gemm.out_len(),
@@ -463,22 +463,24 @@ impl Conv2dSpec {
     }
 
     /// What runs this conv on `geometry` with the Winograd `tile` it takes
-    /// ([`Conv2dSpec::winograd_on`]; `bayesdepth info`): its [`Conv2dSpec::layout`], or for a
-    /// Winograd conv its GEMM's (over the tiles, one sample per transformed tap) with the
-    /// tile named.
+    /// ([`Conv2dSpec::winograd_on`]; `bayesdepth info`) over batches of `samples`: its
+    /// [`Conv2dSpec::layout`], or for a Winograd conv its GEMM's (over the batch's tiles, one
+    /// sample per transformed tap) with the tile named.
     #[cfg_attr(not(feature = "diagnostics"), allow(dead_code))]
-    pub fn running_layout(&self, geometry: ConvGeometry, tile: Winograd) -> ConvLayout {
+    pub fn running_layout(&self, geometry: ConvGeometry, tile: Winograd, samples: u32) -> ConvLayout {
         let Some(t) = winograd::Transforms::of(tile) else {
             return self.layout(geometry);
         };
         ConvLayout {
             winograd: tile,
-            ..self.winograd_gemm(&t).layout(geometry)
+            ..self.winograd_gemm(&t, samples).layout(geometry)
         }
     }
 
-    /// A Winograd conv's GEMM with the tiles of `t`: a 1x1 conv over the conv's tile grid
-    /// (tile rows x tile columns, padded to whole vec4s), one sample per transformed tap. A
+    /// A Winograd conv's GEMM with the tiles of `t` over batches of `samples`: a 1x1 conv
+    /// over the batch's tile grids (tile rows x tile columns, padded to whole vec4s), each
+    /// sample's under the one before, one GEMM sample per transformed tap, so that each
+    /// weight a lane loads serves the tiles of several samples. A
     /// 1x1 conv sees only the grid's flat order, so its image is laid as rows of 32 tiles
     /// where 32 divides the grid, a grid of up to 16 tiles as one row, else rows of 16 with
     /// the last row padded (the transforms skip the padding): each row a lane loads serves
@@ -489,7 +491,7 @@ impl Conv2dSpec {
     /// One row of 12 instead of 16 then took those GEMMs' convs from 0.50 to 0.41 of the
     /// direct convs' time on Mesa 25, 0.69 to 0.62 on Mesa 22.3 at 8 lanes and 0.75 to 0.70
     /// at 16 (docs/perf/amd-epyc-zen5/winograd_gemm_row12.txt).
-    fn winograd_gemm(&self, t: &winograd::Transforms) -> Conv2dSpec {
+    fn winograd_gemm(&self, t: &winograd::Transforms, samples: u32) -> Conv2dSpec {
         let (rows, cols) = self.winograd_grid(t);
         let tiles = rows * cols;
         let width = match tiles {
@@ -497,7 +499,8 @@ impl Conv2dSpec {
             n if n.is_multiple_of(32) => 32,
             _ => 16,
         };
-        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, tiles.div_ceil(width), width)
+        let sample_rows = tiles.div_ceil(width);
+        Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, sample_rows * samples.max(1), width)
     }
 
     /// Its output's tiles with the transforms `t` ([`winograd::tiles`]): rows, and columns
@@ -611,17 +614,18 @@ impl Conv2dSpec {
 
     /// The (label, source) of every pipeline this conv runs on `geometry` with weights in f16
     /// pairs where `half_weights`: the direct kernel's, or with a `winograd` tile (what its
-    /// weights were packed for), its GEMM's and transforms'.
+    /// weights were packed for), its GEMM's over batches of `samples` and its transforms'.
     pub(crate) fn sources(
         &self,
         geometry: ConvGeometry,
         half_weights: bool,
         winograd: Winograd,
+        samples: u32,
     ) -> Result<Vec<(&'static str, String)>> {
         let Some(t) = winograd::Transforms::of(winograd) else {
             return Ok(vec![("conv2d", self.source_with(geometry, half_weights)?)]);
         };
-        let gemm = self.winograd_gemm(&t);
+        let gemm = self.winograd_gemm(&t, samples);
         let textures = winograd_textures(&gemm, geometry);
         Ok(vec![
             (
@@ -1461,10 +1465,12 @@ uniform_struct! {
         wtex_shift: u32,
         // Weight sets (a Winograd GEMM: of n wsets samples, sample s reads set s / n; else 1).
         wsets: u32,
-        // The Winograd transforms' tile columns and the vec4s of one channel's plane of the
-        // transformed input and the sums (else 0).
+        // The Winograd transforms' tile columns, the vec4s of one channel's plane of the
+        // transformed input and the sums (every sample's), and of one sample's part of it
+        // (else 0).
         tile_cols: u32,
         tile_plane: u32,
+        sample_plane: u32,
     }
 }
 
@@ -1494,10 +1500,15 @@ struct DirectDispatch {
 
 impl DirectDispatch {
     fn encode(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
+        self.encode_rows(pass, self.dispatch[1], n);
+    }
+
+    /// The first `rows` blocks of rows of the first `n` samples.
+    fn encode_rows(&self, pass: &mut wgpu::ComputePass<'_>, rows: u32, n: u32) {
         let n = n.clamp(1, self.samples);
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.dispatch[0], self.dispatch[1], self.zblocks * n);
+        pass.dispatch_workgroups(self.dispatch[0], rows.clamp(1, self.dispatch[1]), self.zblocks * n);
     }
 }
 
@@ -1505,25 +1516,33 @@ impl DirectDispatch {
 struct WinogradStages {
     input: TransformDispatch,
     output: TransformDispatch,
-    /// Transformed taps: the GEMM's samples per sample of the conv.
+    /// Transformed taps: the GEMM's samples (each over every sample of the batch).
     taps: u32,
+    /// The samples of the conv's batch, and the GEMM's dispatch along y that covers the
+    /// first n of them (entry n - 1).
+    samples: u32,
+    gemm_rows: Vec<u32>,
     /// The multiply-adds (x 2) of the GEMM per sample of the conv.
     #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
     gemm_flops: u64,
 }
 
-/// One transform kernel: workgroups on a 2-D grid, one sample a step of z.
+/// One transform kernel: workgroups on a 2-D grid, one sample a step of z where
+/// `per_sample` (the output transform), else one grid over every sample of the batch (the
+/// input transform, whose stores then go out in the order of the GEMM's image: a partial
+/// batch transforms its unused samples' stale inputs too, which no sum it reads depends on).
 struct TransformDispatch {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     grid: [u32; 2],
+    per_sample: bool,
 }
 
 impl TransformDispatch {
     fn encode(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.grid[0], self.grid[1], n);
+        pass.dispatch_workgroups(self.grid[0], self.grid[1], if self.per_sample { n } else { 1 });
     }
 }
 
@@ -1652,8 +1671,9 @@ impl Conv2d {
     }
 
     /// A Winograd conv: the input transform into the scratch's transformed input, the GEMM
-    /// (the direct kernel as a 1x1 conv over the tiles, one weight set per transformed tap,
-    /// no bias) into its sums, and the output transform with the bias and the epilogue.
+    /// (the direct kernel as a 1x1 conv over the batch's tiles, one weight set per
+    /// transformed tap, no bias) into its sums, and the output transform with the bias and
+    /// the epilogue.
     fn winograd(
         ctx: &GpuContext,
         label: &str,
@@ -1665,10 +1685,12 @@ impl Conv2d {
         let t = winograd::transforms(weights.winograd)?;
         let taps = t.taps();
         let batch = io.batch;
-        let gemm = spec.winograd_gemm(&t);
+        let gemm = spec.winograd_gemm(&t, batch.samples);
+        let lone = spec.winograd_gemm(&t, 1);
+        let sample_rows = lone.h_in;
         let (tile_rows, tile_cols) = spec.winograd_grid(&t);
         let gemm_batch = ConvBatch {
-            samples: batch.samples.saturating_mul(taps),
+            samples: taps,
             a: true,
             b: false,
             residual: false,
@@ -1732,26 +1754,30 @@ impl Conv2d {
         );
         let (site, threshold, scale) = dropout_params(&spec)?;
         let quads = tile_rows * (tile_cols / 4);
-        let params = |channels: u32| -> Params {
-            let grid = transform_grid(channels.saturating_mul(quads));
+        // The input transform's invocations cover every sample of the batch (in the order of
+        // its stores: channel, sample, tile), the output transform's one sample a step of z.
+        let in_items = spec.c_in().saturating_mul(quads).saturating_mul(batch.samples.max(1));
+        let params = |items: u32| -> Params {
+            let grid = transform_grid(items);
             Params {
                 tiles_x: grid[0],
                 zblocks: tile_rows,
                 tile_cols,
                 tile_plane: gemm.h_in * gemm.w_in / 4,
+                sample_plane: sample_rows * gemm.w_in / 4,
                 wsets: 1,
                 ..Params::of(&spec, batch, (a_len, b_len), 0, 0, 0)
             }
         };
         let dummy = ctx.dummy()?;
-        let in_params = ctx.uniform(&format!("{label} input transform params"), &params(spec.c_in()))?;
+        let in_params = ctx.uniform(&format!("{label} input transform params"), &params(in_items))?;
         let out_params = ctx.uniform(
             &format!("{label} output transform params"),
             &Params {
                 site,
                 threshold,
                 scale,
-                ..params(spec.c_out)
+                ..params(spec.c_out.saturating_mul(quads))
             },
         )?;
         let in_pipeline = ctx.pipeline(
@@ -1800,7 +1826,8 @@ impl Conv2d {
                 ],
             )?,
             pipeline: in_pipeline,
-            grid: transform_grid(spec.c_in().saturating_mul(quads)),
+            grid: transform_grid(in_items),
+            per_sample: false,
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
@@ -1821,11 +1848,20 @@ impl Conv2d {
             )?,
             pipeline: out_pipeline,
             grid: transform_grid(spec.c_out.saturating_mul(quads)),
+            per_sample: true,
         };
         let max = ctx.limits().max_compute_workgroups_per_dimension;
-        for grid in [input.grid, output.grid] {
-            check_dispatch(label, [grid[0], grid[1], batch.samples], max)?;
-        }
+        check_dispatch(label, [input.grid[0], input.grid[1], 1], max)?;
+        check_dispatch(label, [output.grid[0], output.grid[1], batch.samples], max)?;
+        // The GEMM's blocks of rows that hold the first n samples' tiles, for n = 1.. (the
+        // tiled path's pixel blocks are not rows of one sample: it runs them all).
+        let gemm_layout = gemm.layout(geometry);
+        let gemm_rows = (1..=batch.samples.max(1))
+            .map(|n| match geometry.path {
+                ConvPath::Tiled => gemm_layout.workgroups[1],
+                _ => (n * sample_rows).div_ceil(gemm_layout.rows).min(gemm_layout.workgroups[1]),
+            })
+            .collect();
         Ok(Self {
             #[cfg(any(test, feature = "internals"))]
             spec,
@@ -1834,7 +1870,9 @@ impl Conv2d {
                 input,
                 output,
                 taps,
-                gemm_flops: gemm.flops() * u64::from(taps),
+                samples: batch.samples.max(1),
+                gemm_rows,
+                gemm_flops: lone.flops() * u64::from(taps),
             })),
             copies,
             uniform_bytes: gemm_uniform + in_params.size() + out_params.size(),
@@ -1969,7 +2007,7 @@ impl Conv2d {
 
     /// The samples of its batch.
     fn samples(&self) -> u32 {
-        self.direct.samples / self.winograd.as_ref().map_or(1, |w| w.taps)
+        self.winograd.as_ref().map_or(self.direct.samples, |w| w.samples)
     }
 
     /// Bytes of its parameter uniforms (memory accounting).
@@ -2034,7 +2072,7 @@ impl Conv2d {
         let n = n.clamp(1, self.samples());
         match stage {
             0 => w.input.encode(pass, n),
-            1 => self.direct.encode(pass, n * w.taps),
+            1 => self.direct.encode_rows(pass, w.gemm_rows[n as usize - 1], w.taps),
             _ => w.output.encode(pass, n),
         }
     }
@@ -2106,6 +2144,7 @@ impl Params {
             wsets: 1,
             tile_cols: 0,
             tile_plane: 0,
+            sample_plane: 0,
         }
     }
 }

@@ -8,7 +8,8 @@
 //!   through the conv's upsample, skip and padding exactly as conv2d.wgsl;
 //! - the direct conv kernel as a 1x1 conv (its GEMM) sums U[p] V[p] over input channels, one
 //!   weight set U[p] per transformed tap p (the filters, transformed once at load time,
-//!   [`filter`]);
+//!   [`filter`]), over an image of the batch's tile grids one under the other, so that each
+//!   weight it loads serves every sample;
 //! - `winograd_output.wgsl` computes A^T (.) A with the bias and the fused epilogue (residual,
 //!   activation, dropout: the Philox decisions of the direct conv, which act on outputs).
 //!
@@ -188,9 +189,9 @@ impl ScratchTextures {
     }
 }
 
-/// Vec4s of padding after each (tap, sample) block of the transformed input, so that the
-/// blocks' starts are not a multiple of 4 KiB apart: an invocation of the input transform
-/// stores one vec4 into each of NN blocks, a block of 64 channels of 48 vec4s a sample is
+/// Vec4s of padding after each tap's block of the transformed input (every sample's), so that
+/// the blocks' starts are not a multiple of 4 KiB apart: an invocation of the input transform
+/// stores one vec4 into each of NN blocks, a block of 64 channels of 48 vec4s (one sample) is
 /// 48 KiB, and without the pad every one of layer 1's 36 stores fell in one set of the L1
 /// cache. 17 (272 bytes, the blocks 4.25 cache lines apart) measured faster than one line
 /// (4) or 1: layer 1's input transforms 4.9-5.0 -> 3.6-3.7 ms a batch of 4 on Mesa 22.3,
@@ -198,8 +199,8 @@ impl ScratchTextures {
 /// docs/perf/amd-epyc-zen3/winograd_input_stores.txt).
 pub(crate) const BLOCK_PAD: u32 = 17;
 
-/// Floats of one (tap, sample) block of a transformed input of `floats` floats a sample:
-/// the GEMM's stride between its samples.
+/// Floats of one tap's block of a transformed input of `floats` floats a tap (the batch's):
+/// the GEMM's stride between its samples (its taps).
 pub(crate) fn block_floats(floats: usize) -> usize {
     floats + 4 * BLOCK_PAD as usize
 }

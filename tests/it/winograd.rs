@@ -75,46 +75,48 @@ fn cases() -> Vec<Conv2dSpec> {
     ]
 }
 
-/// Every case runs the tile asked for on every path: the context's own, both reads of the
-/// direct paths, per-lane loads, and the tiled path with both register tiles (the GEMM on the
-/// GPU's kernel); the
-/// worst error of each tile against the f64 reference is printed (relative to max(1, |y|)).
+/// The contexts every Winograd case runs on: the context's own, both reads of the direct
+/// paths, the transformed input in a buffer and in a texture, per-lane loads, 16 pixels a
+/// lane, and the tiled path with both register tiles (the GEMM on the GPU's kernel).
+fn contexts() -> Vec<GpuContext> {
+    vec![
+        gpu().unwrap(),
+        gpu().unwrap().with_reads(ConvReads::Storage),
+        gpu().unwrap().with_reads(ConvReads::Texture),
+        // The transformed input in a storage buffer and in a texture, whichever the device
+        // keeps it in.
+        with_winograd_input(
+            gpu().unwrap().with_reads(ConvReads::Texture),
+            ConvReads::Storage,
+        ),
+        with_winograd_input(
+            gpu().unwrap().with_reads(ConvReads::Texture),
+            ConvReads::Texture,
+        ),
+        gpu().unwrap().without_subgroup_loads(),
+        // 16 pixels a lane (Mesa 25's), where a GEMM of rows of 32 tiles takes a row.
+        gpu().unwrap().with_pixels(16).unwrap(),
+        gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
+        gpu()
+            .unwrap()
+            .with_conv_geometry(ConvGeometry::tiled(256).with_register_tile(RegisterTile::LARGE))
+            .unwrap(),
+    ]
+}
+
+/// Every case runs the tile asked for on every context of [`contexts`]; the worst error of
+/// each tile against the f64 reference is printed (relative to max(1, |y|)).
 #[test]
 fn winograd_convs_match_reference() {
     let Some(_) = gpu() else { return };
     for tile in [Winograd::F2, Winograd::F4] {
         let mut worst = 0.0f32;
-        let contexts = [
-            gpu().unwrap(),
-            gpu().unwrap().with_reads(ConvReads::Storage),
-            gpu().unwrap().with_reads(ConvReads::Texture),
-            // The transformed input in a storage buffer and in a texture, whichever the device
-            // keeps it in.
-            with_winograd_input(
-                gpu().unwrap().with_reads(ConvReads::Texture),
-                ConvReads::Storage,
-            ),
-            with_winograd_input(
-                gpu().unwrap().with_reads(ConvReads::Texture),
-                ConvReads::Texture,
-            ),
-            gpu().unwrap().without_subgroup_loads(),
-            // 16 pixels a lane (Mesa 25's), where a GEMM of rows of 32 tiles takes a row.
-            gpu().unwrap().with_pixels(16).unwrap(),
-            gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
-            gpu()
-                .unwrap()
-                .with_conv_geometry(
-                    ConvGeometry::tiled(256).with_register_tile(RegisterTile::LARGE),
-                )
-                .unwrap(),
-        ];
         // The GEMM shapes of 16 pixels a lane, a row of 16 tiles and a row of 32 (F2), and a
         // row of 12 (F4: the 3 x 4 grids, one row of 12 without padding), are run.
         let narrow = ConvGeometry::subgroup(8).with_pixels(16);
         let gemm_tiles: Vec<u32> = cases()
             .iter()
-            .map(|c| c.running_layout(narrow, tile).tile)
+            .map(|c| c.running_layout(narrow, tile, 1).tile)
             .collect();
         let shapes: &[u32] = if tile == Winograd::F2 {
             &[16, 32]
@@ -125,7 +127,7 @@ fn winograd_convs_match_reference() {
             shapes.iter().all(|t| gemm_tiles.contains(t)),
             "{gemm_tiles:?}"
         );
-        for ctx in contexts {
+        for ctx in contexts() {
             let ctx = ctx.with_winograd(tile);
             for (i, spec) in cases().into_iter().enumerate() {
                 assert_eq!(spec.winograd(ctx.conv_geometry()), tile, "{spec:?}");
@@ -143,29 +145,46 @@ fn with_winograd_input(ctx: GpuContext, reads: ConvReads) -> GpuContext {
 }
 
 /// Batches: per-sample inputs and residuals, each sample with its own pass's masks, and a
-/// shared input (the deterministic prefix); the last batch partial.
+/// shared input (the deterministic prefix); the last batch partial. The GEMM runs the
+/// batch's tile grids as one image, each sample's under the one before: a grid of one GEMM
+/// row (6 x 16 as F4, whose workgroups' blocks of rows hold parts of two samples) and of
+/// three (7 x 20 as F2: 4 x 12 tiles, rows of 16), on every path.
 #[test]
 fn batched_winograd_convs_match_reference_per_sample() {
-    let Some(ctx) = gpu() else { return };
-    let ctx = ctx.with_winograd(Winograd::F4);
-    let spec = Conv2dSpec {
-        act: Activation::Relu,
-        residual: true,
-        dropout: Some(Dropout {
-            site: 3,
-            p: 0.4,
-            mode: DropoutMode::Element,
-        }),
-        ..Conv2dSpec::plain(3, 1, 1, 5, 12, 6, 16)
-    };
-    for a in [true, false] {
-        let batch = ConvBatch {
-            samples: 3,
-            a,
-            b: false,
+    let Some(_) = gpu() else { return };
+    let drop = Some(Dropout {
+        site: 3,
+        p: 0.4,
+        mode: DropoutMode::Element,
+    });
+    let specs = [
+        Conv2dSpec {
+            act: Activation::Relu,
             residual: true,
-        };
-        run_case(&ctx, spec, 900, batch);
+            dropout: drop,
+            ..Conv2dSpec::plain(3, 1, 1, 5, 12, 6, 16)
+        },
+        Conv2dSpec {
+            residual: true,
+            dropout: drop,
+            ..Conv2dSpec::plain(3, 1, 1, 9, 12, 7, 20)
+        },
+    ];
+    for tile in [Winograd::F2, Winograd::F4] {
+        for ctx in contexts() {
+            let ctx = ctx.with_winograd(tile);
+            for (i, spec) in specs.into_iter().enumerate() {
+                for a in [true, false] {
+                    let batch = ConvBatch {
+                        samples: 3,
+                        a,
+                        b: false,
+                        residual: true,
+                    };
+                    run_case(&ctx, spec, 900 + i as u64, batch);
+                }
+            }
+        }
     }
 }
 
