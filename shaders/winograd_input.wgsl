@@ -13,19 +13,20 @@
 // its NN outputs is one vec4 (the 4 tiles), stored at vec4 index
 //   p * (c_in * tile_plane + BLOCK_PAD)
 //     + ci * tile_plane + sample * sample_plane + ty * tile_cols / 4 + tx / 4
-// (tile_plane: every sample's grid of one channel, the samples' grids one under the other),
-// so that the GEMM of transformed tap p, a 1x1 conv over that image, serves every sample of
-// the batch with each weight it loads. BLOCK_PAD vec4s after each tap's block keep the NN
-// stores of an invocation out of one cache set (winograd::BLOCK_PAD).
-// of `dst`: a storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row
-// that the GEMM reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
+// of `dst` (tile_plane: every sample's grid of one channel, the samples' grids one under the
+// other), so that the GEMM of transformed tap p, a 1x1 conv over that image, serves every
+// sample of the batch with each weight it loads. BLOCK_PAD vec4s after each tap's block keep
+// the NN stores of an invocation out of one cache set (winograd::BLOCK_PAD). `dst` is a
+// storage buffer, or (VTEX, with ATEX) a texture of 2^VTEX_SHIFT texels a row that the GEMM
+// reads with textureLoad (texel i = vec4 i). tile_cols is a multiple of 4; tiles past the
 // layer's edge are computed from clamped, zero-weighted reads and never used.
 // Params (src/kernels/conv2d.rs): c_a, c_in, h_in, w_in, h_a, w_a, a_sample, b_sample as in
 // conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
 // tile_plane: vec4s of one channel's plane (every sample's); sample_plane: vec4s of one
 // sample's grid in it (padded to the GEMM's whole rows).
-// Dispatch (tiles_x, rows of the grid, 1) over every channel, sample and 4 tiles, in the order
-// of the stores; workgroups of 64 invocations.
+// Dispatch (tiles_x, rows of the grid, samples): a grid of one sample's channels and 4 tiles a
+// step of z, whose invocations take channel, sample and 4 tiles in the order of the stores;
+// workgroups of 64 invocations.
 
 {{ philox }}
 
@@ -93,12 +94,14 @@ fn residual_at(sample: u32, e: u32) -> f32 {
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(num_workgroups) grid: vec3<u32>,
 ) {
     let quads = params.tile_cols / 4u;
     let per_sample = params.zblocks * quads;
-    // Invocations: channel, then sample, then tile (the order of the stores).
-    let per_channel = params.tile_plane / params.sample_plane * per_sample;
-    let item = (wid.y * params.tiles_x + wid.x) * 64u + lid.x;
+    // The grid holds one sample's invocations a step of z, for the grid.z samples dispatched;
+    // they are taken channel, then sample, then tile: the order of the stores.
+    let per_channel = grid.z * per_sample;
+    let item = ((wid.z * grid.y + wid.y) * params.tiles_x + wid.x) * 64u + lid.x;
     if (item >= params.c_in * per_channel) {
         return;
     }

@@ -6,13 +6,13 @@
 //
 // One invocation computes 4 neighbouring tiles of one channel and tile row: it loads each of
 // the NN sums as one vec4 (the 4 tiles, at vec4 (p * c_out + co) * tile_plane + sample *
-// sample_plane + ty * tile_cols / 4 + tx / 4: the GEMM's image of tap p), transforms them with `out_tf` (generated from A^T
-// in winograd.rs) along each row and down each column, and stores its 4M pixels of each of
-// the M output rows as vec4s (w_out is a multiple of 4), skipping rows and pixels past the
-// output. The epilogue is conv2d.wgsl's vec4 one: the residual one vec4 a store, then
-// conv_common's `activation` (of ACT) and `drop_out`, exactly as in conv2d.wgsl (element
-// index = flat NCHW index within one sample, counter (element, site, pass, 0), the sample's
-// pass pass_info.index + sample).
+// sample_plane + ty * tile_cols / 4 + tx / 4: the GEMM's image of tap p), transforms them
+// with `out_tf` (generated from A^T in winograd.rs) along each row and down each column, and
+// stores its 4M pixels of each of the M output rows as vec4s (w_out is a multiple of 4),
+// skipping rows and pixels past the output. The epilogue is conv2d.wgsl's vec4 one: the
+// residual one vec4 a store, then conv_common's `activation` (of ACT) and `drop_out`, exactly
+// as in conv2d.wgsl (element index = flat NCHW index within one sample, counter (element,
+// site, pass, 0), the sample's pass pass_info.index + sample).
 // Params: c_out, h_out, w_out, act, dropout, residual, site, threshold, scale, r_sample as
 // in conv2d; tiles_x: workgroups along x of the dispatch grid; zblocks: tile rows; tile_cols;
 // tile_plane: vec4s of one channel's plane (every sample's); sample_plane: vec4s of one

@@ -503,6 +503,17 @@ impl Conv2dSpec {
         Conv2dSpec::plain(1, 1, 0, self.c_in(), self.c_out, sample_rows * samples.max(1), width)
     }
 
+    /// The one-sample GEMM ([`Conv2dSpec::winograd_gemm`] of 1) that runs a lone sample of a
+    /// batch of `samples` on `geometry`, where the batch's GEMM's blocks of rows hold more
+    /// rows than a sample's grid (they would multiply-add the other samples' stale tiles for
+    /// nothing); None where the batch's GEMM runs it as well (and on the tiled path, whose
+    /// pixel blocks are not rows).
+    fn lone_gemm(&self, t: &winograd::Transforms, samples: u32, geometry: ConvGeometry) -> Option<Conv2dSpec> {
+        let lone = self.winograd_gemm(t, 1);
+        let batch_rows = self.winograd_gemm(t, samples).layout(geometry).rows;
+        (geometry.path != ConvPath::Tiled && samples > 1 && lone.layout(geometry).rows < batch_rows).then_some(lone)
+    }
+
     /// Its output's tiles with the transforms `t` ([`winograd::tiles`]): rows, and columns
     /// padded to whole vec4s.
     fn winograd_grid(&self, t: &winograd::Transforms) -> (u32, u32) {
@@ -627,14 +638,17 @@ impl Conv2dSpec {
         };
         let gemm = self.winograd_gemm(&t, samples);
         let textures = winograd_textures(&gemm, geometry);
-        Ok(vec![
-            (
-                "conv2d",
-                gemm.source_full(geometry, half_weights, textures.sums, !textures.input)?,
-            ),
+        let mut sources = vec![
             ("winograd input", self.winograd_input_source(&t, textures)?),
             ("winograd output", self.winograd_output_source(&t, textures)?),
-        ])
+        ];
+        for kernel in std::iter::once(gemm).chain(self.lone_gemm(&t, samples, geometry)) {
+            sources.push((
+                "conv2d",
+                kernel.source_full(geometry, half_weights, textures.sums, !textures.input)?,
+            ));
+        }
+        Ok(sources)
     }
 
     /// Its Winograd input transform's source for tile `t` (through its upsample, padding and
@@ -1522,27 +1536,27 @@ struct WinogradStages {
     /// first n of them (entry n - 1).
     samples: u32,
     gemm_rows: Vec<u32>,
+    /// The one-sample GEMM that runs a lone sample of the batch, and its dispatch along y
+    /// (where the batch's GEMM's blocks of rows hold more rows than a sample has).
+    lone_gemm: Option<(DirectDispatch, u32)>,
     /// The multiply-adds (x 2) of the GEMM per sample of the conv.
     #[cfg_attr(any(target_arch = "wasm32", not(feature = "diagnostics")), allow(dead_code))]
     gemm_flops: u64,
 }
 
-/// One transform kernel: workgroups on a 2-D grid, one sample a step of z where
-/// `per_sample` (the output transform), else one grid over every sample of the batch (the
-/// input transform, whose stores then go out in the order of the GEMM's image: a partial
-/// batch transforms its unused samples' stale inputs too, which no sum it reads depends on).
+/// One transform kernel: workgroups on a 2-D grid of one sample's invocations, one sample a
+/// step of z.
 struct TransformDispatch {
     pipeline: std::sync::Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     grid: [u32; 2],
-    per_sample: bool,
 }
 
 impl TransformDispatch {
     fn encode(&self, pass: &mut wgpu::ComputePass<'_>, n: u32) {
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.grid[0], self.grid[1], if self.per_sample { n } else { 1 });
+        pass.dispatch_workgroups(self.grid[0], self.grid[1], n);
     }
 }
 
@@ -1556,6 +1570,7 @@ fn transform_grid(items: u32) -> [u32; 2] {
 /// What the direct kernel reads as its input a: a buffer (copied into a texture where the
 /// conv reads textures), or a Winograd GEMM's transformed input, a texture already written
 /// or a storage buffer read as one whatever the device reads.
+#[derive(Clone, Copy)]
 enum SourceA<'a> {
     Buffer(&'a StorageBuffer),
     Texture(&'a TexelTexture),
@@ -1640,7 +1655,7 @@ impl Conv2d {
             let (direct, copies, uniform_bytes) = Self::direct(
                 ctx,
                 label,
-                &spec,
+                (&spec, &spec),
                 (&weights.weights, &weights.bias),
                 SourceA::Buffer(io.a),
                 &io,
@@ -1735,17 +1750,29 @@ impl Conv2d {
             textures: None,
             scratch: None,
         };
-        let (direct, _, gemm_uniform) = Self::direct(
-            ctx,
-            &format!("{label} gemm"),
-            &gemm,
-            (&weights.weights, &zero_bias),
-            source,
-            &gemm_io,
-            gemm_batch,
-            taps,
-            sums_texture,
-        )?;
+        let gemm_direct = |kernel: &Conv2dSpec| {
+            Self::direct(
+                ctx,
+                &format!("{label} gemm"),
+                (&gemm, kernel),
+                (&weights.weights, &zero_bias),
+                source,
+                &gemm_io,
+                gemm_batch,
+                taps,
+                sums_texture,
+            )
+        };
+        let (direct, _, mut gemm_uniform) = gemm_direct(&gemm)?;
+        // A lone sample of a batch (a prediction of one pass, the last of an odd M).
+        let lone_gemm = match spec.lone_gemm(&t, batch.samples, geometry) {
+            Some(kernel) => {
+                let (d, _, bytes) = gemm_direct(&kernel)?;
+                gemm_uniform += bytes;
+                Some((d, sample_rows.div_ceil(kernel.layout(geometry).rows)))
+            }
+            None => None,
+        };
 
         let (h_a, w_a) = spec.a_size();
         let (a_len, b_len) = (
@@ -1754,9 +1781,6 @@ impl Conv2d {
         );
         let (site, threshold, scale) = dropout_params(&spec)?;
         let quads = tile_rows * (tile_cols / 4);
-        // The input transform's invocations cover every sample of the batch (in the order of
-        // its stores: channel, sample, tile), the output transform's one sample a step of z.
-        let in_items = spec.c_in().saturating_mul(quads).saturating_mul(batch.samples.max(1));
         let params = |items: u32| -> Params {
             let grid = transform_grid(items);
             Params {
@@ -1770,7 +1794,10 @@ impl Conv2d {
             }
         };
         let dummy = ctx.dummy()?;
-        let in_params = ctx.uniform(&format!("{label} input transform params"), &params(in_items))?;
+        let in_params = ctx.uniform(
+            &format!("{label} input transform params"),
+            &params(spec.c_in().saturating_mul(quads)),
+        )?;
         let out_params = ctx.uniform(
             &format!("{label} output transform params"),
             &Params {
@@ -1826,8 +1853,7 @@ impl Conv2d {
                 ],
             )?,
             pipeline: in_pipeline,
-            grid: transform_grid(in_items),
-            per_sample: false,
+            grid: transform_grid(spec.c_in().saturating_mul(quads)),
         };
         let out_pipeline = ctx.pipeline(
             "winograd output",
@@ -1848,11 +1874,11 @@ impl Conv2d {
             )?,
             pipeline: out_pipeline,
             grid: transform_grid(spec.c_out.saturating_mul(quads)),
-            per_sample: true,
         };
         let max = ctx.limits().max_compute_workgroups_per_dimension;
-        check_dispatch(label, [input.grid[0], input.grid[1], 1], max)?;
-        check_dispatch(label, [output.grid[0], output.grid[1], batch.samples], max)?;
+        for grid in [input.grid, output.grid] {
+            check_dispatch(label, [grid[0], grid[1], batch.samples], max)?;
+        }
         // The GEMM's blocks of rows that hold the first n samples' tiles, for n = 1.. (the
         // tiled path's pixel blocks are not rows of one sample: it runs them all).
         let gemm_layout = gemm.layout(geometry);
@@ -1872,6 +1898,7 @@ impl Conv2d {
                 taps,
                 samples: batch.samples.max(1),
                 gemm_rows,
+                lone_gemm,
                 gemm_flops: lone.flops() * u64::from(taps),
             })),
             copies,
@@ -1881,13 +1908,15 @@ impl Conv2d {
 
     /// The direct kernel for `spec` over `batch` with packed `weights` and a bias, reading
     /// `a` as its input a and the rest of `io`, writing `io.dst` or the texture `out`;
-    /// `wsets` weight sets (1 but for a GEMM). With the copies of its inputs into textures
-    /// where it reads them there, and the bytes of its uniform.
+    /// `wsets` weight sets (1 but for a GEMM). The pipeline is `kernel`'s (the same conv, or
+    /// for a Winograd GEMM the one-sample GEMM, whose blocks of rows are a sample's: a conv
+    /// of other rows alone, it runs `spec`'s parameters). With the copies of its inputs
+    /// into textures where it reads them there, and the bytes of its uniform.
     #[allow(clippy::too_many_arguments)]
     fn direct(
         ctx: &GpuContext,
         label: &str,
-        spec: &Conv2dSpec,
+        (spec, kernel): (&Conv2dSpec, &Conv2dSpec),
         (weights, bias): (&PackedWeights, &StorageBuffer),
         a: SourceA<'_>,
         io: &Conv2dIo<'_>,
@@ -1908,7 +1937,11 @@ impl Conv2d {
         let layout = spec.layout(geometry);
         let zblocks = layout.workgroups[2];
         let samples_z = zblocks.saturating_mul(batch.samples);
-        let dispatch = [layout.workgroups[0], layout.workgroups[1], samples_z];
+        let rows = match geometry.path {
+            ConvPath::Tiled => layout.workgroups[1],
+            _ => spec.out_size().0.div_ceil(kernel.layout(geometry).rows),
+        };
+        let dispatch = [layout.workgroups[0], rows, samples_z];
         // The packed weights' row: groups of lane channels, or vec4s for the tiled path.
         let groups = match geometry.path {
             ConvPath::Tiled => packed_shape(spec.c_out, spec.c_in(), spec.k, geometry).1 / 4,
@@ -1941,7 +1974,7 @@ impl Conv2d {
         let transformed = matches!(a, SourceA::Transformed(_));
         let pipeline = ctx.pipeline(
             "conv2d",
-            &spec.source_full(geometry, half, out.is_some(), transformed)?,
+            &kernel.source_full(geometry, half, out.is_some(), transformed)?,
         )?;
         let params = ctx.uniform(&format!("{label} params"), &params)?;
         let dummy = ctx.dummy()?;
@@ -2072,7 +2105,10 @@ impl Conv2d {
         let n = n.clamp(1, self.samples());
         match stage {
             0 => w.input.encode(pass, n),
-            1 => self.direct.encode_rows(pass, w.gemm_rows[n as usize - 1], w.taps),
+            1 => match &w.lone_gemm {
+                Some((lone, rows)) if n == 1 => lone.encode_rows(pass, *rows, w.taps),
+                _ => self.direct.encode_rows(pass, w.gemm_rows[n as usize - 1], w.taps),
+            },
             _ => w.output.encode(pass, n),
         }
     }

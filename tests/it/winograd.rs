@@ -188,8 +188,9 @@ fn batched_winograd_convs_match_reference_per_sample() {
     }
 }
 
-/// Runs `spec` on random data over `batch` (all its samples, then all but the last) and
-/// checks each dispatched sample against the reference; the worst relative error.
+/// Runs `spec` on random data over `batch` (all its samples, then all but the last, then
+/// the first alone: a lone sample of a batch runs the one-sample GEMM) and checks each
+/// dispatched sample against the reference; the worst relative error.
 fn run_case(ctx: &GpuContext, spec: Conv2dSpec, seed: u64, batch: ConvBatch) -> f32 {
     let mut rng = Rng(seed);
     let samples = batch.samples as usize;
@@ -209,7 +210,9 @@ fn run_case(ctx: &GpuContext, spec: Conv2dSpec, seed: u64, batch: ConvBatch) -> 
         residual: &residual,
     };
     let mut worst = 0.0f32;
-    for dispatched in [batch.samples, batch.samples.saturating_sub(1).max(1)] {
+    let mut counts = vec![batch.samples, batch.samples.saturating_sub(1).max(1), 1];
+    counts.dedup();
+    for dispatched in counts {
         let info = PassInfo {
             samples: dispatched,
             ..PassInfo::new(3, 0xfeed_beef_0000_0042)
