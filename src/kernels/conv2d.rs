@@ -1764,7 +1764,8 @@ impl Conv2d {
             )
         };
         let (direct, _, mut gemm_uniform) = gemm_direct(&gemm)?;
-        // A lone sample of a batch (a prediction of one pass, the last of an odd M).
+        // A lone sample of a batch (a prediction of one pass, the last batch of M = 4k + 1
+        // at the CPU's 4).
         let lone_gemm = match spec.lone_gemm(&t, batch.samples, geometry) {
             Some(kernel) => {
                 let (d, _, bytes) = gemm_direct(&kernel)?;
