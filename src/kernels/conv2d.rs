@@ -1532,10 +1532,12 @@ struct WinogradStages {
     output: TransformDispatch,
     /// Transformed taps: the GEMM's samples (each over every sample of the batch).
     taps: u32,
-    /// The samples of the conv's batch, and the GEMM's dispatch along y that covers the
-    /// first n of them (entry n - 1).
+    /// The samples of the conv's batch, the GEMM rows of one sample's tiles, and the GEMM's
+    /// rows a workgroup (None on the tiled path, whose pixel blocks are not rows: it runs
+    /// them all), from which the dispatch that covers the first n samples follows.
     samples: u32,
-    gemm_rows: Vec<u32>,
+    sample_rows: u32,
+    block_rows: Option<u32>,
     /// The one-sample GEMM that runs a lone sample of the batch, and its dispatch along y
     /// (where the batch's GEMM's blocks of rows hold more rows than a sample has).
     lone_gemm: Option<(DirectDispatch, u32)>,
@@ -1880,15 +1882,7 @@ impl Conv2d {
         for grid in [input.grid, output.grid] {
             check_dispatch(label, [grid[0], grid[1], batch.samples], max)?;
         }
-        // The GEMM's blocks of rows that hold the first n samples' tiles, for n = 1.. (the
-        // tiled path's pixel blocks are not rows of one sample: it runs them all).
-        let gemm_layout = gemm.layout(geometry);
-        let gemm_rows = (1..=batch.samples.max(1))
-            .map(|n| match geometry.path {
-                ConvPath::Tiled => gemm_layout.workgroups[1],
-                _ => (n * sample_rows).div_ceil(gemm_layout.rows).min(gemm_layout.workgroups[1]),
-            })
-            .collect();
+        let block_rows = (geometry.path != ConvPath::Tiled).then(|| gemm.layout(geometry).rows);
         Ok(Self {
             #[cfg(any(test, feature = "internals"))]
             spec,
@@ -1898,7 +1892,8 @@ impl Conv2d {
                 output,
                 taps,
                 samples: batch.samples.max(1),
-                gemm_rows,
+                sample_rows,
+                block_rows,
                 lone_gemm,
                 gemm_flops: lone.flops() * u64::from(taps),
             })),
@@ -2108,7 +2103,12 @@ impl Conv2d {
             0 => w.input.encode(pass, n),
             1 => match &w.lone_gemm {
                 Some((lone, rows)) if n == 1 => lone.encode_rows(pass, *rows, w.taps),
-                _ => self.direct.encode_rows(pass, w.gemm_rows[n as usize - 1], w.taps),
+                // The blocks of rows that hold the first n samples' tiles (encode_rows clamps
+                // to the whole grid).
+                _ => {
+                    let rows = w.block_rows.map_or(u32::MAX, |r| (n * w.sample_rows).div_ceil(r));
+                    self.direct.encode_rows(pass, rows, w.taps)
+                }
             },
             _ => w.output.encode(pass, n),
         }
