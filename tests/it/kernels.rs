@@ -170,9 +170,9 @@ pub(crate) fn check_conv(what: &str, spec: &Conv2dSpec, got: &[f32], want: &[f32
     }
 }
 
-#[test]
-fn conv2d_matches_reference() {
-    let Some(ctx) = gpu() else { return };
+/// The convs every conv path runs against the reference (the conv2d_matches_reference_*
+/// tests, one per group of contexts, [`ReferencePaths`]).
+fn reference_cases() -> [Conv2dSpec; 26] {
     let element = |site| {
         Some(Dropout {
             site,
@@ -180,7 +180,7 @@ fn conv2d_matches_reference() {
             mode: DropoutMode::Element,
         })
     };
-    let cases = [
+    [
         // The stem: 7x7 stride 2, zero padding, relu, dropout (site 0).
         Conv2dSpec {
             act: Activation::Relu,
@@ -318,33 +318,171 @@ fn conv2d_matches_reference() {
             c_b: 3,
             ..Conv2dSpec::plain(3, 1, 1, 4, 12, 4, 48)
         },
+    ]
+}
+
+/// The contexts the reference convs run on, in groups of about equal time, each a test of its
+/// own so that the test runner runs them side by side (one test of all of them was the last
+/// to finish of its run, compiling alone on one core).
+#[derive(Clone, Copy, Debug)]
+enum ReferencePaths {
+    /// The device's own path, and the direct paths reading storage buffers and textures.
+    Direct,
+    /// Per-lane loads: from buffers, from textures, and at other pixels a lane.
+    PerLane,
+    /// The subgroup path at other pixels a lane, and at the other lane sets.
+    Geometry,
+    /// The tiled path at its widest workgroups (256 lanes: 16-, 32- and 64-channel tiles) and
+    /// its narrowest (64: every layer in 16-channel tiles).
+    Tiled,
+    /// The tiled path's other register tiles (RegisterTile): 8 pixels or 8 channels a lane,
+    /// 128-pixel blocks and 128-channel ones on 256 lanes; 8 x 8 on 64 lanes too, whose narrow
+    /// blocks (16 channels on 32 invocations) fill each patch-tile column from several lanes.
+    RegisterTiles,
+}
+
+impl ReferencePaths {
+    const ALL: [ReferencePaths; 5] = [
+        ReferencePaths::Direct,
+        ReferencePaths::PerLane,
+        ReferencePaths::Geometry,
+        ReferencePaths::Tiled,
+        ReferencePaths::RegisterTiles,
     ];
+
+    /// The group's contexts. BAYESDEPTH_CONV_PATH (scripts/test.sh's tiled run) replaces the
+    /// device's own path.
+    fn contexts(self) -> Vec<GpuContext> {
+        // The pixels a lane computes (ConvGeometry::pixels): the device's, and another (16
+        // where the device takes 64, 32 where it takes fewer), which lays some cases out
+        // differently.
+        let other_pixels = || {
+            let pixels = direct(ConvReads::Texture).conv_geometry().pixels;
+            if pixels == 64 {
+                16
+            } else {
+                32
+            }
+        };
+        match self {
+            ReferencePaths::Direct => vec![
+                gpu().unwrap(),
+                direct(ConvReads::Storage),
+                direct(ConvReads::Texture),
+            ],
+            ReferencePaths::PerLane => vec![
+                gpu().unwrap().without_subgroup_loads(),
+                gpu()
+                    .unwrap()
+                    .without_subgroup_loads()
+                    .with_reads(ConvReads::Texture),
+                gpu()
+                    .unwrap()
+                    .without_subgroup_loads()
+                    .with_pixels(other_pixels())
+                    .unwrap(),
+            ],
+            ReferencePaths::Geometry => {
+                let texture = direct(ConvReads::Texture);
+                let sets = texture.conv_geometry().lane_sets;
+                vec![
+                    direct(ConvReads::Texture)
+                        .with_pixels(other_pixels())
+                        .unwrap(),
+                    // The channel groups a lane of the narrow 1x1 convs computes
+                    // (ConvGeometry::lane_sets): the device's, and the other one, so that
+                    // both run on every device (on a direct path: the tiled one has none).
+                    gpu()
+                        .unwrap()
+                        .with_conv_geometry(texture.conv_geometry().with_lane_sets(3 - sets))
+                        .unwrap(),
+                ]
+            }
+            ReferencePaths::Tiled => vec![
+                gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap(),
+                gpu()
+                    .unwrap()
+                    .with_conv_geometry(ConvGeometry::tiled(64))
+                    .unwrap(),
+            ],
+            ReferencePaths::RegisterTiles => RegisterTile::NAMES
+                .iter()
+                .filter(|&&(_, tile)| tile != RegisterTile::SMALL)
+                .map(|&(_, tile)| ConvGeometry::tiled(256).with_register_tile(tile))
+                .chain([ConvGeometry::tiled(64).with_register_tile(RegisterTile::LARGE)])
+                .map(|geometry| gpu().unwrap().with_conv_geometry(geometry).unwrap())
+                .collect(),
+        }
+    }
+
+    /// Every reference case on each of the group's contexts.
+    fn run(self) {
+        if gpu().is_none() {
+            return;
+        }
+        for ctx in self.contexts() {
+            for (i, spec) in reference_cases().into_iter().enumerate() {
+                run_conv(
+                    &ctx,
+                    &ConvCase {
+                        spec,
+                        seed: 100 + i as u64,
+                    },
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn conv2d_matches_reference_on_the_direct_paths() {
+    ReferencePaths::Direct.run();
+}
+
+#[test]
+fn conv2d_matches_reference_with_per_lane_loads() {
+    ReferencePaths::PerLane.run();
+}
+
+#[test]
+fn conv2d_matches_reference_at_other_pixels_and_lane_sets() {
+    ReferencePaths::Geometry.run();
+}
+
+#[test]
+fn conv2d_matches_reference_on_the_tiled_path() {
+    ReferencePaths::Tiled.run();
+}
+
+#[test]
+fn conv2d_matches_reference_on_every_register_tile() {
+    ReferencePaths::RegisterTiles.run();
+}
+
+/// The reference cases and contexts cover what they are there for: each conv path, both row
+/// loads and weight reads, both lane sets, the tiled path's tiles and stores.
+#[test]
+fn conv2d_reference_cases_cover_every_layout() {
+    let Some(ctx) = gpu() else { return };
+    let cases = reference_cases();
+    let [direct_paths, per_lane, geometries, tiled, tiles] =
+        ReferencePaths::ALL.map(ReferencePaths::contexts);
+    let [own, storage, texture] = &direct_paths[..] else {
+        panic!("three direct contexts")
+    };
+    let [other_pixels, other_sets] = &geometries[..] else {
+        panic!("two geometries")
+    };
     // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
-    // the subgroup one must be what the device gets by default. The tiled path runs at its
-    // widest workgroups (256: 16-, 32- and 64-channel tiles) and its narrowest (64: every
-    // layer in 16-channel tiles). BAYESDEPTH_CONV_PATH (scripts/test.sh's tiled run) replaces
-    // the default.
+    // the subgroup one must be what the device gets by default. BAYESDEPTH_CONV_PATH
+    // (scripts/test.sh's tiled run) replaces the default.
+    assert_eq!(own.conv_path(), ctx.conv_path());
     if ctx.adapter_info().name.contains("llvmpipe") && !path_forced() {
         assert_eq!(ctx.conv_path(), ConvPath::Subgroup);
     }
-    let per_lane = gpu().unwrap().without_subgroup_loads();
-    assert_eq!(per_lane.conv_path(), ConvPath::PerLane);
-    let tiled = gpu().unwrap().with_conv_path(ConvPath::Tiled).unwrap();
-    assert_eq!(tiled.conv_geometry(), ConvGeometry::tiled(256));
-    let tiled_64 = gpu()
-        .unwrap()
-        .with_conv_geometry(ConvGeometry::tiled(64))
-        .unwrap();
-    // The tiled path's other register tiles (RegisterTile): 8 pixels or 8 channels a lane,
-    // 128-pixel blocks and 128-channel ones on 256 lanes; 8 x 8 on 64 lanes too, whose narrow
-    // blocks (16 channels on 32 invocations) fill each patch-tile column from several lanes.
-    let tiles: Vec<GpuContext> = RegisterTile::NAMES
-        .iter()
-        .filter(|&&(_, tile)| tile != RegisterTile::SMALL)
-        .map(|&(_, tile)| ConvGeometry::tiled(256).with_register_tile(tile))
-        .chain([ConvGeometry::tiled(64).with_register_tile(RegisterTile::LARGE)])
-        .map(|geometry| gpu().unwrap().with_conv_geometry(geometry).unwrap())
-        .collect();
+    assert!(per_lane.iter().all(|c| c.conv_path() == ConvPath::PerLane));
+    assert_eq!(tiled[0].conv_geometry(), ConvGeometry::tiled(256));
+    assert_eq!(tiled[1].conv_geometry(), ConvGeometry::tiled(64));
     let layouts = |ctx: &GpuContext| cases.map(|c| c.layout(ctx.conv_geometry()));
     assert!(tiles
         .iter()
@@ -374,8 +512,9 @@ fn conv2d_matches_reference() {
     };
     assert!(cases.iter().any(vec4_out) && !cases.iter().all(vec4_out));
     // Both weight reads of the direct paths (see ConvReads), whichever the device gets.
-    let storage = direct(ConvReads::Storage);
-    let texture = direct(ConvReads::Texture);
+    assert_eq!(storage.conv_geometry().reads, ConvReads::Storage);
+    assert_eq!(texture.conv_geometry().reads, ConvReads::Texture);
+    assert_eq!(per_lane[1].conv_geometry().reads, ConvReads::Texture);
     // Through textures, both row loads too.
     assert!(cases
         .iter()
@@ -394,60 +533,19 @@ fn conv2d_matches_reference() {
     if geometry.one_channel_pixels > 1 {
         assert!(cases.iter().any(one_channel));
     }
-    let per_lane_texture = gpu()
-        .unwrap()
-        .without_subgroup_loads()
-        .with_reads(ConvReads::Texture);
-    // The pixels a lane computes (ConvGeometry::pixels): the device's, and another (16
-    // where the device takes 64, 32 where it takes fewer), which lays some cases out
-    // differently.
-    let pixels = texture.conv_geometry().pixels;
-    let other = if pixels == 64 { 16 } else { 32 };
-    let other_pixels = direct(ConvReads::Texture).with_pixels(other).unwrap();
-    let per_lane_other_pixels = gpu()
-        .unwrap()
-        .without_subgroup_loads()
-        .with_pixels(other)
-        .unwrap();
+    // Another pixels a lane and the other lane sets each lay some cases out differently.
+    assert_ne!(other_pixels.conv_geometry().pixels, geometry.pixels);
+    assert_eq!(
+        per_lane[2].conv_geometry().pixels,
+        other_pixels.conv_geometry().pixels
+    );
     assert!(cases
         .iter()
-        .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_pixels.conv_geometry())));
-    // The channel groups a lane of the narrow 1x1 convs computes (ConvGeometry::lane_sets):
-    // the device's, and the other one, so that both run on every device (on a direct path:
-    // the tiled one has none).
-    let sets = texture.conv_geometry().lane_sets;
-    let other_sets = gpu()
-        .unwrap()
-        .with_conv_geometry(texture.conv_geometry().with_lane_sets(3 - sets))
-        .unwrap();
+        .any(|c| c.layout(geometry) != c.layout(other_pixels.conv_geometry())));
+    assert_ne!(other_sets.conv_geometry().lane_sets, geometry.lane_sets);
     assert!(cases
         .iter()
-        .any(|c| c.layout(texture.conv_geometry()) != c.layout(other_sets.conv_geometry())));
-    for ctx in [
-        &ctx,
-        &storage,
-        &texture,
-        &per_lane,
-        &per_lane_texture,
-        &other_pixels,
-        &per_lane_other_pixels,
-        &other_sets,
-        &tiled,
-        &tiled_64,
-    ]
-    .into_iter()
-    .chain(&tiles)
-    {
-        for (i, spec) in cases.into_iter().enumerate() {
-            run_conv(
-                ctx,
-                &ConvCase {
-                    spec,
-                    seed: 100 + i as u64,
-                },
-            );
-        }
-    }
+        .any(|c| c.layout(geometry) != c.layout(other_sets.conv_geometry())));
 }
 
 /// Weights whose values are all f16 (as a file storing F16 gives them) go to a weight texture
