@@ -321,9 +321,10 @@ fn reference_cases() -> [Conv2dSpec; 26] {
     ]
 }
 
-/// The contexts the reference convs run on, in groups of about equal time, each a test of its
-/// own so that the test runner runs them side by side (one test of all of them was the last
-/// to finish of its run, compiling alone on one core).
+/// The contexts the reference convs run on, in groups, each a test of its own so that the
+/// test runner runs them side by side (one test of all of them was the last to finish of its
+/// run, compiling alone on one core). Most of the time is lavapipe compiling each case's
+/// pipeline: the direct paths' groups take longest, the tiled path's least.
 #[derive(Clone, Copy, Debug)]
 enum ReferencePaths {
     /// The device's own path, and the direct paths reading storage buffers and textures.
