@@ -329,9 +329,11 @@ fn reference_cases() -> [Conv2dSpec; 26] {
 enum ReferencePaths {
     /// The device's own path, and the direct paths reading storage buffers and textures.
     Direct,
-    /// Per-lane loads: from buffers, from textures, and at other pixels a lane.
+    /// Per-lane loads from buffers and from textures.
     PerLane,
-    /// The subgroup path at other pixels a lane, and at the other lane sets.
+    /// The subgroup path and per-lane loads at other pixels a lane, and the other lane sets
+    /// (per-lane loads at other pixels here rather than in `PerLane`: Mesa 25 compiles
+    /// per-lane loads slowest, and that group was the last to finish of its run).
     Geometry,
     /// The tiled path at its widest workgroups (256 lanes: 16-, 32- and 64-channel tiles) and
     /// its narrowest (64: every layer in 16-channel tiles).
@@ -377,17 +379,17 @@ impl ReferencePaths {
                     .unwrap()
                     .without_subgroup_loads()
                     .with_reads(ConvReads::Texture),
-                gpu()
-                    .unwrap()
-                    .without_subgroup_loads()
-                    .with_pixels(other_pixels())
-                    .unwrap(),
             ],
             ReferencePaths::Geometry => {
                 let texture = direct(ConvReads::Texture);
                 let sets = texture.conv_geometry().lane_sets;
                 vec![
                     direct(ConvReads::Texture)
+                        .with_pixels(other_pixels())
+                        .unwrap(),
+                    gpu()
+                        .unwrap()
+                        .without_subgroup_loads()
                         .with_pixels(other_pixels())
                         .unwrap(),
                     // The channel groups a lane of the narrow 1x1 convs computes
@@ -471,8 +473,8 @@ fn conv2d_reference_cases_cover_every_layout() {
     let [own, storage, texture] = &direct_paths[..] else {
         panic!("three direct contexts")
     };
-    let [other_pixels, other_sets] = &geometries[..] else {
-        panic!("two geometries")
+    let [other_pixels, per_lane_other_pixels, other_sets] = &geometries[..] else {
+        panic!("three geometries")
     };
     // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
     // the subgroup one must be what the device gets by default. BAYESDEPTH_CONV_PATH
@@ -482,6 +484,7 @@ fn conv2d_reference_cases_cover_every_layout() {
         assert_eq!(ctx.conv_path(), ConvPath::Subgroup);
     }
     assert!(per_lane.iter().all(|c| c.conv_path() == ConvPath::PerLane));
+    assert_eq!(per_lane_other_pixels.conv_path(), ConvPath::PerLane);
     assert_eq!(tiled[0].conv_geometry(), ConvGeometry::tiled(256));
     assert_eq!(tiled[1].conv_geometry(), ConvGeometry::tiled(64));
     let layouts = |ctx: &GpuContext| cases.map(|c| c.layout(ctx.conv_geometry()));
@@ -537,7 +540,7 @@ fn conv2d_reference_cases_cover_every_layout() {
     // Another pixels a lane and the other lane sets each lay some cases out differently.
     assert_ne!(other_pixels.conv_geometry().pixels, geometry.pixels);
     assert_eq!(
-        per_lane[2].conv_geometry().pixels,
+        per_lane_other_pixels.conv_geometry().pixels,
         other_pixels.conv_geometry().pixels
     );
     assert!(cases
