@@ -324,7 +324,8 @@ fn reference_cases() -> [Conv2dSpec; 26] {
 /// The contexts the reference convs run on, in groups, each a test of its own so that the
 /// test runner runs them side by side (one test of all of them was the last to finish of its
 /// run, compiling alone on one core). Most of the time is lavapipe compiling each case's
-/// pipeline: the direct paths' groups take longest, the tiled path's least.
+/// pipeline, which differs by path and by Mesa (Mesa 25 compiles per-lane loads slowest; the
+/// tiled path compiles fastest on both).
 #[derive(Clone, Copy, Debug)]
 enum ReferencePaths {
     /// The device's own path, and the direct paths reading storage buffers and textures.
