@@ -332,9 +332,11 @@ enum ReferencePaths {
     Direct,
     /// Per-lane loads from buffers and from textures.
     PerLane,
-    /// The subgroup path and per-lane loads at other pixels a lane, and the other lane sets
-    /// (per-lane loads at other pixels here rather than in `PerLane`: Mesa 25 compiles
-    /// per-lane loads slowest, and that group was the last to finish of its run).
+    /// Per-lane loads at other pixels a lane: a group of its own, since Mesa 25 compiles them
+    /// slowest (with a cold shader cache 72 s alone, where the direct paths took 23; each
+    /// group it was put in was the last to finish of its run).
+    PerLanePixels,
+    /// The subgroup path at other pixels a lane, and the other lane sets.
     Geometry,
     /// The tiled path at its widest workgroups (256 lanes: 16-, 32- and 64-channel tiles) and
     /// its narrowest (64: every layer in 16-channel tiles).
@@ -346,9 +348,10 @@ enum ReferencePaths {
 }
 
 impl ReferencePaths {
-    const ALL: [ReferencePaths; 5] = [
+    const ALL: [ReferencePaths; 6] = [
         ReferencePaths::Direct,
         ReferencePaths::PerLane,
+        ReferencePaths::PerLanePixels,
         ReferencePaths::Geometry,
         ReferencePaths::Tiled,
         ReferencePaths::RegisterTiles,
@@ -381,16 +384,16 @@ impl ReferencePaths {
                     .without_subgroup_loads()
                     .with_reads(ConvReads::Texture),
             ],
+            ReferencePaths::PerLanePixels => vec![gpu()
+                .unwrap()
+                .without_subgroup_loads()
+                .with_pixels(other_pixels())
+                .unwrap()],
             ReferencePaths::Geometry => {
                 let texture = direct(ConvReads::Texture);
                 let sets = texture.conv_geometry().lane_sets;
                 vec![
                     direct(ConvReads::Texture)
-                        .with_pixels(other_pixels())
-                        .unwrap(),
-                    gpu()
-                        .unwrap()
-                        .without_subgroup_loads()
                         .with_pixels(other_pixels())
                         .unwrap(),
                     // The channel groups a lane of the narrow 1x1 convs computes
@@ -449,6 +452,11 @@ fn conv2d_matches_reference_with_per_lane_loads() {
 }
 
 #[test]
+fn conv2d_matches_reference_with_per_lane_loads_at_other_pixels() {
+    ReferencePaths::PerLanePixels.run();
+}
+
+#[test]
 fn conv2d_matches_reference_at_other_pixels_and_lane_sets() {
     ReferencePaths::Geometry.run();
 }
@@ -469,13 +477,16 @@ fn conv2d_matches_reference_on_every_register_tile() {
 fn conv2d_reference_cases_cover_every_layout() {
     let Some(ctx) = gpu() else { return };
     let cases = reference_cases();
-    let [direct_paths, per_lane, geometries, tiled, tiles] =
+    let [direct_paths, per_lane, per_lane_pixels, geometries, tiled, tiles] =
         ReferencePaths::ALL.map(ReferencePaths::contexts);
     let [own, storage, texture] = &direct_paths[..] else {
         panic!("three direct contexts")
     };
-    let [other_pixels, per_lane_other_pixels, other_sets] = &geometries[..] else {
-        panic!("three geometries")
+    let [other_pixels, other_sets] = &geometries[..] else {
+        panic!("two geometries")
+    };
+    let [per_lane_other_pixels] = &per_lane_pixels[..] else {
+        panic!("one context of per-lane loads at other pixels")
     };
     // Every conv path (see ConvPath). Lavapipe has subgroups of exactly 8 lanes, so there
     // the subgroup one must be what the device gets by default. BAYESDEPTH_CONV_PATH
