@@ -363,14 +363,8 @@ impl ReferencePaths {
         // The pixels a lane computes (ConvGeometry::pixels): the device's, and another (16
         // where the device takes 64, 32 where it takes fewer), which lays some cases out
         // differently.
-        let other_pixels = || {
-            let pixels = direct(ConvReads::Texture).conv_geometry().pixels;
-            if pixels == 64 {
-                16
-            } else {
-                32
-            }
-        };
+        let other_pixels = |pixels| if pixels == 64 { 16 } else { 32 };
+        let texture = || direct(ConvReads::Texture).conv_geometry();
         match self {
             ReferencePaths::Direct => vec![
                 gpu().unwrap(),
@@ -387,21 +381,21 @@ impl ReferencePaths {
             ReferencePaths::PerLanePixels => vec![gpu()
                 .unwrap()
                 .without_subgroup_loads()
-                .with_pixels(other_pixels())
+                .with_pixels(other_pixels(texture().pixels))
                 .unwrap()],
             ReferencePaths::Geometry => {
-                let texture = direct(ConvReads::Texture);
-                let sets = texture.conv_geometry().lane_sets;
+                let geometry = texture();
                 vec![
-                    direct(ConvReads::Texture)
-                        .with_pixels(other_pixels())
+                    gpu()
+                        .unwrap()
+                        .with_conv_geometry(geometry.with_pixels(other_pixels(geometry.pixels)))
                         .unwrap(),
                     // The channel groups a lane of the narrow 1x1 convs computes
                     // (ConvGeometry::lane_sets): the device's, and the other one, so that
                     // both run on every device (on a direct path: the tiled one has none).
                     gpu()
                         .unwrap()
-                        .with_conv_geometry(texture.conv_geometry().with_lane_sets(3 - sets))
+                        .with_conv_geometry(geometry.with_lane_sets(3 - geometry.lane_sets))
                         .unwrap(),
                 ]
             }
